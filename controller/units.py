@@ -1,0 +1,161 @@
+"""Quantities with units at the edges: parse "5deg", "74 mm", "2.12 N*m" into SI floats.
+
+Only the CLI, the configuration loader and log/print formatting use this module; everything
+inside the code is SI (m, rad, N, s, kg, N*m, N/m).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+__all__ = ["UnitError", "DIMENSIONS", "parse_quantity", "format_quantity"]
+
+
+class UnitError(ValueError):
+    """A quantity string could not be parsed or has the wrong dimension."""
+
+
+# unit spelling -> (dimension, factor to SI)
+_UNITS: dict[str, tuple[str, float]] = {
+    # length
+    "m": ("length", 1.0),
+    "mm": ("length", 1e-3),
+    "cm": ("length", 1e-2),
+    "um": ("length", 1e-6),
+    # angle
+    "rad": ("angle", 1.0),
+    "deg": ("angle", math.pi / 180.0),
+    "°": ("angle", math.pi / 180.0),
+    "mrad": ("angle", 1e-3),
+    # force
+    "N": ("force", 1.0),
+    "kN": ("force", 1e3),
+    # mass
+    "kg": ("mass", 1.0),
+    "g": ("mass", 1e-3),
+    # torque
+    "N*m": ("torque", 1.0),
+    "Nm": ("torque", 1.0),
+    "N.m": ("torque", 1.0),
+    "mN*m": ("torque", 1e-3),
+    # stiffness (spring rate)
+    "N/m": ("stiffness", 1.0),
+    "N/mm": ("stiffness", 1e3),
+    # axial rigidity of a cable E*A
+    "kN/strain": ("rigidity", 1e3),
+    "N/strain": ("rigidity", 1.0),
+    # acceleration
+    "m/s^2": ("acceleration", 1.0),
+    "m/s2": ("acceleration", 1.0),
+    # time
+    "s": ("time", 1.0),
+    "ms": ("time", 1e-3),
+    "us": ("time", 1e-6),
+    # frequency
+    "Hz": ("frequency", 1.0),
+    "kHz": ("frequency", 1e3),
+    # bitrate
+    "bit/s": ("bitrate", 1.0),
+    "kbit/s": ("bitrate", 1e3),
+    "Mbit/s": ("bitrate", 1e6),
+    # velocities (trajectory limits)
+    "m/s": ("velocity", 1.0),
+    "mm/s": ("velocity", 1e-3),
+    "rad/s": ("angular_velocity", 1.0),
+    "deg/s": ("angular_velocity", math.pi / 180.0),
+    "mm/s^2": ("acceleration", 1e-3),
+    "rad/s^2": ("angular_acceleration", 1.0),
+    "deg/s^2": ("angular_acceleration", math.pi / 180.0),
+    "m/s^3": ("jerk", 1.0),
+    "mm/s^3": ("jerk", 1e-3),
+    "rad/s^3": ("angular_jerk", 1.0),
+    "deg/s^3": ("angular_jerk", math.pi / 180.0),
+    # voltage and field (insulation tool)
+    "V": ("voltage", 1.0),
+    "kV": ("voltage", 1e3),
+    "V/m": ("field", 1.0),
+    "kV/mm": ("field", 1e6),
+    "kV/cm": ("field", 1e5),
+    "MV/m": ("field", 1e6),
+}
+
+# dimension -> accepted unit spellings (for error messages)
+DIMENSIONS: dict[str, tuple[str, ...]] = {}
+for _u, (_d, _f) in _UNITS.items():
+    DIMENSIONS.setdefault(_d, ())
+    DIMENSIONS[_d] = DIMENSIONS[_d] + (_u,)
+
+_SI_NAME = {
+    "length": "m", "angle": "rad", "force": "N", "mass": "kg", "torque": "N*m",
+    "stiffness": "N/m", "rigidity": "N/strain", "acceleration": "m/s^2", "time": "s",
+    "frequency": "Hz", "bitrate": "bit/s", "velocity": "m/s", "angular_velocity": "rad/s",
+    "angular_acceleration": "rad/s^2", "jerk": "m/s^3", "angular_jerk": "rad/s^3",
+    "voltage": "V", "field": "V/m",
+}
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_RE = re.compile(rf"^\s*({_NUMBER})\s*([^\s\d].*?)?\s*$")
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """A parsed quantity: SI value and its dimension name."""
+
+    value: float
+    dimension: str
+
+
+def accepted_units(*dimensions: str) -> str:
+    """Human list of accepted unit spellings for the given dimensions."""
+    units: list[str] = []
+    for d in dimensions:
+        units.extend(DIMENSIONS.get(d, ()))
+    return ", ".join(units)
+
+
+def parse_quantity(text: object, *dimensions: str) -> float:
+    """Parse ``text`` ("5deg", "-3 deg", "74 mm") to an SI float of one of ``dimensions``.
+
+    Raises UnitError naming the accepted units for a bare number, an unknown unit or a
+    unit of another dimension. Non-finite values are refused.
+    """
+    if not dimensions:
+        raise ValueError("parse_quantity needs at least one dimension")
+    want = accepted_units(*dimensions)
+    if isinstance(text, bool) or not isinstance(text, (str, int, float)):
+        raise UnitError(f"expected a quantity with a unit ({want}), got {text!r}")
+    if isinstance(text, (int, float)):
+        raise UnitError(f"{text!r} has no unit; expected a number with one of: {want}")
+    m = _RE.match(text)
+    if not m:
+        raise UnitError(f"{text!r} is not a quantity; expected a number with one of: {want}")
+    number, unit = m.group(1), m.group(2)
+    if not unit:
+        raise UnitError(f"{text!r} has no unit; expected a number with one of: {want}")
+    unit = unit.replace("·", "*").replace(" ", "")
+    if unit not in _UNITS:
+        raise UnitError(f"{text!r}: unknown unit {unit!r}; expected one of: {want}")
+    dim, factor = _UNITS[unit]
+    if dim not in dimensions:
+        raise UnitError(
+            f"{text!r}: {unit!r} is a unit of {dim}, expected {' or '.join(dimensions)} ({want})"
+        )
+    value = float(number) * factor
+    if not math.isfinite(value):
+        raise UnitError(f"{text!r} is not a finite number")
+    return value
+
+
+def format_quantity(value_si: float, unit: str, digits: int = 3) -> str:
+    """Format an SI value in the given display unit, e.g. (0.0872, 'deg') -> '5.000 deg'."""
+    if unit not in _UNITS:
+        raise ValueError(f"unknown display unit {unit!r}")
+    _, factor = _UNITS[unit]
+    return f"{value_si / factor:.{digits}f} {unit}"
+
+
+def si_unit(dimension: str) -> str:
+    """The SI unit name of a dimension (for error messages and file headers)."""
+    return _SI_NAME[dimension]
