@@ -72,6 +72,8 @@ _UNITS: dict[str, tuple[str, float]] = {
     "mm/s^3": ("jerk", 1e-3),
     "rad/s^3": ("angular_jerk", 1.0),
     "deg/s^3": ("angular_jerk", math.pi / 180.0),
+    # ratio
+    "%": ("ratio", 1e-2),
     # voltage and field (insulation tool)
     "V": ("voltage", 1.0),
     "kV": ("voltage", 1e3),
@@ -92,7 +94,7 @@ _SI_NAME = {
     "stiffness": "N/m", "rigidity": "N/strain", "acceleration": "m/s^2", "time": "s",
     "frequency": "Hz", "bitrate": "bit/s", "velocity": "m/s", "angular_velocity": "rad/s",
     "angular_acceleration": "rad/s^2", "jerk": "m/s^3", "angular_jerk": "rad/s^3",
-    "voltage": "V", "field": "V/m",
+    "voltage": "V", "field": "V/m", "ratio": "1",
 }
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"

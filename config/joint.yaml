@@ -1,0 +1,69 @@
+# cdps-joint: the prototype wrist of ../shared/reference/MODEL.md (He, Xu, Gao, Appl. Sci. 2020).
+# Every quantity carries its unit; the loader converts to SI once and validates every key.
+# Unknown keys, missing keys, wrong units and inconsistent values are refused at load.
+
+joint:
+  # Hole radii and the lower shaft (MODEL.md "Prototype parameters", from the paper).
+  base_hole_radius: 74 mm          # p: P1 = (0, -p, -d1), P2 = (0, +p, -d1)
+  platform_hole_radius: 74 mm      # q: Q1 = (-q, 0, 0), Q2 = (+q, 0, 0) in the platform frame
+  lower_shaft: 50 mm               # d1: O1 = (0, 0, -d1)
+  home_lift: 50 mm                 # nominal d2 at the home pose
+  pretension: 23.5 N               # every cable at home (lift 50 mm, platform mass only)
+  spring:
+    rate: 2.0 N/mm                 # K (chosen here, not given by the paper)
+    free_length: solve             # "solve": l0 from the home pretension at load; or e.g. "130 mm"
+  platform:
+    mass: 0.5 kg                   # upper platform, centre of mass at o (chosen here)
+  payload:                         # default payload; the CLI/API may give another at run time
+    mass: 0 kg
+    com_along_shaft: 0 mm          # centre of mass above o, along the upper shaft
+  gravity: [0 m/s^2, 0 m/s^2, -9.81 m/s^2]   # global frame, Z up along the lower shaft
+
+cables:
+  # Topology of MODEL.md: every base hole paired with every platform hole.
+  # drum_radius 10 mm and 2.12 N*m give 212 N per cable at full motor torque.
+  # axial_rigidity E*A: polypropylene braided cord, 2 mm diameter, E ~ 1.5 GPa (typical
+  # isotactic-PP fibre modulus, 1.3-1.8 GPa) -> E*A ~ 4.7 kN. ASSUMPTION: no datasheet for
+  # the prototype's cord; rope construction lowers the effective modulus.
+  # rated_tension: working load of that cord (ASSUMPTION, ~1/4 of a ~1.2 kN break load).
+  - {name: "1", base_hole: P1, platform_hole: Q2, drum_radius: 10 mm, motor_torque: 2.12 N*m, rated_tension: 300 N, axial_rigidity: 4700 N}
+  - {name: "2", base_hole: P1, platform_hole: Q1, drum_radius: 10 mm, motor_torque: 2.12 N*m, rated_tension: 300 N, axial_rigidity: 4700 N}
+  - {name: "3", base_hole: P2, platform_hole: Q2, drum_radius: 10 mm, motor_torque: 2.12 N*m, rated_tension: 300 N, axial_rigidity: 4700 N}
+  - {name: "4", base_hole: P2, platform_hole: Q1, drum_radius: 10 mm, motor_torque: 2.12 N*m, rated_tension: 300 N, axial_rigidity: 4700 N}
+
+limits:
+  tension_floor: 5 N               # below this a cable is slack (MODEL.md)
+  tension_ceiling: 150 N           # below both 212 N (motor) and 300 N (rated)
+  max_tilt: 18 deg                 # hypot(roll, pitch); the paper sweeps tilt to pi/10
+  yaw: [-45 deg, 45 deg]           # statics degenerate as |yaw| -> 90 deg
+  lift: [30 mm, 70 mm]             # d2 range of the linear bearing
+  max_condition: 1000              # 4x4 statics (moment rows scaled by 1/p), 1-norm condition
+
+bus:
+  interface: socketcan             # socketcan (can0 / vcan0) or virtual (in-process); cdpsd --sim forces virtual
+  channel: can0
+  bitrate: 1 Mbit/s
+  load_ceiling: 70 %               # start-up refuses a cycle rate whose worst-case bus load exceeds this
+  trace: none                      # or a directory: every run writes a candump-format .log there
+
+drives:
+  # CANopen CiA 402 servo drives, cyclic synchronous position (CSP) with torque offset 0x60B2.
+  master_node_id: 100              # the master's own heartbeat producer id (0x700 + id)
+  master_heartbeat_period: 100 ms  # the master's heartbeat; drives consume it (0x1016)
+  drive_consumer_timeout: 300 ms   # written to each drive's 0x1016: master silent this long -> quick stop
+  drive_heartbeat_period: 50 ms    # written to each drive's 0x1017
+  drive_heartbeat_timeout: 200 ms  # master declares a drive lost when its heartbeat is this late
+  boot_timeout: 3 s                # per node, after NMT reset communication
+  sdo_timeout: 1 s
+  state_timeout: 1 s               # per CiA 402 power-state transition
+  units:                           # shared by all four drives (override per drive if needed)
+    eds: drive_cia402.eds          # relative to this file
+    counts_per_rev: 65536          # encoder counts per motor revolution
+    gear_ratio: 1                  # motor revolutions per drum revolution
+    rated_torque: 2.12 N*m         # 0x6076; torque offset/actual are per mille of this (at the motor)
+    zero_length: home              # cable length at count 0: "home" (the home pose's length) or e.g. "144.7 mm"
+  nodes:                           # cable order of MODEL.md
+    - {cable: "1", node_id: 1, direction: 1}
+    - {cable: "2", node_id: 2, direction: -1}
+    - {cable: "3", node_id: 3, direction: 1}
+    - {cable: "4", node_id: 4, direction: -1}

@@ -1,0 +1,443 @@
+"""YAML configuration -> frozen, validated dataclasses in SI units.
+
+The file carries units (``radius: 74 mm``); this module parses them once, validates every key
+(unknown, missing, wrong unit, out of range, inconsistent) and raises ``ConfigError`` naming
+the key, the value and what was expected. Nothing downstream re-validates.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Iterable
+
+import yaml
+
+from .units import UnitError, accepted_units, parse_quantity
+
+__all__ = [
+    "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
+    "DriveConfig", "DrivesConfig", "Config", "load_config", "parse_config", "DEFAULT_CONFIG_PATH",
+]
+
+DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "joint.yaml"
+
+BASE_HOLES = ("P1", "P2")
+PLATFORM_HOLES = ("Q1", "Q2")
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong unit, or inconsistent."""
+
+    def __init__(self, key: str, value: Any, expected: str):
+        self.key, self.value, self.expected = key, value, expected
+        super().__init__(f"config key '{key}': got {value!r}; expected {expected}")
+
+
+# --------------------------------------------------------------------------- dataclasses
+@dataclass(frozen=True, slots=True)
+class Payload:
+    """A load carried by the upper platform: mass (kg) and its centre of mass above o along
+    the upper shaft (m, platform frame +z)."""
+
+    mass_kg: float = 0.0
+    com_along_shaft_m: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class CableConfig:
+    """One cable: its holes (MODEL.md topology) and its drum/motor/cord ratings (SI)."""
+
+    name: str
+    base_hole: str          # "P1" | "P2"
+    platform_hole: str      # "Q1" | "Q2"
+    drum_radius_m: float
+    motor_torque_nm: float  # torque limit at the drum
+    rated_tension_n: float
+    axial_rigidity_n: float  # E*A of the cord
+
+
+@dataclass(frozen=True, slots=True)
+class LimitsConfig:
+    """Tension and workspace limits (SI)."""
+
+    tension_floor_n: float
+    tension_ceiling_n: float
+    max_tilt_rad: float
+    yaw_min_rad: float
+    yaw_max_rad: float
+    lift_min_m: float
+    lift_max_m: float
+    max_condition: float
+
+
+@dataclass(frozen=True, slots=True)
+class JointConfig:
+    """The mechanism (MODEL.md), SI units, global frame Z up."""
+
+    p_m: float
+    q_m: float
+    d1_m: float
+    home_lift_m: float
+    pretension_n: float
+    spring_rate_n_per_m: float
+    free_length_m: float          # solved from the home pretension unless given
+    free_length_solved: bool
+    platform_mass_kg: float
+    payload: Payload
+    gravity_m_s2: tuple[float, float, float]
+    cables: tuple[CableConfig, CableConfig, CableConfig, CableConfig]
+
+
+@dataclass(frozen=True, slots=True)
+class BusConfig:
+    """The CAN bus: python-can interface and channel, bitrate, bus-load ceiling, trace dir."""
+
+    interface: str            # "socketcan" | "virtual"
+    channel: str
+    bitrate_bps: int
+    load_ceiling: float       # fraction, e.g. 0.70
+    trace_dir: str | None     # None: no trace recorded
+
+
+@dataclass(frozen=True, slots=True)
+class DriveConfig:
+    """One CiA 402 drive (cable order of MODEL.md)."""
+
+    cable: str
+    node_id: int              # 1..127
+    eds_path: str             # absolute path of the device description
+    counts_per_rev: int       # encoder counts per motor revolution
+    gear_ratio: float         # motor revolutions per drum revolution
+    direction: int            # +1 | -1: sign of counts for increasing cable length
+    rated_torque_nm: float    # 0x6076 at the motor; torque objects are per mille of it
+    zero_length_m: float      # cable length at which the drive reads 0 counts
+    drum_radius_m: float      # copied from the cable
+
+
+@dataclass(frozen=True, slots=True)
+class DrivesConfig:
+    """The four drives and the CANopen timing shared by them (SI seconds)."""
+
+    nodes: tuple[DriveConfig, DriveConfig, DriveConfig, DriveConfig]
+    master_node_id: int
+    master_heartbeat_period_s: float
+    drive_consumer_timeout_s: float
+    drive_heartbeat_period_s: float
+    drive_heartbeat_timeout_s: float
+    boot_timeout_s: float
+    sdo_timeout_s: float
+    state_timeout_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """The whole validated configuration. Sections of later subsystems are added here."""
+
+    joint: JointConfig
+    limits: LimitsConfig
+    bus: BusConfig
+    drives: DrivesConfig
+    source: str = "<memory>"
+    extra: dict = field(default_factory=dict, compare=False)
+
+
+# --------------------------------------------------------------------------- reader
+class _Section:
+    """Reads one mapping of the YAML tree, remembering which keys were used."""
+
+    def __init__(self, path: str, data: Any):
+        if not isinstance(data, dict):
+            raise ConfigError(path or "<root>", data, "a mapping of keys")
+        self.path, self.data, self.used = path, data, set()
+
+    def key(self, k: str) -> str:
+        return f"{self.path}.{k}" if self.path else k
+
+    def raw(self, k: str) -> Any:
+        if k not in self.data:
+            raise ConfigError(self.key(k), None, "this key to be present (missing)")
+        self.used.add(k)
+        return self.data[k]
+
+    def has(self, k: str) -> bool:
+        return k in self.data
+
+    def sub(self, k: str) -> "_Section":
+        return _Section(self.key(k), self.raw(k))
+
+    def q(self, k: str, dim: str, *, lo: float | None = None, hi: float | None = None,
+          lo_open: bool = True, value: Any = ..., key: str | None = None) -> float:
+        """A quantity of dimension ``dim`` in SI, optionally bounded (lo exclusive by default)."""
+        v = self.raw(k) if value is ... else value
+        name = key or self.key(k)
+        try:
+            x = parse_quantity(v, dim)
+        except UnitError as e:
+            raise ConfigError(name, v, f"a {dim} with a unit ({accepted_units(dim)}): {e}") from None
+        _bound(name, v, x, lo, hi, lo_open)
+        return x
+
+    def number(self, k: str, *, lo: float | None = None, hi: float | None = None,
+               integer: bool = False, lo_open: bool = False) -> float:
+        v = self.raw(k)
+        ok = isinstance(v, int) if integer else isinstance(v, (int, float))
+        if isinstance(v, bool) or not ok or not math.isfinite(float(v)):
+            raise ConfigError(self.key(k), v, "an integer" if integer else "a plain number")
+        _bound(self.key(k), v, float(v), lo, hi, lo_open)
+        return int(v) if integer else float(v)
+
+    def string(self, k: str, choices: Iterable[str] | None = None) -> str:
+        v = self.raw(k)
+        if not isinstance(v, str) or not v:
+            raise ConfigError(self.key(k), v, "a non-empty string")
+        if choices is not None and v not in choices:
+            raise ConfigError(self.key(k), v, "one of " + ", ".join(choices))
+        return v
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.used, key=str)
+        if unknown:
+            raise ConfigError(self.key(str(unknown[0])), self.data[unknown[0]],
+                              "no such key here (unknown); known keys: " + ", ".join(sorted(self.used)))
+
+
+def _bound(name: str, raw: Any, x: float, lo: float | None, hi: float | None, lo_open: bool) -> None:
+    if lo is not None and (x <= lo if lo_open else x < lo):
+        raise ConfigError(name, raw, f"a value {'>' if lo_open else '>='} {lo:g} (SI)")
+    if hi is not None and x > hi:
+        raise ConfigError(name, raw, f"a value <= {hi:g} (SI)")
+
+
+# --------------------------------------------------------------------------- sections
+def _payload(sec: _Section) -> Payload:
+    p = Payload(mass_kg=sec.q("mass", "mass", lo=0.0, lo_open=False),
+                com_along_shaft_m=sec.q("com_along_shaft", "length", lo=-1.0, hi=1.0))
+    sec.done()
+    return p
+
+
+def _cables(path: str, data: Any) -> tuple[CableConfig, ...]:
+    if not isinstance(data, list) or len(data) != 4:
+        raise ConfigError(path, data, "a list of exactly 4 cables")
+    cables = []
+    for i, item in enumerate(data):
+        sec = _Section(f"{path}[{i}]", item)
+        name = sec.raw("name")
+        if not isinstance(name, (str, int)) or isinstance(name, bool):
+            raise ConfigError(sec.key("name"), name, "a cable name string")
+        c = CableConfig(
+            name=str(name),
+            base_hole=sec.string("base_hole", BASE_HOLES),
+            platform_hole=sec.string("platform_hole", PLATFORM_HOLES),
+            drum_radius_m=sec.q("drum_radius", "length", lo=0.0, hi=1.0),
+            motor_torque_nm=sec.q("motor_torque", "torque", lo=0.0),
+            rated_tension_n=sec.q("rated_tension", "force", lo=0.0),
+            axial_rigidity_n=sec.q("axial_rigidity", "force", lo=0.0),
+        )
+        sec.done()
+        cables.append(c)
+    names = [c.name for c in cables]
+    if len(set(names)) != 4:
+        raise ConfigError(path, names, "4 distinct cable names")
+    pairs = [(c.base_hole, c.platform_hole) for c in cables]
+    if len(set(pairs)) != 4:
+        raise ConfigError(path + "[*].base_hole/platform_hole", pairs,
+                          "each (base hole, platform hole) pairing used exactly once")
+    return tuple(cables)
+
+
+def _joint(sec: _Section, cables: tuple[CableConfig, ...]) -> JointConfig:
+    p = sec.q("base_hole_radius", "length", lo=0.0, hi=1.0)
+    q = sec.q("platform_hole_radius", "length", lo=0.0, hi=1.0)
+    d1 = sec.q("lower_shaft", "length", lo=0.0, hi=1.0)
+    home_lift = sec.q("home_lift", "length", lo=0.0, hi=1.0)
+    pretension = sec.q("pretension", "force", lo=0.0)
+    spring = sec.sub("spring")
+    k = spring.q("rate", "stiffness", lo=0.0)
+    fl_raw = spring.raw("free_length")
+    if fl_raw == "solve":
+        free_length, solved = math.nan, True
+    else:
+        free_length, solved = spring.q("free_length", "length", lo=0.0, hi=2.0), False
+    spring.done()
+    plat = sec.sub("platform")
+    mass = plat.q("mass", "mass", lo=0.0, lo_open=False)
+    plat.done()
+    payload = _payload(sec.sub("payload"))
+    g_raw = sec.raw("gravity")
+    if not isinstance(g_raw, list) or len(g_raw) != 3:
+        raise ConfigError(sec.key("gravity"), g_raw, "a list of 3 accelerations, e.g. [0 m/s^2, 0 m/s^2, -9.81 m/s^2]")
+    g = tuple(sec.q("gravity", "acceleration", value=v, key=f"{sec.key('gravity')}[{i}]")
+              for i, v in enumerate(g_raw))
+    if math.hypot(*g) > 100.0:
+        raise ConfigError(sec.key("gravity"), g_raw, "a magnitude <= 100 m/s^2")
+    sec.done()
+    return JointConfig(p_m=p, q_m=q, d1_m=d1, home_lift_m=home_lift, pretension_n=pretension,
+                       spring_rate_n_per_m=k, free_length_m=free_length, free_length_solved=solved,
+                       platform_mass_kg=mass, payload=payload, gravity_m_s2=g,  # type: ignore[arg-type]
+                       cables=cables)  # type: ignore[arg-type]
+
+
+def _range(sec: _Section, k: str, dim: str) -> tuple[float, float]:
+    v = sec.raw(k)
+    if not isinstance(v, list) or len(v) != 2:
+        raise ConfigError(sec.key(k), v, f"a list [min, max] of two {dim}s with units")
+    lo = sec.q(k, dim, value=v[0], key=f"{sec.key(k)}[0]")
+    hi = sec.q(k, dim, value=v[1], key=f"{sec.key(k)}[1]")
+    if not lo < hi:
+        raise ConfigError(sec.key(k), v, "min < max")
+    return lo, hi
+
+
+def _limits(sec: _Section) -> LimitsConfig:
+    floor = sec.q("tension_floor", "force", lo=0.0)
+    ceiling = sec.q("tension_ceiling", "force", lo=0.0)
+    if ceiling <= floor:
+        raise ConfigError(sec.key("tension_ceiling"), sec.data["tension_ceiling"],
+                          f"a ceiling above limits.tension_floor ({floor:g} N)")
+    max_tilt = sec.q("max_tilt", "angle", lo=0.0, hi=math.radians(40.0))
+    yaw_lo, yaw_hi = _range(sec, "yaw", "angle")
+    if yaw_lo <= -math.radians(85) or yaw_hi >= math.radians(85):
+        raise ConfigError(sec.key("yaw"), sec.data["yaw"], "a range inside (-85 deg, 85 deg): statics degenerate at |yaw| = 90 deg")
+    lift_lo, lift_hi = _range(sec, "lift", "length")
+    if lift_lo <= 0:
+        raise ConfigError(sec.key("lift") + "[0]", sec.data["lift"][0], "a positive lift")
+    cond = sec.number("max_condition", lo=1.0, lo_open=True)
+    sec.done()
+    return LimitsConfig(floor, ceiling, max_tilt, yaw_lo, yaw_hi, lift_lo, lift_hi, cond)
+
+
+def _bus(sec: _Section) -> BusConfig:
+    interface = sec.string("interface", ("socketcan", "virtual"))
+    channel = sec.string("channel")
+    bitrate = sec.q("bitrate", "bitrate", lo=0.0, hi=1e6)
+    load = sec.q("load_ceiling", "ratio", lo=0.0, hi=1.0)
+    trace = sec.raw("trace")
+    if trace in (None, "none"):
+        trace_dir = None
+    elif isinstance(trace, str) and trace:
+        trace_dir = trace
+    else:
+        raise ConfigError(sec.key("trace"), trace, "'none' or a directory path")
+    sec.done()
+    return BusConfig(interface, channel, int(round(bitrate)), load, trace_dir)
+
+
+def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
+            home_lengths: tuple[float, ...]) -> DrivesConfig:
+    master_id = sec.number("master_node_id", lo=1, hi=127, integer=True)
+    t = {k: sec.q(k, "time", lo=0.0, hi=60.0) for k in (
+        "master_heartbeat_period", "drive_consumer_timeout", "drive_heartbeat_period",
+        "drive_heartbeat_timeout", "boot_timeout", "sdo_timeout", "state_timeout")}
+    if t["drive_consumer_timeout"] <= t["master_heartbeat_period"]:
+        raise ConfigError(sec.key("drive_consumer_timeout"), sec.data["drive_consumer_timeout"],
+                          "a timeout longer than drives.master_heartbeat_period")
+    if t["drive_heartbeat_timeout"] <= t["drive_heartbeat_period"]:
+        raise ConfigError(sec.key("drive_heartbeat_timeout"), sec.data["drive_heartbeat_timeout"],
+                          "a timeout longer than drives.drive_heartbeat_period")
+    for k in ("master_heartbeat_period", "drive_consumer_timeout", "drive_heartbeat_period"):
+        ms = t[k] * 1e3
+        if abs(ms - round(ms)) > 1e-6 or ms > 65535:
+            raise ConfigError(sec.key(k), sec.data[k], "a whole number of milliseconds, <= 65535 ms (CANopen 16-bit ms field)")
+    units = sec.sub("units")
+    eds_raw = units.string("eds")
+    eds = (base_dir / eds_raw).resolve() if not os.path.isabs(eds_raw) else Path(eds_raw)
+    if not eds.is_file():
+        raise ConfigError(units.key("eds"), eds_raw, f"an existing EDS file (looked at {eds})")
+    cpr = units.number("counts_per_rev", lo=1, hi=2**31 - 1, integer=True)
+    gear = units.number("gear_ratio", lo=0.0, lo_open=True, hi=1000.0)
+    rated = units.q("rated_torque", "torque", lo=0.0)
+    zl_raw = units.raw("zero_length")
+    zero_home = zl_raw == "home"
+    zero_len = math.nan if zero_home else units.q("zero_length", "length", lo=0.0, hi=10.0)
+    units.done()
+    nodes_raw = sec.raw("nodes")
+    if not isinstance(nodes_raw, list) or len(nodes_raw) != 4:
+        raise ConfigError(sec.key("nodes"), nodes_raw, "a list of exactly 4 drives, in cable order")
+    by_name = {c.name: i for i, c in enumerate(cables)}
+    nodes: list[DriveConfig] = []
+    for i, item in enumerate(nodes_raw):
+        ns = _Section(f"{sec.key('nodes')}[{i}]", item)
+        cable = str(ns.raw("cable"))
+        if cable != cables[i].name:
+            raise ConfigError(ns.key("cable"), cable, f"cable '{cables[i].name}' (drives are listed in cable order)")
+        node_id = ns.number("node_id", lo=1, hi=127, integer=True)
+        direction = ns.number("direction", integer=True)
+        if direction not in (1, -1):
+            raise ConfigError(ns.key("direction"), direction, "1 or -1")
+        ns.done()
+        ci = by_name[cable]
+        nodes.append(DriveConfig(
+            cable=cable, node_id=int(node_id), eds_path=str(eds), counts_per_rev=int(cpr),
+            gear_ratio=float(gear), direction=int(direction), rated_torque_nm=rated,
+            zero_length_m=home_lengths[ci] if zero_home else zero_len,
+            drum_radius_m=cables[ci].drum_radius_m))
+    ids = [n.node_id for n in nodes]
+    if len(set(ids)) != 4 or master_id in ids:
+        raise ConfigError(sec.key("nodes") + "[*].node_id", ids,
+                          "4 distinct node ids, none equal to drives.master_node_id")
+    sec.done()
+    return DrivesConfig(nodes=tuple(nodes), master_node_id=int(master_id),  # type: ignore[arg-type]
+                        master_heartbeat_period_s=t["master_heartbeat_period"],
+                        drive_consumer_timeout_s=t["drive_consumer_timeout"],
+                        drive_heartbeat_period_s=t["drive_heartbeat_period"],
+                        drive_heartbeat_timeout_s=t["drive_heartbeat_timeout"],
+                        boot_timeout_s=t["boot_timeout"], sdo_timeout_s=t["sdo_timeout"],
+                        state_timeout_s=t["state_timeout"])
+
+
+# --------------------------------------------------------------------------- entry points
+def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent,
+                 source: str = "<memory>") -> Config:
+    """Validate a parsed YAML tree into a Config. Raises ConfigError naming the key."""
+    from . import statics  # the model validates consistency (l0, reachable pretension)
+
+    root = _Section("", data)
+    cables = _cables("cables", root.raw("cables"))
+    joint = _joint(root.sub("joint"), cables)
+    limits = _limits(root.sub("limits"))
+    if joint.q_m <= 0 or joint.p_m <= 0:
+        raise ConfigError("joint.base_hole_radius", joint.p_m, "coincident holes are not allowed")
+    if not limits.lift_min_m <= joint.home_lift_m <= limits.lift_max_m:
+        raise ConfigError("joint.home_lift", root.data["joint"]["home_lift"],
+                          f"a lift inside limits.lift [{limits.lift_min_m*1e3:g} mm, {limits.lift_max_m*1e3:g} mm]")
+    if joint.pretension_n <= limits.tension_floor_n or joint.pretension_n >= limits.tension_ceiling_n:
+        raise ConfigError("joint.pretension", root.data["joint"]["pretension"],
+                          f"a pretension between limits.tension_floor ({limits.tension_floor_n:g} N) "
+                          f"and limits.tension_ceiling ({limits.tension_ceiling_n:g} N)")
+    for i, c in enumerate(cables):
+        if limits.tension_ceiling_n > c.rated_tension_n:
+            raise ConfigError(f"limits.tension_ceiling", root.data["limits"]["tension_ceiling"],
+                              f"a ceiling <= cables[{i}].rated_tension ({c.rated_tension_n:g} N)")
+        if limits.tension_ceiling_n * c.drum_radius_m > c.motor_torque_nm:
+            raise ConfigError(f"limits.tension_ceiling", root.data["limits"]["tension_ceiling"],
+                              f"a ceiling the motor can pull: cables[{i}].motor_torque / drum_radius = "
+                              f"{c.motor_torque_nm / c.drum_radius_m:g} N")
+    joint = statics.complete_joint_config(joint, limits)  # solves l0, checks reachability
+    home_lengths = statics.home_lengths(joint)
+    bus = _bus(root.sub("bus"))
+    drives = _drives(root.sub("drives"), cables, Path(base_dir), home_lengths)
+    root.done()
+    return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source)
+
+
+def load_config(path: str | os.PathLike | None = None) -> Config:
+    """Load and validate a YAML file (default: config/joint.yaml of the project)."""
+    p = Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError("<file>", str(p), f"a readable configuration file ({e.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ConfigError("<file>", str(p), f"valid YAML ({e})") from None
+    return parse_config(data, base_dir=p.resolve().parent, source=str(p))
+
+
+def with_payload(cfg: Config, payload: Payload) -> Config:
+    """A copy of ``cfg`` whose default payload is ``payload`` (l0 is not re-solved)."""
+    return replace(cfg, joint=replace(cfg.joint, payload=payload))
