@@ -67,3 +67,10 @@ drives:
     - {cable: "2", node_id: 2, direction: -1}
     - {cable: "3", node_id: 3, direction: 1}
     - {cable: "4", node_id: 4, direction: -1}
+
+daemon:
+  # cdpsd's local API (newline-delimited JSON over a Unix domain socket, mode 0660).
+  socket: default                  # "default": $XDG_RUNTIME_DIR/cdps/cdpsd.sock for a user, /run/cdps/cdpsd.sock for root; or a path
+  group: none                      # owner group of the socket (e.g. cdps) or none (the daemon's group)
+  max_clients: 8                   # further connections are refused with an error
+  max_message: 65536               # bytes per request line; longer requests are refused

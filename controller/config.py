@@ -19,7 +19,7 @@ from .units import UnitError, accepted_units, parse_quantity
 
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
-    "DriveConfig", "DrivesConfig", "Config", "load_config", "parse_config", "DEFAULT_CONFIG_PATH",
+    "DriveConfig", "DrivesConfig", "DaemonConfig", "Config", "load_config", "parse_config", "DEFAULT_CONFIG_PATH",
 ]
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "joint.yaml"
@@ -133,6 +133,17 @@ class DrivesConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class DaemonConfig:
+    """cdpsd's local API: Unix socket path (None: the default path shared with cdpsctl),
+    owner group (None: the daemon's own), client count and request size bounds (bytes)."""
+
+    socket_path: str | None = None
+    group: str | None = None
+    max_clients: int = 8
+    max_message_bytes: int = 65536
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole validated configuration. Sections of later subsystems are added here."""
 
@@ -142,6 +153,7 @@ class Config:
     drives: DrivesConfig
     source: str = "<memory>"
     extra: dict = field(default_factory=dict, compare=False)
+    daemon: DaemonConfig = field(default_factory=DaemonConfig)
 
 
 # --------------------------------------------------------------------------- reader
@@ -389,6 +401,17 @@ def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
                         state_timeout_s=t["state_timeout"])
 
 
+def _daemon(sec: _Section) -> DaemonConfig:
+    sock = sec.string("socket")
+    group = sec.string("group")
+    clients = sec.number("max_clients", lo=1, hi=256, integer=True)
+    message = sec.number("max_message", lo=1024, hi=16 * 1024 * 1024, integer=True)
+    sec.done()
+    return DaemonConfig(socket_path=None if sock == "default" else sock,
+                        group=None if group == "none" else group,
+                        max_clients=int(clients), max_message_bytes=int(message))
+
+
 # --------------------------------------------------------------------------- entry points
 def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent,
                  source: str = "<memory>") -> Config:
@@ -420,8 +443,10 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
     home_lengths = statics.home_lengths(joint)
     bus = _bus(root.sub("bus"))
     drives = _drives(root.sub("drives"), cables, Path(base_dir), home_lengths)
+    daemon = _daemon(root.sub("daemon")) if root.has("daemon") else DaemonConfig()
     root.done()
-    return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source)
+    return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source,
+                  daemon=daemon)
 
 
 def load_config(path: str | os.PathLike | None = None) -> Config:
