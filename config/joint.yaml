@@ -74,3 +74,40 @@ daemon:
   group: none                      # owner group of the socket (e.g. cdps) or none (the daemon's group)
   max_clients: 8                   # further connections are refused with an error
   max_message: 65536               # bytes per request line; longer requests are refused
+
+control:
+  # The fixed-rate cycle (controller/loop.py).
+  rate: 500 Hz                     # refused at start if the bus budget (bus.load_ceiling) does not allow it
+  deadline_miss_limit: 5           # consecutive late cycles -> soft fault (a single late cycle is only counted)
+  command_queue: 32                # bounded queue between the API thread and the loop
+  busy_wait: 200 us                # sleep until this long before each deadline, then spin
+  status_rate: 50 Hz               # status snapshots published to the API (and on every state change)
+  realtime:                        # each applied only when permitted; a log line says what was not
+    sched_fifo_priority: 80        # SCHED_FIFO priority of the loop thread (0: off)
+    lock_memory: true              # mlockall(MCL_CURRENT | MCL_FUTURE)
+    cpus: [1]                      # CPU affinity of the loop thread ([]: no pinning)
+
+trajectory:
+  # ruckig limits in the (roll, pitch, yaw, lift) chart of MODEL.md.
+  roll:  {velocity: 30 deg/s, acceleration: 120 deg/s^2, jerk: 1000 deg/s^3}
+  pitch: {velocity: 30 deg/s, acceleration: 120 deg/s^2, jerk: 1000 deg/s^3}
+  yaw:   {velocity: 30 deg/s, acceleration: 120 deg/s^2, jerk: 1000 deg/s^3}
+  lift:  {velocity: 20 mm/s, acceleration: 100 mm/s^2, jerk: 1000 mm/s^3}
+  auto_lift: true                  # a move without a lift target gets the lift keeping min tension = pretension
+  check_step: 10 ms                # planned-move check: sample period along the whole trajectory
+  stability_step: 100 ms           # ... and of its (slower) stability check
+
+interlocks:
+  pretension_tolerance: 1 N        # every measured tension within this of joint.pretension at home
+  pretension_timeout: 10 s         # the procedure fails (naming the cable) after this long
+  pretension_max_trim: 3 mm        # largest rest-length trim per cable
+  pretension_settle: 100 ms        # wait after each adjustment before measuring again
+  following_error: 1 mm            # |commanded - actual| rest length per cable
+  tpdo_timeout_cycles: 3           # consecutive missing TPDOs of a drive -> fault
+  fk_residual: 0.1 mm              # forward kinematics residual above this -> fault
+  stability_check: true            # planned moves: elastic equilibrium must be stable along the move
+
+telemetry:
+  ring: 60 s                       # every cycle kept this long in memory
+  postmortem: 10 s                 # written automatically on every fault
+  postmortem_dir: ../out/postmortem  # relative to this file, or absolute

@@ -19,7 +19,8 @@ from .units import UnitError, accepted_units, parse_quantity
 
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
-    "DriveConfig", "DrivesConfig", "DaemonConfig", "Config", "load_config", "parse_config", "DEFAULT_CONFIG_PATH",
+    "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
+    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "Config", "load_config", "parse_config", "DEFAULT_CONFIG_PATH",
 ]
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "joint.yaml"
@@ -144,6 +145,82 @@ class DaemonConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class RealtimeConfig:
+    """Real-time settings of the loop thread, each applied only when permitted (logged if not):
+    SCHED_FIFO priority (0: off), mlockall, CPU affinity (empty: no pinning)."""
+
+    sched_fifo_priority: int = 80
+    lock_memory: bool = True
+    cpus: tuple[int, ...] = (1,)
+
+
+@dataclass(frozen=True, slots=True)
+class ControlConfig:
+    """The fixed-rate cycle: rate (Hz), consecutive deadline misses that fault, command queue
+    capacity, the busy-wait before each deadline (s) and the status publication rate (Hz)."""
+
+    rate_hz: float = 500.0
+    deadline_miss_limit: int = 5
+    command_queue: int = 32
+    busy_wait_s: float = 200e-6
+    status_rate_hz: float = 50.0
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+
+
+@dataclass(frozen=True, slots=True)
+class AxisLimits:
+    """Kinematic limits of one trajectory axis: rad/s, rad/s^2, rad/s^3 (angles) or m/s,
+    m/s^2, m/s^3 (lift)."""
+
+    velocity: float
+    acceleration: float
+    jerk: float
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectoryConfig:
+    """ruckig limits per axis (roll, pitch, yaw, lift); auto-lift of moves whose lift is not
+    given; sample periods (s) of the planned-move check and of its stability check."""
+
+    roll: AxisLimits = AxisLimits(math.radians(30), math.radians(120), math.radians(1000))
+    pitch: AxisLimits = AxisLimits(math.radians(30), math.radians(120), math.radians(1000))
+    yaw: AxisLimits = AxisLimits(math.radians(30), math.radians(120), math.radians(1000))
+    lift: AxisLimits = AxisLimits(0.020, 0.100, 1.0)
+    auto_lift: bool = True
+    check_step_s: float = 0.010
+    stability_step_s: float = 0.100
+
+    @property
+    def axes(self) -> tuple[AxisLimits, AxisLimits, AxisLimits, AxisLimits]:
+        return (self.roll, self.pitch, self.yaw, self.lift)
+
+
+@dataclass(frozen=True, slots=True)
+class InterlocksConfig:
+    """Interlock thresholds (SI): pretension tolerance (N), time limit (s), largest per-cable
+    trim (m) and settle time (s); following error (m of cable); TPDO timeout (cycles); FK
+    residual (m); stability check of planned moves on/off."""
+
+    pretension_tolerance_n: float = 1.0
+    pretension_timeout_s: float = 10.0
+    pretension_max_trim_m: float = 0.003
+    pretension_settle_s: float = 0.1
+    following_error_m: float = 0.001
+    tpdo_timeout_cycles: int = 3
+    fk_residual_m: float = 1e-4
+    stability_check: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class TelemetryConfig:
+    """Telemetry ring length (s of cycles), post-mortem length (s) and directory."""
+
+    ring_s: float = 60.0
+    postmortem_s: float = 10.0
+    postmortem_dir: str = "out/postmortem"
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole validated configuration. Sections of later subsystems are added here."""
 
@@ -154,6 +231,10 @@ class Config:
     source: str = "<memory>"
     extra: dict = field(default_factory=dict, compare=False)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    interlocks: InterlocksConfig = field(default_factory=InterlocksConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
 
 
 # --------------------------------------------------------------------------- reader
@@ -412,6 +493,79 @@ def _daemon(sec: _Section) -> DaemonConfig:
                         max_clients=int(clients), max_message_bytes=int(message))
 
 
+def _flag(sec: _Section, k: str) -> bool:
+    v = sec.raw(k)
+    if not isinstance(v, bool):
+        raise ConfigError(sec.key(k), v, "true or false")
+    return v
+
+
+def _control(sec: _Section) -> ControlConfig:
+    rate = sec.q("rate", "frequency", lo=0.0, hi=2000.0)
+    misses = sec.number("deadline_miss_limit", lo=1, hi=1000, integer=True)
+    queue = sec.number("command_queue", lo=1, hi=1024, integer=True)
+    busy = sec.q("busy_wait", "time", lo=0.0, lo_open=False, hi=0.01)
+    if busy >= 1.0 / rate:
+        raise ConfigError(sec.key("busy_wait"), sec.data["busy_wait"],
+                          f"a busy-wait shorter than the cycle period {1e6 / rate:g} us")
+    status = sec.q("status_rate", "frequency", lo=0.0, hi=rate)
+    rt = sec.sub("realtime")
+    prio = rt.number("sched_fifo_priority", lo=0, hi=99, integer=True)
+    lock = _flag(rt, "lock_memory")
+    cpus_raw = rt.raw("cpus")
+    if not isinstance(cpus_raw, list) or not all(
+            isinstance(c, int) and not isinstance(c, bool) and 0 <= c < 1024 for c in cpus_raw):
+        raise ConfigError(rt.key("cpus"), cpus_raw, "a list of CPU numbers (0..1023), [] for no pinning")
+    rt.done()
+    sec.done()
+    return ControlConfig(rate_hz=rate, deadline_miss_limit=int(misses), command_queue=int(queue),
+                         busy_wait_s=busy, status_rate_hz=status,
+                         realtime=RealtimeConfig(int(prio), lock, tuple(cpus_raw)))
+
+
+def _axis(sec: _Section, angular: bool) -> AxisLimits:
+    pre = "angular_" if angular else ""
+    a = AxisLimits(velocity=sec.q("velocity", pre + "velocity", lo=0.0),
+                   acceleration=sec.q("acceleration", pre + "acceleration", lo=0.0),
+                   jerk=sec.q("jerk", pre + "jerk", lo=0.0))
+    sec.done()
+    return a
+
+
+def _trajectory(sec: _Section) -> TrajectoryConfig:
+    axes = {k: _axis(sec.sub(k), k != "lift") for k in ("roll", "pitch", "yaw", "lift")}
+    auto = _flag(sec, "auto_lift")
+    step = sec.q("check_step", "time", lo=0.0, hi=1.0)
+    stab = sec.q("stability_step", "time", lo=0.0, hi=10.0)
+    if stab < step:
+        raise ConfigError(sec.key("stability_step"), sec.data["stability_step"],
+                          "a period >= trajectory.check_step")
+    sec.done()
+    return TrajectoryConfig(**axes, auto_lift=auto, check_step_s=step, stability_step_s=stab)
+
+
+def _interlocks(sec: _Section) -> InterlocksConfig:
+    c = InterlocksConfig(
+        pretension_tolerance_n=sec.q("pretension_tolerance", "force", lo=0.0),
+        pretension_timeout_s=sec.q("pretension_timeout", "time", lo=0.0, hi=600.0),
+        pretension_max_trim_m=sec.q("pretension_max_trim", "length", lo=0.0, hi=0.05),
+        pretension_settle_s=sec.q("pretension_settle", "time", lo=0.0, lo_open=False, hi=10.0),
+        following_error_m=sec.q("following_error", "length", lo=0.0, hi=0.1),
+        tpdo_timeout_cycles=int(sec.number("tpdo_timeout_cycles", lo=1, hi=1000, integer=True)),
+        fk_residual_m=sec.q("fk_residual", "length", lo=0.0, hi=0.01),
+        stability_check=_flag(sec, "stability_check"))
+    sec.done()
+    return c
+
+
+def _telemetry(sec: _Section) -> TelemetryConfig:
+    ring = sec.q("ring", "time", lo=0.0, hi=3600.0)
+    pm = sec.q("postmortem", "time", lo=0.0, hi=ring)
+    d = sec.string("postmortem_dir")
+    sec.done()
+    return TelemetryConfig(ring_s=ring, postmortem_s=pm, postmortem_dir=d)
+
+
 # --------------------------------------------------------------------------- entry points
 def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent,
                  source: str = "<memory>") -> Config:
@@ -444,9 +598,16 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
     bus = _bus(root.sub("bus"))
     drives = _drives(root.sub("drives"), cables, Path(base_dir), home_lengths)
     daemon = _daemon(root.sub("daemon")) if root.has("daemon") else DaemonConfig()
+    control = _control(root.sub("control")) if root.has("control") else ControlConfig()
+    trajectory = _trajectory(root.sub("trajectory")) if root.has("trajectory") else TrajectoryConfig()
+    interlocks = _interlocks(root.sub("interlocks")) if root.has("interlocks") else InterlocksConfig()
+    telemetry = _telemetry(root.sub("telemetry")) if root.has("telemetry") else TelemetryConfig()
+    if telemetry.postmortem_dir and not os.path.isabs(telemetry.postmortem_dir):
+        telemetry = replace(telemetry, postmortem_dir=str((Path(base_dir) / telemetry.postmortem_dir).resolve()))
     root.done()
     return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source,
-                  daemon=daemon)
+                  daemon=daemon, control=control, trajectory=trajectory, interlocks=interlocks,
+                  telemetry=telemetry)
 
 
 def load_config(path: str | os.PathLike | None = None) -> Config:
