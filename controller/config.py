@@ -343,8 +343,14 @@ def _cables(path: str, data: Any) -> tuple[CableConfig, ...]:
 
 
 def _joint(sec: _Section, cables: tuple[CableConfig, ...]) -> JointConfig:
-    p = sec.q("base_hole_radius", "length", lo=0.0, hi=1.0)
-    q = sec.q("platform_hole_radius", "length", lo=0.0, hi=1.0)
+    p = sec.q("base_hole_radius", "length", hi=1.0)
+    if not p > 0:
+        raise ConfigError(sec.key("base_hole_radius"), sec.data["base_hole_radius"],
+                          "a radius > 0 m (at 0 the base holes P1 and P2 coincide)")
+    q = sec.q("platform_hole_radius", "length", hi=1.0)
+    if not q > 0:
+        raise ConfigError(sec.key("platform_hole_radius"), sec.data["platform_hole_radius"],
+                          "a radius > 0 m (at 0 the platform holes Q1 and Q2 coincide)")
     d1 = sec.q("lower_shaft", "length", lo=0.0, hi=1.0)
     home_lift = sec.q("home_lift", "length", lo=0.0, hi=1.0)
     pretension = sec.q("pretension", "force", lo=0.0)
@@ -576,8 +582,6 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
     cables = _cables("cables", root.raw("cables"))
     joint = _joint(root.sub("joint"), cables)
     limits = _limits(root.sub("limits"))
-    if joint.q_m <= 0 or joint.p_m <= 0:
-        raise ConfigError("joint.base_hole_radius", joint.p_m, "coincident holes are not allowed")
     if not limits.lift_min_m <= joint.home_lift_m <= limits.lift_max_m:
         raise ConfigError("joint.home_lift", root.data["joint"]["home_lift"],
                           f"a lift inside limits.lift [{limits.lift_min_m*1e3:g} mm, {limits.lift_max_m*1e3:g} mm]")
