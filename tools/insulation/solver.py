@@ -184,15 +184,28 @@ class Discretization:
     point_of_charge: np.ndarray  # contour point index the charge belongs to
 
 
-def _param_nodes(n: int, grade: Grade) -> np.ndarray:
-    i = np.arange(n + 1) / n
-    if grade == "both":
-        return 0.5 * (1.0 - np.cos(math.pi * i))
-    if grade == "start":
-        return 1.0 - np.cos(0.5 * math.pi * i)
-    if grade == "end":
-        return np.sin(0.5 * math.pi * i)
-    return i
+GRADING_RATIO = 1.25     # growth of the contour spacing away from a graded end
+MIN_SPACING_FRACTION = 0.04  # spacing at a graded end, as a fraction of the edge's max spacing
+
+
+def _param_nodes(length: float, h_max: float, grade: Grade) -> np.ndarray:
+    """Node parameters in [0, 1]: spacing h(d) = min(h_max, h_min + (q-1) d), d the
+    distance to the nearest graded end (smooth geometric grading; uniform if "none")."""
+    if grade == "none":
+        n = max(2, math.ceil(length / h_max))
+        return np.linspace(0.0, 1.0, n + 1)
+    h_min = MIN_SPACING_FRACTION * h_max
+    s = np.linspace(0.0, length, 4001)
+    d_start = s if grade in ("both", "start") else np.full_like(s, np.inf)
+    d_end = length - s if grade in ("both", "end") else np.full_like(s, np.inf)
+    d = np.minimum(d_start, d_end)
+    h = np.minimum(h_max, h_min + (GRADING_RATIO - 1.0) * d)
+    dens = 1.0 / h
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(s))])
+    n = max(2, math.ceil(cum[-1]))
+    t = np.interp(np.linspace(0.0, cum[-1], n + 1), cum, s) / length
+    t[0], t[-1] = 0.0, 1.0
+    return t
 
 
 def discretize(problem: Problem, spacing_m: float, assignment_factor: float) -> Discretization:
@@ -214,9 +227,8 @@ def discretize(problem: Problem, spacing_m: float, assignment_factor: float) -> 
         if not a_is_c and edge.side_a not in media:
             raise ValueError(f"edge {ei}: side_a {edge.side_a!r} is neither a conductor nor a medium")
         h_max = min(spacing_m, edge.max_spacing_m)
-        factor = math.pi / 2.0 if edge.grade != "none" else 1.0
-        n = max(2, math.ceil(factor * edge.length_m / h_max))
-        t = _param_nodes(n, edge.grade)
+        t = _param_nodes(edge.length_m, h_max, edge.grade)
+        n = t.size - 1
         tm = 0.5 * (t[1:] + t[:-1])
         r, z, nr, nz = edge.at(tm)
         h = np.diff(t) * edge.length_m
@@ -298,17 +310,21 @@ class Solution:
             return np.full(n, names.index(medium))
         return np.array([names.index(m) for m in medium])
 
-    def _eval(self, r, z, medium):
+    def _eval(self, r, z, medium, chunk: int = 1500):
         r = np.atleast_1d(np.asarray(r, dtype=float))
         z = np.atleast_1d(np.asarray(z, dtype=float))
         mi = self._media_index(medium, r.size)
         d = self.disc
-        g, gr, gz = coefficients(r, z, d.kind, d.qa, d.qz0, d.qz1, self.problem.ground_z)
-        mask = d.active[mi]                    # (P, N)
-        qm = mask * self.q[None, :]
-        phi = np.einsum("pn,pn->p", g, qm) + _bg_potential(self.problem, z)
-        er = np.einsum("pn,pn->p", gr, qm)
-        ez = np.einsum("pn,pn->p", gz, qm) + self.problem.background_field_v_per_m
+        phi, er, ez = np.empty(r.size), np.empty(r.size), np.empty(r.size)
+        for s in range(0, r.size, chunk):
+            sl = slice(s, s + chunk)
+            g, gr, gz = coefficients(r[sl], z[sl], d.kind, d.qa, d.qz0, d.qz1, self.problem.ground_z)
+            qm = d.active[mi[sl]] * self.q[None, :]          # (P, N) charges acting at each point
+            phi[sl] = np.einsum("pn,pn->p", g, qm)
+            er[sl] = np.einsum("pn,pn->p", gr, qm)
+            ez[sl] = np.einsum("pn,pn->p", gz, qm)
+        phi += _bg_potential(self.problem, z)
+        ez += self.problem.background_field_v_per_m
         return phi, er, ez
 
     def potential(self, r, z, medium) -> np.ndarray:
@@ -330,7 +346,7 @@ class Solution:
         row, rhs_bg = _charge_row(self.problem, self.disc, ci)
         return FOUR_PI_EPS0 * (float(row @ self.q) + rhs_bg)
 
-    def check_errors(self) -> dict:
+    def check_errors(self, corner_exclusion_m: float = 1e-3) -> dict:
         """Boundary-condition errors at the check points between contour points.
 
         Returns max |phi - V_c| / V_ref on conductor edges, max |phi_a - phi_b| / V_ref and
@@ -342,9 +358,29 @@ class Solution:
         vref = max([abs(v) for v in self.potentials_v.values()] +
                    [abs(p.background_potential_v)] +
                    [abs(p.background_field_v_per_m) * _extent(d)], default=1.0) or 1.0
+        out = {}
+        for tag, excl in (("", 0.0), ("_away_from_corners", corner_exclusion_m)):
+            out.update({k + tag: v for k, v in self._check(vref, excl).items()})
+        out["corner_exclusion_m"] = corner_exclusion_m
+        out["v_ref_v"] = vref
+        out["n_charges"] = self.n_charges
+        return out
+
+    def _check(self, vref: float, excl: float) -> dict:
+        d, p = self.disc, self.problem
+        conds = [c.name for c in p.conductors]
         pot_err, cont_err, flux_vals, flux_err = [0.0], [0.0], [0.0], [0.0]
         for ei, edge in enumerate(p.edges):
             sel = d.cedge == ei
+            if excl > 0 and edge.kind == "line":
+                r0, z0 = edge.p0
+                r1, z1 = edge.p1
+                dist = np.minimum(np.hypot(d.cr - r0, d.cz - z0), np.hypot(d.cr - r1, d.cz - z1))
+                sel = sel & ((dist > excl) | np.array([edge.grade == "none"]))
+                if edge.grade in ("start", "end"):      # the axis end is not a corner
+                    other = edge.p1 if edge.grade == "end" else edge.p0
+                    dist = np.hypot(d.cr - other[0], d.cz - other[1])
+                    sel = (d.cedge == ei) & (dist > excl)
             if not sel.any():
                 continue
             r, z, nr, nz = d.cr[sel], d.cz[sel], d.cnr[sel], d.cnz[sel]
@@ -364,8 +400,6 @@ class Solution:
             "conductor_potential_rel": max(pot_err),
             "interface_potential_rel": max(cont_err),
             "interface_flux_rel": max(flux_err) / dref,
-            "v_ref_v": vref,
-            "n_charges": self.n_charges,
         }
 
 
