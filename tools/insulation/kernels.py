@@ -115,7 +115,7 @@ def coefficients(r, z, kind, a, z0, z1, ground_z=None):
     if ground_z is not None:
         mirrors.append((-1.0, 2.0 * ground_z - z0, 2.0 * ground_z - z1))
     for sign, zz0, zz1 in mirrors:
-        for k, fn in ((RING, None), (POINT, None), (LINE, None)):
+        for k in (RING, POINT, LINE):
             idx = np.nonzero(kind == k)[0]
             if idx.size == 0:
                 continue
