@@ -1,0 +1,347 @@
+"""Safety interlocks: pure decisions on plain data (no I/O, no clocks).
+
+- ``workspace_violation``: a pose against the workspace box (tilt, yaw, lift).
+- ``check_planned_move``: a whole sampled trajectory against workspace, tension window,
+  condition number and (sparser) elastic stability; the refusal names the axis or cable, the
+  value, the limit and the time along the move.
+- ``check_measured``: the per-cycle checks of measurements (tensions, following error, drive
+  fault / EMCY / heartbeat / TPDO timeout, consecutive deadline misses, FK failure).
+- ``OutputBounds`` / ``check_output``: the last line of defence on every setpoint.
+- ``pretension_step``: one decision of the pretension procedure (lift + per-cable trims).
+
+Units SI: m, rad, N, s. Cable indices are 0-3 (names from config for messages).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple, Sequence
+
+from .config import Config, LimitsConfig
+from .kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
+from .model import JointModel
+from .statics import PretensionError, auto_lift, solve_statics, stability
+
+__all__ = ["Violation", "workspace_violation", "check_planned_move", "auto_lift_target",
+           "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",
+           "PretensionDecision", "pretension_step", "geometric_lengths", "rest_lengths",
+           "estimate_pose"]
+
+_AXES = ("roll", "pitch", "yaw", "lift")
+
+
+class Violation(NamedTuple):
+    """A refused move or a tripped interlock: fault/refusal code, message naming the quantity,
+    value and limit; the cable index / drive node when there is one; the time along the move
+    (s, planned-move check) when there is one."""
+
+    code: str
+    message: str
+    cable: int = -1
+    drive: int = -1
+    value: float = math.nan
+    limit: float = math.nan
+    time_s: float = math.nan
+
+
+def _deg(x: float) -> str:
+    return f"{math.degrees(x):.2f} deg"
+
+
+# ----------------------------------------------------------------------------- workspace
+def workspace_violation(pose: Sequence[float], limits: LimitsConfig) -> Violation | None:
+    """The first workspace limit the pose breaks (tilt = hypot(roll, pitch), yaw, lift)."""
+    roll, pitch, yaw, lift = pose
+    if not all(math.isfinite(x) for x in pose):
+        return Violation("workspace", f"pose {list(pose)!r} is not finite")
+    tilt = math.hypot(roll, pitch)
+    if tilt > limits.max_tilt_rad + 1e-12:
+        return Violation("workspace", f"tilt {_deg(tilt)} exceeds limits.max_tilt {_deg(limits.max_tilt_rad)}",
+                         value=tilt, limit=limits.max_tilt_rad)
+    if yaw < limits.yaw_min_rad - 1e-12:
+        return Violation("workspace", f"yaw {_deg(yaw)} below limits.yaw min {_deg(limits.yaw_min_rad)}",
+                         value=yaw, limit=limits.yaw_min_rad)
+    if yaw > limits.yaw_max_rad + 1e-12:
+        return Violation("workspace", f"yaw {_deg(yaw)} above limits.yaw max {_deg(limits.yaw_max_rad)}",
+                         value=yaw, limit=limits.yaw_max_rad)
+    if lift < limits.lift_min_m - 1e-12:
+        return Violation("workspace", f"lift {lift * 1e3:.2f} mm below limits.lift min {limits.lift_min_m * 1e3:.2f} mm",
+                         value=lift, limit=limits.lift_min_m)
+    if lift > limits.lift_max_m + 1e-12:
+        return Violation("workspace", f"lift {lift * 1e3:.2f} mm above limits.lift max {limits.lift_max_m * 1e3:.2f} mm",
+                         value=lift, limit=limits.lift_max_m)
+    return None
+
+
+def _tension_violation(model: JointModel, pose: Pose, limits: LimitsConfig, names: Sequence[str]):
+    res = solve_statics(model, pose)
+    if not res.condition <= limits.max_condition:
+        return Violation("ill_conditioned",
+                         f"statics ill-conditioned: condition {res.condition:.3g} above "
+                         f"limits.max_condition {limits.max_condition:.3g} (cables nearly coplanar)",
+                         value=res.condition, limit=limits.max_condition), res
+    for i, t in enumerate(res.tensions_n):
+        if not t >= limits.tension_floor_n:
+            return Violation("tension_low", f"cable {names[i]} tension {t:.2f} N below "
+                             f"limits.tension_floor {limits.tension_floor_n:.2f} N",
+                             cable=i, value=t, limit=limits.tension_floor_n), res
+        if not t <= limits.tension_ceiling_n:
+            return Violation("tension_high", f"cable {names[i]} tension {t:.2f} N above "
+                             f"limits.tension_ceiling {limits.tension_ceiling_n:.2f} N",
+                             cable=i, value=t, limit=limits.tension_ceiling_n), res
+    return None, res
+
+
+def auto_lift_target(model: JointModel, roll: float, pitch: float, yaw: float,
+                     pretension_n: float, limits: LimitsConfig) -> tuple[float | None, Violation | None]:
+    """The lift keeping min tension = pretension at this attitude, or a Violation."""
+    try:
+        return auto_lift(model, roll, pitch, yaw, pretension_n, limits.lift_min_m, limits.lift_max_m), None
+    except PretensionError as e:
+        return None, Violation("auto_lift", f"auto-lift at roll {_deg(roll)}, pitch {_deg(pitch)}, "
+                                            f"yaw {_deg(yaw)}: {e}")
+
+
+def check_planned_move(model: JointModel, samples: Sequence[tuple[float, Pose]],
+                       limits: LimitsConfig, names: Sequence[str], *,
+                       stability_every_s: float | None = None) -> Violation | None:
+    """Check every sample (t, pose) of a planned move: workspace, condition, tension window;
+    and every ``stability_every_s`` (None: never) the elastic stability of the equilibrium.
+    Returns the first violation with the time along the move in the message, or None."""
+    next_stab = 0.0
+    last = len(samples) - 1
+    for k, (t, pose) in enumerate(samples):
+        v = workspace_violation(pose, limits)
+        if v is None:
+            v, res = _tension_violation(model, pose, limits, names)
+            if v is None and stability_every_s is not None and (t >= next_stab or k == last):
+                next_stab = t + stability_every_s
+                st = stability(model, pose, res.tensions_n)
+                if not st.stable:
+                    v = Violation("unstable", f"equilibrium unstable (stiffness eigenvalue "
+                                              f"{min(st.eigenvalues):.3g} <= 0)",
+                                  value=min(st.eigenvalues), limit=0.0)
+        if v is not None:
+            return v._replace(message=f"{v.message} at t={t:.3f} s of the move", time_s=t)
+    return None
+
+
+# ----------------------------------------------------------------------------- elastic cords
+def geometric_lengths(rest_m: Sequence[float], tension_n: Sequence[float],
+                      ea_n: Sequence[float]) -> tuple[float, float, float, float]:
+    """L = L0 (1 + T/EA) per cable (m); negative tensions count as 0."""
+    return tuple(rest_m[i] * (1.0 + max(tension_n[i], 0.0) / ea_n[i]) for i in range(4))  # type: ignore[return-value]
+
+
+def rest_lengths(length_m: Sequence[float], tension_n: Sequence[float],
+                 ea_n: Sequence[float]) -> tuple[float, float, float, float]:
+    """L0 = L / (1 + T/EA) per cable (m)."""
+    return tuple(length_m[i] / (1.0 + max(tension_n[i], 0.0) / ea_n[i]) for i in range(4))  # type: ignore[return-value]
+
+
+def estimate_pose(model: JointModel, lengths_m: Sequence[float], guess: Pose | None):
+    """(pose, residual_m) by forward kinematics with a warm start, or (None, message)."""
+    try:
+        r = forward_kinematics(model.geo, lengths_m, guess, max_iter=12)
+    except FKError as e:
+        return None, str(e)
+    return r.pose, r.residual_m
+
+
+# ----------------------------------------------------------------------------- measured state
+@dataclass(slots=True)
+class MeasuredInput:
+    """Per-cycle measurements given to ``check_measured`` (filled in place by the loop).
+
+    enabled: drives are expected to follow setpoints and carry tension (tension and following
+    checks apply); taut: the tension floor applies (after pretension)."""
+
+    tensions_n: list
+    rest_m: list
+    commanded_rest_m: list          # the setpoint the drives are following (m)
+    drive_fault: list               # bool per drive
+    emcy: list                      # str | None per drive: last EMCY not yet reported
+    heartbeat_ok: list              # bool per drive
+    missed_tpdo: list               # consecutive missed TPDOs per drive
+    node_ids: list
+    consecutive_misses: int = 0
+    fk_error: str | None = None
+    fk_residual_m: float = 0.0
+    enabled: bool = False
+    taut: bool = False
+
+
+def check_measured(m: MeasuredInput, limits: LimitsConfig, *, following_error_m: float,
+                   tpdo_timeout_cycles: int, deadline_miss_limit: int, fk_residual_m: float,
+                   names: Sequence[str]) -> list[Violation] | None:
+    """Every measured-state interlock; None when all pass (the cheap common case)."""
+    out: list[Violation] | None = None
+
+    def add(v: Violation):
+        nonlocal out
+        if out is None:
+            out = []
+        out.append(v)
+
+    for i in range(4):
+        node = m.node_ids[i]
+        if m.drive_fault[i]:
+            add(Violation("drive_fault", f"drive {node} (cable {names[i]}) in CiA 402 Fault", cable=i, drive=node))
+        if m.emcy[i]:
+            add(Violation("emcy", f"drive {node} (cable {names[i]}) EMCY: {m.emcy[i]}", cable=i, drive=node))
+        if not m.heartbeat_ok[i]:
+            add(Violation("heartbeat_lost", f"drive {node} (cable {names[i]}) heartbeat lost", cable=i, drive=node))
+        if m.missed_tpdo[i] >= tpdo_timeout_cycles:
+            add(Violation("tpdo_timeout", f"drive {node} (cable {names[i]}) missed {m.missed_tpdo[i]} "
+                          f"consecutive TPDOs (limit interlocks.tpdo_timeout_cycles {tpdo_timeout_cycles})",
+                          cable=i, drive=node, value=m.missed_tpdo[i], limit=tpdo_timeout_cycles))
+        if m.enabled:
+            t = m.tensions_n[i]
+            if m.taut and not t >= limits.tension_floor_n:
+                add(Violation("tension_low", f"cable {names[i]} measured tension {t:.2f} N below "
+                              f"limits.tension_floor {limits.tension_floor_n:.2f} N",
+                              cable=i, drive=node, value=t, limit=limits.tension_floor_n))
+            elif not t <= limits.tension_ceiling_n:
+                add(Violation("tension_high", f"cable {names[i]} measured tension {t:.2f} N above "
+                              f"limits.tension_ceiling {limits.tension_ceiling_n:.2f} N",
+                              cable=i, drive=node, value=t, limit=limits.tension_ceiling_n))
+            fe = m.rest_m[i] - m.commanded_rest_m[i]
+            if not abs(fe) <= following_error_m:
+                add(Violation("following_error", f"cable {names[i]} following error {fe * 1e3:.3f} mm "
+                              f"beyond interlocks.following_error {following_error_m * 1e3:.3f} mm",
+                              cable=i, drive=node, value=fe, limit=following_error_m))
+    if m.consecutive_misses >= deadline_miss_limit:
+        add(Violation("deadline_misses", f"{m.consecutive_misses} consecutive deadline misses "
+                      f"(limit control.deadline_miss_limit {deadline_miss_limit})",
+                      value=m.consecutive_misses, limit=deadline_miss_limit))
+    if m.enabled:
+        if m.fk_error is not None:
+            add(Violation("fk_failed", f"forward kinematics failed: {m.fk_error}"))
+        elif not m.fk_residual_m <= fk_residual_m:
+            add(Violation("fk_failed", f"forward kinematics residual {m.fk_residual_m * 1e3:.4f} mm "
+                          f"above interlocks.fk_residual {fk_residual_m * 1e3:.4f} mm",
+                          value=m.fk_residual_m, limit=fk_residual_m))
+    return out
+
+
+# ----------------------------------------------------------------------------- output check
+class OutputBounds(NamedTuple):
+    """Setpoint bounds derived from the workspace: rest length range (m), largest step per
+    cycle (m), largest torque offset (N*m at the motor) per cable."""
+
+    rest_min_m: tuple[float, ...]
+    rest_max_m: tuple[float, ...]
+    step_max_m: tuple[float, ...]
+    torque_max_nm: tuple[float, ...]
+
+
+def output_bounds(cfg: Config, model: JointModel, period_s: float, *, grid: int = 5,
+                  trim_m: float | None = None) -> OutputBounds:
+    """Sample the workspace box (tilt x azimuth x yaw x lift) for the range of geometric lengths
+    and the largest cable speed sum_k |dL_i/dx_k| v_k; turn them into rest-length bounds with
+    the tension window (floor/ceiling) and the pretension trim, and a per-cycle step bound
+    (speed x period x 1.5 + the rest-length change of the full tension window over 0.1 s)."""
+    lim, tr = cfg.limits, cfg.trajectory
+    trim = cfg.interlocks.pretension_max_trim_m if trim_m is None else trim_m
+    vmax = [a.velocity for a in tr.axes]
+    lo, hi, sp = [math.inf] * 4, [-math.inf] * 4, [0.0] * 4
+    for a in range(grid):
+        tilt = lim.max_tilt_rad * a / (grid - 1)
+        for b in range(8 if a else 1):
+            az = 2 * math.pi * b / 8
+            for c in range(grid):
+                yaw = lim.yaw_min_rad + (lim.yaw_max_rad - lim.yaw_min_rad) * c / (grid - 1)
+                for d in range(grid):
+                    lift = lim.lift_min_m + (lim.lift_max_m - lim.lift_min_m) * d / (grid - 1)
+                    pose = Pose(-tilt * math.sin(az), tilt * math.cos(az), yaw, lift)
+                    L = cable_vectors(model.geo, pose).lengths
+                    J = jacobian(model.geo, pose)
+                    for i in range(4):
+                        lo[i] = min(lo[i], L[i])
+                        hi[i] = max(hi[i], L[i])
+                        sp[i] = max(sp[i], sum(abs(J[i][k]) * vmax[k] for k in range(4)))
+    ea = model.axial_rigidity_n
+    margin = 1e-3  # the box is sampled; tilt between grid points can reach slightly further
+    rmin = tuple(lo[i] / (1 + lim.tension_ceiling_n / ea[i]) - trim - margin for i in range(4))
+    rmax = tuple(hi[i] / (1 + lim.tension_floor_n / ea[i]) + trim + margin for i in range(4))
+    elastic = [hi[i] * (lim.tension_ceiling_n - lim.tension_floor_n) / ea[i] * period_s / 0.1
+               for i in range(4)]
+    step = tuple(1.5 * sp[i] * period_s + elastic[i] + 1e-6 for i in range(4))
+    tq = tuple(lim.tension_ceiling_n * n.drum_radius_m / n.gear_ratio for n in cfg.drives.nodes)
+    return OutputBounds(rmin, rmax, step, tq)
+
+
+def check_output(rest_m: Sequence[float], prev_rest_m: Sequence[float] | None,
+                 torque_nm: Sequence[float], b: OutputBounds, names: Sequence[str]) -> Violation | None:
+    """None when the setpoint may leave the process; else the violation (the caller holds the
+    last safe setpoint and faults). ``prev_rest_m`` None: no step check (first setpoint)."""
+    for i in range(4):
+        x = rest_m[i]
+        if not b.rest_min_m[i] <= x <= b.rest_max_m[i]:
+            return Violation("output_check", f"cable {names[i]} rest-length setpoint {x * 1e3:.3f} mm "
+                             f"outside the workspace range [{b.rest_min_m[i] * 1e3:.3f}, "
+                             f"{b.rest_max_m[i] * 1e3:.3f}] mm", cable=i, value=x)
+        if prev_rest_m is not None:
+            d = x - prev_rest_m[i]
+            if not abs(d) <= b.step_max_m[i]:
+                return Violation("output_check", f"cable {names[i]} setpoint step {d * 1e6:.1f} um "
+                                 f"exceeds {b.step_max_m[i] * 1e6:.1f} um per cycle (velocity limit)",
+                                 cable=i, value=d, limit=b.step_max_m[i])
+        tq = torque_nm[i]
+        if not -1e-9 <= tq <= b.torque_max_nm[i]:
+            return Violation("output_check", f"cable {names[i]} torque offset {tq:.4f} N*m outside "
+                             f"[0, {b.torque_max_nm[i]:.4f}] N*m (tension ceiling)",
+                             cable=i, value=tq, limit=b.torque_max_nm[i])
+    return None
+
+
+# ----------------------------------------------------------------------------- pretension
+class PretensionDecision(NamedTuple):
+    """done: all within tolerance; failed: a Violation naming the cable; else the new trims (m,
+    added to the commanded rest lengths) and the new lift (m) to apply before measuring again."""
+
+    done: bool
+    failed: Violation | None
+    trims_m: tuple[float, ...]
+    lift_m: float
+
+
+def pretension_step(tensions_n: Sequence[float], target_n: float, tol_n: float,
+                    trims_m: Sequence[float], lift_m: float, *, stiffness_n_per_m: Sequence[float],
+                    dlength_dlift: Sequence[float], max_trim_m: float, lift_min_m: float,
+                    lift_max_m: float, elapsed_s: float, timeout_s: float,
+                    names: Sequence[str], gain: float = 0.6) -> PretensionDecision:
+    """One iteration of the pretension procedure at home.
+
+    Each cable's rest length is corrected by gain*(T_i - target)/k_i (too tight -> longer);
+    the common part of the corrections is taken by the lift (dL_i/dlift), the rest stays as
+    per-cable trims. Fails naming the cable when a trim would exceed ``max_trim_m``, the lift
+    would leave its range, or the time is up."""
+    errs = [tensions_n[i] - target_n for i in range(4)]
+    worst = max(range(4), key=lambda i: abs(errs[i]))
+    if all(abs(e) <= tol_n for e in errs):
+        return PretensionDecision(True, None, tuple(trims_m), lift_m)
+    if elapsed_s >= timeout_s:
+        return PretensionDecision(False, Violation(
+            "pretension", f"pretension failed: cable {names[worst]} at {tensions_n[worst]:.2f} N, "
+            f"not within {tol_n:.2f} N of {target_n:.2f} N after {timeout_s:.1f} s "
+            f"(interlocks.pretension_timeout)", cable=worst, value=tensions_n[worst], limit=target_n),
+            tuple(trims_m), lift_m)
+    dl = [gain * errs[i] / stiffness_n_per_m[i] for i in range(4)]
+    dlift = sum(dl) / sum(dlength_dlift)
+    new_lift = lift_m + dlift
+    if not lift_min_m <= new_lift <= lift_max_m:
+        return PretensionDecision(False, Violation(
+            "pretension", f"pretension failed: lift {new_lift * 1e3:.2f} mm needed outside limits.lift "
+            f"[{lift_min_m * 1e3:.1f}, {lift_max_m * 1e3:.1f}] mm (cable {names[worst]} at "
+            f"{tensions_n[worst]:.2f} N)", cable=worst, value=new_lift), tuple(trims_m), lift_m)
+    new = [trims_m[i] + dl[i] - dlength_dlift[i] * dlift for i in range(4)]
+    i = max(range(4), key=lambda c: abs(new[c]))
+    if abs(new[i]) > max_trim_m:
+        return PretensionDecision(False, Violation(
+            "pretension", f"pretension failed: cable {names[i]} needs a trim of {new[i] * 1e3:.2f} mm, "
+            f"beyond interlocks.pretension_max_trim {max_trim_m * 1e3:.2f} mm (measured "
+            f"{tensions_n[i]:.2f} N, target {target_n:.2f} N)", cable=i, value=new[i], limit=max_trim_m),
+            tuple(trims_m), lift_m)
+    return PretensionDecision(False, None, tuple(new), new_lift)

@@ -1,0 +1,118 @@
+"""Online/offline ruckig planner in (roll, pitch, yaw, lift)."""
+
+import math
+
+import pytest
+
+from controller.config import load_config
+from controller.kinematics import Pose
+from controller.trajectory import (MotionState, Planner, PlanError, plan_offline, sample_poses,
+                                   scaled_limits)
+
+CFG = load_config()
+TR = CFG.trajectory
+DT = 1.0 / CFG.control.rate_hz
+HOME = Pose(0.0, 0.0, 0.0, 0.05)
+
+
+def run(pl, n_max=100000):
+    states = [pl.state]
+    for _ in range(n_max):
+        states.append(pl.step())
+        if pl.mode == "idle":
+            return states
+    raise AssertionError("did not finish")
+
+
+def test_move_lands_exactly_and_respects_limits():
+    pl = Planner(TR, DT, HOME)
+    target = Pose(math.radians(5), math.radians(-2), math.radians(3), 0.048)
+    pl.set_target(target)
+    states = run(pl)
+    assert states[-1].pose == target and states[-1].at_rest_now
+    for s in states:
+        for k, ax in enumerate(TR.axes):
+            assert abs(s.velocity[k]) <= ax.velocity * (1 + 1e-9)
+            assert abs(s.acceleration[k]) <= ax.acceleration * (1 + 1e-9)
+    # jerk from acceleration differences
+    for a, b in zip(states, states[1:]):
+        for k, ax in enumerate(TR.axes):
+            assert abs(b.acceleration[k] - a.acceleration[k]) / DT <= ax.jerk * (1 + 1e-6)
+
+
+def test_offline_matches_online():
+    target = Pose(math.radians(5), 0.0, 0.0, 0.05)
+    traj = plan_offline(TR, MotionState.at_rest(HOME), target)
+    pl = Planner(TR, DT, HOME)
+    pl.set_target(target)
+    states = run(pl)
+    assert abs(traj.duration - (len(states) - 1) * DT) <= DT
+    for k in (10, 50, len(states) // 2):
+        p = traj.at_time(k * DT)[0]
+        assert max(abs(a - b) for a, b in zip(p, states[k].pose)) < 1e-9
+
+
+def test_speed_scale_stretches_time():
+    target = Pose(math.radians(5), 0.0, 0.0, 0.05)
+    d1 = plan_offline(TR, MotionState.at_rest(HOME), target, 1.0).duration
+    d2 = plan_offline(TR, MotionState.at_rest(HOME), target, 0.5).duration
+    assert d2 == pytest.approx(2 * d1, rel=1e-6)
+    v, a, j = scaled_limits(TR, 0.5)
+    assert v[0] == pytest.approx(TR.roll.velocity * 0.5) and a[0] == pytest.approx(TR.roll.acceleration * 0.25)
+    assert j[3] == pytest.approx(TR.lift.jerk * 0.125)
+    for bad in (0.0, -1.0, 1.5, math.nan, True):
+        with pytest.raises(PlanError, match="speed"):
+            scaled_limits(TR, bad)
+
+
+def test_retarget_is_continuous_from_planned_state():
+    pl = Planner(TR, DT, HOME)
+    pl.set_target(Pose(math.radians(10), 0.0, 0.0, 0.05))
+    for _ in range(100):
+        pl.step()
+    before = pl.state
+    assert before.velocity[0] > 0.1
+    pl.set_target(Pose(math.radians(-3), 0.0, 0.0, 0.05))
+    after = pl.step()
+    # no jump in position, velocity continuous, acceleration change bounded by jerk*dt
+    assert abs(after.pose[0] - (before.pose[0] + before.velocity[0] * DT)) < 1e-4
+    assert abs(after.velocity[0] - before.velocity[0]) <= TR.roll.acceleration * DT * 1.01
+    assert abs(after.acceleration[0] - before.acceleration[0]) <= TR.roll.jerk * DT * 1.01
+    states = run(pl)
+    assert states[-1].pose[0] == pytest.approx(math.radians(-3))
+
+
+def test_stop_brakes_jerk_limited_to_rest():
+    pl = Planner(TR, DT, HOME)
+    pl.set_target(Pose(math.radians(15), 0.0, 0.0, 0.05))
+    for _ in range(150):
+        pl.step()
+    v0 = pl.state.velocity[0]
+    assert v0 > 0.2
+    prev = pl.state
+    pl.stop()
+    states = run(pl)
+    end = states[-1]
+    assert end.at_rest_now and pl.mode == "idle"
+    assert end.pose[0] < math.radians(15)          # stopped short of the target
+    for a, b in zip([prev] + states, states):
+        assert abs(b.acceleration[0] - a.acceleration[0]) <= TR.roll.jerk * DT * 1.01
+    # stops no later than a braking from v0 at the acceleration limit would need, plus jerk phases
+    assert (len(states) - 1) * DT < v0 / TR.roll.acceleration + 2 * TR.roll.acceleration / TR.roll.jerk + 0.05
+
+
+def test_predicted_state_and_sampling():
+    pl = Planner(TR, DT, HOME)
+    target = Pose(math.radians(5), 0.0, 0.0, 0.05)
+    pl.set_target(target)
+    pl.step()
+    pred = pl.predicted(20 * DT)
+    for _ in range(20):
+        pl.step()
+    assert max(abs(a - b) for a, b in zip(pred.pose, pl.state.pose)) < 1e-9
+    traj = plan_offline(TR, MotionState.at_rest(HOME), target)
+    s = sample_poses(traj, 0.01)
+    assert s[0][0] == 0.0 and s[-1][0] == pytest.approx(traj.duration)
+    assert s[-1][1][0] == pytest.approx(target[0])
+    with pytest.raises(PlanError):
+        plan_offline(TR, MotionState.at_rest(HOME), (0.0, math.nan, 0.0, 0.05))
