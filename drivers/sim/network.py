@@ -1,0 +1,232 @@
+"""Four simulated CiA 402 drives and their shared plant on one CAN bus.
+
+Two ways to run it:
+
+(a) stepped, in the caller's thread: :meth:`SimNetwork.poll` ``(now_s)`` advances the plant
+    to ``now_s``, runs the drives' periodic duties (heartbeats, consumer-heartbeat and
+    following-error checks), then processes every frame pending on the bus. Deterministic
+    for a given sequence of calls and frames (in-process tests, ``cdpsd --sim``).
+(b) in its own thread: :meth:`SimNetwork.start_thread` runs :meth:`run` which blocks in
+    ``bus.recv(timeout)`` until a frame arrives or the next heartbeat is due (never a busy
+    wait), on the monotonic clock. The process entry (:mod:`drivers.sim.cli`) uses this.
+
+Times are seconds on one monotonic clock (the caller's in (a), ``time.monotonic`` in (b)).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Callable
+
+import can
+
+from .faults import FaultSwitches
+from .plant import Plant, PlantConfig, plant_from_config
+from .slave import SimSlave
+
+__all__ = ["SimNetwork", "sim_can_filters"]
+
+log = logging.getLogger(__name__)
+
+MIN_TICK_S = 0.001          # thread mode: periodic duties at most this often between frames
+MAX_WAIT_S = 0.05           # thread mode: longest blocking receive
+
+
+def sim_can_filters(cfg) -> list[dict]:
+    """Receive filters for the sim's bus: NMT, SYNC, each drive's RPDO1 and SDO request, and
+    every heartbeat (the master's feeds the consumer heartbeat)."""
+    f = [{"can_id": 0x000, "can_mask": 0x7FF, "extended": False},
+         {"can_id": 0x080, "can_mask": 0x7FF, "extended": False},
+         {"can_id": 0x700, "can_mask": 0x780, "extended": False}]
+    for d in cfg.drives.nodes:
+        f.append({"can_id": 0x200 + d.node_id, "can_mask": 0x7FF, "extended": False})
+        f.append({"can_id": 0x600 + d.node_id, "can_mask": 0x7FF, "extended": False})
+    return f
+
+
+class SimNetwork:
+    """Four :class:`SimSlave` drives of ``cfg.drives`` and one :class:`Plant` on ``bus``."""
+
+    def __init__(self, cfg, bus: can.BusABC, *, plant: Plant | None = None,
+                 plant_config: PlantConfig = PlantConfig(), faults: FaultSwitches | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.cfg = cfg
+        self.bus = bus
+        self.clock = clock
+        self.plant = plant if plant is not None else plant_from_config(cfg, plant_config)
+        self.node_ids = tuple(d.node_id for d in cfg.drives.nodes)
+        self.faults = faults if faults is not None else FaultSwitches(self.node_ids)
+        self.slaves = [
+            SimSlave(d, i, self.plant, self._send, self.faults.drive(d.node_id),
+                     take_emcy=(lambda n=d.node_id: self.faults.take_emcy(n)))
+            for i, d in enumerate(cfg.drives.nodes)
+        ]
+        self._by_rpdo = {s.cob_rpdo: s for s in self.slaves}
+        self._by_sdo = {s.cob_sdo_rx: s for s in self.slaves}
+        self._last_plant_s: float | None = None
+        self._last_tick_s: float | None = None
+        self.rx_frames = 0
+        self.tx_frames = 0
+        self.tx_suppressed = 0      # not sent: the 'silent' fault
+        self.tx_errors = 0
+        self.foreign_frames = 0     # extended ids, error frames, ids no drive listens to
+        self.step_s_max = 0.0
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ I/O
+    def _send(self, can_id: int, data: bytes) -> None:
+        if self.faults.silent:
+            self.tx_suppressed += 1
+            return
+        try:
+            self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False,
+                                      check=True))
+            self.tx_frames += 1
+        except can.CanError as exc:
+            self.tx_errors += 1
+            if self.tx_errors <= 5 or self.tx_errors % 1000 == 0:
+                log.warning("sim: send 0x%03X failed (%d so far): %s", can_id, self.tx_errors, exc)
+
+    def power_on(self, now_s: float | None = None) -> None:
+        """Switch all drives on: each sends its boot-up message and enters Pre-operational."""
+        now = self.clock() if now_s is None else now_s
+        self._last_plant_s = now
+        self._last_tick_s = now
+        for s in self.slaves:
+            s.power_on(now)
+
+    def handle(self, msg: can.Message, now_s: float) -> None:
+        """Dispatch one received frame to the drives it concerns."""
+        self.rx_frames += 1
+        if msg.is_error_frame or msg.is_extended_id or msg.is_fd:
+            self.foreign_frames += 1
+            return
+        cid = msg.arbitration_id
+        data = bytes(msg.data) if not msg.is_remote_frame else b""
+        remote = msg.is_remote_frame
+        if cid == 0x080:
+            self.advance(now_s)  # TPDOs sample the plant at the SYNC
+            for s in self.slaves:
+                if remote:
+                    s.garbage_frames += 1
+                else:
+                    s.on_sync(now_s, data)
+        elif cid == 0x000:
+            for s in self.slaves:
+                if remote:
+                    s.garbage_frames += 1
+                else:
+                    s.on_nmt(now_s, data)
+        elif cid in self._by_rpdo:
+            self._by_rpdo[cid].on_rpdo(now_s, data, remote)
+        elif cid in self._by_sdo:
+            self._by_sdo[cid].on_sdo(now_s, data, remote)
+        elif 0x700 < cid <= 0x77F and cid - 0x700 not in self.node_ids:
+            for s in self.slaves:
+                s.on_heartbeat(now_s, cid - 0x700, data, remote)
+        else:
+            self.foreign_frames += 1
+
+    # ------------------------------------------------------------------ time
+    def advance(self, now_s: float) -> None:
+        """Advance the plant to ``now_s`` and run the drives' periodic duties."""
+        if self._last_plant_s is None:
+            self.power_on(now_s)
+        dt = now_s - self._last_plant_s
+        if dt > 0.0:
+            t0 = time.perf_counter()
+            self.plant.step(dt)
+            cost = time.perf_counter() - t0
+            if cost > self.step_s_max:
+                self.step_s_max = cost
+            self._last_plant_s = now_s
+        self._last_tick_s = now_s
+        for s in self.slaves:
+            s.tick(now_s)
+
+    def poll(self, now_s: float) -> int:
+        """Stepped mode: advance to ``now_s``, then process every pending frame. Returns the
+        number of frames processed."""
+        with self._lock:
+            self.advance(now_s)
+            n = 0
+            while True:
+                msg = self.bus.recv(0.0)
+                if msg is None:
+                    return n
+                self.handle(msg, now_s)
+                n += 1
+
+    def next_deadline_s(self) -> float | None:
+        t = None
+        for s in self.slaves:
+            d = s.next_deadline_s()
+            if d is not None and (t is None or d < t):
+                t = d
+        return t
+
+    def run(self) -> None:
+        """Thread mode: block on the bus until a frame arrives or a duty is due; never spins."""
+        clock = self.clock
+        if self._last_plant_s is None:
+            self.power_on(clock())
+        while not self._stop.is_set():
+            now = clock()
+            deadline = self.next_deadline_s()
+            wait = MAX_WAIT_S if deadline is None else min(MAX_WAIT_S, max(deadline - now, MIN_TICK_S))
+            msg = self.bus.recv(wait)
+            with self._lock:
+                now = clock()
+                while msg is not None:
+                    self.handle(msg, now)
+                    msg = self.bus.recv(0.0)
+                    if msg is not None:
+                        now = clock()
+                if now - (self._last_tick_s or now) >= MIN_TICK_S or \
+                        (deadline is not None and now >= deadline):
+                    self.advance(now)
+
+    def start_thread(self) -> None:
+        """Run :meth:`run` in a daemon thread (call :meth:`stop_thread` to end it)."""
+        if self._thread is not None:
+            raise RuntimeError("sim network thread already running")
+        self._stop.clear()
+        if self._last_plant_s is None:
+            self.power_on(self.clock())
+        self._thread = threading.Thread(target=self.run, name="cdps-drive-sim", daemon=True)
+        self._thread.start()
+
+    def stop_thread(self, timeout_s: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+
+    # ------------------------------------------------------------------ reporting
+    def status_lines(self) -> list[str]:
+        """One line per drive plus the plant and counters (for the CLI's ``status``)."""
+        with self._lock:
+            p = self.plant
+            out = []
+            for s in self.slaves:
+                i = s.index
+                out.append(
+                    f"node {s.node_id}: nmt={s.nmt_name} state={s.state.replace(' ', '_')} "
+                    f"mode={s.mode} pos={s.position_counts()} torque={s.torque_permille()} "
+                    f"tension={p.tensions_n[i]:.3f}N rest={p.rest_length_m(i) * 1e3:.4f}mm "
+                    f"fe={s.following_error_counts()} fe_max={s.max_following_error_counts} "
+                    f"sync={s.sync_count} rpdo={s.rpdo_count} tpdo={s.tpdo_count} "
+                    f"hb={s.heartbeats_sent} garbage={s.garbage_frames} "
+                    f"emcy={','.join(f'0x{c:04X}' for c in s.emcy_sent[-4:]) or '-'}")
+            pose = p.pose
+            out.append(
+                f"plant: pose roll={pose.roll_rad:.6f} pitch={pose.pitch_rad:.6f} "
+                f"yaw={pose.yaw_rad:.6f} lift={pose.lift_m * 1e3:.4f}mm status={p.pose_status} "
+                f"step_max={self.step_s_max * 1e3:.3f}ms")
+            out.append(f"bus: rx={self.rx_frames} tx={self.tx_frames} suppressed={self.tx_suppressed} "
+                       f"tx_errors={self.tx_errors} foreign={self.foreign_frames}")
+            return out
