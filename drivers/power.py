@@ -186,6 +186,8 @@ class PowerSequencer:
             self.events.append((now_s, "fault_reset", f"node {self.node_id}: fault reset (bit 7 rising edge) "
                                 f"sent in state {self.state}"))
             return CW_FAULT_RESET
+        if self.statusword is None:        # no TPDO yet: keep the power stage off, say nothing
+            return CW_QUICK_STOP if self.target == "quick_stop" else CW_DISABLE_VOLTAGE
         cw, refusal = next_controlword(self.state, self.target)
         if refusal != self._refused:
             self._refused = refusal

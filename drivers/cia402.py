@@ -1,0 +1,485 @@
+"""CiA 402 master for the four cable drives: start-up, cyclic CSP streaming, supervision.
+
+Start-up (blocking, `start()`) uses the `canopen` library's SDO client with the EDS object
+dictionary, fed by a python-can Notifier thread; the notifier is stopped before start() returns,
+so during cyclic operation the loop thread is the only reader of the bus (`poll()`).
+
+Cyclic path (loop thread): `poll(now_s)` drains the bus without blocking; `send(now_s, ...)`
+sends SYNC and one RPDO per drive packed with precompiled structs into preallocated messages.
+Times are seconds on `clock` (default time.monotonic); pass the same clock's `now_s`.
+
+Safety rules of this master:
+- A drive that is not in Operation enabled gets its own position actual as target (and zero
+  torque offset), so enabling never makes the drive jump; the controller must start its
+  trajectory from `feedback[i].rest_length_m`.
+- A drive that leaves Operation enabled by itself is never re-enabled implicitly (see power.py).
+- A setpoint that cannot be encoded raises DriveError before any frame of that cycle is sent.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import time
+from collections import deque
+from typing import Callable, Sequence
+
+import can
+
+from . import power as pw
+from .base import DriveError, DriveEvent, DriveFeedback, DriveSet, POWER_TARGETS, PowerStatus
+from .bus import TracedBus, drive_filters, open_bus
+from .busload import BusLoadError, check_cycle_rate
+from .emcy import decode_emcy
+from .heartbeat import ProducerClock, heartbeat_late
+from .pdo import (HEARTBEAT, NMT, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_START,
+                  NMT_STATE_NAMES, RPDO, TPDO, DriveScale, SetpointError, emcy_cob_id,
+                  heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id)
+from .sdo_setup import apply_plan, config_plan
+
+__all__ = ["Cia402Master"]
+
+log = logging.getLogger(__name__)
+
+_K_TPDO, _K_EMCY, _K_HB = 1, 2, 3
+_MAX_FRAMES_PER_POLL = 2000
+_GARBAGE_EVENT_INTERVAL_S = 1.0
+
+
+def _msg(cob_id: int, data: bytes) -> can.Message:
+    return can.Message(arbitration_id=cob_id, data=bytearray(data), is_extended_id=False, check=True)
+
+
+class Cia402Master(DriveSet):
+    """The CiA 402 master of DRIVES_CONTRACT.md for `drives_cfg.nodes` on `bus_cfg`.
+
+    cycle_period_s: the SYNC period the controller will run (checked against the bus-load
+    ceiling here, written to 0x60C2). bus: an already open python-can bus (tests, tools);
+    None opens `bus_cfg` with kernel filters for the drives (and a trace if configured).
+    """
+
+    def __init__(self, drives_cfg, bus_cfg, cycle_period_s: float, *, bus: can.BusABC | None = None,
+                 clock: Callable[[], float] = time.monotonic, trace_path: str | None = None,
+                 event_queue_len: int = 512) -> None:
+        self._drives_cfg = drives_cfg
+        self._nodes = tuple(drives_cfg.nodes)
+        self._n = len(self._nodes)
+        ids = [d.node_id for d in self._nodes]
+        if len(set(ids)) != self._n or drives_cfg.master_node_id in ids:
+            raise DriveError(f"drives.nodes: node ids must be unique and differ from master_node_id "
+                             f"{drives_cfg.master_node_id}, got {ids}", step="config")
+        if not cycle_period_s > 0:
+            raise DriveError(f"cycle period must be > 0 s, got {cycle_period_s!r}", step="config")
+        try:
+            self.budget = check_cycle_rate(
+                1.0 / cycle_period_s, bus_cfg.bitrate_bps, self._n, bus_cfg.load_ceiling,
+                drive_heartbeat_period_s=drives_cfg.drive_heartbeat_period_s,
+                master_heartbeat_period_s=drives_cfg.master_heartbeat_period_s)
+        except BusLoadError as e:
+            raise DriveError(str(e), step="bus load") from None
+        self.cycle_period_s = cycle_period_s
+        self._clock = clock
+        self._scales = tuple(DriveScale.from_config(d) for d in self._nodes)
+        try:
+            self._plans = tuple(config_plan(
+                d.node_id, s.rated_torque_mnm, cycle_period_s,
+                master_node_id=drives_cfg.master_node_id,
+                consumer_timeout_s=drives_cfg.drive_consumer_timeout_s,
+                producer_period_s=drives_cfg.drive_heartbeat_period_s)
+                for d, s in zip(self._nodes, self._scales))
+        except ValueError as e:
+            raise DriveError(str(e), step="config") from None
+        self._owns_bus = bus is None
+        self._bus = bus if bus is not None else open_bus(bus_cfg, ids, trace_path=trace_path)
+        self._hb_timeout_s = drives_cfg.drive_heartbeat_timeout_s
+
+        # Preallocated cyclic state.
+        self.feedback: tuple[DriveFeedback, ...] = tuple(
+            DriveFeedback(node_id=d.node_id, cable=d.cable) for d in self._nodes)
+        self._seq = tuple(pw.PowerSequencer(d.node_id, drives_cfg.state_timeout_s) for d in self._nodes)
+        self._sync = _msg(0x080, b"")
+        self._rpdo = tuple(_msg(rpdo_cob_id(d.node_id), bytes(8)) for d in self._nodes)
+        self._master_hb = _msg(heartbeat_cob_id(drives_cfg.master_node_id), bytes([0x05]))
+        self._hb_clock = ProducerClock(drives_cfg.master_heartbeat_period_s)
+        self._targets = [0] * self._n
+        self._cws = [0] * self._n
+        self._torques = [0] * self._n
+        self._got_tpdo = [False] * self._n
+        self._sync_outstanding = False
+        self._garbage_event_s = [-1e9] * self._n
+        self._dispatch: dict[int, tuple[int, int]] = {}
+        for i, d in enumerate(self._nodes):
+            self._dispatch[tpdo_cob_id(d.node_id)] = (_K_TPDO, i)
+            self._dispatch[emcy_cob_id(d.node_id)] = (_K_EMCY, i)
+            self._dispatch[heartbeat_cob_id(d.node_id)] = (_K_HB, i)
+        self._events: deque[DriveEvent] = deque(maxlen=event_queue_len)
+        self._events_dropped = 0
+        self._target = "disabled"
+        self.started = False
+        self._closed = False
+        self.cycles = 0
+        self.frames_rx = 0
+        self.frames_ignored = 0           # frames of other devices (no kernel filter, virtual bus)
+
+    # ------------------------------------------------------------------ helpers
+    def _who(self, i: int) -> str:
+        d = self._nodes[i]
+        return f"drive node {d.node_id} (cable {d.cable})"
+
+    def _event(self, t: float, node_id: int | None, kind: str, text: str,
+               level: int = logging.INFO) -> None:
+        if len(self._events) == self._events.maxlen:
+            self._events_dropped += 1
+        self._events.append(DriveEvent(t, node_id, kind, text))
+        log.log(level, "%s", text)
+
+    def _send_heartbeat_if_due(self, now_s: float) -> None:
+        if self._hb_clock.due(now_s):
+            self._bus.send(self._master_hb)
+
+    def _nmt(self, command: int, node_id: int) -> None:
+        self._bus.send(_msg(0x000, NMT.pack(command, node_id)))
+
+    # ------------------------------------------------------------------ start-up
+    def start(self) -> None:
+        """NMT reset comm, boot-up wait, SDO configure + verify, NMT start, heartbeat on."""
+        if self._closed:
+            raise DriveError("start(): the drive set is closed", step="start")
+        import canopen  # start-up only
+
+        clock = self._clock
+        inbox: queue.SimpleQueue = queue.SimpleQueue()
+        net = canopen.Network(self._bus)
+        remotes = []
+        od_cache: dict[str, object] = {}
+        for d in self._nodes:
+            try:
+                od = canopen.import_od(d.eds_path, d.node_id)
+            except Exception as e:  # canopen raises assorted errors on a bad EDS
+                raise DriveError(f"drive node {d.node_id} (cable {d.cable}): cannot load EDS "
+                                 f"{d.eds_path!r}: {e}", d.node_id, "EDS") from None
+            od_cache[d.eds_path] = od
+            node = canopen.RemoteNode(d.node_id, od)
+            net.add_node(node)
+            node.sdo.RESPONSE_TIMEOUT = self._drives_cfg.sdo_timeout_s
+            remotes.append(node)
+            for cob in (heartbeat_cob_id(d.node_id), emcy_cob_id(d.node_id)):
+                net.subscribe(cob, lambda cob_id, data, ts: inbox.put((clock(), cob_id, bytes(data))))
+        notifier = can.Notifier(self._bus, net.listeners, 0.01)
+        net.notifier = notifier
+        try:
+            self._startup(remotes, inbox)
+        finally:
+            notifier.stop()
+            net.notifier = None
+            for node in remotes:
+                try:
+                    net.unsubscribe(heartbeat_cob_id(node.id))
+                    net.unsubscribe(emcy_cob_id(node.id))
+                except Exception:
+                    pass
+        # Cyclic mode: no more SDO responses needed; narrow the kernel filter if possible.
+        # (SocketCAN only: software filters on other buses would stall recv(0), see bus.py.)
+        raw = self._bus.inner if isinstance(self._bus, TracedBus) else self._bus
+        if type(raw).__name__ == "SocketcanBus":
+            raw.set_filters(drive_filters([d.node_id for d in self._nodes], sdo=False))
+        self.started = True
+
+    def _drain_startup(self, inbox: queue.SimpleQueue, on_hb) -> None:
+        while True:
+            try:
+                t, cob, data = inbox.get_nowait()
+            except queue.Empty:
+                return
+            kind_i = self._dispatch.get(cob)
+            if kind_i is None:
+                continue
+            kind, i = kind_i
+            if kind == _K_HB:
+                if len(data) != 1:
+                    self._garbage(t, i, f"heartbeat with {len(data)} data bytes")
+                    continue
+                on_hb(t, i, data[0])
+            elif kind == _K_EMCY:
+                self._handle_emcy(t, i, data)
+
+    def _wait(self, inbox, on_hb, done: Callable[[], bool], deadline_s: float) -> bool:
+        clock = self._clock
+        while True:
+            now = clock()
+            self._send_heartbeat_if_due(now)
+            self._drain_startup(inbox, on_hb)
+            if done():
+                return True
+            if now > deadline_s:
+                return False
+            time.sleep(0.001)
+
+    def _startup(self, remotes, inbox) -> None:
+        cfg = self._drives_cfg
+        clock = self._clock
+        n = self._n
+        booted = [False] * n
+        operational = [False] * n
+
+        def on_hb(t, i, state):
+            fb = self.feedback[i]
+            fb.last_heartbeat_s = t
+            fb.nmt_state = NMT_STATE_NAMES.get(state, f"0x{state:02X}")
+            if state == 0x00:
+                booted[i] = True
+            elif state == 0x05 and booted[i]:
+                operational[i] = True
+
+        # 1. NMT reset communication, boot-up per node.
+        self._drain_startup(inbox, lambda *a: None)
+        t_reset = clock()
+        for d in self._nodes:
+            self._nmt(NMT_RESET_COMMUNICATION, d.node_id)
+        self._event(t_reset, None, "info", f"NMT reset communication sent to nodes "
+                    f"{[d.node_id for d in self._nodes]}")
+        if not self._wait(inbox, on_hb, lambda: all(booted), t_reset + cfg.boot_timeout_s):
+            missing = [self._who(i) for i in range(n) if not booted[i]]
+            first = next(i for i in range(n) if not booted[i])
+            raise DriveError(f"start-up step 'boot-up': {', '.join(missing)} sent no boot-up "
+                             f"within {cfg.boot_timeout_s:g} s after NMT reset communication",
+                             self._nodes[first].node_id, "boot-up")
+        # 2. SDO configuration and read-back.
+        between = lambda: (self._send_heartbeat_if_due(clock()), self._drain_startup(inbox, on_hb))
+        for i, node in enumerate(remotes):
+            apply_plan(node.sdo, node.id, self._plans[i], cable=self._nodes[i].cable, between=between)
+            self._event(clock(), node.id, "info", f"{self._who(i)}: SDO configuration verified")
+        # 3. NMT start, wait for the operational heartbeat.
+        t_start = clock()
+        for d in self._nodes:
+            self._nmt(NMT_START, d.node_id)
+        if not self._wait(inbox, on_hb, lambda: all(operational), t_start + cfg.boot_timeout_s):
+            missing = [self._who(i) for i in range(n) if not operational[i]]
+            first = next(i for i in range(n) if not operational[i])
+            raise DriveError(f"start-up step 'NMT start': {', '.join(missing)} sent no operational "
+                             f"heartbeat within {cfg.boot_timeout_s:g} s after NMT start",
+                             self._nodes[first].node_id, "NMT start")
+        for fb in self.feedback:
+            fb.heartbeat_ok = True
+        self._event(clock(), None, "info", "all drives operational; master heartbeat on")
+
+    # ------------------------------------------------------------------ cyclic path
+    def _garbage(self, now_s: float, i: int, why: str) -> None:
+        fb = self.feedback[i]
+        fb.garbage_frames += 1
+        if now_s - self._garbage_event_s[i] >= _GARBAGE_EVENT_INTERVAL_S:
+            self._garbage_event_s[i] = now_s
+            self._event(now_s, fb.node_id, "garbage", f"{self._who(i)}: undecodable frame ({why}); "
+                        f"{fb.garbage_frames} so far", logging.WARNING)
+
+    def _handle_emcy(self, now_s: float, i: int, data) -> None:
+        try:
+            info = decode_emcy(now_s, data)
+        except ValueError as e:
+            self._garbage(now_s, i, str(e))
+            return
+        fb = self.feedback[i]
+        fb.last_emcy = info
+        fb.emcy_count += 1
+        level = logging.INFO if info.error_code == 0 else logging.ERROR
+        self._event(now_s, fb.node_id, "emcy", f"{self._who(i)}: {info.text()}", level)
+
+    def poll(self, now_s: float) -> Sequence[DriveFeedback]:
+        """Read every pending frame (non-blocking), update feedback, check heartbeats."""
+        recv = self._bus.recv
+        dispatch = self._dispatch
+        fbs = self.feedback
+        unpack = TPDO.unpack_from
+        for _ in range(_MAX_FRAMES_PER_POLL):
+            msg = recv(0.0)
+            if msg is None:
+                break
+            self.frames_rx += 1
+            kind_i = dispatch.get(msg.arbitration_id)
+            if kind_i is None or msg.is_extended_id:
+                self.frames_ignored += 1      # another device's frame (no kernel filter here)
+                continue
+            kind, i = kind_i
+            data = msg.data
+            if msg.is_remote_frame or msg.is_error_frame:
+                self._garbage(now_s, i, "remote or error frame")
+                continue
+            if kind == _K_TPDO:
+                if len(data) != 8:
+                    self._garbage(now_s, i, f"TPDO with {len(data)} data bytes, expected 8")
+                    continue
+                sw, pos, tq = unpack(data)
+                fb = fbs[i]
+                if sw != fb.statusword:
+                    fb.statusword = sw
+                    fb.state = st = pw.decode_state(sw)
+                    fb.fault = st == pw.FAULT or st == pw.FAULT_REACTION_ACTIVE
+                fb.position_counts = pos
+                fb.torque_permille = tq
+                sc = self._scales[i]
+                fb.rest_length_m = sc.length_from_counts(pos)
+                fb.torque_nm = sc.torque_from_permille(tq)
+                fb.tension_n = sc.tension_from_permille(tq)
+                fb.last_tpdo_s = now_s
+                fb.tpdo_count += 1
+                if self._got_tpdo[i]:
+                    fb.late_total += 1
+                self._got_tpdo[i] = True
+                if fb.missed_consecutive:
+                    self._event(now_s, fb.node_id, "tpdo_missed", f"{self._who(i)}: TPDO back after "
+                                f"{fb.missed_consecutive} missed cycles")
+                    fb.missed_consecutive = 0
+            elif kind == _K_HB:
+                if len(data) != 1:
+                    self._garbage(now_s, i, f"heartbeat with {len(data)} data bytes, expected 1")
+                    continue
+                self._handle_heartbeat(now_s, i, data[0])
+            else:
+                self._handle_emcy(now_s, i, data)
+        else:
+            self._event(now_s, None, "overflow", f"more than {_MAX_FRAMES_PER_POLL} frames pending "
+                        f"in one poll; the rest is read next cycle", logging.WARNING)
+        if self.started:
+            timeout = self._hb_timeout_s
+            for i, fb in enumerate(fbs):
+                if fb.heartbeat_ok and heartbeat_late(fb.last_heartbeat_s, now_s, timeout):
+                    fb.heartbeat_ok = False
+                    age = now_s - fb.last_heartbeat_s if fb.last_heartbeat_s is not None else float("inf")
+                    self._event(now_s, fb.node_id, "heartbeat_lost", f"{self._who(i)}: heartbeat lost "
+                                f"(last {age:.3f} s ago, timeout {timeout:g} s)", logging.ERROR)
+            self._send_heartbeat_if_due(now_s)
+        return fbs
+
+    def _handle_heartbeat(self, now_s: float, i: int, state: int) -> None:
+        fb = self.feedback[i]
+        name = NMT_STATE_NAMES.get(state)
+        if name is None:
+            self._garbage(now_s, i, f"heartbeat with unknown NMT state 0x{state:02X}")
+            return
+        fb.last_heartbeat_s = now_s
+        if not fb.heartbeat_ok and self.started:
+            fb.heartbeat_ok = True
+            self._event(now_s, fb.node_id, "heartbeat_back", f"{self._who(i)}: heartbeat back ({name})",
+                        logging.WARNING)
+        if name != fb.nmt_state:
+            level = logging.INFO if name == "operational" else logging.ERROR
+            extra = " (the drive rebooted)" if state == 0x00 and self.started else ""
+            self._event(now_s, fb.node_id, "nmt", f"{self._who(i)}: NMT {fb.nmt_state} -> {name}{extra}",
+                        level)
+            fb.nmt_state = name
+
+    def send(self, now_s: float, rest_lengths_m: Sequence[float], torque_ff_nm: Sequence[float]) -> None:
+        """SYNC + one RPDO per drive; rest lengths in m, torque feedforward in N*m at the motor."""
+        if not self.started or self._closed:
+            raise DriveError("send(): the drive set is not started (call start()) or is closed",
+                             step="send")
+        n = self._n
+        if len(rest_lengths_m) != n or len(torque_ff_nm) != n:
+            raise DriveError(f"send(): need {n} rest lengths and {n} torques, got "
+                             f"{len(rest_lengths_m)} and {len(torque_ff_nm)}", step="send")
+        fbs = self.feedback
+        seqs = self._seq
+        targets, torques = self._targets, self._torques
+        # Choose controlwords and encode every setpoint before anything is sent.
+        cws = self._cws
+        for i in range(n):
+            seq = seqs[i]
+            fb = fbs[i]
+            cw = seq.step(now_s, fb.statusword)
+            if seq.events:
+                for t, kind, text in seq.events:
+                    self._event(t, fb.node_id, kind, text,
+                                logging.WARNING if kind in ("refusal", "timeout") else logging.INFO)
+                seq.events.clear()
+            cws[i] = cw
+            if fb.state == pw.OPERATION_ENABLED and cw == pw.CW_ENABLE_OPERATION:
+                try:
+                    targets[i] = self._scales[i].counts_from_length(rest_lengths_m[i])
+                    torques[i] = self._scales[i].permille_from_torque(torque_ff_nm[i])
+                except SetpointError as e:
+                    raise DriveError(f"send(): {e}; no frame of this cycle was sent",
+                                     fb.node_id, "send") from None
+            else:
+                targets[i] = fb.position_counts      # hold: never jump when enabling
+                torques[i] = 0
+        # Missed TPDO bookkeeping for the previous SYNC.
+        if self._sync_outstanding:
+            got = self._got_tpdo
+            for i in range(n):
+                if not got[i]:
+                    fb = fbs[i]
+                    fb.missed_total += 1
+                    fb.missed_consecutive += 1
+                    if fb.missed_consecutive == 1:
+                        self._event(now_s, fb.node_id, "tpdo_missed",
+                                    f"{self._who(i)}: no TPDO for the last SYNC", logging.WARNING)
+                got[i] = False
+        send = self._bus.send
+        send(self._sync)
+        pack = RPDO.pack_into
+        for i in range(n):
+            msg = self._rpdo[i]
+            pack(msg.data, 0, cws[i], targets[i], torques[i])
+            send(msg)
+        self._sync_outstanding = True
+        self.cycles += 1
+        self._send_heartbeat_if_due(now_s)
+
+    # ------------------------------------------------------------------ power
+    def request_power(self, target: str) -> None:
+        if target not in POWER_TARGETS:
+            raise DriveError(f"request_power: target must be one of {POWER_TARGETS}, got {target!r}",
+                             step="power")
+        self._target = target
+        for seq in self._seq:
+            seq.request(target)
+        self._event(self._clock(), None, "info", f"power target {target} requested")
+
+    def fault_reset(self) -> None:
+        self._target = "disabled"
+        for seq, fb in zip(self._seq, self.feedback):
+            if fb.fault:
+                seq.fault_reset()
+            else:
+                seq.request("disabled")
+        self._event(self._clock(), None, "info", "fault reset requested (drives in Fault get a bit-7 edge)")
+
+    def power_state(self) -> PowerStatus:
+        errors = [s.error for s in self._seq if s.error is not None]
+        return PowerStatus(target=self._target, reached=all(s.reached for s in self._seq),
+                           states=tuple(fb.state for fb in self.feedback),
+                           error=errors[0] if errors else None)
+
+    # ------------------------------------------------------------------ misc
+    def events(self) -> list[DriveEvent]:
+        out = list(self._events)
+        self._events.clear()
+        if self._events_dropped:
+            out.insert(0, DriveEvent(self._clock(), None, "overflow",
+                                     f"{self._events_dropped} older events dropped (queue full)"))
+            self._events_dropped = 0
+        return out
+
+    @property
+    def bus(self) -> can.BusABC:
+        return self._bus
+
+    def close(self) -> None:
+        """Disable voltage on every drive (two SYNC cycles), NMT pre-operational, release the bus."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.started:
+                for _ in range(2):
+                    for i, msg in enumerate(self._rpdo):
+                        RPDO.pack_into(msg.data, 0, pw.CW_DISABLE_VOLTAGE, self.feedback[i].position_counts, 0)
+                        self._bus.send(msg)
+                    self._bus.send(self._sync)
+                for d in self._nodes:
+                    self._nmt(NMT_PRE_OPERATIONAL, d.node_id)
+        except Exception:
+            log.exception("close(): could not send the disable frames")
+        finally:
+            self.started = False
+            if self._owns_bus:
+                self._bus.shutdown()
