@@ -48,15 +48,27 @@ Fixtures for test authors (all function-scoped unless noted):
 ``time_scale`` (session)
     :data:`TIME_SCALE` as a fixture, to scale a test's own timeouts.
 
+Notes for test authors:
+
+- Inside the emulated guest each Python process needs ~10-15 s to import python-can/numpy
+  (bare ``python -c pass`` ~3 s): start few subprocesses, reuse them across assertions.
+- Subprocesses get ``PYTHONUNBUFFERED=1``, stdin ``/dev/null``, cwd = repo root, their own
+  session/process group; they must print their readiness line only once they listen.
+- ``HilProcessError`` (a subclass of ``AssertionError``) and the constants can be imported
+  with ``from .conftest import HilProcessError, TIME_SCALE`` (tests/hil is a package).
+- The checkout is the guest's only read-write host directory: write traces under
+  ``hil_trace_dir`` (inside the repo) so they survive the guest.
+- Frames on one vcan reach every socket in send order: check "X is not received" by
+  sending a sentinel frame after X and requiring the sentinel first (no long timeouts).
+
 Example::
 
-    def test_sim_drive(start_process, socketcan_bus_factory, hil_trace_dir):
+    def test_sim_drive(start_process, socketcan_bus_factory, hil_trace_dir, time_scale):
         sim = start_process(["-m", "drivers.sim", "--channel", "vcan0"],
                             ready=r"^SIM READY", name="sim")
-        bus = socketcan_bus_factory()
+        bus = socketcan_bus_factory(can_filters=[{"can_id": 0x181, "can_mask": 0x7FF}])
         ...
-        sim.stop()
-        assert sim.returncode == 0
+        assert sim.stop() in (0, -signal.SIGTERM)  # -15 unless it handles SIGTERM
 """
 
 from __future__ import annotations
