@@ -3,8 +3,8 @@
 Two ways to run it:
 
 (a) stepped, in the caller's thread: :meth:`SimNetwork.poll` ``(now_s)`` advances the plant
-    to ``now_s``, runs the drives' periodic duties (heartbeats, consumer-heartbeat and
-    following-error checks), then processes every frame pending on the bus. Deterministic
+    to ``now_s``, processes every frame pending on the bus, then runs the drives' periodic
+    duties (heartbeats, consumer-heartbeat and following-error checks). Deterministic
     for a given sequence of calls and frames (in-process tests, ``cdpsd --sim``).
 (b) in its own thread: :meth:`SimNetwork.start_thread` runs :meth:`run` which blocks in
     ``bus.recv(timeout)`` until a frame arrives or the next heartbeat is due (never a busy
@@ -109,7 +109,7 @@ class SimNetwork:
         data = bytes(msg.data) if not msg.is_remote_frame else b""
         remote = msg.is_remote_frame
         if cid == 0x080:
-            self.advance(now_s)  # TPDOs sample the plant at the SYNC
+            self._step_plant(now_s)  # TPDOs sample the plant at the SYNC
             for s in self.slaves:
                 if remote:
                     s.garbage_frames += 1
@@ -134,6 +134,12 @@ class SimNetwork:
     # ------------------------------------------------------------------ time
     def advance(self, now_s: float) -> None:
         """Advance the plant to ``now_s`` and run the drives' periodic duties."""
+        self._step_plant(now_s)
+        self._last_tick_s = now_s
+        for s in self.slaves:
+            s.tick(now_s)
+
+    def _step_plant(self, now_s: float) -> None:
         if self._last_plant_s is None:
             self.power_on(now_s)
         dt = now_s - self._last_plant_s
@@ -144,22 +150,22 @@ class SimNetwork:
             if cost > self.step_s_max:
                 self.step_s_max = cost
             self._last_plant_s = now_s
-        self._last_tick_s = now_s
-        for s in self.slaves:
-            s.tick(now_s)
 
     def poll(self, now_s: float) -> int:
-        """Stepped mode: advance to ``now_s``, then process every pending frame. Returns the
-        number of frames processed."""
+        """Stepped mode: advance the plant to ``now_s``, process every pending frame (they
+        arrived by ``now_s``), then run the drives' periodic duties. Returns the number of
+        frames processed."""
         with self._lock:
-            self.advance(now_s)
+            self._step_plant(now_s)
             n = 0
             while True:
                 msg = self.bus.recv(0.0)
                 if msg is None:
-                    return n
+                    break
                 self.handle(msg, now_s)
                 n += 1
+            self.advance(now_s)
+            return n
 
     def next_deadline_s(self) -> float | None:
         t = None

@@ -1,0 +1,508 @@
+"""Simulated CiA 402 drives (drivers/sim/slave.py, network.py, faults.py) on python-can's
+virtual bus, driven by a scripted test master (stepped, deterministic)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import struct
+import time
+
+import can
+import canopen
+import pytest
+
+from controller.config import load_config
+from controller.statics import solve_statics
+from drivers.sim.faults import CommandError, FaultSwitches, parse_command
+from drivers.sim.network import SimNetwork
+from drivers.sim.plant import counts_from_rest_length, home_rest_lengths
+from drivers.sim.slave import (
+    FAULT,
+    OPERATION_ENABLED,
+    QUICK_STOP_ACTIVE,
+    READY_TO_SWITCH_ON,
+    SWITCH_ON_DISABLED,
+    SWITCHED_ON,
+)
+
+CFG = load_config()
+NODES = (1, 2, 3, 4)
+MASTER_HB = 0x700 + CFG.drives.master_node_id
+_channels = itertools.count()
+
+ABORT_READ_ONLY = 0x06010002
+ABORT_NOT_IN_OD = 0x06020000
+ABORT_VALUE_RANGE = 0x06090030
+ABORT_INCOMPATIBLE = 0x06040043
+
+
+class Master:
+    """A scripted master on a virtual bus, stepping the sim network explicitly."""
+
+    def __init__(self) -> None:
+        channel = f"sim-test-{next(_channels)}-{time.monotonic_ns()}"
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.sim_bus = can.Bus(interface="virtual", channel=channel)
+        self.net = SimNetwork(CFG, self.sim_bus)
+        self.t = 0.0
+        self.net.power_on(self.t)
+
+    def close(self) -> None:
+        self.bus.shutdown()
+        self.sim_bus.shutdown()
+
+    def send(self, cid: int, data: bytes = b"", **kw) -> None:
+        self.bus.send(can.Message(arbitration_id=cid, data=data, is_extended_id=kw.pop("ext", False),
+                                  check=True, **kw))
+
+    def step(self, dt: float = 0.0) -> list[can.Message]:
+        """Advance time by dt, let the sim process everything, return what it sent."""
+        self.t += dt
+        self.net.poll(self.t)
+        out = []
+        while (m := self.bus.recv(0.0)) is not None:
+            out.append(m)
+        return out
+
+    def frames(self, msgs, cid: int) -> list[bytes]:
+        return [bytes(m.data) for m in msgs if m.arbitration_id == cid]
+
+    def sdo_write(self, node: int, index: int, sub: int, value: int, size: int) -> int:
+        """Expedited download; returns 0 on success, else the abort code."""
+        cmd = 0x23 | ((4 - size) << 2)
+        raw = (value & ((1 << (8 * size)) - 1)).to_bytes(size, "little") + bytes(4 - size)
+        self.send(0x600 + node, struct.pack("<BHB", cmd, index, sub) + raw)
+        (resp,) = self.frames(self.step(), 0x580 + node)
+        if resp[0] == 0x80:
+            return struct.unpack_from("<I", resp, 4)[0]
+        assert resp[0] == 0x60 and struct.unpack_from("<HB", resp, 1) == (index, sub)
+        return 0
+
+    def sdo_read(self, node: int, index: int, sub: int = 0, signed: bool = False) -> int:
+        """Expedited upload; returns the value, raises AssertionError on an abort."""
+        self.send(0x600 + node, struct.pack("<BHB", 0x40, index, sub) + bytes(4))
+        (resp,) = self.frames(self.step(), 0x580 + node)
+        assert resp[0] & 0xE0 == 0x40, f"abort 0x{struct.unpack_from('<I', resp, 4)[0]:08X}"
+        n = 4 - ((resp[0] >> 2) & 3) if resp[0] & 0x01 else 4
+        return int.from_bytes(resp[4:4 + n], "little", signed=signed)
+
+    def sdo_abort_code(self, node: int, index: int, sub: int = 0) -> int:
+        self.send(0x600 + node, struct.pack("<BHB", 0x40, index, sub) + bytes(4))
+        (resp,) = self.frames(self.step(), 0x580 + node)
+        assert resp[0] == 0x80
+        return struct.unpack_from("<I", resp, 4)[0]
+
+    def configure(self, interpolation_ms: int = 10) -> None:
+        for n in NODES:
+            assert self.sdo_write(n, 0x6060, 0, 8, 1) == 0
+            assert self.sdo_write(n, 0x60C2, 1, interpolation_ms, 1) == 0
+            assert self.sdo_write(n, 0x60C2, 2, -3, 1) == 0
+            assert self.sdo_write(n, 0x1017, 0, 50, 2) == 0
+            assert self.sdo_write(n, 0x1016, 1, (CFG.drives.master_node_id << 16) | 300, 4) == 0
+
+    def cycle(self, cw: int, targets: dict[int, int] | None = None, dt: float = 0.01,
+              heartbeat: bool = True, offset: int = 0) -> list[can.Message]:
+        """One cycle: (master heartbeat) + SYNC + RPDO1 to every node."""
+        out = self.step(dt)
+        if heartbeat:
+            self.send(MASTER_HB, b"\x05")
+        self.send(0x080)
+        for n in NODES:
+            tgt = targets[n] if targets and n in targets else self.net.slaves[n - 1].position_counts()
+            self.send(0x200 + n, struct.pack("<Hih", cw, tgt, offset))
+        return out + self.step()
+
+    def enable(self) -> None:
+        self.configure()
+        self.send(0x000, bytes([0x01, 0]))
+        self.step()
+        for cw in (0x06, 0x07, 0x0F, 0x0F):
+            self.cycle(cw)
+        self.cycle(0x0F)
+        assert [s.state for s in self.net.slaves] == [OPERATION_ENABLED] * 4
+
+    def tpdos(self, msgs) -> dict[int, tuple[int, int, int]]:
+        return {m.arbitration_id - 0x180: struct.unpack("<Hih", bytes(m.data))
+                for m in msgs if 0x181 <= m.arbitration_id <= 0x184 and len(m.data) == 8}
+
+
+@pytest.fixture
+def m():
+    master = Master()
+    yield master
+    master.close()
+
+
+def state_of(sw: int) -> str:
+    for mask, value, name in ((0x4F, 0x40, SWITCH_ON_DISABLED), (0x6F, 0x21, READY_TO_SWITCH_ON),
+                              (0x6F, 0x23, SWITCHED_ON), (0x6F, 0x27, OPERATION_ENABLED),
+                              (0x6F, 0x07, QUICK_STOP_ACTIVE), (0x4F, 0x08, FAULT)):
+        if sw & mask == value:
+            return name
+    return "?"
+
+
+# ---------------------------------------------------------------------------- NMT
+def test_power_on_and_nmt_resets_send_boot_up(m: Master) -> None:
+    # power_on already ran in the fixture: the boot-ups are on the bus
+    boot = m.step()
+    assert [(f.arbitration_id, bytes(f.data)) for f in boot] == [(0x700 + n, b"\x00") for n in NODES]
+    m.send(0x000, bytes([0x82, 0]))       # reset communication, all nodes
+    assert sorted(f.arbitration_id for f in m.step() if bytes(f.data) == b"\x00") == [0x701, 0x702, 0x703, 0x704]
+    m.send(0x000, bytes([0x81, 2]))       # reset node 2 only
+    out = m.step()
+    assert [(f.arbitration_id, bytes(f.data)) for f in out] == [(0x702, b"\x00")]
+    assert all(s.nmt_name == "pre-operational" for s in m.net.slaves)
+
+
+def test_nmt_start_stop_and_heartbeat_state(m: Master) -> None:
+    m.step()
+    assert m.sdo_write(1, 0x1017, 0, 50, 2) == 0
+    assert m.sdo_read(1, 0x1017) == 50
+    hb = m.frames(m.step(0.051), 0x701)
+    assert hb == [b"\x7f"]                  # pre-operational
+    m.send(0x000, bytes([0x01, 1]))
+    hb = m.frames(m.step(0.05), 0x701)
+    assert hb == [b"\x05"]
+    assert m.net.slaves[1].nmt_name == "pre-operational"  # only node 1 started
+    m.send(0x000, bytes([0x02, 0]))
+    m.send(0x080)
+    out = m.step(0.05)
+    assert m.frames(out, 0x701) == [b"\x04"]
+    assert not m.tpdos(out)                 # no PDO when stopped
+    m.send(0x601, struct.pack("<BHB", 0x40, 0x1000, 0) + bytes(4))
+    assert m.frames(m.step(), 0x581) == []  # no SDO when stopped
+    # reset communication brings 0x1017 back to its default (0 = no heartbeat)
+    m.send(0x000, bytes([0x82, 1]))
+    m.step()
+    assert m.sdo_read(1, 0x1017) == 0
+    assert m.frames(m.step(0.2), 0x701) == []
+
+
+# ---------------------------------------------------------------------------- SDO
+def test_sdo_reads_of_the_contract_objects(m: Master) -> None:
+    m.step()
+    s = m.net.slaves[0]
+    assert m.sdo_read(1, 0x1000) == 0x00020192
+    assert m.sdo_read(1, 0x1001) == 0
+    assert m.sdo_read(1, 0x1018, 2) == 0x402
+    assert m.sdo_read(1, 0x6076) == 2120
+    assert m.sdo_read(1, 0x6072) == 1000
+    assert m.sdo_read(1, 0x6065) == 6554
+    assert m.sdo_read(1, 0x1400, 1) == 0x201 and m.sdo_read(3, 0x1800, 1) == 0x183
+    assert m.sdo_read(1, 0x1600, 0) == 3 and m.sdo_read(1, 0x1600, 2) == 0x607A0020
+    assert m.sdo_read(1, 0x1A00, 3) == 0x60770010
+    assert state_of(m.sdo_read(1, 0x6041)) == SWITCH_ON_DISABLED
+    home = home_rest_lengths(m.net.plant.model)
+    d = CFG.drives.nodes[1]
+    expect = counts_from_rest_length(home[1], d.zero_length_m, d.drum_radius_m, d.gear_ratio,
+                                     d.counts_per_rev, d.direction)
+    assert m.sdo_read(2, 0x6064, signed=True) == expect > 0    # direction -1: positive counts
+    assert m.sdo_read(1, 0x6064, signed=True) == -expect
+    torque = m.sdo_read(1, 0x6077, signed=True)
+    assert torque == round(23.5 * 0.01 / 2.12 * 1000)          # 111 per mille
+    assert m.sdo_read(1, 0x603F) == 0 and m.sdo_read(1, 0x6061) == 0
+    assert s.garbage_frames == 0
+
+
+def test_sdo_writes_are_validated_and_applied(m: Master) -> None:
+    m.step()
+    s = m.net.slaves[2]
+    assert m.sdo_write(3, 0x6060, 0, 1, 1) == ABORT_VALUE_RANGE    # profile position: not supported
+    assert m.sdo_read(3, 0x6060) == 0
+    assert m.sdo_write(3, 0x6060, 0, 8, 1) == 0
+    assert m.sdo_read(3, 0x6061) == 8
+    assert m.sdo_write(3, 0x60C2, 1, 4, 1) == 0 and m.sdo_write(3, 0x60C2, 2, -3, 1) == 0
+    assert s.interpolation_s == pytest.approx(0.004)
+    assert m.sdo_write(3, 0x60C2, 2, 3, 1) == ABORT_VALUE_RANGE
+    assert s.interpolation_s == pytest.approx(0.004)
+    assert m.sdo_write(3, 0x1016, 1, (100 << 16) | 300, 4) == 0
+    assert (s.consumer_node, s.consumer_timeout_s) == (100, pytest.approx(0.3))
+    assert m.sdo_write(3, 0x1800, 2, 0xFF, 1) == ABORT_VALUE_RANGE  # only synchronous
+    assert m.sdo_write(3, 0x1400, 1, 0x255, 4) == ABORT_VALUE_RANGE  # other COB-ID
+    assert m.sdo_write(3, 0x6041, 0, 0, 2) == ABORT_READ_ONLY
+    assert m.sdo_write(3, 0x2345, 0, 0, 2) == ABORT_NOT_IN_OD
+    assert m.sdo_abort_code(3, 0x2345) == ABORT_NOT_IN_OD
+    assert m.sdo_write(3, 0x6072, 0, 500, 2) == 0                  # max torque 50 %
+    assert m.net.plant.torque_limit_nm[2] == pytest.approx(1.06)
+    assert m.sdo_write(3, 0x6076, 0, 0, 4) == ABORT_VALUE_RANGE
+    # the CiA 301 mapping sequence, with the contract mapping: accepted
+    assert m.sdo_write(3, 0x1600, 1, 0x60400010, 4) != 0            # sub0 must be 0 first
+    assert m.sdo_write(3, 0x1400, 1, 0x80000203, 4) == 0
+    assert m.sdo_write(3, 0x1600, 0, 0, 1) == 0
+    assert m.sdo_write(3, 0x1600, 2, 0x60640020, 4) == ABORT_INCOMPATIBLE  # not the contract's
+    for k, v in enumerate((0x60400010, 0x607A0020, 0x60B20010), 1):
+        assert m.sdo_write(3, 0x1600, k, v, 4) == 0
+    assert m.sdo_write(3, 0x1600, 0, 3, 1) == 0
+    assert m.sdo_write(3, 0x1400, 1, 0x203, 4) == 0
+    assert s.rpdo_valid
+    assert m.sdo_read(3, 0x1600, 0) == 3
+
+
+def test_sdo_server_talks_to_the_canopen_client_in_thread_mode() -> None:
+    channel = f"sim-thread-{time.monotonic_ns()}"
+    sim_bus = can.Bus(interface="virtual", channel=channel)
+    net = SimNetwork(CFG, sim_bus)
+    network = canopen.Network()
+    network.connect(interface="virtual", channel=channel)
+    try:
+        net.start_thread()
+        node = network.add_node(2, CFG.drives.nodes[1].eds_path)
+        node.sdo.RESPONSE_TIMEOUT = 2.0
+        assert node.sdo[0x1000].raw == 0x00020192
+        node.sdo[0x1017].raw = 20
+        assert node.sdo[0x1017].raw == 20
+        node.sdo[0x6060].raw = 8
+        assert node.sdo[0x6061].raw == 8
+        with pytest.raises(canopen.SdoAbortedError):
+            node.sdo[0x6060].raw = 3
+        # heartbeat produced in real time by the sim thread, without busy waiting
+        hb = []
+        network.subscribe(0x702, lambda cid, data, ts: hb.append(time.monotonic()))
+        cpu0 = time.process_time()
+        time.sleep(0.5)
+        cpu = time.process_time() - cpu0
+        assert 15 <= len(hb) <= 35, len(hb)       # 20 ms period over 0.5 s
+        assert cpu < 0.25, f"the sim thread used {cpu:.2f} s CPU in 0.5 s"
+    finally:
+        net.stop_thread()
+        network.disconnect()
+        sim_bus.shutdown()
+
+
+# ---------------------------------------------------------------------------- PDO / CiA 402
+def test_tpdo_on_every_sync_only_when_operational(m: Master) -> None:
+    m.step()
+    m.send(0x080)
+    assert not m.tpdos(m.step(0.01))
+    m.send(0x000, bytes([0x01, 0]))
+    m.step()
+    for _ in range(3):
+        m.send(0x080)
+        t = m.tpdos(m.step(0.01))
+        assert sorted(t) == list(NODES)
+        for n, (sw, pos, torque) in t.items():
+            assert state_of(sw) == SWITCH_ON_DISABLED
+            assert pos == m.net.slaves[n - 1].position_counts()
+            assert torque == 111
+    assert all(s.tpdo_count == 3 for s in m.net.slaves)
+
+
+def test_power_state_machine_transitions(m: Master) -> None:
+    m.step()
+    m.configure()
+    m.send(0x000, bytes([0x01, 0]))
+    m.step()
+
+    def states(cw: int) -> set[str]:
+        m.cycle(cw)                    # RPDO k arrives ...
+        out = m.cycle(cw)              # ... is actuated at SYNC k+1, reported at SYNC k+2
+        return {state_of(sw) for sw, _, _ in m.tpdos(m.cycle(cw) + out).values()}
+
+    assert states(0x0F) == {SWITCH_ON_DISABLED}          # enable from SOD: refused
+    assert states(0x06) == {READY_TO_SWITCH_ON}          # 2
+    assert states(0x07) == {SWITCHED_ON}                 # 3
+    assert states(0x0F) == {OPERATION_ENABLED}           # 4
+    assert states(0x07) == {SWITCHED_ON}                 # 5
+    assert states(0x0F) == {OPERATION_ENABLED}
+    assert states(0x02) == {QUICK_STOP_ACTIVE}           # 11
+    assert states(0x0F) == {QUICK_STOP_ACTIVE}           # no way back without disabling
+    assert states(0x00) == {SWITCH_ON_DISABLED}          # 12
+    assert states(0x06) == {READY_TO_SWITCH_ON}
+    assert states(0x02) == {SWITCH_ON_DISABLED}          # 7
+    # the controlword written by SDO drives it too
+    assert m.sdo_write(1, 0x6040, 0, 0x06, 2) == 0
+    assert state_of(m.sdo_read(1, 0x6041)) == READY_TO_SWITCH_ON
+    assert m.sdo_read(1, 0x6040) == 0x06
+
+
+def test_csp_follows_the_target_and_reports_the_tension(m: Master) -> None:
+    m.enable()
+    s = m.net.slaves[0]
+    start = s.position_counts()
+    # a smooth 2000-count move of node 1 over 1 s, at 100 Hz
+    for k in range(1, 101):
+        tgt = start - round(1000 * (1 - math.cos(math.pi * k / 100)))
+        m.cycle(0x0F, {1: tgt})
+    for _ in range(30):
+        out = m.cycle(0x0F, {1: start - 2000})
+    sw, pos, torque = m.tpdos(out)[1]
+    assert state_of(sw) == OPERATION_ENABLED and sw & 0x1000  # CSP: following the command
+    assert pos == start - 2000
+    assert s.max_following_error_counts < 200                 # 2 % of the move at most
+    plant = m.net.plant
+    assert plant.pose_status == "ok" and plant.pose != plant.model.home   # the joint moved
+    t1 = plant.tensions_n[0]
+    statics = solve_statics(plant.model, plant.pose).tensions_n
+    assert t1 == pytest.approx(statics[0], abs=1e-4)
+    assert abs(t1 - 23.5) > 0.1
+    assert torque == round(t1 * 0.01 / 2.12 * 1000)
+    # with 0x6060 = 0 the drive does not follow (but a change of mode is refused while enabled)
+    assert m.sdo_write(1, 0x6060, 0, 0, 1) != 0
+
+
+def test_consumer_heartbeat_timeout_quick_stops_and_emcy(m: Master) -> None:
+    m.enable()
+    out = []
+    for _ in range(20):                                   # 200 ms of cycles without heartbeat
+        out += m.cycle(0x0F, heartbeat=False)
+    assert not any(0x81 <= f.arbitration_id <= 0x84 for f in out)  # 300 ms not yet exceeded
+    for _ in range(15):
+        out += m.cycle(0x0F, heartbeat=False)
+    emcy = {f.arbitration_id - 0x80: bytes(f.data) for f in out if 0x81 <= f.arbitration_id <= 0x84}
+    assert sorted(emcy) == list(NODES)
+    for data in emcy.values():
+        code, reg, drive_code = struct.unpack_from("<HBH", data)
+        assert code == 0x8130 and reg & 0x10 and drive_code == 0
+    assert {s.state for s in m.net.slaves} == {QUICK_STOP_ACTIVE}
+    assert {state_of(sw) for sw, _, _ in m.tpdos(m.cycle(0x0F, heartbeat=False)).values()} == {QUICK_STOP_ACTIVE}
+    # the master is back: EMCY 0x0000, but the drives stay stopped until re-enabled
+    out = m.cycle(0x0F)
+    assert {bytes(f.data)[:2] for f in out if 0x81 <= f.arbitration_id <= 0x84} == {b"\x00\x00"}
+    assert {s.state for s in m.net.slaves} == {QUICK_STOP_ACTIVE}
+    for cw in (0x00, 0x06, 0x07, 0x0F, 0x0F, 0x0F):
+        m.cycle(cw)
+    assert {s.state for s in m.net.slaves} == {OPERATION_ENABLED}
+
+
+def test_no_consumer_timeout_before_the_first_master_heartbeat(m: Master) -> None:
+    m.step()
+    m.configure()
+    out = m.step(1.0)
+    assert not any(0x81 <= f.arbitration_id <= 0x84 for f in out)
+
+
+def test_following_error_faults_and_fault_reset(m: Master) -> None:
+    m.enable()
+    s = m.net.slaves[3]
+    start = s.position_counts()
+    m.net.faults.inject("stall", 4)
+    out = []
+    for k in range(1, 60):                               # the target runs away from the stalled motor
+        out += m.cycle(0x0F, {4: start + 200 * k})
+    emcy = [bytes(f.data) for f in out if f.arbitration_id == 0x84]
+    assert emcy and struct.unpack_from("<HBH", emcy[0]) == (0x8611, 0x21, 0x8611)
+    assert s.state == FAULT
+    sw = m.tpdos(m.cycle(0x0F))[4][0]
+    assert state_of(sw) == FAULT and sw & 0x2000
+    assert m.sdo_read(4, 0x603F) == 0x8611 and m.sdo_read(4, 0x1001) == 0x21
+    assert [x.state for x in m.net.slaves[:3]] == [OPERATION_ENABLED] * 3
+    m.net.faults.clear("stall", 4)
+    out = m.cycle(0x80) + m.cycle(0x80) + m.cycle(0x00)          # fault reset (rising edge of bit 7)
+    assert [bytes(f.data)[:2] for f in out if f.arbitration_id == 0x84] == [b"\x00\x00"]
+    assert m.net.slaves[3].state == SWITCH_ON_DISABLED
+    assert m.sdo_read(4, 0x603F) == 0
+
+
+def test_garbage_frames_are_ignored_and_counted(m: Master) -> None:
+    m.step()
+    m.send(0x000, bytes([0x01, 0]))
+    m.step()
+    s = m.net.slaves[0]
+    before = s.state
+    m.send(0x201, b"\x0f\x00\x10")                       # RPDO too short
+    m.send(0x201, b"", is_remote_frame=True, dlc=8)       # RTR on the RPDO
+    m.send(0x601, b"\x40\x00\x10")                       # SDO request too short
+    m.send(0x601, b"\xe0" + bytes(7))                    # invalid command specifier: aborted
+    m.send(0x000, b"\x01")                               # NMT of one byte
+    m.send(0x080, b"\x01\x02")                           # SYNC with data
+    m.send(0x201, bytes(8), ext=True)                    # extended id: not ours
+    out = m.step()
+    assert [bytes(f.data)[0] for f in out if f.arbitration_id == 0x581] == [0x80]  # one abort
+    assert s.garbage_frames == 5                          # + 1 SYNC counted by every drive
+    assert m.net.slaves[1].garbage_frames == 2            # NMT and SYNC
+    assert m.net.foreign_frames == 1
+    assert s.state == before and s.rpdo_count == 0
+    assert m.sdo_read(1, 0x1000) == 0x00020192            # still answering
+
+
+# ---------------------------------------------------------------------------- fault switches
+def test_fault_heartbeat_stop(m: Master) -> None:
+    m.step()
+    m.configure()
+    m.net.faults.inject("heartbeat_stop", 3)
+    out = m.step(0.2) + m.step(0.2)
+    assert m.frames(out, 0x703) == []
+    assert len(m.frames(out, 0x701)) == 2
+    m.net.faults.clear("heartbeat_stop", 3)
+    assert m.frames(m.step(0.06), 0x703) == [b"\x7f"]
+
+
+def test_fault_emcy(m: Master) -> None:
+    m.enable()
+    m.net.faults.inject("emcy", 2, 0x4310)
+    out = m.cycle(0x0F)
+    (data,) = m.frames(out, 0x82)
+    assert struct.unpack_from("<HBH", data) == (0x4310, 0x01, 0x4310)
+    assert m.net.slaves[1].state == FAULT
+    assert m.net.faults.drive(2).emcy_pending is None    # one shot
+
+
+def test_fault_snap_and_spike_show_in_torque_actual(m: Master) -> None:
+    m.enable()
+    m.net.faults.inject("snap", 2)
+    m.net.faults.inject("spike", 3, 80.0)
+    m.cycle(0x0F)
+    t = m.tpdos(m.cycle(0x0F))
+    assert t[2][2] == 0                                   # snapped: no tension
+    assert t[3][2] == round((23.5 + 80.0) * 0.01 / 2.12 * 1000)
+    assert t[1][2] == 111
+    m.net.faults.clear()
+    m.cycle(0x0F)
+    t = m.tpdos(m.cycle(0x0F))
+    assert [t[n][2] for n in NODES] == [111] * 4
+
+
+def test_fault_garbage_frames_on_the_drive_cob_ids(m: Master) -> None:
+    m.enable()
+    m.net.faults.inject("garbage", 1)
+    out = []
+    for _ in range(4):
+        out += m.cycle(0x0F)
+    bad = sorted((f.arbitration_id, len(f.data)) for f in out
+                 if f.arbitration_id in (0x181, 0x081, 0x701, 0x581) and len(f.data) not in (8, 1)
+                 or f.arbitration_id == 0x701 and len(f.data) != 1)
+    assert bad == [(0x081, 2), (0x181, 3), (0x581, 3), (0x701, 4)]
+    assert len(m.tpdos(out)) == 4
+
+
+def test_fault_bus_silent(m: Master) -> None:
+    m.enable()
+    m.net.faults.inject("silent")
+    out = []
+    for _ in range(10):
+        out += m.cycle(0x0F)
+    m.send(0x601, struct.pack("<BHB", 0x40, 0x1000, 0) + bytes(4))
+    out += m.step(0.1)
+    assert out == []
+    assert m.net.tx_suppressed > 40
+    assert {s.state for s in m.net.slaves} == {OPERATION_ENABLED}  # still running inside
+    m.net.faults.clear("silent")
+    assert len(m.tpdos(m.cycle(0x0F))) == 4
+
+
+def test_fault_commands_are_parsed_and_bad_ones_refused() -> None:
+    f = FaultSwitches(NODES)
+    assert f.execute("inject snap 2") == "inject snap nodes=2"
+    assert f.drive(2).snap
+    assert f.execute("inject spike all 50") == "inject spike nodes=1,2,3,4 50"
+    assert all(f.drive(n).spike_n == 50.0 for n in NODES)
+    assert f.execute("inject emcy 1 0x8611").endswith("0x8611")
+    assert f.take_emcy(1) == 0x8611 and f.take_emcy(1) is None
+    assert f.execute("inject silent") == "inject silent" and f.silent
+    assert "2:snap+spike=50N" in f.execute("status")
+    assert f.execute("clear spike 3") == "clear spike nodes=3"
+    assert f.drive(3).spike_n == 0.0 and f.drive(4).spike_n == 50.0
+    assert f.execute("clear") == "cleared all faults"
+    assert not f.silent and not f.drive(2).snap
+    assert f.execute("  # comment") == ""
+    for line, words in [("inject", "needs a fault"), ("inject melt 2", "fault must be one of"),
+                        ("inject snap 9", "node must be one of 1,2,3,4"), ("inject snap", "needs a node"),
+                        ("inject spike 1 lots", "spike must be a number"),
+                        ("inject emcy 1 0x10000", "emcy code"), ("inject silent 2", "whole bus"),
+                        ("explode", "command must be"), ("status now", "takes no arguments"),
+                        ("inject stall 1 2", "takes only a node")]:
+        with pytest.raises(CommandError, match=words):
+            parse_command(line, NODES)
+    assert f.describe() == "faults silent=0 1:- 2:- 3:- 4:-"
