@@ -262,6 +262,15 @@ class Cia402Master(DriveSet):
             fb.heartbeat_ok = True
         self._event(clock(), None, "info", "all drives operational; master heartbeat on")
 
+    def _start_unconfigured(self, now_s: float) -> None:
+        """Enter cyclic mode WITHOUT the start-up sequence (benchmarks and tests whose peer
+        needs no configuration). Never use this with real drives."""
+        for fb in self.feedback:
+            fb.heartbeat_ok = True
+            fb.last_heartbeat_s = now_s
+            fb.nmt_state = "operational"
+        self.started = True
+
     # ------------------------------------------------------------------ cyclic path
     def _garbage(self, now_s: float, i: int, why: str) -> None:
         fb = self.feedback[i]
