@@ -506,3 +506,36 @@ def test_fault_commands_are_parsed_and_bad_ones_refused() -> None:
         with pytest.raises(CommandError, match=words):
             parse_command(line, NODES)
     assert f.describe() == "faults silent=0 1:- 2:- 3:- 4:-"
+
+
+# ---------------------------------------------------------------------------- process entry
+def test_cli_answers_every_command_line_and_stops_cleanly() -> None:
+    import subprocess
+    import sys
+
+    script = "status\ninject snap 2\ninject melt 1\ninject spike all 30\nclear\nquit\n"
+    proc = subprocess.run([sys.executable, "-m", "drivers.sim", "--channel", f"cli-{time.monotonic_ns()}",
+                           "--interface", "virtual", "--fault", "stall 3"],
+                          input=script, capture_output=True, text=True, timeout=60)
+    out = proc.stdout.splitlines()
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert out[0].startswith("READY nodes=1,2,3,4 ") and "3:stall" in out[0]
+    answers = [line for line in out if line.startswith(("OK", "ERROR"))]
+    assert answers[0].startswith("OK faults") and len([x for x in out if x.startswith("STATUS node")]) == 4
+    assert answers[1:] == ["OK inject snap nodes=2",
+                           "ERROR fault must be one of heartbeat_stop, emcy, snap, spike, stall, garbage, "
+                           "silent, got 'melt'",
+                           "OK inject spike nodes=1,2,3,4 30", "OK cleared all faults", "OK bye"]
+    assert out[-1].startswith("STOPPED ")
+
+
+def test_cli_refuses_bad_arguments() -> None:
+    import subprocess
+    import sys
+
+    bad = subprocess.run([sys.executable, "-m", "drivers.sim", "--channel", "x", "--interface", "virtual",
+                          "--fault", "snap 7"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "node must be one of 1,2,3,4" in bad.stdout
+    bad = subprocess.run([sys.executable, "-m", "drivers.sim", "--channel", "x", "--config", "/nonexistent.yaml"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stdout.startswith("ERROR config")

@@ -1,0 +1,122 @@
+"""Process entry of the simulated drives: ``cdps-drive-sim`` (or ``python -m drivers.sim``).
+
+    cdps-drive-sim --channel vcan0 [--config config/joint.yaml] [--interface socketcan]
+                   [--fault "snap 2"]... [--log-level WARNING]
+
+Opens the bus (kernel receive filters for the frames the drives consume), powers the four
+drives on (boot-up messages), runs them in a thread and prints ``READY nodes=1,2,3,4 ...``.
+Then it reads fault commands on stdin, one per line (see :mod:`drivers.sim.faults`), e.g.
+``inject snap 2``, ``inject heartbeat_stop 3``, ``clear``, ``status``, ``quit``, and answers
+every line with ``OK <what was done>`` or ``ERROR <why>`` (``status`` first prints
+``STATUS ...`` lines). End of stdin does not stop the sim; SIGTERM/SIGINT or ``quit`` do,
+printing ``STOPPED ...``. Exit status: 0 stopped, 2 bad arguments/config, 3 bus unavailable.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cdps-drive-sim",
+                                description="Simulated CiA 402 cable drives with the joint as their load.")
+    p.add_argument("--channel", required=True, help="CAN channel, e.g. vcan0 (virtual: any name)")
+    p.add_argument("--config", default=None, help="joint configuration (default config/joint.yaml)")
+    p.add_argument("--interface", default="socketcan", choices=("socketcan", "virtual"),
+                   help="python-can interface (default socketcan)")
+    p.add_argument("--fault", action="append", default=[], metavar="'FAULT NODE [VALUE]'",
+                   help="fault active from the start, as after 'inject', e.g. --fault 'snap 2' (repeatable)")
+    p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return p
+
+
+def _say(line: str) -> None:
+    sys.stdout.write(line + "\n")
+    sys.stdout.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, stream=sys.stderr, format="sim %(levelname)s %(name)s: %(message)s")
+    import can
+
+    from controller.config import ConfigError, load_config
+
+    from .faults import CommandError, FaultSwitches
+    from .network import SimNetwork, sim_can_filters
+
+    try:
+        cfg = load_config(args.config)
+    except (ConfigError, OSError) as exc:
+        _say(f"ERROR config: {exc}")
+        return 2
+    node_ids = tuple(d.node_id for d in cfg.drives.nodes)
+    faults = FaultSwitches(node_ids)
+    for spec in args.fault:
+        try:
+            faults.execute(f"inject {spec}")
+        except CommandError as exc:
+            _say(f"ERROR --fault {spec!r}: {exc}")
+            return 2
+    try:
+        bus = can.Bus(interface=args.interface, channel=args.channel,
+                      can_filters=sim_can_filters(cfg) if args.interface == "socketcan" else None)
+    except (OSError, can.CanError, ValueError) as exc:
+        hint = (f"; create it with: ip link add dev {args.channel} type vcan && ip link set up {args.channel}"
+                if args.interface == "socketcan" else "")
+        _say(f"ERROR cannot open {args.interface} channel {args.channel!r}: {exc}{hint}")
+        return 3
+    net = SimNetwork(cfg, bus, faults=faults)
+    stop = threading.Event()
+
+    def on_signal(signum, frame):  # noqa: ARG001
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+    def read_commands() -> None:
+        for raw in sys.stdin:
+            line = raw.strip()
+            try:
+                cmd_words = line.split("#", 1)[0].split()
+                if not cmd_words:
+                    continue
+                if cmd_words[0].lower() == "status" and len(cmd_words) == 1:
+                    for s in net.status_lines():
+                        _say("STATUS " + s)
+                    _say("OK " + faults.describe())
+                    continue
+                answer = faults.execute(line)
+                _say(f"OK {answer}")
+                if cmd_words[0].lower() == "quit":
+                    stop.set()
+                    return
+            except CommandError as exc:
+                _say(f"ERROR {exc}")
+
+    net.start_thread()
+    _say(f"READY nodes={','.join(map(str, node_ids))} channel={args.channel} interface={args.interface} "
+         f"pid={os.getpid()} {faults.describe()}")
+    if sys.stdin is not None and not sys.stdin.closed:
+        threading.Thread(target=read_commands, name="sim-stdin", daemon=True).start()
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        net.stop_thread()
+        bus.shutdown()
+    _say(f"STOPPED rx={net.rx_frames} tx={net.tx_frames} suppressed={net.tx_suppressed} "
+         f"tx_errors={net.tx_errors}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
