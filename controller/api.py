@@ -170,9 +170,16 @@ def build_schema(limits: Any = None, *, sim_faults: tuple[str, ...] = (),
         "sim_inject": CommandSpec({
             "fault": (FieldSpec("enum", required=True, choices=tuple(sim_faults)) if sim_faults
                       else FieldSpec("string", required=True, max_length=64)),
-            "drive": FieldSpec("integer", lo=1, hi=4, doc="cable/drive number 1..4 (cable order)"),
+            "drive": FieldSpec("integer", lo=1, hi=127,
+                               doc="node id of the drive (default configuration: 1..4 = cables 1..4); "
+                                   "none: every drive"),
+            "value": FieldSpec("number", lo=0.0, hi=1e5, doc="fault parameter (emcy: code, spike: N)"),
         }, "inject a simulator fault", sim_only=True),
-        "sim_clear": CommandSpec(none, "clear every injected simulator fault", sim_only=True),
+        "sim_clear": CommandSpec({
+            "fault": (FieldSpec("enum", choices=tuple(sim_faults)) if sim_faults
+                      else FieldSpec("string", max_length=64)),
+            "drive": FieldSpec("integer", lo=1, hi=127, doc="node id; none: every drive"),
+        }, "clear injected simulator faults (none given: every fault)", sim_only=True),
     }
 
 

@@ -1,0 +1,322 @@
+"""cdpsd: the daemon. Wires configuration, bus, drives, the control loop and the socket API.
+
+``cdpsd --sim`` embeds the four simulated drives on an in-process python-can virtual bus (no
+hardware); ``cdpsd --config F`` drives the real SocketCAN bus of F. The daemon always comes up
+DISABLED (drives powered off, nothing moves until enable/pretension). SIGTERM/SIGINT: stop any
+motion, disable the drives, close the bus, remove the socket, exit 0.
+
+Threads: the loop ("cdps-loop", controller.loop), the API server ("cdps-api", one thread for
+every client), and the main thread, which only waits for signals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import replace
+from typing import Any
+
+from . import api
+from .config import Config, ConfigError, load_config
+from .server import ApiServer, ServerError
+
+__all__ = ["main", "ControllerDispatcher", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
+
+log = logging.getLogger("cdpsd")
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+# ----------------------------------------------------------------------------- dispatch
+class _LoopPending:
+    """A command submitted to the loop's queue; the API thread polls it (never blocks)."""
+
+    __slots__ = ("reply", "rid", "deadline_s", "cmd")
+
+    def __init__(self, reply: Any, rid: Any, deadline_s: float, cmd: str):
+        self.reply, self.rid, self.deadline_s, self.cmd = reply, rid, deadline_s, cmd
+
+    def poll(self) -> dict | None:
+        if not self.reply.done():
+            return None
+        res = self.reply.wait(0)
+        if res is None:
+            return None
+        if res.ok:
+            return api.ok_reply(self.rid, dict(res.data or {}))
+        text = str(res.error or f"{self.cmd} refused")
+        code = "busy" if "queue full" in text else "refused"
+        return api.error_reply(self.rid, code, text, None, data=dict(res.data or {}))
+
+
+class ControllerDispatcher:
+    """Validated API requests -> the Controller: status/faults/info read the published
+    snapshot (lock-free); everything else goes through the loop's bounded command queue."""
+
+    def __init__(self, ctl: Any, cfg: Config, *, sim_mode: bool, sim_faults: tuple[str, ...] = (),
+                 clock=time.monotonic):
+        from . import commands as C  # the core's command dataclasses
+        self._C = C
+        self.ctl, self.cfg, self.sim_mode = ctl, cfg, sim_mode
+        self.schema = api.build_schema(cfg.limits, sim_faults=sim_faults,
+                                       telemetry_max_s=cfg.telemetry.ring_s)
+        self._clock = clock
+        self.shutting_down = False
+        ist = cfg.interlocks
+        power_s = 4 * cfg.drives.state_timeout_s + 5.0
+        self._deadline_s = {"enable": power_s, "disable": power_s, "reset": power_s,
+                            "pretension": ist.pretension_timeout_s + power_s + 5.0,
+                            "move": 10.0, "stop": 5.0, "record": 30.0,
+                            "sim_inject": 5.0, "sim_clear": 5.0}
+
+    def _info(self) -> dict:
+        cfg = self.cfg
+        lim = cfg.limits
+        return {
+            "protocol": api.PROTOCOL_VERSION, "daemon": "cdpsd", "pid": os.getpid(),
+            "mode": "sim" if self.sim_mode else "real", "config": cfg.source,
+            "rate_hz": cfg.control.rate_hz,
+            "bus": {"interface": cfg.bus.interface, "channel": cfg.bus.channel},
+            "cables": [c.name for c in cfg.joint.cables],
+            "nodes": [d.node_id for d in cfg.drives.nodes],
+            "pretension_n": cfg.joint.pretension_n,
+            "limits": {"tension_floor_n": lim.tension_floor_n, "tension_ceiling_n": lim.tension_ceiling_n,
+                       "max_tilt_rad": lim.max_tilt_rad, "yaw_rad": [lim.yaw_min_rad, lim.yaw_max_rad],
+                       "lift_m": [lim.lift_min_m, lim.lift_max_m]},
+            "commands": sorted(self.schema),
+        }
+
+    def _status(self) -> dict:
+        d = self.ctl.status().to_dict()
+        d["mode"] = "sim" if self.sim_mode else "real"
+        return d
+
+    def handle(self, r: api.Request) -> dict | _LoopPending:
+        cmd, a = r.cmd, r.args
+        if cmd == "info":
+            return api.ok_reply(r.id, self._info())
+        if cmd == "status":
+            return api.ok_reply(r.id, self._status())
+        if cmd == "faults":
+            faults = list(self.ctl.faults())[-a["limit"]:]
+            return api.ok_reply(r.id, {"faults": [f if isinstance(f, dict) else _as_dict(f) for f in faults]})
+        if self.shutting_down:
+            return api.error_reply(r.id, "shutting_down", "cdpsd is shutting down (SIGTERM); no new commands")
+        if self._deadline_s.get(cmd) is None:
+            return api.error_reply(r.id, "invalid", f"cmd: {cmd} is not served by this daemon", "cmd")
+        if cmd.startswith("sim_") and not self.sim_mode:
+            return api.error_reply(r.id, "unavailable",
+                                   "sim commands need cdpsd --sim; this daemon drives real hardware")
+        C = self._C
+        if cmd == "enable":
+            c = C.Enable()
+        elif cmd == "disable":
+            c = C.Disable()
+        elif cmd == "pretension":
+            c = C.Pretension()
+        elif cmd == "stop":
+            c = C.Stop()
+        elif cmd == "reset":
+            c = C.Reset()
+        elif cmd == "move":
+            c = C.Move(roll_rad=a.get("roll_rad"), pitch_rad=a.get("pitch_rad"), yaw_rad=a.get("yaw_rad"),
+                       lift_m=a.get("lift_m"), relative=a["relative"], speed=a["speed"])
+        elif cmd == "record":
+            c = C.Record(seconds=a["seconds"], path=a["path"])
+        elif cmd == "sim_inject":
+            c = C.SimInject(fault=a["fault"], drive=a.get("drive"), value=a.get("value"))
+        elif cmd == "sim_clear":
+            c = C.SimClear(fault=a.get("fault"), drive=a.get("drive"))
+        else:  # pragma: no cover - schema and this table are kept in step
+            return api.error_reply(r.id, "invalid", f"cmd: {cmd} not implemented", "cmd")
+        reply = self.ctl.submit(c)
+        return _LoopPending(reply, r.id, self._clock() + self._deadline_s[cmd], cmd)
+
+
+def _as_dict(x: Any) -> dict:
+    if hasattr(x, "to_dict"):
+        return x.to_dict()
+    if hasattr(x, "_asdict"):
+        return x._asdict()
+    from dataclasses import asdict, is_dataclass
+    if is_dataclass(x):
+        return asdict(x)
+    return {"cause": str(x)}
+
+
+# ----------------------------------------------------------------------------- wiring
+def sim_config(cfg: Config, channel: str | None = None) -> Config:
+    """The configuration with the bus forced to an in-process virtual bus (cdpsd --sim)."""
+    ch = channel or f"cdps-sim-{os.getpid()}"
+    return replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=ch))
+
+
+class _SimHandle:
+    """The embedded simulator: a SimNetwork on its own virtual-bus endpoint (stepped by the loop)."""
+
+    def __init__(self, cfg: Config):
+        import can
+        from drivers.sim.network import SimNetwork, sim_can_filters
+        self.bus = can.Bus(interface="virtual", channel=cfg.bus.channel, can_filters=sim_can_filters(cfg),
+                           receive_own_messages=False)
+        self.network = SimNetwork(cfg, self.bus)
+
+    def close(self) -> None:
+        try:
+            self.network.stop_thread()
+        finally:
+            self.bus.shutdown()
+
+
+def build_sim(cfg: Config) -> tuple[_SimHandle, tuple[str, ...]]:
+    """The four simulated drives on cfg.bus (virtual): (handle, fault names of the simulator)."""
+    from drivers.sim.faults import FAULT_NAMES
+    return _SimHandle(cfg), tuple(FAULT_NAMES)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="cdpsd", description="CDPS wrist joint controller daemon.")
+    ap.add_argument("--sim", action="store_true",
+                    help="embed four simulated drives on an in-process virtual CAN bus (no hardware)")
+    ap.add_argument("--config", metavar="FILE", help="configuration file (default config/joint.yaml)")
+    ap.add_argument("--socket", metavar="PATH", help="API socket (default: daemon.socket of the "
+                    f"configuration, else {api.default_socket_path()})")
+    ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    return ap
+
+
+class _Stop:
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signal: int | None = None
+
+    def __call__(self, signum, frame) -> None:
+        self.signal = signum
+        self.event.set()
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.log_level != "DEBUG":  # canopen logs every SDO transfer at INFO
+        logging.getLogger("canopen").setLevel(logging.WARNING)
+    try:
+        cfg = load_config(args.config)
+    except ConfigError as e:
+        log.error("bad configuration %s: %s", args.config or "config/joint.yaml", e)
+        return EXIT_USAGE
+    if args.sim:
+        cfg = sim_config(cfg)
+    elif cfg.bus.interface == "virtual":
+        log.warning("bus.interface is 'virtual' without --sim: nothing will answer on %s", cfg.bus.channel)
+    # the loop thread must get the GIL back quickly from the API thread
+    sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))
+
+    stop = _Stop()
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+
+    sock_path = api.resolve_socket_path(args.socket, cfg.daemon.socket_path)
+    sim = None
+    sim_faults: tuple[str, ...] = ()
+    try:
+        from .loop import Controller
+        from drivers.base import DriveError
+        from drivers.cia402 import Cia402Master
+    except ImportError as e:  # pragma: no cover - incomplete installation
+        log.error("cannot import the controller/drivers: %s", e)
+        return EXIT_FAILED
+
+    server: ApiServer | None = None
+    ctl = None
+    drives = None
+    try:
+        # 1. the socket first: a second daemon must fail before it touches the bus
+        dispatcher_box: dict[str, Any] = {}
+
+        class _Late:  # dispatcher is created once the controller exists
+            schema = api.build_schema(cfg.limits)
+
+            def handle(self, r):  # pragma: no cover - only before wiring completes
+                d = dispatcher_box.get("d")
+                if d is None:
+                    return api.error_reply(r.id, "unavailable", "cdpsd is starting; retry in a moment")
+                return d.handle(r)
+
+        server = ApiServer(sock_path, _Late(), max_clients=cfg.daemon.max_clients,
+                           max_message_bytes=cfg.daemon.max_message_bytes, group=cfg.daemon.group)
+        server.bind()
+        # 2. drives (and the simulator)
+        if args.sim:
+            sim, sim_faults = build_sim(cfg)
+        drives = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
+        # 3. the loop, then the API
+        ctl = Controller(cfg, drives, sim=sim.network if sim is not None else None)
+        d = ControllerDispatcher(ctl, cfg, sim_mode=args.sim, sim_faults=sim_faults)
+        dispatcher_box["d"] = d
+        server.dispatcher = d
+        ctl.start()
+        server.start()
+        log.info("cdpsd %s: API on %s (mode 0660%s), %g Hz", "--sim" if args.sim else "real",
+                 sock_path, f", group {cfg.daemon.group}" if cfg.daemon.group else "", cfg.control.rate_hz)
+        state = ctl.wait_state({"DISABLED", "FAULT"}, cfg.drives.boot_timeout_s * 4 + 10.0)
+        if state == "FAULT":
+            af = ctl.status().to_dict().get("active_fault") or {}
+            log.error("start-up fault: %s (the daemon keeps serving; `cdpsctl status`)", af.get("cause"))
+        else:
+            log.info("state %s: drives connected, disabled; `cdpsctl pretension` to start", state)
+        # 4. wait for a signal (or the loop thread dying)
+        loop_thread = getattr(ctl, "_thread", None)
+        while not stop.event.wait(0.5):
+            if loop_thread is not None and not loop_thread.is_alive():
+                log.error("the control loop thread ended unexpectedly; shutting down")
+                break
+    except (ServerError, DriveError, ConfigError) as e:
+        log.error("%s", e)
+        _cleanup(server, ctl, drives, sim)
+        return EXIT_FAILED
+    except Exception:
+        log.exception("cdpsd failed")
+        _cleanup(server, ctl, drives, sim)
+        return EXIT_FAILED
+    log.info("signal %s: stopping motion, disabling the drives",
+             signal.Signals(stop.signal).name if stop.signal else "none")
+    ok = _cleanup(server, ctl, drives, sim)
+    log.info("cdpsd stopped%s", "" if ok else " (the loop did not end in time)")
+    return EXIT_OK if ok else EXIT_FAILED
+
+
+def _cleanup(server, ctl, drives, sim) -> bool:
+    ok = True
+    d = getattr(server, "dispatcher", None) if server is not None else None
+    if isinstance(d, ControllerDispatcher):
+        d.shutting_down = True
+    if ctl is not None:
+        try:
+            ok = bool(ctl.shutdown(timeout_s=5.0))
+        except Exception:
+            log.exception("controller shutdown failed")
+            ok = False
+    elif drives is not None:
+        try:
+            drives.close()
+        except Exception:
+            log.exception("drives close failed")
+    if sim is not None and hasattr(sim, "close"):
+        try:
+            sim.close()
+        except Exception:
+            log.exception("simulator close failed")
+    if server is not None:
+        server.close()
+    return ok
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
