@@ -1,0 +1,376 @@
+"""HIL: the CiA 402 master (drivers/cia402.py, in this pytest process) and the simulated drives
+(``python -m drivers.sim``, one process for all four drives, shared by the tests of this
+module) over a real kernel's SocketCAN vcan interface. Run by ``tools/hil``.
+
+Each test resets the drives (NMT reset node), clears the sim's faults, starts a fresh master
+whose bus trace (candump ``.log``) goes to the test's trace directory, and checks what the
+master sees. In the emulated guest Python is 15-30x slower: the cycle period and the
+heartbeat timing are stretched there (``PERIOD_S``, ``HB_SCALE``); the checks are the same.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import can
+import pytest
+
+from controller.config import load_config
+from controller.model import model_from_joint
+from controller.statics import elastic_equilibrium, solve_statics
+from controller.kinematics import Pose
+from drivers import power as pw
+from drivers.cia402 import Cia402Master
+
+from .conftest import DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
+
+CONFIG_PATH = REPO_ROOT / "config" / "joint.yaml"
+CFG = load_config(CONFIG_PATH)
+MODEL = model_from_joint(CFG.joint)
+NODE_IDS = tuple(d.node_id for d in CFG.drives.nodes)
+
+PERIOD_S = 0.04 if IN_GUEST else 0.01          # CSP cycle: 25 Hz in the guest, 100 Hz on a host
+HB_SCALE = 5.0 if IN_GUEST else 1.0            # heartbeat periods/timeouts stretched in the guest
+DRIVES = replace(
+    CFG.drives,
+    master_heartbeat_period_s=CFG.drives.master_heartbeat_period_s * HB_SCALE,
+    drive_consumer_timeout_s=CFG.drives.drive_consumer_timeout_s * HB_SCALE,
+    drive_heartbeat_period_s=CFG.drives.drive_heartbeat_period_s * HB_SCALE,
+    drive_heartbeat_timeout_s=CFG.drives.drive_heartbeat_timeout_s * HB_SCALE,
+    boot_timeout_s=CFG.drives.boot_timeout_s * TIME_SCALE,
+    sdo_timeout_s=CFG.drives.sdo_timeout_s * TIME_SCALE,
+    state_timeout_s=CFG.drives.state_timeout_s * TIME_SCALE,
+)
+COMMAND_TIMEOUT_S = 10.0 * TIME_SCALE
+TENSION_RESOLUTION_N = CFG.drives.nodes[0].rated_torque_nm / 1000 / CFG.drives.nodes[0].drum_radius_m
+
+
+def _trace_root() -> Path:
+    return Path(os.environ.get("CDPS_HIL_TRACE_ROOT", REPO_ROOT / "out" / "hil-traces"))
+
+
+class SimProcess:
+    """The sim drives process with a command pipe (stdin) and its output read by HilProcess."""
+
+    def __init__(self, channel: str, log_dir: Path) -> None:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        popen = subprocess.Popen(
+            [sys.executable, "-m", "drivers.sim", "--channel", channel, "--config", str(CONFIG_PATH)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            bufsize=1, env=env, cwd=str(REPO_ROOT), start_new_session=True)
+        self.proc = HilProcess("sim", popen, log_dir / "sim.log")
+        self.proc.wait_for_line(r"^READY nodes=1,2,3,4 ", DEFAULT_READY_TIMEOUT_S)
+
+    def command(self, line: str) -> list[str]:
+        """Send one command line; return the output lines up to and including its OK answer."""
+        start = len(self.proc.lines())
+        assert self.proc.popen.stdin is not None
+        self.proc.popen.stdin.write(line + "\n")
+        self.proc.popen.stdin.flush()
+        match = self.proc.wait_for_line(r"^(OK|ERROR)\b", COMMAND_TIMEOUT_S, start=start)
+        assert match.group(1) == "OK", f"sim refused {line!r}: {match.string}"
+        lines = self.proc.lines()[start:]
+        return lines[: lines.index(match.string) + 1]
+
+    def status(self) -> dict[int, dict[str, str]]:
+        """Per node: the key=value fields of the sim's STATUS lines."""
+        out = {}
+        for line in self.command("status"):
+            if line.startswith("STATUS node "):
+                head, rest = line[len("STATUS node "):].split(":", 1)
+                out[int(head)] = dict(kv.split("=", 1) for kv in rest.split() if "=" in kv)
+        return out
+
+    def stop(self) -> int:
+        return self.proc.stop()
+
+
+@pytest.fixture(scope="module")
+def sim(can_channel: str):
+    proc = SimProcess(can_channel, _trace_root() / "test_drives_hil" / "_sim_process")
+    yield proc
+    rc = proc.stop()
+    assert rc == 0, f"sim exited with {rc}; last output:\n{proc.proc.tail()}"
+
+
+class Loop:
+    """The controller's loop stand-in: poll + send at PERIOD_S on the monotonic clock."""
+
+    def __init__(self, master: Cia402Master) -> None:
+        self.m = master
+        self.next_s = time.monotonic()
+        self.cycles = 0
+
+    def cycle(self, rest=None, torque=None):
+        self.next_s += PERIOD_S
+        delay = self.next_s - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        else:
+            self.next_s = time.monotonic()   # behind: do not try to catch up in a burst
+        now = time.monotonic()
+        fb = self.m.poll(now)
+        if rest is None:
+            rest = [f.rest_length_m for f in fb]
+        self.m.send(now, rest, torque if torque is not None else [0.0] * 4)
+        self.cycles += 1
+        return now, fb
+
+    def until(self, done, timeout_s: float, what: str):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            now, fb = self.cycle()
+            if done(fb):
+                return now, fb
+        raise AssertionError(f"{what} not within {timeout_s:.1f} s; states "
+                             f"{[f.state for f in self.m.feedback]}; events {self.m.events()[-12:]}")
+
+
+@pytest.fixture
+def master(sim: SimProcess, can_channel: str, socketcan_bus_factory, hil_trace_dir: Path):
+    """A started master (NMT reset node first: drives back to power-on state, faults cleared)."""
+    sim.command("clear")
+    bus = socketcan_bus_factory()
+    bus.send(can.Message(arbitration_id=0x000, data=bytes([0x81, 0]), is_extended_id=False, check=True))
+    time.sleep(0.2 * TIME_SCALE)
+    bus_cfg = replace(CFG.bus, interface="socketcan", channel=can_channel)
+    m = Cia402Master(DRIVES, bus_cfg, PERIOD_S, trace_path=str(hil_trace_dir / "master_bus.log"))
+    try:
+        m.start()
+        yield m
+    finally:
+        m.close()
+    assert (hil_trace_dir / "master_bus.log").stat().st_size > 0
+
+
+def enable(master: Cia402Master) -> Loop:
+    loop = Loop(master)
+    master.request_power("enabled")
+    loop.until(lambda fb: master.power_state().reached, DRIVES.state_timeout_s * 4, "Operation enabled")
+    assert master.power_state().error is None
+    return loop
+
+
+def rest_and_torque(pose: Pose) -> tuple[list[float], list[float], tuple[float, ...]]:
+    """The controller's command for a pose: rest lengths with the elastic correction, torque
+    feedforward (N*m) and the statics tensions (N)."""
+    st = solve_statics(MODEL, pose)
+    rest = [L / (1 + t / ea) for L, t, ea in zip(st.lengths_m, st.tensions_n, MODEL.axial_rigidity_n)]
+    torque = [t * d.drum_radius_m / d.gear_ratio for t, d in zip(st.tensions_n, CFG.drives.nodes)]
+    return rest, torque, st.tensions_n
+
+
+# ---------------------------------------------------------------------------------------- tests
+def test_boot_all_four_drives_to_operation_enabled(master: Cia402Master, sim: SimProcess) -> None:
+    loop = enable(master)
+    _, fb = loop.cycle()
+    assert [f.state for f in fb] == [pw.OPERATION_ENABLED] * 4
+    assert all(f.nmt_state == "operational" and f.heartbeat_ok and not f.fault for f in fb)
+    assert all(f.tpdo_count > 0 for f in fb)
+    # the sim drives start at the home pose: 23.5 N in every cable (torque resolution 0.21 N)
+    for f in fb:
+        assert f.tension_n == pytest.approx(23.5, abs=TENSION_RESOLUTION_N + 0.05), f
+    status = sim.status()
+    assert sorted(status) == list(NODE_IDS)
+    for n, s in status.items():
+        assert s["state"] == "Operation_enabled" and s["nmt"] == "operational" and s["mode"] == "8", s
+
+
+def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: SimProcess,
+                                                    hil_trace_dir: Path) -> None:
+    loop = enable(master)
+    _, fb = loop.cycle()
+    start = [f.rest_length_m for f in fb]
+    n_profile, n_hold = 1000, 60
+    home_rest, _, _ = rest_and_torque(MODEL.home)
+
+    def pose_at(k: int) -> Pose:  # one smooth loop in roll/pitch, back to home
+        s = k / n_profile
+        a = math.sin(math.pi * s) ** 2                  # 0 -> 1 -> 0 envelope, zero slope at ends
+        return Pose(0.06 * a * math.sin(2 * math.pi * s), 0.04 * a * (1 - math.cos(2 * math.pi * s)),
+                    0.03 * a, 0.05)
+
+    rows = []
+    max_step = 0.0
+    prev = None
+    for k in range(n_profile + n_hold):
+        rest, torque, tens = rest_and_torque(pose_at(min(k, n_profile)))
+        if k < 50:   # blend from where the drives are (counts quantisation) into the profile
+            w = (k + 1) / 50
+            rest = [(1 - w) * s0 + w * r for s0, r in zip(start, rest)]
+        now, fb = loop.cycle(rest, torque)
+        if prev is not None:
+            max_step = max(max_step, max(abs(a - b) for a, b in zip(rest, prev)))
+        prev = rest
+        rows.append((now, list(rest), [f.rest_length_m for f in fb], [f.tension_n for f in fb],
+                     [f.state for f in fb], list(tens)))
+    assert loop.cycles >= n_profile + n_hold
+    assert all(s == [pw.OPERATION_ENABLED] * 4 for *_, s, _ in rows[1:]), "a drive left Operation enabled"
+    assert not any(f.fault for f in master.feedback)
+    # following: the feedback trails the command by the CSP pipeline (RPDO applied at the next
+    # SYNC, interpolated over one period, reported at the SYNC after): a few cycles of motion.
+    lag_tol = 8 * max_step + 5e-6
+    worst = 0.0
+    for i in range(5, len(rows)):
+        fb_rest = rows[i][2]
+        recent = [rows[j][1] for j in range(max(0, i - 8), i + 1)]
+        err = max(min(abs(fb_rest[c] - r[c]) for r in recent) for c in range(4))
+        worst = max(worst, err)
+    assert worst <= lag_tol, f"worst following error {worst * 1e6:.1f} um > {lag_tol * 1e6:.1f} um"
+    # settled at the end: exactly on the command (1 count = 0.96 um) with the model's tensions
+    _, fb = loop.cycle(home_rest, rest_and_torque(MODEL.home)[1])
+    for f, r in zip(fb, home_rest):
+        assert f.rest_length_m == pytest.approx(r, abs=3e-6)
+        assert f.tension_n == pytest.approx(23.5, abs=TENSION_RESOLUTION_N + 0.4)
+    # during the motion the reported tensions are those of the elastic equilibrium of the
+    # reported rest lengths (friction 0.3 N and the 0.21 N torque resolution apart)
+    guess = MODEL.home
+    worst_t = 0.0
+    for row in rows[10::10]:
+        pose, tens, _ = elastic_equilibrium(MODEL, row[2], guess)
+        guess = pose
+        worst_t = max(worst_t, max(abs(a - b) for a, b in zip(row[3], tens)))
+    assert worst_t <= 0.3 + TENSION_RESOLUTION_N + 0.3, f"tension error {worst_t:.2f} N"
+    missed = [f.missed_total for f in master.feedback]
+    assert max(missed) <= 0.05 * loop.cycles, f"missed TPDOs {missed} of {loop.cycles} cycles"
+    (hil_trace_dir / "stream_summary.json").write_text(json.dumps({
+        "cycles": loop.cycles, "period_s": PERIOD_S, "worst_following_error_m": worst,
+        "worst_tension_error_n": worst_t, "missed_tpdo": missed,
+        "late_tpdo": [f.late_total for f in master.feedback]}, indent=1))
+
+
+def test_heartbeat_loss_is_detected_within_the_timeout(master: Cia402Master, sim: SimProcess) -> None:
+    loop = enable(master)
+    for _ in range(5):
+        loop.cycle()
+    master.events()
+    sim.command("inject heartbeat_stop 2")
+    t_inject = time.monotonic()
+    timeout = DRIVES.drive_heartbeat_timeout_s
+    lost = []
+    deadline = t_inject + timeout + 3 * DRIVES.drive_heartbeat_period_s + 2.0 * TIME_SCALE
+    while not lost and time.monotonic() < deadline:
+        loop.cycle()
+        lost = [e for e in master.events() if e.kind == "heartbeat_lost"]
+    assert lost, "the master did not declare drive 2's heartbeat lost"
+    assert [e.node_id for e in lost] == [2], lost
+    fb2 = master.feedback[1]
+    assert not fb2.heartbeat_ok
+    age = lost[0].time_s - fb2.last_heartbeat_s
+    # declared once the heartbeat is `timeout` late, and no later than one cycle after that
+    assert timeout <= age <= timeout + 2 * PERIOD_S + 0.1 * TIME_SCALE, f"declared after {age:.3f} s"
+    assert all(f.heartbeat_ok for f in master.feedback if f.node_id != 2)
+    sim.command("clear heartbeat_stop 2")
+    loop.until(lambda fb: fb[1].heartbeat_ok, 5 * DRIVES.drive_heartbeat_period_s + 2 * TIME_SCALE,
+               "heartbeat back")
+    assert any(e.kind == "heartbeat_back" and e.node_id == 2 for e in master.events())
+
+
+def test_emcy_reaches_the_master_as_a_named_fault(master: Cia402Master, sim: SimProcess) -> None:
+    loop = enable(master)
+    loop.cycle()
+    master.events()
+    sim.command("inject emcy 3 0x4310")
+    _, fb = loop.until(lambda fb: fb[2].fault, 50 * PERIOD_S + 2 * TIME_SCALE, "drive 3 in Fault")
+    emcy = fb[2].last_emcy
+    assert emcy is not None and emcy.error_code == 0x4310
+    assert emcy.name == "Excess temperature drive" and emcy.drive_error_code == 0x4310
+    assert "generic" in emcy.register_bits
+    events = [e for e in master.events() if e.kind == "emcy"]
+    assert any(e.node_id == 3 and "0x4310" in e.text and "Excess temperature drive" in e.text for e in events)
+    assert fb[2].state == pw.FAULT
+    assert [f.state for i, f in enumerate(fb) if i != 2] == [pw.OPERATION_ENABLED] * 3
+    # fault reset: back to Switch on disabled, with EMCY 0x0000
+    master.fault_reset()
+    loop.until(lambda fb: fb[2].state == pw.SWITCH_ON_DISABLED, DRIVES.state_timeout_s * 4, "fault reset")
+    loop.until(lambda fb: fb[2].last_emcy.error_code == 0, 50 * PERIOD_S + TIME_SCALE, "EMCY 0x0000")
+
+
+def test_snapped_cable_and_tension_spike_show_in_the_feedback(master: Cia402Master, sim: SimProcess) -> None:
+    loop = enable(master)
+    sim.command("inject snap 1")
+    sim.command("inject spike 4 60")
+    _, fb = loop.until(lambda fb: abs(fb[0].tension_n) < 0.5 and fb[3].tension_n > 70,
+                       50 * PERIOD_S + 2 * TIME_SCALE, "snap and spike in the TPDOs")
+    assert fb[3].tension_n == pytest.approx(23.5 + 60, abs=TENSION_RESOLUTION_N + 0.1)
+    assert sim.status()[1]["tension"] == "0.000N"
+    sim.command("clear")
+    _, fb = loop.until(lambda fb: all(abs(f.tension_n - 23.5) < 0.5 for f in fb),
+                       50 * PERIOD_S + 2 * TIME_SCALE, "tensions back")
+
+
+MASTER_SCRIPT = r"""
+import json, sys, time
+from dataclasses import replace
+from controller.config import load_config
+from drivers.cia402 import Cia402Master
+a = json.loads(sys.argv[1])
+cfg = load_config(a["config"])
+drives = replace(cfg.drives, **a["drives"])
+bus_cfg = replace(cfg.bus, interface="socketcan", channel=a["channel"])
+m = Cia402Master(drives, bus_cfg, a["period"], trace_path=a["trace"])
+m.start()
+m.request_power("enabled")
+t_next = time.monotonic()
+announced = False
+while True:
+    now = time.monotonic()
+    fb = m.poll(now)
+    m.send(now, [f.rest_length_m for f in fb], [0.0] * 4)
+    if not announced and m.power_state().reached:
+        print("MASTER ENABLED", flush=True)
+        announced = True
+    t_next += a["period"]
+    time.sleep(max(0.0, t_next - time.monotonic()))
+"""
+
+
+def test_master_killed_drives_quick_stop_by_consumer_heartbeat(
+        sim: SimProcess, start_process, socketcan_bus_factory, can_channel: str,
+        hil_trace_dir: Path) -> None:
+    sim.command("clear")
+    listener = socketcan_bus_factory(can_filters=[{"can_id": 0x080, "can_mask": 0x780, "extended": False}])
+    reset = socketcan_bus_factory()
+    reset.send(can.Message(arbitration_id=0x000, data=bytes([0x81, 0]), is_extended_id=False, check=True))
+    time.sleep(0.2 * TIME_SCALE)
+    drives = {k: getattr(DRIVES, k) for k in (
+        "master_heartbeat_period_s", "drive_consumer_timeout_s", "drive_heartbeat_period_s",
+        "drive_heartbeat_timeout_s", "boot_timeout_s", "sdo_timeout_s", "state_timeout_s")}
+    args = json.dumps({"config": str(CONFIG_PATH), "drives": drives, "channel": can_channel,
+                       "period": PERIOD_S, "trace": str(hil_trace_dir / "master_bus.log")})
+    proc = start_process(["-c", MASTER_SCRIPT, args], ready=r"^MASTER ENABLED",
+                         timeout_s=DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE, name="master")
+    for n, s in sim.status().items():
+        assert s["state"] == "Operation_enabled", (n, s)
+    while listener.recv(0.0) is not None:   # EMCYs of the start-up are not what we wait for
+        pass
+    proc.popen.kill()                        # SIGKILL: no close(), no disable, no heartbeat
+    t_kill = time.monotonic()
+    proc.popen.wait()
+    got: dict[int, float] = {}
+    limit = DRIVES.drive_consumer_timeout_s + DRIVES.master_heartbeat_period_s
+    deadline = t_kill + limit + 2.0 * TIME_SCALE
+    with can.Logger(str(hil_trace_dir / "after_kill.log")) as trace:
+        while len(got) < 4 and time.monotonic() < deadline:
+            msg = listener.recv(0.1)
+            if msg is None:
+                continue
+            trace.on_message_received(msg)
+            node = msg.arbitration_id - 0x080
+            if node in NODE_IDS and len(msg.data) == 8 and msg.data[0] == 0x30 and msg.data[1] == 0x81:
+                got.setdefault(node, time.monotonic() - t_kill)
+    assert sorted(got) == list(NODE_IDS), f"EMCY 0x8130 only from {sorted(got)}"
+    assert max(got.values()) <= limit + 1.0 * TIME_SCALE, f"quick stop after {got} s (limit {limit:.2f} s)"
+    for n, s in sim.status().items():
+        assert s["state"] == "Quick_stop_active", (n, s)
+        assert "0x8130" in s["emcy"]
+    (hil_trace_dir / "kill_summary.json").write_text(json.dumps(
+        {"emcy_8130_after_kill_s": got, "limit_s": limit}, indent=1))
