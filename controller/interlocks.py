@@ -21,11 +21,11 @@ from typing import NamedTuple, Sequence
 from .config import Config, LimitsConfig
 from .kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
 from .model import JointModel
-from .statics import PretensionError, auto_lift, solve_statics, stability
+from .statics import PretensionError, auto_lift, elastic_equilibrium, solve_statics, stability
 
 __all__ = ["Violation", "workspace_violation", "check_planned_move", "auto_lift_target",
            "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",
-           "PretensionDecision", "pretension_step", "geometric_lengths", "rest_lengths",
+           "PretensionDecision", "pretension_step", "rest_length_compliance", "geometric_lengths", "rest_lengths",
            "estimate_pose"]
 
 _AXES = ("roll", "pitch", "yaw", "lift")
@@ -307,14 +307,36 @@ class PretensionDecision(NamedTuple):
     lift_m: float
 
 
+def rest_length_compliance(model: JointModel, pose: Pose, *, h_m: float = 1e-6):
+    """C = (dT/dL0)^-1 (m/N, 4x4 rows) at the elastic equilibrium holding ``pose``: the
+    rest-length changes that produce unit tension changes. Tilt has negative geometric
+    stiffness, so lengthening one cable can *raise* its own tension; the pretension procedure
+    therefore steps with C, never cable by cable."""
+    import numpy as np
+
+    res = solve_statics(model, pose)
+    ea = model.axial_rigidity_n
+    L0 = [res.lengths_m[i] / (1.0 + res.tensions_n[i] / ea[i]) for i in range(4)]
+    S = np.zeros((4, 4))
+    for j in range(4):
+        a, b = list(L0), list(L0)
+        a[j] += h_m
+        b[j] -= h_m
+        ta = elastic_equilibrium(model, a, pose, tol=1e-11)[1]
+        tb = elastic_equilibrium(model, b, pose, tol=1e-11)[1]
+        for i in range(4):
+            S[i, j] = (ta[i] - tb[i]) / (2.0 * h_m)
+    return tuple(tuple(float(x) for x in row) for row in np.linalg.inv(S))
+
+
 def pretension_step(tensions_n: Sequence[float], target_n: float, tol_n: float,
-                    trims_m: Sequence[float], lift_m: float, *, stiffness_n_per_m: Sequence[float],
+                    trims_m: Sequence[float], lift_m: float, *, compliance_m_per_n,
                     dlength_dlift: Sequence[float], max_trim_m: float, lift_min_m: float,
                     lift_max_m: float, elapsed_s: float, timeout_s: float,
-                    names: Sequence[str], gain: float = 0.6) -> PretensionDecision:
+                    names: Sequence[str], gain: float = 0.7) -> PretensionDecision:
     """One iteration of the pretension procedure at home.
 
-    Each cable's rest length is corrected by gain*(T_i - target)/k_i (too tight -> longer);
+    The rest lengths are corrected by gain * C (target - T) (C: ``rest_length_compliance``);
     the common part of the corrections is taken by the lift (dL_i/dlift), the rest stays as
     per-cable trims. Fails naming the cable when a trim would exceed ``max_trim_m``, the lift
     would leave its range, or the time is up."""
@@ -328,7 +350,9 @@ def pretension_step(tensions_n: Sequence[float], target_n: float, tol_n: float,
             f"not within {tol_n:.2f} N of {target_n:.2f} N after {timeout_s:.1f} s "
             f"(interlocks.pretension_timeout)", cable=worst, value=tensions_n[worst], limit=target_n),
             tuple(trims_m), lift_m)
-    dl = [gain * errs[i] / stiffness_n_per_m[i] for i in range(4)]
+    C = compliance_m_per_n
+    dl = [-gain * (C[i][0] * errs[0] + C[i][1] * errs[1] + C[i][2] * errs[2] + C[i][3] * errs[3])
+          for i in range(4)]
     dlift = sum(dl) / sum(dlength_dlift)
     new_lift = lift_m + dlift
     if not lift_min_m <= new_lift <= lift_max_m:

@@ -8,7 +8,7 @@ import pytest
 from controller.config import load_config
 from controller.interlocks import (MeasuredInput, auto_lift_target, check_measured, check_output,
                                    check_planned_move, estimate_pose, geometric_lengths,
-                                   output_bounds, pretension_step, rest_lengths,
+                                   output_bounds, pretension_step, rest_length_compliance, rest_lengths,
                                    workspace_violation)
 from controller.kinematics import Pose, cable_lengths, jacobian
 from controller.model import model_from_joint
@@ -199,10 +199,12 @@ def test_output_violations():
 
 
 # ----------------------------------------------------------------------------- pretension
+CMP = rest_length_compliance(M, HOME)
+J3 = [jacobian(M.geo, HOME)[i][3] for i in range(4)]
+
+
 def pstep(t, trims=(0.0,) * 4, lift=0.05, elapsed=0.0, **kw):
-    J = jacobian(M.geo, HOME)
-    k = [M.axial_rigidity_n[i] / 0.1447 for i in range(4)]
-    args = dict(stiffness_n_per_m=k, dlength_dlift=[J[i][3] for i in range(4)],
+    args = dict(compliance_m_per_n=CMP, dlength_dlift=J3,
                 max_trim_m=CFG.interlocks.pretension_max_trim_m, lift_min_m=LIM.lift_min_m,
                 lift_max_m=LIM.lift_max_m, elapsed_s=elapsed,
                 timeout_s=CFG.interlocks.pretension_timeout_s, names=NAMES)
@@ -210,40 +212,51 @@ def pstep(t, trims=(0.0,) * 4, lift=0.05, elapsed=0.0, **kw):
     return pretension_step(t, 23.5, 1.0, trims, lift, **args)
 
 
+def test_compliance_inverts_the_elastic_response():
+    from controller.statics import elastic_equilibrium
+    res = solve_statics(M, HOME)
+    L0 = [res.lengths_m[i] / (1 + res.tensions_n[i] / M.axial_rigidity_n[i]) for i in range(4)]
+    want = [0.5, -0.3, 0.2, 0.1]                    # N
+    dl = [sum(CMP[i][j] * want[j] for j in range(4)) for i in range(4)]
+    t = elastic_equilibrium(M, [L0[i] + dl[i] for i in range(4)], HOME, tol=1e-12)[1]
+    for i in range(4):
+        assert t[i] - res.tensions_n[i] == pytest.approx(want[i], abs=0.02)
+
+
 def test_pretension_done_within_tolerance():
     d = pstep([23.0, 24.4, 23.5, 22.6])
     assert d.done and d.failed is None and d.lift_m == 0.05
 
 
-def test_pretension_common_mode_goes_to_lift_differential_to_trims():
+def test_pretension_common_mode_goes_to_lift():
     d = pstep([30.0] * 4)                         # all too tight -> raise the lift
     assert not d.done and d.failed is None and d.lift_m > 0.05
     assert max(abs(x) for x in d.trims_m) < 1e-12
-    d = pstep([28.0, 23.5, 23.5, 23.5])           # cable 1 too tight -> longer cable 1
-    assert d.trims_m[0] > 0 and all(d.trims_m[0] > x for x in d.trims_m[1:])
-    assert sum(d.trims_m) == pytest.approx(0.0, abs=1e-15)
+    d = pstep([25.0, 23.5, 23.5, 23.5])
+    assert sum(d.trims_m) == pytest.approx(0.0, abs=1e-15) and max(abs(x) for x in d.trims_m) > 1e-4
 
 
-def test_pretension_converges_on_linear_plant():
-    # plant: T_i = 23.5 + offset_i - k_eff (trim_i + J_i3 dlift), k_eff lower than assumed
-    J3 = jacobian(M.geo, HOME)[0][3]
-    k_eff = 0.7 * M.axial_rigidity_n[0] / 0.1447
-    off = [6.0, -4.0, 2.0, 8.0]
+def test_pretension_converges_on_the_elastic_plant():
+    from controller.statics import elastic_equilibrium
+    res = solve_statics(M, HOME)
+    L0 = [res.lengths_m[i] / (1 + res.tensions_n[i] / M.axial_rigidity_n[i]) for i in range(4)]
+    off = [0.0, 0.0015, -0.0005, 0.0]              # unknown zero errors of the cables (m)
     trims, lift = (0.0,) * 4, 0.05
-    for it in range(40):
-        t = [23.5 + off[i] - k_eff * (trims[i] + J3 * (lift - 0.05)) for i in range(4)]
+    for it in range(30):
+        true = [L0[i] + off[i] + trims[i] + J3[i] * (lift - 0.05) for i in range(4)]
+        t = elastic_equilibrium(M, true, HOME)[1]
         d = pstep(t, trims, lift)
-        assert d.failed is None
+        assert d.failed is None, d.failed
         if d.done:
             break
         trims, lift = d.trims_m, d.lift_m
-    assert d.done and it < 15
+    assert d.done and it < 10
 
 
 def test_pretension_failures_name_the_cable():
-    d = pstep([23.5, 23.5, 90.0, 23.5], max_trim_m=1e-4)
-    assert d.failed and d.failed.cable == 2 and "cable 3 needs a trim" in d.failed.message
-    assert "interlocks.pretension_max_trim" in d.failed.message
+    d = pstep([23.5, 23.5, 30.0, 23.5], max_trim_m=1e-4)
+    assert d.failed and "needs a trim" in d.failed.message and "interlocks.pretension_max_trim" in d.failed.message
+    assert d.failed.message.startswith(f"pretension failed: cable {NAMES[d.failed.cable]}")
     d = pstep([23.5, 30.0, 23.5, 23.5], elapsed=10.0)
     assert d.failed and "cable 2 at 30.00 N" in d.failed.message and "pretension_timeout" in d.failed.message
     d = pstep([60.0] * 4, lift=0.0699)

@@ -1,0 +1,147 @@
+"""Commands handed to the control loop and their replies (plain data, thread-safe handoff).
+
+The API thread builds a command, ``Controller.submit`` puts it on a bounded queue and returns
+a ``Reply``; the loop thread resolves the reply with a ``Result`` (ok, error text naming the
+limit, data). Nothing here blocks the loop: resolving sets a ``threading.Event``.
+SI units: rad, m, s.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+__all__ = ["Result", "Reply", "Enable", "Disable", "Pretension", "Move", "Stop", "Reset",
+           "Record", "SimInject", "SimClear", "Command", "validate"]
+
+
+class Result(NamedTuple):
+    ok: bool
+    error: str = ""
+    data: dict = {}
+
+
+class Reply:
+    """A one-shot reply: ``wait(timeout_s) -> Result | None``; resolved once by the loop."""
+
+    __slots__ = ("_event", "_result")
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        self._result: Result | None = None
+
+    def resolve(self, result: Result) -> None:
+        if self._result is None:
+            self._result = result
+            self._event.set()
+
+    def done(self) -> bool:
+        return self._event.is_set()
+
+    def wait(self, timeout_s: float | None = None) -> Result | None:
+        self._event.wait(timeout_s)
+        return self._result
+
+    @classmethod
+    def resolved(cls, result: Result) -> "Reply":
+        r = cls()
+        r.resolve(result)
+        return r
+
+
+@dataclass(frozen=True, slots=True)
+class Enable:
+    """Drives enabled holding their actual positions (motion still needs Pretension)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Disable:
+    """Stop if moving, then drives disabled."""
+
+
+@dataclass(frozen=True, slots=True)
+class Pretension:
+    """Enable if needed, go home, adjust lift and trim cables to the pretension."""
+
+
+@dataclass(frozen=True, slots=True)
+class Move:
+    """Move to a pose (rad, rad, rad, m); None keeps that axis (relative: +0). lift None with
+    trajectory.auto_lift: the lift keeping min tension at the pretension. 0 < speed <= 1."""
+
+    roll_rad: float | None = None
+    pitch_rad: float | None = None
+    yaw_rad: float | None = None
+    lift_m: float | None = None
+    relative: bool = False
+    speed: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class Stop:
+    """Jerk-limited stop."""
+
+
+@dataclass(frozen=True, slots=True)
+class Reset:
+    """Leave FAULT: drives fault-reset and disabled; pretension again."""
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    """Write the last ``seconds`` (s) of telemetry to ``path`` (CSV with units)."""
+
+    seconds: float
+    path: str
+
+
+@dataclass(frozen=True, slots=True)
+class SimInject:
+    """Forwarded to the in-process simulator (``--sim`` only)."""
+
+    fault: str
+    drive: int | None = None
+    value: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class SimClear:
+    fault: str | None = None
+    drive: int | None = None
+
+
+Command = Enable | Disable | Pretension | Move | Stop | Reset | Record | SimInject | SimClear
+
+
+def _num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def validate(cmd: Any) -> str | None:
+    """Type/range errors of a command (None when well-formed); the limits of the joint are
+    checked by the loop's interlocks."""
+    if isinstance(cmd, Move):
+        for k in ("roll_rad", "pitch_rad", "yaw_rad", "lift_m"):
+            v = getattr(cmd, k)
+            if v is not None and not _num(v):
+                return f"move {k} must be a finite number or omitted, got {v!r}"
+        if not isinstance(cmd.relative, bool):
+            return f"move relative must be true/false, got {cmd.relative!r}"
+        if not _num(cmd.speed) or not 0.0 < cmd.speed <= 1.0:
+            return f"move speed {cmd.speed!r} outside (0, 1]"
+        return None
+    if isinstance(cmd, Record):
+        if not _num(cmd.seconds) or cmd.seconds <= 0:
+            return f"record seconds must be > 0, got {cmd.seconds!r}"
+        if not isinstance(cmd.path, str) or not cmd.path:
+            return "record path must be a non-empty string"
+        return None
+    if isinstance(cmd, SimInject):
+        if not isinstance(cmd.fault, str) or not cmd.fault:
+            return "sim inject needs a fault name"
+        return None
+    if isinstance(cmd, (Enable, Disable, Pretension, Stop, Reset, SimClear)):
+        return None
+    return f"unknown command {type(cmd).__name__}"

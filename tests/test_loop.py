@@ -1,0 +1,248 @@
+"""The control loop run without real time (run_cycles) against a fake drive set and against
+the CiA 402 master + simulated drives on a python-can virtual bus."""
+
+import math
+import os
+from dataclasses import replace
+
+import pytest
+
+from controller import commands as C
+from controller.config import load_config
+from controller.kinematics import forward_kinematics
+from controller.loop import Controller
+from controller.model import model_from_joint
+from controller.telemetry import read_csv
+
+from fake_drives import FakeDrives
+
+D = math.radians
+
+
+@pytest.fixture
+def cfg(tmp_path):
+    c = load_config()
+    return replace(c, telemetry=replace(c.telemetry, postmortem_dir=str(tmp_path / "pm"), ring_s=20.0))
+
+
+def make(cfg, **kw):
+    model = model_from_joint(cfg.joint)
+    drives = FakeDrives(cfg, model, **kw)
+    ctl = Controller(cfg, drives, realtime=False)
+    assert ctl.connect()
+    ctl.run_cycles(2)
+    assert ctl.state.value == "DISABLED"
+    return ctl, drives
+
+
+def wait(ctl, reply, max_cycles=5000):
+    for _ in range(max_cycles):
+        if reply.done():
+            return reply.wait(0)
+        ctl.run_cycles(1)
+        ctl.drain_workers(0.5) if not reply.done() and ctl._pending is not None else None
+    raise AssertionError("no reply")
+
+
+def run_until(ctl, pred, max_cycles=20000):
+    for _ in range(max_cycles):
+        if pred():
+            return
+        ctl.run_cycles(1)
+        if ctl._plan_q.unfinished_tasks:
+            ctl.drain_workers(1.0)
+    raise AssertionError("condition never met")
+
+
+def pretension(ctl):
+    r = ctl.submit(C.Pretension())
+    res = wait(ctl, r)
+    assert res.ok, res.error
+    assert ctl.state.value == "READY" and ctl.pretensioned
+    return res
+
+
+def test_move_refused_before_pretension_and_pretension_then_move(cfg):
+    ctl, dr = make(cfg)
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(5))))
+    assert not res.ok and "cdpsctl pretension" in res.error
+    res = pretension(ctl)
+    assert all(abs(t - 23.5) <= 1.0 for t in res.data["tensions_n"])
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(5))))
+    assert res.ok, res.error
+    assert ctl.state.value == "MOVING" and res.data["duration_s"] > 0.1
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    st = ctl.status()
+    assert st.move["result"] == "arrived" and not st.move["active"]
+    # measured by FK on the reported positions (L0 (1 + T/EA))
+    assert abs(st.pose_measured[0] - D(5)) < D(0.05)
+    assert st.pose_planned[0] == pytest.approx(D(5))
+    # auto-lift: min tension stays at the pretension
+    assert min(st.tensions_planned_n) == pytest.approx(23.5, abs=1e-6)
+    assert st.pose_planned[3] < 0.05
+    d = st.to_dict()
+    assert d["state"] == "READY" and set(d["pose_measured"]) == {"roll_rad", "pitch_rad", "yaw_rad", "lift_m"}
+    assert len(d["tensions_measured_n"]) == 4 and d["faults"] == []
+
+
+def test_refusals_name_the_limit(cfg):
+    ctl, dr = make(cfg)
+    pretension(ctl)
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(40))))
+    assert not res.ok and "limits.max_tilt 18.00 deg" in res.error and "tilt 40.00 deg" in res.error
+    res = wait(ctl, ctl.submit(C.Move(lift_m=0.08)))
+    assert not res.ok and "limits.lift max 70.00 mm" in res.error
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(5), speed=1.5)))
+    assert not res.ok and "speed" in res.error
+    # a tension limit along the move, with the time
+    ctl2, _ = make(replace(cfg, limits=replace(cfg.limits, tension_ceiling_n=30.0)))
+    pretension(ctl2)
+    res = wait(ctl2, ctl2.submit(C.Move(roll_rad=D(12))))
+    assert not res.ok and "limits.tension_ceiling 30.00 N" in res.error and "at t=" in res.error
+    assert ctl2.state.value == "READY" and ctl2.planner.mode == "idle"
+
+
+def test_stop_mid_move_and_retarget(cfg):
+    ctl, dr = make(cfg)
+    pretension(ctl)
+    assert wait(ctl, ctl.submit(C.Move(roll_rad=D(15)))).ok
+    ctl.run_cycles(150)
+    assert ctl.state.value == "MOVING"
+    res = wait(ctl, ctl.submit(C.Stop()))
+    assert res.ok
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    roll = ctl.status().pose_planned[0]
+    assert D(1) < roll < D(15) and ctl.status().move["result"] == "stopped"
+    # retarget while moving: starts from the planned state, ends at the new target
+    assert wait(ctl, ctl.submit(C.Move(pitch_rad=D(8)))).ok
+    ctl.run_cycles(100)
+    r = ctl.submit(C.Move(pitch_rad=D(-4)))
+    res = wait(ctl, r)
+    assert res.ok, res.error
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    assert ctl.status().pose_planned[1] == pytest.approx(D(-4))
+    # every step that left the process respected the output bounds
+    steps = [max(abs(a - b) for a, b in zip(s1[1], s0[1])) for s0, s1 in zip(dr.sent, dr.sent[1:])
+             if s0[3] == s1[3] == "enabled"]
+    assert max(steps) <= max(ctl.bounds.step_max_m)
+
+
+def test_relative_move_and_disable(cfg):
+    ctl, dr = make(cfg)
+    pretension(ctl)
+    assert wait(ctl, ctl.submit(C.Move(yaw_rad=D(3)))).ok
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    assert wait(ctl, ctl.submit(C.Move(yaw_rad=D(2), relative=True))).ok
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    assert ctl.status().pose_planned[2] == pytest.approx(D(5))
+    res = wait(ctl, ctl.submit(C.Disable()))
+    assert res.ok and ctl.state.value == "DISABLED" and not ctl.pretensioned
+    res = wait(ctl, ctl.submit(C.Move(yaw_rad=0.0)))
+    assert not res.ok and "pretension" in res.error
+
+
+def test_pretension_trims_an_offset_cable_and_fails_naming_it(cfg):
+    ctl, dr = make(cfg, zero_offset_m=(0.0, 0.002, 0.0, 0.0))
+    res = pretension(ctl)
+    assert all(abs(t - 23.5) <= 1.0 for t in res.data["tensions_n"])
+    assert abs(res.data["trims_m"][1]) > 1e-4
+    ctl2, _ = make(replace(cfg, interlocks=replace(cfg.interlocks, pretension_max_trim_m=1e-4)),
+                   zero_offset_m=(0.0, 0.0, 0.0, -0.004))
+    r = wait(ctl2, ctl2.submit(C.Pretension()))
+    assert not r.ok and "cable 4" in r.error and ctl2.state.value == "DISABLED"
+
+
+@pytest.mark.parametrize("inject,code,cls", [
+    (lambda d: d.spike.__setitem__(2, 200.0), "tension_high", "hard"),
+    (lambda d: d.missing_tpdo.__setitem__(1, True), "tpdo_timeout", "hard"),
+    (lambda d: d.hb_lost.__setitem__(3, True), "heartbeat_lost", "hard"),
+    (lambda d: d.emcy(0), "emcy", "hard"),
+    (lambda d: d.stall.__setitem__(0, True), "following_error", "hard"),
+])
+def test_faults_detected_while_moving(cfg, inject, code, cls):
+    ctl, dr = make(cfg)
+    pretension(ctl)
+    assert wait(ctl, ctl.submit(C.Move(roll_rad=D(10)))).ok
+    ctl.run_cycles(50)
+    inject(dr)
+    run_until(ctl, lambda: ctl.state.value == "FAULT", 2000)
+    st = ctl.status()
+    codes = [f.code for f in st.faults]
+    assert code in codes
+    f = st.faults[0]
+    assert f.cls.value == cls and f.state == "MOVING"
+    if cls == "hard":
+        assert dr.target == "quick_stop"
+        held = dr.sent[-1][1]
+        ctl.run_cycles(20)
+        assert dr.sent[-1][1] == held           # the last safe setpoint is held
+    # refusals in FAULT; the fault does not clear itself
+    assert not wait(ctl, ctl.submit(C.Move(roll_rad=0.0))).ok
+    ctl.run_cycles(300)
+    ctl.drain_workers()
+    ctl.run_cycles(2)
+    st = ctl.status()
+    assert st.state == "FAULT"
+    pm = st.faults[0].postmortem
+    assert pm and os.path.exists(pm)
+    meta, cols = read_csv(pm)
+    assert meta["fault"] == f.code and len(cols["t_s"]) > 100
+    # reset -> DISABLED; clear the fake's fault; pretension brings it back
+    for lst in (dr.spike, ):
+        lst[2] = 0.0
+    dr.missing_tpdo[1] = dr.hb_lost[3] = dr.stall[0] = False
+    assert wait(ctl, ctl.submit(C.Reset())).ok and ctl.state.value == "DISABLED"
+    pretension(ctl)
+
+
+def test_soft_fault_deadline_misses_holds_with_tension(cfg):
+    ctl, dr = make(cfg)
+    pretension(ctl)
+    assert wait(ctl, ctl.submit(C.Move(roll_rad=D(10)))).ok
+    ctl.run_cycles(50)
+    for _ in range(cfg.control.deadline_miss_limit):
+        ctl._account(0.0, 1.0)             # cycles that overran their deadline
+    ctl.run_cycles(1)
+    assert ctl.state.value == "FAULT" and ctl.history.active.code == "deadline_misses"
+    assert ctl.history.active.cls.value == "soft"
+    assert dr.target == "enabled" and ctl.planner.mode == "stop"
+    run_until(ctl, lambda: ctl.planner.mode == "idle")
+    assert min(ctl.status().tensions_measured_n) > cfg.limits.tension_floor_n
+
+
+def test_output_check_holds_last_safe_setpoint(cfg):
+    ctl, dr = make(cfg)
+    pretension(ctl)
+    safe = list(ctl._last_safe)
+    ctl.trims[0] += 0.01                    # a corrupted trim: a 10 mm step
+    ctl.run_cycles(1)
+    assert ctl.state.value == "FAULT" and ctl.history.active.code == "output_check"
+    assert "cable 1" in ctl.history.active.cause
+    assert all(abs(a - b) < 1e-6 for a, b in zip(dr.sent[-1][1], safe))
+
+
+def test_record_and_queue_bounds(cfg, tmp_path):
+    ctl, dr = make(cfg)
+    ctl.run_cycles(100)
+    p = str(tmp_path / "rec.csv")
+    res = wait(ctl, ctl.submit(C.Record(0.1, p)))
+    ctl.drain_workers()
+    ctl.run_cycles(1)
+    assert res.ok and res.data["rows"] == 50
+    meta, cols = read_csv(p)
+    assert "tension_meas_1_N [N]" in meta["units"] and len(cols["t_s"]) == 50
+    assert not wait(ctl, ctl.submit(C.Record(1000.0, p))).ok
+    bad = ctl.submit(C.Move(roll_rad=math.inf))
+    assert bad.done() and "finite" in bad.wait(0).error
+    replies = [ctl.submit(C.Stop()) for _ in range(cfg.control.command_queue + 3)]
+    full = [r for r in replies if r.done()]
+    assert len(full) == 3 and "queue full" in full[0].wait(0).error
+    assert not wait(ctl, ctl.submit(C.SimInject("snap", 1))).ok
+
+
+def test_rate_refused_by_bus_budget(cfg):
+    c = replace(cfg, control=replace(cfg.control, rate_hz=2000.0, busy_wait_s=1e-4, status_rate_hz=50.0))
+    ctl = Controller(c, FakeDrives(c, model_from_joint(c.joint)), realtime=False)
+    assert not ctl.connect()
+    assert ctl.state.value == "FAULT" and ctl.history.active.code == "rate_refused"
+    assert "2000 Hz" in ctl.history.active.cause and "bus.load_ceiling" in ctl.history.active.cause
