@@ -11,7 +11,8 @@ No I/O, no clock: the owner calls :meth:`Plant.step` with the elapsed time. Fram
   (:func:`controller.statics.elastic_equilibrium`, warm-started from the last pose), which
   gives the cable tensions (N).
 - Motor torque (N*m at the motor, positive = pulling the cable in, i.e. holding tension):
-  the cable's load torque ``T * r / gear`` minus Coulomb friction (which opposes motion) minus
+  the cable's load torque ``T * r / gear`` minus friction (Coulomb, opposing motion, growing
+  linearly from 0 below ``friction_transition_rad_s``) minus
   ``J * a``, clamped to the motor's torque limit. A drive reports this torque.
 
 Each motor follows its setpoint through a second-order closed-loop response (natural
@@ -59,14 +60,15 @@ class PlantConfig:
     damping: float = 0.9                   # damping ratio of that response
     inertia_kg_m2: float = 5e-5            # rotor + drum, at the motor shaft
     friction_nm: float = 0.003             # Coulomb friction at the motor (opposes motion)
-    friction_deadband_rad_s: float = 1e-3  # below this speed no friction (no chatter at rest)
+    friction_transition_rad_s: float = 0.02  # friction grows linearly up to this speed (no chatter)
     substep_s: float = 2.5e-4              # integration step of the motor dynamics
     max_step_s: float = 0.25               # a longer step is clipped (the sim fell behind)
     degraded_max_tilt_rad: float = 1.2     # a 3-cable solve beyond this is not accepted
     degraded_lift_range_m: tuple[float, float] = (0.0, 0.2)
 
     def __post_init__(self) -> None:
-        for name in ("natural_frequency_hz", "damping", "inertia_kg_m2", "substep_s", "max_step_s"):
+        for name in ("natural_frequency_hz", "damping", "inertia_kg_m2", "substep_s", "max_step_s",
+                     "friction_transition_rad_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"PlantConfig.{name} must be a finite number > 0, got {v!r}")
@@ -297,7 +299,7 @@ class Plant:
         c = 2.0 * cfg.damping * wn
         J = cfg.inertia_kg_m2
         f = cfg.friction_nm
-        db = cfg.friction_deadband_rad_s
+        fk = f / cfg.friction_transition_rad_s
         load = self._load_torque(i)
         lim = self.torque_limit_nm[i]
         v = self.setpoint_rate_rad_s[i] if self.ramp_left_s[i] > 0.0 else 0.0
@@ -314,7 +316,8 @@ class Plant:
                 ee = phi[0] * e + phi[1] * ed
                 eed = phi[2] * e + phi[3] * ed
             ww = eed + v
-            fr = (f if ww > 0.0 else -f) if (ww > db or ww < -db) else 0.0
+            fr = fk * ww
+            fr = f if fr > f else (-f if fr < -f else fr)
             tau = load - fr + J * (wn2 * ee + c * eed)
             if tau > lim or tau < -lim:
                 ok = False
@@ -331,7 +334,8 @@ class Plant:
         hs = h / n
         for _ in range(n):
             a_cmd = wn2 * (sp - th) + c * (v - w)
-            fr = (f if w > 0.0 else -f) if (w > db or w < -db) else 0.0
+            fr = fk * w
+            fr = f if fr > f else (-f if fr < -f else fr)
             tau = load - fr - J * a_cmd
             if tau > lim:
                 tau = lim
