@@ -136,6 +136,10 @@ class Cia402Master(DriveSet):
         if self._hb_clock.due(now_s):
             self._bus.send(self._master_hb)
 
+    def _force_heartbeat(self, now_s: float) -> None:
+        self._bus.send(self._master_hb)
+        self._hb_clock.next_s = now_s + self._hb_clock.period_s
+
     def _nmt(self, command: int, node_id: int) -> None:
         self._bus.send(_msg(0x000, NMT.pack(command, node_id)))
 
@@ -248,6 +252,7 @@ class Cia402Master(DriveSet):
         for i, node in enumerate(remotes):
             apply_plan(node.sdo, node.id, self._plans[i], cable=self._nodes[i].cable, between=between)
             self._event(clock(), node.id, "info", f"{self._who(i)}: SDO configuration verified")
+        self._force_heartbeat(clock())          # arms every drive's consumer heartbeat
         # 3. NMT start, wait for the operational heartbeat.
         t_start = clock()
         for d in self._nodes:
@@ -260,6 +265,9 @@ class Cia402Master(DriveSet):
                              self._nodes[first].node_id, "NMT start")
         for fb in self.feedback:
             fb.heartbeat_ok = True
+        # A consumer starts monitoring at the first heartbeat after its 0x1016 was written:
+        # send one now so that a master dying right after start-up is still detected.
+        self._force_heartbeat(clock())
         self._event(clock(), None, "info", "all drives operational; master heartbeat on")
 
     def _start_unconfigured(self, now_s: float) -> None:
