@@ -539,3 +539,54 @@ def test_cli_refuses_bad_arguments() -> None:
     bad = subprocess.run([sys.executable, "-m", "drivers.sim", "--channel", "x", "--config", "/nonexistent.yaml"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stdout.startswith("ERROR config")
+
+
+# ---------------------------------------------------------------------------- with the real master
+def test_cia402_master_boots_enables_and_streams_against_the_sim() -> None:
+    """The master of drivers/cia402.py against the sim in thread mode on the virtual bus."""
+    from drivers import power as pw
+    from drivers.cia402 import Cia402Master
+
+    channel = f"sim-master-{time.monotonic_ns()}"
+    sim_bus = can.Bus(interface="virtual", channel=channel)
+    master_bus = can.Bus(interface="virtual", channel=channel)
+    net = SimNetwork(CFG, sim_bus)
+    net.start_thread()
+    m = Cia402Master(CFG.drives, CFG.bus, 0.01, bus=master_bus)
+    try:
+        m.start()
+        m.request_power("enabled")
+        period = 0.01
+        t_next = time.monotonic()
+        fb = m.poll(t_next)
+        for _ in range(100):
+            t_next += period
+            time.sleep(max(0.0, t_next - time.monotonic()))
+            now = time.monotonic()
+            fb = m.poll(now)
+            m.send(now, [f.rest_length_m for f in fb], [0.0] * 4)
+            if m.power_state().reached:
+                break
+        assert m.power_state().reached, m.power_state()
+        start = [f.rest_length_m for f in fb]
+        goal = [s - 0.5e-3 * (1 if i % 2 else -1) for i, s in enumerate(start)]  # +-0.5 mm
+        for k in range(1, 61):
+            w = 0.5 - 0.5 * math.cos(math.pi * min(k, 40) / 40)
+            cmd = [s + w * (g - s) for s, g in zip(start, goal)]
+            t_next += period
+            time.sleep(max(0.0, t_next - time.monotonic()))
+            now = time.monotonic()
+            fb = m.poll(now)
+            m.send(now, cmd, [0.0] * 4)
+        assert [f.state for f in fb] == [pw.OPERATION_ENABLED] * 4
+        for f, g in zip(fb, goal):
+            assert f.rest_length_m == pytest.approx(g, abs=2e-6)          # on target (1 count ~ 1 um)
+        statics = solve_statics(net.plant.model, net.plant.pose).tensions_n
+        for f, t in zip(fb, statics):                                   # the model's tensions
+            assert f.tension_n == pytest.approx(t, abs=0.25)
+        assert max(f.missed_total for f in fb) <= 3
+    finally:
+        m.close()
+        net.stop_thread()
+        sim_bus.shutdown()
+        master_bus.shutdown()
