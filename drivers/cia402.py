@@ -301,7 +301,12 @@ class Cia402Master(DriveSet):
         self._event(now_s, fb.node_id, "emcy", f"{self._who(i)}: {info.text()}", level)
 
     def poll(self, now_s: float) -> Sequence[DriveFeedback]:
-        """Read every pending frame (non-blocking), update feedback, check heartbeats."""
+        """Read every pending frame (non-blocking), update feedback, check heartbeats.
+
+        Before start() has finished (canopen's notifier is the reader then) and after close()
+        this reads nothing and returns the feedback as it is."""
+        if not self.started:
+            return self.feedback
         recv = self._bus.recv
         dispatch = self._dispatch
         fbs = self.feedback
@@ -355,15 +360,14 @@ class Cia402Master(DriveSet):
         else:
             self._event(now_s, None, "overflow", f"more than {_MAX_FRAMES_PER_POLL} frames pending "
                         f"in one poll; the rest is read next cycle", logging.WARNING)
-        if self.started:
-            timeout = self._hb_timeout_s
-            for i, fb in enumerate(fbs):
-                if fb.heartbeat_ok and heartbeat_late(fb.last_heartbeat_s, now_s, timeout):
-                    fb.heartbeat_ok = False
-                    age = now_s - fb.last_heartbeat_s if fb.last_heartbeat_s is not None else float("inf")
-                    self._event(now_s, fb.node_id, "heartbeat_lost", f"{self._who(i)}: heartbeat lost "
-                                f"(last {age:.3f} s ago, timeout {timeout:g} s)", logging.ERROR)
-            self._send_heartbeat_if_due(now_s)
+        timeout = self._hb_timeout_s
+        for i, fb in enumerate(fbs):
+            if fb.heartbeat_ok and heartbeat_late(fb.last_heartbeat_s, now_s, timeout):
+                fb.heartbeat_ok = False
+                age = now_s - fb.last_heartbeat_s if fb.last_heartbeat_s is not None else float("inf")
+                self._event(now_s, fb.node_id, "heartbeat_lost", f"{self._who(i)}: heartbeat lost "
+                            f"(last {age:.3f} s ago, timeout {timeout:g} s)", logging.ERROR)
+        self._send_heartbeat_if_due(now_s)
         return fbs
 
     def _handle_heartbeat(self, now_s: float, i: int, state: int) -> None:

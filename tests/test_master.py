@@ -495,3 +495,57 @@ def test_close_disables_and_is_idempotent(rig):
     assert all(n.state == P.SWITCH_ON_DISABLED and n.nmt == "pre-operational" for n in fakes.nodes.values())
     with pytest.raises(DriveError, match="not started"):
         m.send(time.monotonic(), [0.14] * 4, [0.0] * 4)
+
+
+class _NullBus(can.BusABC):
+    def __init__(self):
+        super().__init__(channel="null")
+        self.rx = []
+        self.sent = 0
+        self.channel_info = "null"
+
+    def send(self, msg, timeout=None):
+        self.sent += 1
+
+    def _recv_internal(self, timeout):
+        return (self.rx.pop() if self.rx else None), True
+
+
+def test_cyclic_path_allocates_nothing_that_stays(cfg):
+    import tracemalloc
+    bus = _NullBus()
+    m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S, bus=bus)
+    m._start_unconfigured(0.0)
+    m.request_power("enabled")
+    frames = [can.Message(arbitration_id=0x180 + n, data=TPDO.pack(0x0237, 100 * n, 111),
+                          is_extended_id=False) for n in (1, 2, 3, 4)]
+    lengths, torques = [0.145] * 4, [0.1] * 4
+    for k in range(200):                      # warm up (event queue, caches)
+        bus.rx = list(frames)
+        m.poll(k * CYCLE_S)
+        m.send(k * CYCLE_S, lengths, torques)
+    m.events()
+    tracemalloc.start()
+    before, _ = tracemalloc.get_traced_memory()
+    for k in range(200, 2200):
+        bus.rx = list(frames)
+        m.poll(k * CYCLE_S)
+        m.send(k * CYCLE_S, lengths, torques)
+    after, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert bus.sent >= 2200 * 5
+    assert all(fb.state == P.OPERATION_ENABLED and fb.missed_total == 0 for fb in m.feedback)
+    assert (after - before) / 2000 < 4            # bytes retained per cycle: none in practice
+    assert peak - before < 4096                   # transient: a few floats, the rx list
+    m.close()
+    bus.shutdown()
+
+
+def test_poll_before_start_reads_nothing(cfg):
+    bus = _NullBus()
+    bus.rx = [can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)]
+    m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S, bus=bus)
+    fbs = m.poll(0.0)
+    assert len(bus.rx) == 1 and fbs[0].tpdo_count == 0 and not fbs[0].heartbeat_ok
+    m.close()
+    bus.shutdown()
