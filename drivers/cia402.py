@@ -154,14 +154,12 @@ class Cia402Master(DriveSet):
         inbox: queue.SimpleQueue = queue.SimpleQueue()
         net = canopen.Network(self._bus)
         remotes = []
-        od_cache: dict[str, object] = {}
         for d in self._nodes:
             try:
                 od = canopen.import_od(d.eds_path, d.node_id)
             except Exception as e:  # canopen raises assorted errors on a bad EDS
                 raise DriveError(f"drive node {d.node_id} (cable {d.cable}): cannot load EDS "
                                  f"{d.eds_path!r}: {e}", d.node_id, "EDS") from None
-            od_cache[d.eds_path] = od
             node = canopen.RemoteNode(d.node_id, od)
             net.add_node(node)
             node.sdo.RESPONSE_TIMEOUT = self._drives_cfg.sdo_timeout_s

@@ -60,3 +60,17 @@ def test_unencodable_setpoints_refused_with_node(bad):
         s.counts_from_length(bad)
     with pytest.raises(SetpointError, match="0x60B2"):
         s.permille_from_torque(bad if bad != 1e6 else 1e3)
+
+
+def test_emcy_decoding_names_codes_and_register_bits():
+    from drivers.emcy import decode_emcy, error_name
+    assert error_name(0x8130) == "Life guard error or heartbeat error"
+    assert error_name(0x8131).startswith("Life guard") and "class of 0x8131" in error_name(0x8131)
+    assert error_name(0x4321).startswith("Temperature")
+    assert error_name(0xA000) == "unknown error code"
+    e = decode_emcy(1.5, bytes([0x10, 0x23, 0x03, 0x10, 0x23, 0xAA, 0xBB, 0xCC]))
+    assert (e.error_code, e.error_register, e.drive_error_code) == (0x2310, 0x03, 0x2310)
+    assert e.register_bits == ("generic", "current") and e.manufacturer == b"\xaa\xbb\xcc"
+    assert "0x2310 Continuous over-current" in e.text() and "0x603F = 0x2310" in e.text()
+    with pytest.raises(ValueError, match="8 data bytes"):
+        decode_emcy(0.0, b"\x00\x00")
