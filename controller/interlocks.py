@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 from .config import Config, LimitsConfig
 from .kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
@@ -105,13 +105,18 @@ def auto_lift_target(model: JointModel, roll: float, pitch: float, yaw: float,
 
 def check_planned_move(model: JointModel, samples: Sequence[tuple[float, Pose]],
                        limits: LimitsConfig, names: Sequence[str], *,
-                       stability_every_s: float | None = None) -> Violation | None:
+                       stability_every_s: float | None = None,
+                       pause: Callable[[], None] | None = None) -> Violation | None:
     """Check every sample (t, pose) of a planned move: workspace, condition, tension window;
     and every ``stability_every_s`` (None: never) the elastic stability of the equilibrium.
-    Returns the first violation with the time along the move in the message, or None."""
+    Returns the first violation with the time along the move in the message, or None.
+    ``pause`` (if given) is called after every sample: a worker thread yields there to the
+    control loop (the GIL)."""
     next_stab = 0.0
     last = len(samples) - 1
     for k, (t, pose) in enumerate(samples):
+        if pause is not None:
+            pause()
         v = workspace_violation(pose, limits)
         if v is None:
             v, res = _tension_violation(model, pose, limits, names)

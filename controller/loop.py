@@ -144,7 +144,8 @@ class Controller:
     """The control loop of one joint. See the module docstring and CONTROLLER_CONTRACT.md."""
 
     def __init__(self, cfg: Config, drives, sim=None, *, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep, realtime: bool = True):
+                 sleep: Callable[[float], None] = time.sleep, realtime: bool = True,
+                 acct_cycles: int = ACCT_LEN):
         self.cfg = cfg
         self.drives = drives
         self.sim = sim
@@ -175,8 +176,9 @@ class Controller:
         self.cycle_count = 0
         self.misses_total = 0
         self.consecutive_misses = 0
-        self._late = array("d", bytes(8 * ACCT_LEN))
-        self._comp = array("d", bytes(8 * ACCT_LEN))
+        self._acct_len = max(ACCT_LEN, int(acct_cycles))
+        self._late = array("d", bytes(8 * self._acct_len))
+        self._comp = array("d", bytes(8 * self._acct_len))
         self._now = 0.0
         self._cycle_started_s: float | None = None
         # commands
@@ -227,6 +229,7 @@ class Controller:
         self._stats = CycleStats(cfg.control.rate_hz, 0, 0, 0, 0.0, 0.0, 0.0, self.realtime_text)
         self._status: Status = self._make_status()
         self._heartbeat_grace_until = 0.0
+        self._in_cycle = False
 
     # ================================================================== public API
     def submit(self, cmd: Any) -> C.Reply:
@@ -292,6 +295,11 @@ class Controller:
             self._cycle(now, 0.0)
             self._account(0.0, time.perf_counter() - t_start)
             now += self.period_s
+
+    def accounting(self) -> tuple[array, array, int]:
+        """(wake lateness s, compute s, cycles) of the last cycles kept (tools/bench_loop)."""
+        n = min(self.cycle_count, self._acct_len)
+        return self._late[:n], self._comp[:n], self.cycle_count
 
     def drain_workers(self, timeout_s: float = 5.0) -> None:
         """Wait until the planner and writer queues are empty (tests)."""
@@ -378,7 +386,7 @@ class Controller:
         return True
 
     def _run_realtime(self) -> None:
-        set_switch_interval(2e-4)
+        set_switch_interval(1e-4)
         if self._realtime:
             self.realtime_text = apply_realtime(self.cfg.control.realtime)
         else:
@@ -429,7 +437,7 @@ class Controller:
 
     # ================================================================== accounting
     def _account(self, late: float, comp: float, skipped: int = 0) -> None:
-        i = self.cycle_count % ACCT_LEN
+        i = self.cycle_count % self._acct_len
         self._late[i] = late
         self._comp[i] = comp
         self.cycle_count += 1
@@ -446,7 +454,7 @@ class Controller:
 
     def _cycle_stats(self) -> CycleStats:
         n = min(self.cycle_count, 1000)
-        idx = [(self.cycle_count - 1 - k) % ACCT_LEN for k in range(n)]
+        idx = [(self.cycle_count - 1 - k) % self._acct_len for k in range(n)]
         lat = sorted(self._late[i] for i in idx)
         comp = sorted(self._comp[i] for i in idx)
         p = max(0, int(n * 0.99) - 1)
@@ -455,8 +463,18 @@ class Controller:
                           comp[-1] if n else 0.0, self.realtime_text)
 
     # ================================================================== the cycle
+    def _yield_to_loop(self) -> None:
+        """Workers call this between small pieces of work: release the GIL and stay out of
+        the way while a cycle is being computed."""
+        time.sleep(0)
+        n = 0
+        while self._in_cycle and n < 200:
+            time.sleep(5e-5)
+            n += 1
+
     def _cycle(self, now: float, late: float) -> None:
         self._now = now
+        self._in_cycle = True
         try:
             self._cycle_body(now, late)
         except Exception as e:
@@ -466,6 +484,8 @@ class Controller:
                 self.drives.send(now, self._hold_or_measured(), (0.0,) * 4)
             except Exception:
                 pass
+        finally:
+            self._in_cycle = False
 
     def _cycle_body(self, now: float, late: float) -> None:
         if self.sim is not None:
@@ -497,7 +517,8 @@ class Controller:
         # pose estimate (warm start)
         if ok_lengths:
             try:
-                r = forward_kinematics(self.model.geo, self._lengths_meas, self._fk_guess, max_iter=12)
+                r = forward_kinematics(self.model.geo, self._lengths_meas, self._fk_guess,
+                                       tol_m=1e-10, max_iter=12)
                 self.pose_measured = r.pose
                 self._fk_guess = r.pose
                 m.fk_error = None
@@ -807,7 +828,8 @@ class Controller:
         samples = sample_poses(traj, cfg.trajectory.check_step_s)
         v = check_planned_move(self.model, samples, cfg.limits, self.names,
                                stability_every_s=cfg.trajectory.stability_step_s
-                               if cfg.interlocks.stability_check else None)
+                               if cfg.interlocks.stability_check else None,
+                               pause=self._yield_to_loop)
         if v is not None:
             job.error = f"move refused: {v.message}"
             return
@@ -826,7 +848,7 @@ class Controller:
                 if rec is not None:
                     meta.update({"fault": rec.code, "class": rec.cls.value, "cause": rec.cause,
                                  "fault_time_s": rec.time_s})
-                n = write_csv(path, snap, title=kind, meta=meta)
+                n = write_csv(path, snap, title=kind, meta=meta, pause=self._yield_to_loop)
                 self._done_q.append(("write", (kind, path, n, reply, rec, None)))
             except Exception as e:
                 self._done_q.append(("write", (item[0], item[1], 0, item[4], item[5], str(e))))

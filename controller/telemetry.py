@@ -125,8 +125,10 @@ class Ring:
         return Snapshot(out)
 
 
-def write_csv(path: str, snap: Snapshot, *, title: str = "telemetry", meta: dict | None = None) -> int:
-    """Write a snapshot as CSV with a commented header (units per column). Returns the rows."""
+def write_csv(path: str, snap: Snapshot, *, title: str = "telemetry", meta: dict | None = None,
+              pause=None) -> int:
+    """Write a snapshot as CSV with a commented header (units per column). Returns the rows.
+    ``pause`` (if given) is called every 100 rows (a worker yields to the control loop)."""
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     tmp = path + ".part"
@@ -139,6 +141,8 @@ def write_csv(path: str, snap: Snapshot, *, title: str = "telemetry", meta: dict
         f.write(",".join(n for n, _ in COLUMNS) + "\n")
         cols = snap.data
         for r in range(snap.rows):
+            if pause is not None and r % 100 == 0:
+                pause()
             f.write(",".join(repr(col[r]) for col in cols))
             f.write("\n")
     os.replace(tmp, path)

@@ -246,3 +246,76 @@ def test_rate_refused_by_bus_budget(cfg):
     assert not ctl.connect()
     assert ctl.state.value == "FAULT" and ctl.history.active.code == "rate_refused"
     assert "2000 Hz" in ctl.history.active.cause and "bus.load_ceiling" in ctl.history.active.cause
+
+
+# ============================================================================ master + sim
+import itertools  # noqa: E402
+
+_chan = itertools.count()
+
+
+@pytest.fixture
+def sim_rig(cfg):
+    import can
+    from drivers.cia402 import Cia402Master
+    from drivers.sim.network import SimNetwork
+    c = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=f"loop{next(_chan)}"),
+                drives=replace(cfg.drives, boot_timeout_s=2.0))
+    sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
+    sim = SimNetwork(c, sim_bus)
+    master = Cia402Master(c.drives, c.bus, 1.0 / c.control.rate_hz)
+    ctl = Controller(c, master, sim=sim, realtime=False)
+    try:
+        assert ctl.connect(), ctl.history.active
+        ctl.run_cycles(5)
+        assert ctl.state.value == "DISABLED"
+        yield ctl, sim, master
+    finally:
+        ctl.shutdown()
+        sim_bus.shutdown()
+
+
+def test_sim_pretension_move_5deg_lands_by_fk_on_reported_positions(sim_rig):
+    ctl, sim, master = sim_rig
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(5))))
+    assert not res.ok and "cdpsctl pretension" in res.error
+    res = pretension(ctl)
+    assert all(abs(t - 23.5) <= 1.0 for t in res.data["tensions_n"]), res.data
+    assert all(fb.state == "Operation enabled" for fb in master.feedback)
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(5))))
+    assert res.ok, res.error
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    ctl.run_cycles(150)                       # settle (drives' 20 Hz position loop)
+    # FK on the drives' reported positions (rest length + tension from torque actual)
+    L = [fb.rest_length_m * (1 + max(fb.tension_n, 0) / ea)
+         for fb, ea in zip(master.feedback, ctl.ea)]
+    pose = forward_kinematics(ctl.model.geo, L, ctl.model.home).pose
+    print("pretension", res.data, "roll by FK", math.degrees(pose.roll_rad))
+    assert abs(math.degrees(pose.roll_rad) - 5.0) < 0.05, math.degrees(pose.roll_rad)
+    st = ctl.status()
+    assert abs(math.degrees(st.pose_measured[0]) - 5.0) < 0.05
+    assert min(st.tensions_measured_n) > ctl.cfg.limits.tension_floor_n
+    assert st.faults == ()
+
+
+def test_sim_stop_mid_move_refusal_and_snap_fault(sim_rig):
+    ctl, sim, master = sim_rig
+    pretension(ctl)
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(40))))
+    assert not res.ok and "limits.max_tilt 18.00 deg" in res.error
+    assert wait(ctl, ctl.submit(C.Move(pitch_rad=D(12)))).ok
+    ctl.run_cycles(120)
+    assert ctl.state.value == "MOVING"
+    assert wait(ctl, ctl.submit(C.Stop())).ok
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    pitch = ctl.status().pose_planned[1]
+    assert D(1) < pitch < D(12) and ctl.status().move["result"] == "stopped"
+    # a cable snaps: slack-floor interlock, hard fault (quick stop), cable named
+    res = wait(ctl, ctl.submit(C.SimInject("snap", master.feedback[2].node_id)))
+    assert res.ok, res.error
+    run_until(ctl, lambda: ctl.state.value == "FAULT", 500)
+    f = ctl.history.active
+    assert f.code == "tension_low" and f.cable == "3" and f.cls.value == "hard"
+    ctl.run_cycles(50)
+    assert all(fb.state == "Quick stop active" for fb in master.feedback
+               if fb.node_id != master.feedback[2].node_id) or master.power_state().target == "quick_stop"
