@@ -67,6 +67,9 @@ class ControllerDispatcher:
                                        telemetry_max_s=cfg.telemetry.ring_s)
         self._clock = clock
         self.shutting_down = False
+        self._status_snap: Any = None
+        self._status_json = b""
+        self._prefix_null = api.encode_reply(api.ok_reply(None, None))[:-len(b"null}\n")]
         ist = cfg.interlocks
         power_s = 4 * cfg.drives.state_timeout_s + 5.0
         self._deadline_s = {"enable": power_s, "disable": power_s, "reset": power_s,
@@ -96,12 +99,25 @@ class ControllerDispatcher:
         d["mode"] = "sim" if self.sim_mode else "real"
         return d
 
+    def _status_line(self, rid: Any) -> bytes:
+        """The status reply, its result encoded once per published snapshot (the loop
+        publishes at control.status_rate; a poll storm costs only the envelope)."""
+        snap = self.ctl.status()
+        if snap is not self._status_snap:
+            d = snap.to_dict()
+            d["mode"] = "sim" if self.sim_mode else "real"
+            self._status_json = api.encode_reply(api.ok_reply(None, d))[len(self._prefix_null):]
+            self._status_snap = snap
+        head = api.encode_reply(api.ok_reply(rid, None))
+        # '{"v":1,"id":<rid>,"ok":true,"result":' + cached result + '}\n'
+        return head[:-len(b"null}\n")] + self._status_json
+
     def handle(self, r: api.Request) -> dict | _LoopPending:
         cmd, a = r.cmd, r.args
         if cmd == "info":
             return api.ok_reply(r.id, self._info())
         if cmd == "status":
-            return api.ok_reply(r.id, self._status())
+            return self._status_line(r.id)
         if cmd == "faults":
             faults = list(self.ctl.faults())[-a["limit"]:]
             return api.ok_reply(r.id, {"faults": [f if isinstance(f, dict) else _as_dict(f) for f in faults]})

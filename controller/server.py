@@ -7,7 +7,8 @@ The server only moves bytes and applies the protocol bounds; what a request does
   connection closed; at most ``max_clients`` connections (the next one gets
   ``too_many_clients``); a client idle longer than ``idle_timeout_s`` is closed;
 - one request in flight per client (later lines wait in the client's socket: back-pressure),
-  and a per-client token bucket bounds the request rate (a flood is slowed, not served);
+  and token buckets (per client and for all clients together) bound the request rate, so a
+  flood is slowed, not served, and the API thread's share of the interpreter stays bounded;
 - replies a client does not read are buffered up to ``max_output_bytes``, then it is dropped;
 - nothing here blocks: a command for the control loop is submitted to its bounded queue and
   its reply polled (every ``poll_s`` while one is pending), so the loop is never waited on;
@@ -103,6 +104,7 @@ class ApiServer:
                  max_message_bytes: int = api.MAX_MESSAGE_BYTES, group: str | None = None,
                  mode: int = 0o660, max_output_bytes: int = 4 * 1024 * 1024,
                  idle_timeout_s: float = 300.0, rate_per_s: float = 500.0, burst: float = 100.0,
+                 total_rate_per_s: float = 1500.0,
                  poll_s: float = 0.001, clock: Callable[[], float] = time.monotonic):
         self.path = Path(path)
         self.dispatcher = dispatcher
@@ -112,6 +114,9 @@ class ApiServer:
         self.max_output_bytes = max_output_bytes
         self.idle_timeout_s = idle_timeout_s
         self.rate_per_s, self.burst = rate_per_s, burst
+        # all clients together: bounds the API thread's share of the interpreter (GIL)
+        self.total_rate_per_s = total_rate_per_s
+        self._gtokens, self._gtokens_t = burst, clock()
         self.poll_s = poll_s
         self._clock = clock
         self._sel = selectors.DefaultSelector()
@@ -213,8 +218,9 @@ class ApiServer:
             if c.pending is not None:
                 timeout = min(timeout, self.poll_s)
             elif not c.closing and b"\n" in c.inbuf:  # a line waits: now, or when a token is due
-                timeout = min(timeout, 0.0 if c.tokens >= 1.0 else
-                              max(self.poll_s, (1.0 - c.tokens) / self.rate_per_s))
+                timeout = min(timeout, 0.0 if c.tokens >= 1.0 and self._gtokens >= 1.0 else
+                              max(self.poll_s, (1.0 - c.tokens) / self.rate_per_s,
+                                  (1.0 - self._gtokens) / self.total_rate_per_s))
         for key, events in self._sel.select(timeout):
             if key.data == "listen":
                 self._accept()
@@ -334,12 +340,15 @@ class ApiServer:
             # token bucket: one request per token
             c.tokens = min(self.burst, c.tokens + (now - c.tokens_t) * self.rate_per_s)
             c.tokens_t = now
-            if c.tokens >= 1.0:
+            self._gtokens = min(self.burst, self._gtokens + (now - self._gtokens_t) * self.total_rate_per_s)
+            self._gtokens_t = now
+            if c.tokens >= 1.0 and self._gtokens >= 1.0:
                 i = c.inbuf.find(b"\n")
                 if i >= 0:
                     line = bytes(c.inbuf[:i])
                     del c.inbuf[:i + 1]
                     c.tokens -= 1.0
+                    self._gtokens -= 1.0
                     c.last_activity_s = now
                     self._handle_line(c, line)
                     if b"\n" not in c.inbuf and len(c.inbuf) > self.max_message_bytes:
@@ -376,12 +385,16 @@ class ApiServer:
             log.exception("dispatch of %s failed", req.cmd)
             self._send(c, api.error_reply(req.id, "internal", f"internal error in {req.cmd}: {e}"))
             return
-        if isinstance(out, dict):
+        if isinstance(out, (dict, bytes, bytearray)):
             self._send(c, out)
         else:
             c.pending, c.pending_id = out, req.id
 
-    def _send(self, c: _Client, reply: dict) -> None:
+    def _send(self, c: _Client, reply: "dict | bytes") -> None:
+        if isinstance(reply, (bytes, bytearray)):  # pre-encoded by the dispatcher
+            c.outbuf += reply
+            self._flush(c)
+            return
         try:
             data = api.encode_reply(reply)
         except (TypeError, ValueError) as e:
