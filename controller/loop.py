@@ -230,6 +230,7 @@ class Controller:
         self._status: Status = self._make_status()
         self._heartbeat_grace_until = 0.0
         self._in_cycle = False
+        self._rt_mode = False          # the real-time loop is running (workers defer to it)
 
     # ================================================================== public API
     def submit(self, cmd: Any) -> C.Reply:
@@ -293,7 +294,7 @@ class Controller:
         for _ in range(n):
             t_start = time.perf_counter()
             self._cycle(now, 0.0)
-            self._account(0.0, time.perf_counter() - t_start)
+            self._account(0.0, time.perf_counter() - t_start, timed=False)
             now += self.period_s
 
     def accounting(self) -> tuple[array, array, int]:
@@ -387,6 +388,7 @@ class Controller:
 
     def _run_realtime(self) -> None:
         set_switch_interval(1e-4)
+        self._rt_mode = True
         if self._realtime:
             self.realtime_text = apply_realtime(self.cfg.control.realtime)
         else:
@@ -436,12 +438,14 @@ class Controller:
         return self.planner.mode == "idle"
 
     # ================================================================== accounting
-    def _account(self, late: float, comp: float, skipped: int = 0) -> None:
+    def _account(self, late: float, comp: float, skipped: int = 0, timed: bool = True) -> None:
+        """Per-cycle accounting; ``timed`` False (run_cycles: simulated time) never counts a
+        deadline miss, the compute time being measured on a clock the cycle does not follow."""
         i = self.cycle_count % self._acct_len
         self._late[i] = late
         self._comp[i] = comp
         self.cycle_count += 1
-        miss = skipped > 0 or late + comp > self.period_s
+        miss = timed and (skipped > 0 or late + comp > self.period_s)
         if miss:
             self.misses_total += 1 + max(0, skipped - 1)
             self.consecutive_misses += 1
@@ -467,6 +471,8 @@ class Controller:
         """Workers call this between small pieces of work: release the GIL and stay out of
         the way while a cycle is being computed."""
         time.sleep(0)
+        if not self._rt_mode:
+            return
         n = 0
         while self._in_cycle and n < 200:
             time.sleep(5e-5)

@@ -40,7 +40,8 @@ def wait(ctl, reply, max_cycles=5000):
         if reply.done():
             return reply.wait(0)
         ctl.run_cycles(1)
-        ctl.drain_workers(0.5) if not reply.done() and ctl._pending is not None else None
+        if not reply.done() and ctl._plan_q.unfinished_tasks:
+            ctl.drain_workers(1.0)
     raise AssertionError("no reply")
 
 
