@@ -411,7 +411,7 @@ def plot_recording(path: str, out: str, config_path: str | None = None) -> dict:
     lim = cfg.limits
     names = [c.name for c in cfg.joint.cables]
     colors = ["tab:blue", "tab:orange", "tab:green", "tab:red"]
-    fig, ax = plt.subplots(4, 1, figsize=(11, 12), sharex=True)
+    fig, ax = plt.subplots(5, 1, figsize=(11, 15), sharex=True)
     # 1: attitude
     for a, c in (("roll", "tab:blue"), ("pitch", "tab:orange"), ("yaw", "tab:green")):
         ax[0].plot(t, [math.degrees(v) for v in cols[f"planned_{a}_rad"]], "--", color=c, lw=1.2,
@@ -443,6 +443,15 @@ def plot_recording(path: str, out: str, config_path: str | None = None) -> dict:
                    label=f"cable {names[i]} rest length sent")
         ax[2].plot(t, [v * 1e3 for v in cols[f"rest_meas_{i+1}_m"]], ":", color=colors[i], lw=1.0,
                    label=f"cable {names[i]} rest length measured")
+    # robust range: ignore unset rows (0 or NaN before the first command)
+    vals = sorted(v * 1e3 for p in ("length_planned_", "rest_cmd_", "rest_meas_") for i in range(4)
+                  for v in cols[f"{p}{i+1}_m"] if math.isfinite(v) and v > 0)
+    if vals:
+        med = vals[len(vals) // 2]
+        good = [v for v in vals if v > 0.5 * med]
+        lo, hi = good[0], good[-1]
+        pad = max(0.5, 0.05 * (hi - lo))
+        ax[2].set_ylim(lo - pad, hi + pad)
     ax[2].set_ylabel("cable length (mm)")
     ax[2].legend(fontsize=6, ncol=4, loc="best")
     # 4: tensions
@@ -458,9 +467,26 @@ def plot_recording(path: str, out: str, config_path: str | None = None) -> dict:
     ax[3].text(0, lim.tension_ceiling_n, f" ceiling {lim.tension_ceiling_n:g} N", va="top", fontsize=8, color="r")
     ax[3].text(t[-1], cfg.joint.pretension_n, f"pretension {cfg.joint.pretension_n:g} N ", ha="right",
                va="bottom", fontsize=8)
+    ax[3].set_ylim(0, lim.tension_ceiling_n * 1.08)
     ax[3].set_ylabel("tension (N)")
-    ax[3].set_xlabel("time (s)")
     ax[3].legend(fontsize=6, ncol=4, loc="center right")
+    # 5: tensions, zoomed on the data (limits drawn when inside the view)
+    tv = []
+    for i in range(4):
+        for key, style in ((f"tension_planned_{i+1}_N", "--"), (f"tension_meas_{i+1}_N", "-")):
+            ax[4].plot(t, cols[key], style, color=colors[i], lw=1.0)
+            tv += [v for v in cols[key] if math.isfinite(v)]
+    ax[4].axhline(cfg.joint.pretension_n, color="k", ls="-.", lw=0.8)
+    if tv:
+        lo, hi = min(tv + [cfg.joint.pretension_n]), max(tv + [cfg.joint.pretension_n])
+        pad = max(0.5, 0.1 * (hi - lo))
+        ax[4].set_ylim(lo - pad, hi + pad)
+        for y in (lim.tension_floor_n, lim.tension_ceiling_n):
+            if lo - pad < y < hi + pad:
+                ax[4].axhline(y, color="r", ls=":", lw=1)
+    ax[4].set_ylabel("tension (N), zoom")
+    ax[4].set_xlabel("time (s)")
+    ax[4].set_title("planned (dashed) vs measured (solid) tensions, zoomed", fontsize=9)
     # shade the states (MOVING, FAULT) when recorded
     if "state" in cols:
         moving, fault = STATE_CODES.get("MOVING"), STATE_CODES.get("FAULT")
