@@ -112,10 +112,10 @@ def test_boot_enable_stream_follow_and_tensions(rig):
             worst = max(worst, max(abs(fb.rest_length_m - r) for fb, r in zip(m.feedback, ref)))
     assert worst < 40e-6, f"worst following {worst * 1e6:.1f} um"
     # The sim thread answers each SYNC within the 2 ms cycle unless this shared 2-core host is
-    # busy; a late TPDO is counted missed (and then late), never lost silently.
-    assert all(fb.tpdo_count >= 600 and fb.missed_total <= 60 for fb in m.feedback), \
+    # busy; a late TPDO is counted missed at the next SYNC and then late when it arrives: the
+    # sim answers every SYNC, so (almost) every miss must turn out to be late, not lost.
+    assert all(fb.tpdo_count >= 600 and fb.missed_total - fb.late_total <= 2 for fb in m.feedback), \
         [(fb.tpdo_count, fb.missed_total, fb.late_total) for fb in m.feedback]
-    assert all(fb.late_total <= fb.missed_total for fb in m.feedback)
     assert all(s.following_error_fault is False for s in sim.slaves)
     hold = commanded[-1]
     loop.run(100, lambda k: (hold, [0.0] * 4))
