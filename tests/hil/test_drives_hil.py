@@ -108,14 +108,15 @@ class Loop:
         self.m = master
         self.next_s = time.monotonic()
         self.cycles = 0
+        self.behind = 0
 
     def cycle(self, rest=None, torque=None):
         self.next_s += PERIOD_S
-        delay = self.next_s - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        else:
-            self.next_s = time.monotonic()   # behind: do not try to catch up in a burst
+        now = time.monotonic()
+        if self.next_s < now + 0.5 * PERIOD_S:   # behind: no burst, leave the drives half a period
+            self.next_s = now + 0.5 * PERIOD_S
+            self.behind += 1
+        time.sleep(self.next_s - now)
         now = time.monotonic()
         fb = self.m.poll(now)
         if rest is None:
@@ -212,9 +213,6 @@ def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: S
         prev = rest
         rows.append((now, list(rest), [f.rest_length_m for f in fb], [f.tension_n for f in fb],
                      [f.state for f in fb], list(tens)))
-    assert loop.cycles >= n_profile + n_hold
-    assert all(s == [pw.OPERATION_ENABLED] * 4 for *_, s, _ in rows[1:]), "a drive left Operation enabled"
-    assert not any(f.fault for f in master.feedback)
     # following: the feedback trails the command by the CSP pipeline (RPDO applied at the next
     # SYNC, interpolated over one period, reported at the SYNC after): a few cycles of motion.
     lag_tol = 8 * max_step + 5e-6
@@ -224,12 +222,6 @@ def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: S
         recent = [rows[j][1] for j in range(max(0, i - 8), i + 1)]
         err = max(min(abs(fb_rest[c] - r[c]) for r in recent) for c in range(4))
         worst = max(worst, err)
-    assert worst <= lag_tol, f"worst following error {worst * 1e6:.1f} um > {lag_tol * 1e6:.1f} um"
-    # settled at the end: exactly on the command (1 count = 0.96 um) with the model's tensions
-    _, fb = loop.cycle(home_rest, rest_and_torque(MODEL.home)[1])
-    for f, r in zip(fb, home_rest):
-        assert f.rest_length_m == pytest.approx(r, abs=3e-6)
-        assert f.tension_n == pytest.approx(23.5, abs=TENSION_RESOLUTION_N + 0.4)
     # during the motion the reported tensions are those of the elastic equilibrium of the
     # reported rest lengths (friction 0.3 N and the 0.21 N torque resolution apart)
     guess = MODEL.home
@@ -238,13 +230,28 @@ def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: S
         pose, tens, _ = elastic_equilibrium(MODEL, row[2], guess)
         guess = pose
         worst_t = max(worst_t, max(abs(a - b) for a, b in zip(row[3], tens)))
-    assert worst_t <= 0.3 + TENSION_RESOLUTION_N + 0.3, f"tension error {worst_t:.2f} N"
+    # settled at the end: exactly on the command (1 count = 0.96 um) with the model's tensions
+    _, fb_end = loop.cycle(home_rest, rest_and_torque(MODEL.home)[1])
     missed = [f.missed_total for f in master.feedback]
-    assert max(missed) <= 0.05 * loop.cycles, f"missed TPDOs {missed} of {loop.cycles} cycles"
     (hil_trace_dir / "stream_summary.json").write_text(json.dumps({
-        "cycles": loop.cycles, "period_s": PERIOD_S, "worst_following_error_m": worst,
-        "worst_tension_error_n": worst_t, "missed_tpdo": missed,
-        "late_tpdo": [f.late_total for f in master.feedback]}, indent=1))
+        "cycles": loop.cycles, "period_s": PERIOD_S, "behind_cycles": loop.behind,
+        "max_command_step_m": max_step, "worst_following_error_m": worst,
+        "following_tolerance_m": lag_tol, "worst_tension_error_n": worst_t, "missed_tpdo": missed,
+        "late_tpdo": [f.late_total for f in master.feedback],
+        "end_rest_error_m": [f.rest_length_m - r for f, r in zip(fb_end, home_rest)],
+        "end_tension_n": [f.tension_n for f in fb_end]}, indent=1))
+    assert loop.cycles >= n_profile + n_hold
+    assert all(s == [pw.OPERATION_ENABLED] * 4 for *_, s, _ in rows[1:]), "a drive left Operation enabled"
+    assert not any(f.fault for f in master.feedback)
+    assert worst <= lag_tol, f"worst following error {worst * 1e6:.1f} um > {lag_tol * 1e6:.1f} um"
+    assert worst_t <= 0.3 + TENSION_RESOLUTION_N + 0.3, f"tension error {worst_t:.2f} N"
+    for f, r in zip(fb_end, home_rest):
+        assert f.rest_length_m == pytest.approx(r, abs=3e-6)
+        assert f.tension_n == pytest.approx(23.5, abs=TENSION_RESOLUTION_N + 0.4)
+    # A TPDO counts as missed when it is not in by the next cycle. On a host that is rare; in
+    # the emulated guest the processes stall now and then (scheduling of 2 emulated CPUs).
+    allowed = (0.15 if IN_GUEST else 0.02) * loop.cycles
+    assert max(missed) <= allowed, f"missed TPDOs {missed} of {loop.cycles} cycles (allowed {allowed:.0f})"
 
 
 def test_heartbeat_loss_is_detected_within_the_timeout(master: Cia402Master, sim: SimProcess) -> None:
