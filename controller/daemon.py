@@ -252,20 +252,16 @@ def main(argv: list[str] | None = None) -> int:
     server: ApiServer | None = None
     ctl = None
     drives = None
+    loop_died = False
     try:
         # 1. the socket first: a second daemon must fail before it touches the bus
-        dispatcher_box: dict[str, Any] = {}
-
-        class _Late:  # dispatcher is created once the controller exists
+        class _Starting:  # answers until the controller exists (not served before start())
             schema = api.build_schema(cfg.limits)
 
-            def handle(self, r):  # pragma: no cover - only before wiring completes
-                d = dispatcher_box.get("d")
-                if d is None:
-                    return api.error_reply(r.id, "unavailable", "cdpsd is starting; retry in a moment")
-                return d.handle(r)
+            def handle(self, r):  # pragma: no cover - the server starts after wiring
+                return api.error_reply(r.id, "unavailable", "cdpsd is starting; retry in a moment")
 
-        server = ApiServer(sock_path, _Late(), max_clients=cfg.daemon.max_clients,
+        server = ApiServer(sock_path, _Starting(), max_clients=cfg.daemon.max_clients,
                            max_message_bytes=cfg.daemon.max_message_bytes, group=cfg.daemon.group)
         server.bind()
         # 2. drives (and the simulator)
@@ -274,24 +270,26 @@ def main(argv: list[str] | None = None) -> int:
         drives = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
         # 3. the loop, then the API
         ctl = Controller(cfg, drives, sim=sim.network if sim is not None else None)
-        d = ControllerDispatcher(ctl, cfg, sim_mode=args.sim, sim_faults=sim_faults)
-        dispatcher_box["d"] = d
-        server.dispatcher = d
+        server.dispatcher = ControllerDispatcher(ctl, cfg, sim_mode=args.sim, sim_faults=sim_faults)
         ctl.start()
         server.start()
         log.info("cdpsd %s: API on %s (mode 0660%s), %g Hz", "--sim" if args.sim else "real",
                  sock_path, f", group {cfg.daemon.group}" if cfg.daemon.group else "", cfg.control.rate_hz)
-        state = ctl.wait_state({"DISABLED", "FAULT"}, cfg.drives.boot_timeout_s * 4 + 10.0)
+        state = "CONNECTING"
+        end = time.monotonic() + cfg.drives.boot_timeout_s * 4 + 10.0
+        while not stop.event.is_set() and time.monotonic() < end and state not in ("DISABLED", "FAULT"):
+            state = ctl.wait_state({"DISABLED", "FAULT"}, 0.2)
         if state == "FAULT":
             af = ctl.status().to_dict().get("active_fault") or {}
             log.error("start-up fault: %s (the daemon keeps serving; `cdpsctl status`)", af.get("cause"))
-        else:
-            log.info("state %s: drives connected, disabled; `cdpsctl pretension` to start", state)
+        elif state == "DISABLED":
+            log.info("state DISABLED: drives connected, powered off; `cdpsctl pretension` to start")
         # 4. wait for a signal (or the loop thread dying)
         loop_thread = getattr(ctl, "_thread", None)
         while not stop.event.wait(0.5):
             if loop_thread is not None and not loop_thread.is_alive():
                 log.error("the control loop thread ended unexpectedly; shutting down")
+                loop_died = True
                 break
     except (ServerError, DriveError, ConfigError) as e:
         log.error("%s", e)
@@ -305,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
              signal.Signals(stop.signal).name if stop.signal else "none")
     ok = _cleanup(server, ctl, drives, sim)
     log.info("cdpsd stopped%s", "" if ok else " (the loop did not end in time)")
-    return EXIT_OK if ok else EXIT_FAILED
+    return EXIT_OK if ok and not loop_died else EXIT_FAILED
 
 
 def _cleanup(server, ctl, drives, sim) -> bool:

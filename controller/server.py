@@ -5,7 +5,8 @@ The server only moves bytes and applies the protocol bounds; what a request does
 
 - a request line longer than ``max_message_bytes`` is answered ``too_large`` and the
   connection closed; at most ``max_clients`` connections (the next one gets
-  ``too_many_clients``); a client idle longer than ``idle_timeout_s`` is closed;
+  ``too_many_clients``); a client idle longer than ``idle_timeout_s``, or whose request line
+  is not complete within ``request_timeout_s`` (a trickle), is closed;
 - one request in flight per client (later lines wait in the client's socket: back-pressure),
   and token buckets (per client and for all clients together) bound the request rate, so a
   flood is slowed, not served, and the API thread's share of the interpreter stays bounded;
@@ -67,15 +68,22 @@ class _Client:
     pending_id: Any = None
     closing: bool = False          # close once outbuf is flushed
     last_activity_s: float = 0.0
+    partial_since_s: float | None = None   # when the unfinished request line started
     tokens: float = 0.0
     tokens_t: float = 0.0
     events: int = 0
 
 
-def prepare_socket_path(path: Path) -> None:
-    """Make the parent directory (0750 if created) and remove a stale socket. Raises
-    ServerError if a daemon answers on ``path`` or ``path`` is not a socket."""
-    path.parent.mkdir(mode=0o750, parents=True, exist_ok=True)
+def prepare_socket_path(path: Path, gid: int = -1) -> None:
+    """Make the parent directory (0750, group ``gid``, if created) and remove a stale socket.
+    Raises ServerError if a daemon answers on ``path`` or ``path`` is not a socket."""
+    if not path.parent.is_dir():
+        try:
+            path.parent.mkdir(mode=0o750, parents=True, exist_ok=True)
+            if gid != -1:
+                os.chown(path.parent, -1, gid)
+        except OSError as e:
+            raise ServerError(f"cannot create the socket directory {path.parent}: {e.strerror}") from None
     try:
         st = os.lstat(path)
     except FileNotFoundError:
@@ -104,7 +112,7 @@ class ApiServer:
                  max_message_bytes: int = api.MAX_MESSAGE_BYTES, group: str | None = None,
                  mode: int = 0o660, max_output_bytes: int = 4 * 1024 * 1024,
                  idle_timeout_s: float = 300.0, rate_per_s: float = 500.0, burst: float = 100.0,
-                 total_rate_per_s: float = 1500.0,
+                 total_rate_per_s: float = 1500.0, request_timeout_s: float = 10.0,
                  poll_s: float = 0.001, clock: Callable[[], float] = time.monotonic):
         self.path = Path(path)
         self.dispatcher = dispatcher
@@ -113,6 +121,7 @@ class ApiServer:
         self.group, self.mode = group, mode
         self.max_output_bytes = max_output_bytes
         self.idle_timeout_s = idle_timeout_s
+        self.request_timeout_s = request_timeout_s
         self.rate_per_s, self.burst = rate_per_s, burst
         # all clients together: bounds the API thread's share of the interpreter (GIL)
         self.total_rate_per_s = total_rate_per_s
@@ -139,7 +148,7 @@ class ApiServer:
                 gid = grp.getgrnam(self.group).gr_gid
             except KeyError:
                 raise ServerError(f"daemon.group {self.group!r}: no such group") from None
-        prepare_socket_path(self.path)
+        prepare_socket_path(self.path, gid)
         s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         old = os.umask(0o177)  # the socket is born 0600, then opened up to self.mode
         try:
@@ -214,6 +223,8 @@ class ApiServer:
     def _iterate(self) -> None:
         now = self._clock()
         timeout = 1.0
+        if self._clients:
+            timeout = min(timeout, max(self.poll_s, min(self.request_timeout_s, self.idle_timeout_s) / 4))
         for c in self._clients.values():
             if c.pending is not None:
                 timeout = min(timeout, self.poll_s)
@@ -307,6 +318,8 @@ class ApiServer:
             self._drop(c, "client closed")
             return
         c.last_activity_s = self._clock()
+        if c.partial_since_s is None:
+            c.partial_since_s = c.last_activity_s
         c.inbuf += data
         if b"\n" not in c.inbuf and len(c.inbuf) > self.max_message_bytes:
             self._too_large(c, len(c.inbuf))
@@ -347,14 +360,24 @@ class ApiServer:
                 if i >= 0:
                     line = bytes(c.inbuf[:i])
                     del c.inbuf[:i + 1]
+                    c.partial_since_s = now if c.inbuf else None
                     c.tokens -= 1.0
                     self._gtokens -= 1.0
                     c.last_activity_s = now
                     self._handle_line(c, line)
                     if b"\n" not in c.inbuf and len(c.inbuf) > self.max_message_bytes:
                         self._too_large(c, len(c.inbuf))
-        if (c.pending is None and not c.outbuf and now - c.last_activity_s > self.idle_timeout_s
-                and c.fd in self._clients):
+        if c.fd not in self._clients:
+            return
+        if not c.inbuf:
+            c.partial_since_s = None
+        elif (c.pending is None and b"\n" not in c.inbuf and c.partial_since_s is not None and not c.closing
+              and now - c.partial_since_s > self.request_timeout_s):
+            c.inbuf.clear()  # a request trickling in (slowloris) holds a client slot: refuse it
+            self._send(c, api.error_reply(None, "timeout", f"request line not completed within "
+                                          f"{self.request_timeout_s:g} s; closing the connection"))
+            c.closing = True
+        if c.pending is None and not c.outbuf and now - c.last_activity_s > self.idle_timeout_s:
             self._drop(c, "idle")
             return
         if c.fd in self._clients:

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from controller import api
 from controller.client import Client, CommandFailed, DaemonNotRunning
@@ -20,7 +21,7 @@ from controller.config import load_config
 from controller.server import ApiServer, ServerError
 
 LIMITS = load_config().limits
-SCHEMA = api.build_schema(LIMITS, sim_faults=("heartbeat_stop", "emcy"))
+SCHEMA = api.build_schema(LIMITS, sim_faults=("heartbeat_stop", "emcy", "spike"))
 
 
 def req(cmd, args=None, **extra):
@@ -181,10 +182,13 @@ def test_record_fields():
 def test_sim_inject_fields():
     r = api.parse_request(req("sim_inject", {"fault": "emcy", "drive": 2}), SCHEMA)
     assert r.args == {"fault": "emcy", "drive": 2}
+    r = api.parse_request(req("sim_inject", {"fault": "spike", "value": 80}), SCHEMA)
+    assert r.args == {"fault": "spike", "value": 80.0}
+    assert err(req("sim_inject", {"fault": "spike", "value": -1})).field == "args.value"
     e = err(req("sim_inject", {"fault": "meteor"}))
     assert e.field == "args.fault" and "heartbeat_stop" in e.message
     assert err(req("sim_inject", {})).field == "args.fault"
-    for bad in (0, 5, "1", 1.5, True):
+    for bad in (0, 128, "1", 1.5, True):
         assert err(req("sim_inject", {"fault": "emcy", "drive": bad})).field == "args.drive"
 
 
@@ -442,3 +446,68 @@ def test_many_concurrent_clients_all_answered(server):
     for t in ts:
         t.join()
     assert not errors
+
+
+def test_a_trickling_request_is_cut_off_and_an_idle_client_dropped(tmp_path):
+    srv = ApiServer(tmp_path / "t.sock", FakeDispatcher(), request_timeout_s=0.3, idle_timeout_s=0.6)
+    srv.start()
+    try:
+        s = raw(srv.path)
+        t0 = time.monotonic()
+        for ch in b'{"v":1,"cmd":"sta':  # one byte every 50 ms, never a newline
+            try:
+                s.send(bytes([ch]))
+            except OSError:
+                break
+            time.sleep(0.05)
+        r = readline(s)
+        assert r["error"]["code"] == "timeout" and "not completed" in r["error"]["message"]
+        assert 0.25 < time.monotonic() - t0 < 3
+        s.close()
+        idle = raw(srv.path)
+        t0 = time.monotonic()
+        assert idle.recv(10) == b""  # closed by the server, no request ever sent
+        assert 0.5 < time.monotonic() - t0 < 3
+        idle.close()
+        with Client(srv.path) as c:
+            assert c.call("status")["state"] == "DISABLED"
+    finally:
+        srv.close()
+
+
+_json = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=20),
+                     lambda ch: st.lists(ch, max_size=4) | st.dictionaries(st.text(max_size=10), ch, max_size=4),
+                     max_leaves=20)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.binary(max_size=300))
+def test_fuzz_random_bytes_only_ever_raise_request_error(data):
+    try:
+        api.parse_request(data, SCHEMA)
+    except api.RequestError as e:
+        assert e.code in api.ERROR_CODES and e.message
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.sampled_from(sorted(SCHEMA)), st.dictionaries(st.sampled_from(
+    ["roll_rad", "pitch_rad", "yaw_rad", "lift_m", "relative", "speed", "limit", "seconds", "path",
+     "fault", "drive", "value", "x"]), _json, max_size=5), _json)
+def test_fuzz_requests_are_valid_or_refused_with_a_field(cmd, args, rid):
+    line = json.dumps({"v": 1, "id": rid, "cmd": cmd, "args": args}).encode()
+    try:
+        r = api.parse_request(line, SCHEMA)
+    except api.RequestError as e:
+        assert e.code in ("invalid", "bad_json") and e.message
+        assert e.field is not None or e.code == "bad_json"
+        return
+    # accepted: every value is in its declared range
+    spec = SCHEMA[cmd].fields
+    for k, v in r.args.items():
+        fs = spec[k]
+        if fs.kind in ("number", "integer"):
+            assert math.isfinite(v)
+            assert fs.lo is None or v >= fs.lo
+            assert fs.hi is None or v <= fs.hi
+    if cmd == "move" and not r.args["relative"] and "roll_rad" in r.args and "pitch_rad" in r.args:
+        assert math.hypot(r.args["roll_rad"], r.args["pitch_rad"]) <= LIMITS.max_tilt_rad + 1e-12

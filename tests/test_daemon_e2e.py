@@ -323,3 +323,17 @@ def test_second_daemon_on_the_same_socket_is_refused(daemon):
     with Client(daemon["sock"]) as c:
         assert c.call("status")["state"] == "DISABLED"
     assert stop_daemon(daemon["proc"]) == 0
+
+
+def test_sigint_during_start_up_exits_0(tmp_path):
+    sock, log = tmp_path / "s.sock", tmp_path / "s.log"
+    with open(log, "wb") as f:
+        p = subprocess.Popen([sys.executable, "-m", "controller.daemon", "--sim", "--socket", str(sock)],
+                             stdout=f, stderr=f, cwd=ROOT)
+    end = time.monotonic() + 30
+    while not sock.exists() and time.monotonic() < end and p.poll() is None:
+        time.sleep(0.01)
+    assert sock.exists(), log.read_text()[-2000:]
+    p.send_signal(signal.SIGINT)  # handlers are installed before the socket is bound
+    assert p.wait(20) == 0, log.read_text()[-2000:]
+    assert not sock.exists()
