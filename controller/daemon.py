@@ -25,7 +25,7 @@ from . import api
 from .config import Config, ConfigError, load_config
 from .server import ApiServer, ServerError
 
-__all__ = ["main", "ControllerDispatcher", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
+__all__ = ["main", "run", "ControllerDispatcher", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
 
 log = logging.getLogger("cdpsd")
 
@@ -217,6 +217,21 @@ class _Stop:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the daemon, then end the process at once with its exit code (after
+    the orderly shutdown; a loop thread that did not end must not keep the process alive,
+    and interpreter teardown with the workers' extension objects is skipped)."""
+    rc = run(argv)
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:
+            pass
+    os._exit(rc)
+
+
+def run(argv: list[str] | None = None) -> int:
+    """The daemon's body (returns its exit code)."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
