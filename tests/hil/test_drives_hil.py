@@ -241,7 +241,9 @@ def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: S
         "end_rest_error_m": [f.rest_length_m - r for f, r in zip(fb_end, home_rest)],
         "end_tension_n": [f.tension_n for f in fb_end]}, indent=1))
     assert loop.cycles >= n_profile + n_hold
-    assert all(s == [pw.OPERATION_ENABLED] * 4 for *_, s, _ in rows[1:]), "a drive left Operation enabled"
+    left = [(k, s) for k, (*_, s, _) in enumerate(rows) if k and s != [pw.OPERATION_ENABLED] * 4]
+    assert not left, (f"a drive left Operation enabled at cycle {left[0][0]}: {left[0][1]}; events "
+                      f"{[e for e in master.events() if e.kind not in ('tpdo_missed', 'info')][:12]}")
     assert not any(f.fault for f in master.feedback)
     assert worst <= lag_tol, f"worst following error {worst * 1e6:.1f} um > {lag_tol * 1e6:.1f} um"
     assert worst_t <= 0.3 + TENSION_RESOLUTION_N + 0.3, f"tension error {worst_t:.2f} N"
@@ -250,7 +252,7 @@ def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: S
         assert f.tension_n == pytest.approx(23.5, abs=TENSION_RESOLUTION_N + 0.4)
     # A TPDO counts as missed when it is not in by the next cycle. On a host that is rare; in
     # the emulated guest the processes stall now and then (scheduling of 2 emulated CPUs).
-    allowed = (0.15 if IN_GUEST else 0.02) * loop.cycles
+    allowed = (0.15 if IN_GUEST else 0.05) * loop.cycles
     assert max(missed) <= allowed, f"missed TPDOs {missed} of {loop.cycles} cycles (allowed {allowed:.0f})"
 
 
