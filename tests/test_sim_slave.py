@@ -590,3 +590,25 @@ def test_cia402_master_boots_enables_and_streams_against_the_sim() -> None:
         net.stop_thread()
         sim_bus.shutdown()
         master_bus.shutdown()
+
+
+def test_stepped_poll_reads_past_frames_dropped_by_software_filters() -> None:
+    from drivers.sim.network import sim_can_filters
+
+    channel = f"sim-filter-{time.monotonic_ns()}"
+    sim_bus = can.Bus(interface="virtual", channel=channel, can_filters=sim_can_filters(CFG))
+    master = can.Bus(interface="virtual", channel=channel)
+    try:
+        net = SimNetwork(CFG, sim_bus)
+        net.power_on(0.0)
+        while master.recv(0.0) is not None:
+            pass
+        master.send(can.Message(arbitration_id=0x000, data=bytes([0x01, 0]), is_extended_id=False, check=True))
+        for cid in (0x185, 0x3A0, 0x7E5):        # other devices' frames: filtered out
+            master.send(can.Message(arbitration_id=cid, data=b"\x01", is_extended_id=False, check=True))
+        master.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False, check=True))
+        assert net.poll(0.01) == 2               # NMT start and SYNC, in one poll
+        assert sorted(m.arbitration_id for m in iter(lambda: master.recv(0.0), None)) == [0x181, 0x182, 0x183, 0x184]
+    finally:
+        sim_bus.shutdown()
+        master.shutdown()

@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 
 MIN_TICK_S = 0.001          # thread mode: periodic duties at most this often between frames
 MAX_WAIT_S = 0.05           # thread mode: longest blocking receive
+_MAX_FRAMES_PER_POLL = 5000  # stepped mode: bound of one poll (the rest waits for the next)
 
 
 def sim_can_filters(cfg) -> list[dict]:
@@ -158,10 +159,16 @@ class SimNetwork:
         with self._lock:
             self._step_plant(now_s)
             n = 0
-            while True:
-                msg = self.bus.recv(0.0)
+            recv = self.bus.recv
+            for _ in range(_MAX_FRAMES_PER_POLL):
+                msg = recv(0.0)
                 if msg is None:
-                    break
+                    # python-can's software filters (virtual bus) make recv(0) return None
+                    # after discarding ONE non-matching frame: look again while frames remain.
+                    queue = getattr(self.bus, "queue", None)
+                    if queue is None or queue.empty():
+                        break
+                    continue
                 self.handle(msg, now_s)
                 n += 1
             self.advance(now_s)
