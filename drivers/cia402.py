@@ -464,7 +464,10 @@ class Cia402Master(DriveSet):
 
     def power_state(self) -> PowerStatus:
         errors = [s.error for s in self._seq if s.error is not None]
-        return PowerStatus(target=self._target, reached=all(s.reached for s in self._seq),
+        # A drive whose own target fell back to quick_stop (it left Operation enabled by itself)
+        # has not reached an 'enabled' request.
+        reached = all(s.reached and s.target == self._target for s in self._seq)
+        return PowerStatus(target=self._target, reached=reached,
                            states=tuple(fb.state for fb in self.feedback),
                            error=errors[0] if errors else None)
 

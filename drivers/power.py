@@ -6,7 +6,8 @@ tracks one drive's target cycle by cycle with a per-transition timeout and recor
 transition, refusal and timeout as (time_s, kind, text) tuples for the master to publish.
 
 Targets: "enabled" (Operation enabled), "disabled" (Switch on disabled, power stage off) and
-"quick_stop" (Quick stop active, or Switch on disabled when the drive was not enabled).
+"quick_stop" (Quick stop active, or Switch on disabled when the drive was not enabled, or
+Fault: every one of them has stopped following setpoints).
 A drive in Fault is never re-enabled implicitly: `fault_reset()` sends a rising edge of bit 7
 and then leaves the target at "disabled"; the caller must request "enabled" again.
 """
@@ -56,7 +57,7 @@ _DECODE = (
 _REACHED = {
     "enabled": (OPERATION_ENABLED,),
     "disabled": (SWITCH_ON_DISABLED,),
-    "quick_stop": (QUICK_STOP_ACTIVE, SWITCH_ON_DISABLED),
+    "quick_stop": (QUICK_STOP_ACTIVE, SWITCH_ON_DISABLED, FAULT),   # all: not following setpoints
 }
 
 
@@ -138,20 +139,21 @@ class PowerSequencer:
         self._reached_reported = False
 
     def request(self, target: str, now_s: float | None = None) -> None:
-        """Set a new target (clears a previous timeout error)."""
+        """Set a new target (clears a previous timeout error). A fault reset in progress is
+        not cancelled: its bit-7 edge is completed first (two cycles)."""
         if target not in _REACHED:
             raise ValueError(f"power target must be one of {TARGETS}, got {target!r}")
         self.target = target
         self.error = None
         self._refused = None
-        self._reset_phase = 0
         self._reached_reported = False
         self.since_s = now_s
 
     def fault_reset(self, now_s: float | None = None) -> None:
         """Send bit 7 low for one cycle then high (rising edge); target becomes 'disabled'."""
         self.request("disabled", now_s)
-        self._reset_phase = 1
+        if self._reset_phase == 0:
+            self._reset_phase = 1
 
     @property
     def reached(self) -> bool:

@@ -157,3 +157,22 @@ def test_quick_stop_then_disable():
     seq.request("disabled", t)
     run(seq, d, 2, t0=t)
     assert d.state == P.SWITCH_ON_DISABLED and seq.reached
+
+
+def test_fault_reset_edge_survives_a_following_request():
+    # The controller's fault reaction may request quick_stop right after fault_reset():
+    # the bit-7 edge must still be sent, or the drive never leaves Fault.
+    seq, d = P.PowerSequencer(2, 1.0), FakeDrive()
+    d.state = P.FAULT
+    seq.request("quick_stop", 0.0)
+    d.apply(seq.step(0.0, d.sw))
+    assert seq.reached                                   # Fault: not following setpoints
+    seq.fault_reset(0.002)
+    d.apply(seq.step(0.002, d.sw))                       # bit 7 low
+    seq.request("quick_stop", 0.004)                     # e.g. the fault reaction again
+    cw = seq.step(0.004, d.sw)
+    assert cw & 0x80                                     # the edge was not cancelled
+    d.apply(cw)
+    d.apply(seq.step(0.006, d.sw))
+    assert d.state == P.SWITCH_ON_DISABLED and seq.reached and seq.target == "quick_stop"
+    assert seq.error is None
