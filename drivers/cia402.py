@@ -31,7 +31,7 @@ from .bus import TracedBus, drive_filters, open_bus
 from .busload import BusLoadError, check_cycle_rate
 from .emcy import decode_emcy
 from .heartbeat import ProducerClock, heartbeat_late
-from .pdo import (HEARTBEAT, NMT, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_START,
+from .pdo import (NMT, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_START,
                   NMT_STATE_NAMES, RPDO, TPDO, DriveScale, SetpointError, emcy_cob_id,
                   heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id)
 from .sdo_setup import apply_plan, config_plan
