@@ -82,7 +82,12 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True) -> dict:
     n = int(rate_hz * (seconds + 30)) + 1000
     sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
     sim = _TimedSim(SimNetwork(cfg, sim_bus), n)
-    master = Cia402Master(cfg.drives, cfg.bus, 1.0 / rate_hz)
+    from drivers.base import DriveError
+    try:
+        master = Cia402Master(cfg.drives, cfg.bus, 1.0 / rate_hz)
+    except DriveError as e:   # the bus-budget guard refuses the rate: report it, not a crash
+        sim_bus.shutdown()
+        return {"rate_hz": rate_hz, "refused": str(e)}
     ctl = Controller(cfg, master, sim=sim, realtime=realtime, acct_cycles=n)
     sim.ctl = ctl
     ctl.start()
@@ -144,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     for rate in rates:
         r = bench_rate(rate, a.seconds, realtime=not a.no_rt)
         print(f"\n{rate:g} Hz (period {1e6 / rate:.0f} us)")
+        if "refused" in r:
+            print(f"  refused at start by the bus budget (drivers.busload, bus.load_ceiling): {r['refused']}")
+            continue
         if "error" in r:
             print("  ERROR:", r["error"])
             ok = False

@@ -310,6 +310,7 @@ class Controller:
 
     # ================================================================== thread
     def _thread_main(self) -> None:
+        ok = False
         try:
             ok = self._connect()
             if ok:
@@ -318,9 +319,10 @@ class Controller:
             log.exception("control loop crashed")
             self._fault_now("internal", f"control loop crashed: {e!r}")
         finally:
-            self._finish()
+            # a failed start-up stays visible as FAULT (with its cause); else OFF
+            self._finish(keep_fault=not ok)
 
-    def _finish(self) -> None:
+    def _finish(self, keep_fault: bool = False) -> None:
         if self._shutdown_done.is_set():
             return
         self._shutdown_done.set()
@@ -346,7 +348,8 @@ class Controller:
                     q.put_nowait(None)
                 except queue.Full:
                     pass
-        self._set_state(State.OFF, "shutdown")
+        if not (keep_fault and self.state is State.FAULT):
+            self._set_state(State.OFF, "shutdown")
         self._publish()
 
     def _start_workers(self) -> None:
@@ -452,7 +455,7 @@ class Controller:
         else:
             self.consecutive_misses = 0
         if self.cycle_count % self._status_every == 0:
-            if self.cycle_count % (self._status_every * 50) == 0:
+            if self.cycle_count % (self._status_every * 50) == 0 or self._stats.count == 0:
                 self._stats = self._cycle_stats()
             self._publish()
 

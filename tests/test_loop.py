@@ -25,10 +25,21 @@ def cfg(tmp_path):
     return replace(c, telemetry=replace(c.telemetry, postmortem_dir=str(tmp_path / "pm"), ring_s=20.0))
 
 
+_made = []
+
+
+@pytest.fixture(autouse=True)
+def _shutdown_controllers():
+    yield
+    while _made:
+        _made.pop().shutdown()
+
+
 def make(cfg, **kw):
     model = model_from_joint(cfg.joint)
     drives = FakeDrives(cfg, model, **kw)
     ctl = Controller(cfg, drives, realtime=False)
+    _made.append(ctl)
     assert ctl.connect()
     ctl.run_cycles(2)
     assert ctl.state.value == "DISABLED"
@@ -244,6 +255,7 @@ def test_record_and_queue_bounds(cfg, tmp_path):
 def test_rate_refused_by_bus_budget(cfg):
     c = replace(cfg, control=replace(cfg.control, rate_hz=2000.0, busy_wait_s=1e-4, status_rate_hz=50.0))
     ctl = Controller(c, FakeDrives(c, model_from_joint(c.joint)), realtime=False)
+    _made.append(ctl)
     assert not ctl.connect()
     assert ctl.state.value == "FAULT" and ctl.history.active.code == "rate_refused"
     assert "2000 Hz" in ctl.history.active.cause and "bus.load_ceiling" in ctl.history.active.cause
@@ -320,3 +332,54 @@ def test_sim_stop_mid_move_refusal_and_snap_fault(sim_rig):
     ctl.run_cycles(50)
     assert all(fb.state == "Quick stop active" for fb in master.feedback
                if fb.node_id != master.feedback[2].node_id) or master.power_state().target == "quick_stop"
+
+
+# ============================================================================ real thread
+def test_real_time_thread_with_fake_drives(cfg):
+    import time as _t
+    # without SCHED_FIFO on a loaded test host consecutive misses may happen: not under test here
+    cfg = replace(cfg, control=replace(cfg.control, deadline_miss_limit=1000))
+    drives = FakeDrives(cfg, model_from_joint(cfg.joint))
+    ctl = Controller(cfg, drives, realtime=False)
+    ctl.start()
+    try:
+        assert ctl.wait_state({"DISABLED", "FAULT"}, 5.0) == "DISABLED"
+        res = ctl.submit(C.Pretension()).wait(10.0)
+        assert res is not None and res.ok, res
+        res = ctl.submit(C.Move(roll_rad=D(5))).wait(5.0)
+        assert res is not None and res.ok, res
+        end = _t.monotonic() + 5.0
+        while ctl.status().state != "READY" and _t.monotonic() < end:
+            _t.sleep(0.01)
+        st = ctl.status()
+        assert st.state == "READY" and abs(st.pose_measured[0] - D(5)) < D(0.05), st.faults
+        assert ctl.cycle_count > 100 and st.cycle.rate_hz == 500.0 and "real-time settings off" in ctl.realtime_text
+    finally:
+        assert ctl.shutdown(5.0)
+    assert drives.closed and drives.target == "disabled" and ctl.state.value == "OFF"
+
+
+def test_connect_failure_stays_fault(cfg):
+    class Broken(FakeDrives):
+        def start(self):
+            from drivers.base import DriveError
+            raise DriveError("node 3: no boot-up within 3 s", node_id=3, step="boot")
+    ctl = Controller(cfg, Broken(cfg, model_from_joint(cfg.joint)), realtime=False)
+    ctl.start()
+    assert ctl.wait_state({"FAULT"}, 5.0) == "FAULT"
+    assert ctl.shutdown(5.0)
+    f = ctl.history.active
+    assert ctl.state.value == "FAULT" and f.code == "connect_failed" and f.drive == 3
+    assert "no boot-up" in f.cause and f.cls.value == "disable"
+
+
+def test_realtime_settings_never_crash():
+    import gc
+    from controller.config import RealtimeConfig
+    from controller.rt import apply_realtime, gc_frozen
+    text = apply_realtime(RealtimeConfig(sched_fifo_priority=0, lock_memory=False, cpus=(999,)))
+    assert "not permitted" in text and "cpus [999]" in text
+    was = gc.isenabled()
+    with gc_frozen():
+        assert not gc.isenabled()
+    assert gc.isenabled() == was
