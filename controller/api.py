@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -29,11 +30,14 @@ __all__ = [
     "PROTOCOL_VERSION", "MAX_MESSAGE_BYTES", "MAX_ID_LENGTH", "RequestError", "Request",
     "FieldSpec", "CommandSpec", "build_schema", "parse_request", "validate_request",
     "encode_reply", "ok_reply", "error_reply", "encode_request", "decode_reply",
-    "default_socket_path", "resolve_socket_path", "jsonable", "ERROR_CODES",
+    "default_socket_path", "resolve_socket_path", "jsonable", "ERROR_CODES", "FETCH_MAX_BYTES",
+    "TOKEN_RE",
 ]
 
 PROTOCOL_VERSION = 1
 MAX_MESSAGE_BYTES = 65536
+FETCH_MAX_BYTES = 49152        # recording bytes per fetch reply
+TOKEN_RE = re.compile(r"^record-[0-9]{1,10}-[0-9]{1,10}\.csv$")
 MAX_ID_LENGTH = 64
 
 # Error codes of the protocol (``error.code``).
@@ -73,7 +77,7 @@ class Request:
 # --------------------------------------------------------------------------- schema
 @dataclass(frozen=True, slots=True)
 class FieldSpec:
-    """One argument: kind 'number' | 'integer' | 'bool' | 'string' | 'enum' | 'path', inclusive range
+    """One argument: kind 'number' | 'integer' | 'bool' | 'string' | 'enum' | 'path' | 'token', range
     [lo, hi] (``lo_open``: lo excluded), SI unit and a display unit for messages."""
 
     kind: str
@@ -164,9 +168,13 @@ def build_schema(limits: Any = None, *, sim_faults: tuple[str, ...] = (),
             "seconds": FieldSpec("number", required=True, lo=0.0, hi=telemetry_max_s, lo_open=True,
                                  unit="s", limit_name="telemetry.ring",
                                  doc="the last seconds of the telemetry ring"),
-            "path": FieldSpec("path", required=True, max_length=4096,
-                              doc="absolute path of the CSV file the daemon writes"),
-        }, "write the last seconds of telemetry to a file (CSV, units in the header)"),
+        }, "snapshot the last seconds of telemetry into a spool file (CSV, units in the header); "
+           "result: token, rows, bytes; read it with fetch"),
+        "fetch": CommandSpec({
+            "token": FieldSpec("token", required=True, doc="the token a record reply gave"),
+            "offset": FieldSpec("integer", lo=0, hi=2**40, default=0, unit="bytes"),
+            "length": FieldSpec("integer", lo=1, hi=FETCH_MAX_BYTES, default=FETCH_MAX_BYTES, unit="bytes"),
+        }, "read a recording in chunks (the spool file is removed after its last chunk)"),
         "sim_inject": CommandSpec({
             "fault": (FieldSpec("enum", required=True, choices=tuple(sim_faults)) if sim_faults
                       else FieldSpec("string", required=True, max_length=64)),
@@ -234,6 +242,11 @@ def _check_field(path: str, v: Any, spec: FieldSpec) -> Any:
     if k == "bool":
         if not isinstance(v, bool):
             raise RequestError("invalid", f"{path}: expected true or false, got {_type_name(v)}", path)
+        return v
+    if k == "token":
+        if not isinstance(v, str) or not TOKEN_RE.match(v):
+            raise RequestError("invalid", f"{path}: expected a recording token like 'record-123-1' + '.csv' "
+                               f"(from a record reply), got {repr(v)[:64]}", path)
         return v
     if k == "path":
         if not isinstance(v, str):

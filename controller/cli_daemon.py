@@ -31,7 +31,7 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_NOT_RUNNING = 0, 1, 2, 3
 # API argument -> the CLI option that sets it (error messages name what the user typed)
 _OPTION = {"args.roll_rad": "--roll", "args.pitch_rad": "--pitch", "args.yaw_rad": "--yaw",
            "args.lift_m": "--lift", "args.speed": "--speed", "args.relative": "--relative",
-           "args.seconds": "--seconds", "args.path": "FILE", "args.fault": "FAULT",
+           "args.seconds": "--seconds", "args.fault": "FAULT",
            "args.drive": "--drive", "args.limit": "--limit"}
 
 # how long each command may take in the daemon before cdpsctl gives up (s)
@@ -347,11 +347,28 @@ def _record(c: Client, args) -> int:
     parent = os.path.dirname(path)
     if not os.path.isdir(parent):
         raise _Usage(f"FILE {args.file}: directory {parent} does not exist")
-    res = c.call("record", {"seconds": args.seconds, "path": path}, timeout_s=_TIMEOUT_S["record"])
+    res = c.call("record", {"seconds": args.seconds}, timeout_s=_TIMEOUT_S["record"])
+    token, offset, part = res["token"], 0, path + ".part"
+    try:
+        with open(part, "wb") as f:  # written by cdpsctl, with the operator's own permissions
+            while True:
+                chunk = c.call("fetch", {"token": token, "offset": offset})
+                data = chunk["data"].encode("latin-1")
+                f.write(data)
+                offset = chunk["next_offset"]
+                if chunk["eof"] or not data:
+                    break
+        os.replace(part, path)
+    except OSError as e:
+        raise _Usage(f"FILE {args.file}: cannot write ({e.strerror})") from None
+    finally:
+        if os.path.exists(part):
+            os.unlink(part)
+    out = {"path": path, "rows": res.get("rows"), "bytes": offset, "seconds": args.seconds}
     if args.json:
-        _print_json({"ok": True, "result": res})
+        _print_json({"ok": True, "result": out})
     else:
-        print(f"recorded {res.get('rows', '?')} cycles ({args.seconds:g} s) to {res.get('path', path)}")
+        print(f"recorded {res.get('rows', '?')} cycles ({args.seconds:g} s, {offset} bytes) to {path}")
     return EXIT_OK
 
 

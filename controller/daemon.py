@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from . import api
@@ -36,10 +37,11 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 class _LoopPending:
     """A command submitted to the loop's queue; the API thread polls it (never blocks)."""
 
-    __slots__ = ("reply", "rid", "deadline_s", "cmd")
+    __slots__ = ("reply", "rid", "deadline_s", "cmd", "on_ok")
 
-    def __init__(self, reply: Any, rid: Any, deadline_s: float, cmd: str):
+    def __init__(self, reply: Any, rid: Any, deadline_s: float, cmd: str, on_ok=None):
         self.reply, self.rid, self.deadline_s, self.cmd = reply, rid, deadline_s, cmd
+        self.on_ok = on_ok  # data dict -> result dict (e.g. record: path -> token)
 
     def poll(self) -> dict | None:
         if not self.reply.done():
@@ -48,7 +50,8 @@ class _LoopPending:
         if res is None:
             return None
         if res.ok:
-            return api.ok_reply(self.rid, dict(res.data or {}))
+            data = dict(res.data or {})
+            return api.ok_reply(self.rid, self.on_ok(data) if self.on_ok else data)
         text = str(res.error or f"{self.cmd} refused")
         code = "busy" if "queue full" in text else "refused"
         return api.error_reply(self.rid, code, text, None, data=dict(res.data or {}))
@@ -58,14 +61,19 @@ class ControllerDispatcher:
     """Validated API requests -> the Controller: status/faults/info read the published
     snapshot (lock-free); everything else goes through the loop's bounded command queue."""
 
+    SPOOL_KEEP = 4            # recordings kept in the spool at most
+    SPOOL_MAX_AGE_S = 600.0   # an unfetched recording is removed after this long
+
     def __init__(self, ctl: Any, cfg: Config, *, sim_mode: bool, sim_faults: tuple[str, ...] = (),
-                 clock=time.monotonic):
+                 spool_dir: str | os.PathLike | None = None, clock=time.monotonic):
         from . import commands as C  # the core's command dataclasses
         self._C = C
         self.ctl, self.cfg, self.sim_mode = ctl, cfg, sim_mode
         self.schema = api.build_schema(cfg.limits, sim_faults=sim_faults,
                                        telemetry_max_s=cfg.telemetry.ring_s)
         self._clock = clock
+        self.spool_dir = Path(spool_dir) if spool_dir is not None else None
+        self._record_seq = 0
         self.shutting_down = False
         self._status_snap: Any = None
         self._status_json = b""
@@ -121,6 +129,8 @@ class ControllerDispatcher:
         if cmd == "faults":
             faults = list(self.ctl.faults())[-a["limit"]:]
             return api.ok_reply(r.id, {"faults": [f if isinstance(f, dict) else _as_dict(f) for f in faults]})
+        if cmd == "fetch":
+            return self._fetch(r)
         if self.shutting_down:
             return api.error_reply(r.id, "shutting_down", "cdpsd is shutting down (SIGTERM); no new commands")
         if self._deadline_s.get(cmd) is None:
@@ -143,7 +153,14 @@ class ControllerDispatcher:
             c = C.Move(roll_rad=a.get("roll_rad"), pitch_rad=a.get("pitch_rad"), yaw_rad=a.get("yaw_rad"),
                        lift_m=a.get("lift_m"), relative=a["relative"], speed=a["speed"])
         elif cmd == "record":
-            c = C.Record(seconds=a["seconds"], path=a["path"])
+            if self.spool_dir is None:
+                return api.error_reply(r.id, "unavailable", "this daemon has no spool directory for recordings")
+            self._spool_cleanup()
+            self._record_seq += 1
+            token = f"record-{os.getpid()}-{self._record_seq}.csv"
+            c = C.Record(seconds=a["seconds"], path=str(self.spool_dir / token))
+            on_ok = lambda data, _t=token: self._recorded(_t, data)  # noqa: E731
+            return _LoopPending(self.ctl.submit(c), r.id, self._clock() + self._deadline_s[cmd], cmd, on_ok)
         elif cmd == "sim_inject":
             c = C.SimInject(fault=a["fault"], drive=a.get("drive"), value=a.get("value"))
         elif cmd == "sim_clear":
@@ -152,6 +169,58 @@ class ControllerDispatcher:
             return api.error_reply(r.id, "invalid", f"cmd: {cmd} not implemented", "cmd")
         reply = self.ctl.submit(c)
         return _LoopPending(reply, r.id, self._clock() + self._deadline_s[cmd], cmd)
+
+
+    # ------------------------------------------------------------------ recordings
+    def _recorded(self, token: str, data: dict) -> dict:
+        path = self.spool_dir / token  # type: ignore[operator]
+        try:
+            size = path.stat().st_size
+        except OSError:
+            size = None
+        return {"token": token, "rows": data.get("rows"), "bytes": size}
+
+    def _spool_cleanup(self) -> None:
+        assert self.spool_dir is not None
+        try:
+            files = sorted((p for p in self.spool_dir.iterdir() if api.TOKEN_RE.match(p.name)),
+                           key=lambda p: p.stat().st_mtime)
+        except OSError:
+            return
+        now = time.time()
+        for i, p in enumerate(files):
+            try:
+                if i < len(files) - (self.SPOOL_KEEP - 1) or now - p.stat().st_mtime > self.SPOOL_MAX_AGE_S:
+                    p.unlink()
+            except OSError:
+                pass
+
+    def _fetch(self, r: api.Request) -> dict:
+        """One chunk of a spooled recording, read on the API thread (small, bounded reads).
+        Bytes travel as a latin-1 string so that any byte round-trips exactly."""
+        a = r.args
+        if self.spool_dir is None:
+            return api.error_reply(r.id, "unavailable", "this daemon has no spool directory for recordings")
+        path = self.spool_dir / a["token"]
+        try:
+            with open(path, "rb") as f:
+                size = os.fstat(f.fileno()).st_size
+                f.seek(a["offset"])
+                chunk = f.read(a["length"])
+        except FileNotFoundError:
+            return api.error_reply(r.id, "refused", f"args.token: no recording {a['token']!r} (fetched "
+                                   f"completely already, or expired after {self.SPOOL_MAX_AGE_S:g} s)", "args.token")
+        except OSError as e:
+            return api.error_reply(r.id, "refused", f"recording {a['token']}: {e.strerror}")
+        nxt = a["offset"] + len(chunk)
+        eof = nxt >= size
+        if eof:
+            try:
+                path.unlink()
+            except OSError:
+                pass
+        return api.ok_reply(r.id, {"data": chunk.decode("latin-1"), "offset": a["offset"], "next_offset": nxt,
+                                   "size": size, "eof": eof})
 
 
 def _as_dict(x: Any) -> dict:
@@ -285,7 +354,8 @@ def run(argv: list[str] | None = None) -> int:
         drives = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
         # 3. the loop, then the API
         ctl = Controller(cfg, drives, sim=sim.network if sim is not None else None)
-        server.dispatcher = ControllerDispatcher(ctl, cfg, sim_mode=args.sim, sim_faults=sim_faults)
+        server.dispatcher = ControllerDispatcher(ctl, cfg, sim_mode=args.sim, sim_faults=sim_faults,
+                                                 spool_dir=_spool_dir(sock_path))
         ctl.start()
         server.start()
         log.info("cdpsd %s: API on %s (mode 0660%s), %g Hz", "--sim" if args.sim else "real",
@@ -319,6 +389,20 @@ def run(argv: list[str] | None = None) -> int:
     ok = _cleanup(server, ctl, drives, sim)
     log.info("cdpsd stopped%s", "" if ok else " (the loop did not end in time)")
     return EXIT_OK if ok and not loop_died else EXIT_FAILED
+
+
+def _spool_dir(sock_path: Path) -> Path | None:
+    """<socket dir>/spool (0700): recordings wait here until cdpsctl fetches them."""
+    d = Path(sock_path).parent / "spool"
+    try:
+        d.mkdir(mode=0o700, exist_ok=True)
+        for p in d.iterdir():  # leftovers of a previous run
+            if api.TOKEN_RE.match(p.name) or p.name.endswith(".part"):
+                p.unlink()
+    except OSError as e:
+        log.warning("no spool directory %s (%s): `record` unavailable", d, e.strerror)
+        return None
+    return d
 
 
 def _cleanup(server, ctl, drives, sim) -> bool:

@@ -166,17 +166,20 @@ def test_faults_limit():
         assert err(req("faults", {"limit": bad})).field == "args.limit"
 
 
-def test_record_fields():
-    r = api.parse_request(req("record", {"seconds": 2.5, "path": "/tmp/x.csv"}), SCHEMA)
-    assert r.args == {"seconds": 2.5, "path": "/tmp/x.csv"}
-    assert err(req("record", {"path": "/tmp/x.csv"})).field == "args.seconds"
-    assert err(req("record", {"seconds": 1})).field == "args.path"
-    assert err(req("record", {"seconds": 0, "path": "/tmp/x"})).field == "args.seconds"
-    assert err(req("record", {"seconds": 61, "path": "/tmp/x"})).field == "args.seconds"
-    e = err(req("record", {"seconds": 1, "path": "relative.csv"}))
-    assert e.field == "args.path" and "absolute" in e.message
-    assert err(req("record", {"seconds": 1, "path": "/" + "a" * 5000})).field == "args.path"
-    assert err(req("record", {"seconds": 1, "path": "/tmp/a\x00b"})).field == "args.path"
+def test_record_and_fetch_fields():
+    r = api.parse_request(req("record", {"seconds": 2.5}), SCHEMA)
+    assert r.args == {"seconds": 2.5}
+    assert err(req("record", {})).field == "args.seconds"
+    assert err(req("record", {"seconds": 0})).field == "args.seconds"
+    e = err(req("record", {"seconds": 61}))
+    assert e.field == "args.seconds" and "telemetry.ring" in e.message
+    assert err(req("record", {"seconds": 1, "path": "/tmp/x"})).field == "args.path"  # client writes files
+    r = api.parse_request(req("fetch", {"token": "record-12-3.csv"}), SCHEMA)
+    assert r.args == {"token": "record-12-3.csv", "offset": 0, "length": api.FETCH_MAX_BYTES}
+    for bad in ("../etc/passwd", "/etc/passwd", "record-1-1.csv/..", "record-1-1.csvx", "", 5, None):
+        assert err(req("fetch", {"token": bad})).field == "args.token", bad
+    assert err(req("fetch", {"token": "record-1-1.csv", "offset": -1})).field == "args.offset"
+    assert err(req("fetch", {"token": "record-1-1.csv", "length": api.FETCH_MAX_BYTES + 1})).field == "args.length"
 
 
 def test_sim_inject_fields():
@@ -201,6 +204,7 @@ def test_every_field_of_every_command_has_a_checked_type():
             for k, other in spec.fields.items():  # fill other required fields validly
                 if other.required and k != fname:
                     args[k] = {"number": 1.0, "integer": 1, "string": "x", "path": "/tmp/x",
+                               "token": "record-1-1.csv",
                                "enum": (other.choices or ("a",))[0]}[other.kind]
             args[fname] = wrong
             e = err(req(cmd, args))
@@ -492,7 +496,7 @@ def test_fuzz_random_bytes_only_ever_raise_request_error(data):
 @settings(max_examples=400, deadline=None)
 @given(st.sampled_from(sorted(SCHEMA)), st.dictionaries(st.sampled_from(
     ["roll_rad", "pitch_rad", "yaw_rad", "lift_m", "relative", "speed", "limit", "seconds", "path",
-     "fault", "drive", "value", "x"]), _json, max_size=5), _json)
+     "fault", "drive", "value", "token", "offset", "length", "x"]), _json, max_size=5), _json)
 def test_fuzz_requests_are_valid_or_refused_with_a_field(cmd, args, rid):
     line = json.dumps({"v": 1, "id": rid, "cmd": cmd, "args": args}).encode()
     try:

@@ -160,7 +160,9 @@ def write_recording(path, rows=500):
 
 def _serve(tmp_path, sim):
     ctl = FakeController(sim=sim)
-    d = ControllerDispatcher(ctl, CFG, sim_mode=sim, sim_faults=("emcy", "snap"))
+    spool = tmp_path / f"spool-{sim}"
+    spool.mkdir()
+    d = ControllerDispatcher(ctl, CFG, sim_mode=sim, sim_faults=("emcy", "snap"), spool_dir=spool)
     srv = ApiServer(tmp_path / f"{'sim' if sim else 'real'}.sock", d)
     srv.start()
     return ctl, srv

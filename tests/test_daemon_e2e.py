@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from controller.client import Client, CommandFailed, DaemonNotRunning
 from controller.config import load_config
@@ -27,12 +28,26 @@ CFG = load_config()
 TOL_RAD = math.radians(0.05)
 
 
-def start_daemon(sock: Path, log: Path) -> subprocess.Popen:
+def e2e_config(directory: Path) -> Path:
+    """config/joint.yaml with absolute paths, post-mortems under ``directory`` and a deadline
+    miss limit raised to 50: these tests exercise the API, and a shared, loaded CI host must not
+    turn a burst of late cycles into a (correct, but here irrelevant) soft fault."""
+    data = yaml.safe_load((ROOT / "config" / "joint.yaml").read_text())
+    data["drives"]["units"]["eds"] = str(ROOT / "config" / data["drives"]["units"]["eds"])
+    data["telemetry"]["postmortem_dir"] = str(directory / "postmortem")
+    data["control"]["deadline_miss_limit"] = 50
+    path = directory / "joint-e2e.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def start_daemon(sock: Path, log: Path, config: Path | None = None) -> subprocess.Popen:
     env = dict(os.environ)
     env.pop("CDPS_SOCKET", None)
+    config = config or e2e_config(sock.parent)
     f = open(log, "ab")
-    p = subprocess.Popen([sys.executable, "-m", "controller.daemon", "--sim", "--socket", str(sock)],
-                         stdout=f, stderr=f, cwd=ROOT, env=env)
+    p = subprocess.Popen([sys.executable, "-m", "controller.daemon", "--sim", "--socket", str(sock),
+                          "--config", str(config)], stdout=f, stderr=f, cwd=ROOT, env=env)
     f.close()
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
@@ -122,7 +137,8 @@ def test_bad_input_changes_nothing(c, daemon):
     bad = [b"hello\n", b"\xff\xfe\n", b"{}\n", b'{"v":1,"cmd":"move","args":{"roll_rad":1e308}}\n',
            b'{"v":1,"cmd":"move","args":{"roll_rad":"5deg"}}\n', b'{"v":1,"cmd":"enable","args":{"now":1}}\n',
            b'{"v":1,"cmd":"move","args":{"yaw_rad":1.0}}\n', b'{"v":1,"cmd":"selfdestruct"}\n',
-           b'{"v":1,"cmd":"record","args":{"seconds":1,"path":"relative.csv"}}\n']
+           b'{"v":1,"cmd":"record","args":{"seconds":1,"path":"/etc/passwd"}}\n',
+           b'{"v":1,"cmd":"fetch","args":{"token":"../../etc/shadow"}}\n']
     for line in bad:
         s.sendall(line)
         r = json.loads(f.readline())
@@ -222,14 +238,40 @@ def test_stop_mid_move_halts_short_of_the_target(c):
     assert abs(a - b) < math.radians(0.02)              # at rest
 
 
-def test_record_writes_a_csv_with_units(c, daemon):
-    path = daemon["dir"] / "rec.csv"
-    res = c.call("record", {"seconds": 1.0, "path": str(path)})
-    assert res["rows"] == int(CFG.control.rate_hz * 1.0)
-    text = path.read_text()
+def test_record_then_fetch_returns_the_csv_with_units(c, daemon):
+    res = c.call("record", {"seconds": 1.0})
+    assert res["rows"] == int(CFG.control.rate_hz * 1.0) and res["bytes"] > 10000
+    data, off = b"", 0
+    while True:
+        ch = c.call("fetch", {"token": res["token"], "offset": off, "length": 20000})
+        data += ch["data"].encode("latin-1")
+        off = ch["next_offset"]
+        if ch["eof"]:
+            break
+    assert len(data) == res["bytes"]
+    text = data.decode()
     assert "# units:" in text and "tension_meas_1_N" in text
-    e = refused(c, "record", {"seconds": 1.0, "path": "/proc/cdps-no-such/r.csv"})
-    assert e.code == "refused" and e.message
+    rows = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
+    assert len(rows) == res["rows"] + 1  # + the column names
+    e = refused(c, "fetch", {"token": res["token"]})  # removed after the last chunk
+    assert e.code == "refused" and e.field == "args.token"
+    e = refused(c, "fetch", {"token": "../cdpsd.sock"})
+    assert e.code == "invalid"
+
+
+def test_cdpsctl_record_and_plot_through_the_daemon(daemon, tmp_path):
+    env = dict(os.environ)
+    env.pop("CDPS_SOCKET", None)
+    csv, png = tmp_path / "rec.csv", tmp_path / "rec.png"
+    p = subprocess.run([sys.executable, "-m", "controller.cli", "record", "--seconds", "2", str(csv),
+                        "--socket", str(daemon["sock"])], capture_output=True, text=True, cwd=ROOT, env=env,
+                       timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert "recorded 1000 cycles" in p.stdout and csv.exists()
+    p = subprocess.run([sys.executable, "-m", "controller.cli", "plot", str(csv), "--out", str(png)],
+                       capture_output=True, text=True, cwd=ROOT, env=env, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert png.read_bytes()[:4] == b"\x89PNG"
 
 
 def test_many_clients_and_a_stuck_one_do_not_disturb_the_daemon(c, daemon):
