@@ -73,6 +73,20 @@ def _positive_seconds(text: str) -> float:
     return x
 
 
+def _bounded(kind, lo, hi):
+    def parse(text: str):
+        try:
+            x = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {'an integer' if kind is int else 'a number'} "
+                                             f"in {lo:g}..{hi:g}") from None
+        if not (lo <= x <= hi):
+            raise argparse.ArgumentTypeError(f"{text!r}: expected a value in {lo:g}..{hi:g}")
+        return x
+    parse.__name__ = f"{kind.__name__} in {lo:g}..{hi:g}"
+    return parse
+
+
 # ----------------------------------------------------------------------------- plumbing
 def socket_path_for(args: argparse.Namespace):
     """--socket, else the configuration's daemon.socket (with --config), else the default."""
@@ -377,6 +391,8 @@ def _sim(c: Client, args) -> int:
         a: dict[str, Any] = {"fault": args.fault}
         if args.drive is not None:
             a["drive"] = args.drive
+        if args.value is not None:
+            a["value"] = args.value
         res = c.call("sim_inject", a)
         text = f"injected {args.fault}" + (f" on drive {args.drive}" if args.drive is not None else "")
     else:
@@ -586,12 +602,12 @@ def register(subparsers) -> None:
     _common(p)
 
     p = add("faults", "the fault history (daemon)", _faults)
-    p.add_argument("--limit", type=int, default=100, help="newest N faults (1..1000)")
+    p.add_argument("--limit", type=_bounded(int, 1, 1000), default=100, help="newest N faults (1..1000)")
     _common(p)
 
     p = add("watch", "live status lines (daemon); Ctrl-C ends", _watch)
-    p.add_argument("--rate", type=float, default=5.0, help="lines per second (default 5)")
-    p.add_argument("--count", type=int, help="stop after N lines")
+    p.add_argument("--rate", type=_bounded(float, 0.1, 50.0), default=5.0, help="lines per second, 0.1..50 (default 5)")
+    p.add_argument("--count", type=_bounded(int, 1, 10**9), help="stop after N lines")
     _common(p)
 
     p = add("record", "write the last N seconds of telemetry to FILE (CSV; daemon)", _record)
@@ -608,9 +624,16 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("sim", help="simulator faults on demand (cdpsd --sim only)")
     ss = p.add_subparsers(dest="sim_command", metavar="SIMCOMMAND")
     ss.required = True
-    q = ss.add_parser("inject", help="inject a simulator fault")
-    q.add_argument("fault", metavar="FAULT")
-    q.add_argument("--drive", type=int, help="drive/cable number 1..4")
+    try:
+        from drivers.sim.faults import FAULT_NAMES
+        names = ", ".join(FAULT_NAMES)
+    except ImportError:  # pragma: no cover
+        names = "see the simulator"
+    q = ss.add_parser("inject", help=f"inject a simulator fault ({names})")
+    q.add_argument("fault", metavar="FAULT", help=f"one of: {names}")
+    q.add_argument("--drive", type=int, help="node id of the drive (default configuration: 1..4 = cable 1..4); "
+                                             "omitted: every drive")
+    q.add_argument("--value", type=float, help="fault parameter: emcy error code, spike newtons")
     q.set_defaults(func=lambda a: _run(a, _sim))
     _common(q)
     q = ss.add_parser("clear", help="clear every injected fault")

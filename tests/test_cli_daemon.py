@@ -250,6 +250,10 @@ def test_relative_move_refused_by_the_loop_names_the_limit(sim, capsys):
     ["move", "--roll", "5deg", "--speed", "1.5"],
     ["move", "--roll", "5deg", "--speed", "0"],
     ["record", "--seconds", "-1", "x.csv"],
+    ["watch", "--rate", "0"],
+    ["watch", "--count", "0"],
+    ["faults", "--limit", "5000"],
+    ["sim", "inject", "spike", "--value", "x"],
     ["sim"],
 ])
 def test_bad_command_lines_exit_2(sim, capsys, argv):
@@ -331,6 +335,12 @@ def test_faults_and_sim_inject(sim, capsys):
     assert json.loads(out)["result"]["faults"][0]["class"] == "hard"
     rc, out, _ = run(capsys, "status", "--socket", sock)
     assert "ACTIVE FAULT" in out and "cdpsctl reset" in out
+    ctl = sim[0]
+    rc, out, _ = run(capsys, "sim", "inject", "snap", "--drive", "3", "--value", "80", "--socket", sock)
+    inj = [c for c in ctl.submitted if isinstance(c, C.SimInject)][-1]
+    assert rc == 0 and (inj.fault, inj.drive, inj.value) == ("snap", 3, 80.0)
+    rc, out, _ = run(capsys, "sim", "clear", "--socket", sock)
+    assert rc == 0 and isinstance(ctl.submitted[-1], C.SimClear)
     rc, out, err = run(capsys, "sim", "inject", "meteor", "--socket", sock)
     assert rc == 2 and "FAULT" in err and "snap" in err
 
