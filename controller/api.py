@@ -30,7 +30,7 @@ __all__ = [
     "PROTOCOL_VERSION", "MAX_MESSAGE_BYTES", "MAX_ID_LENGTH", "RequestError", "Request",
     "FieldSpec", "CommandSpec", "build_schema", "parse_request", "validate_request",
     "encode_reply", "ok_reply", "error_reply", "encode_request", "decode_reply",
-    "default_socket_path", "resolve_socket_path", "jsonable", "ERROR_CODES", "FETCH_MAX_BYTES",
+    "default_socket_path", "resolve_socket_path", "client_socket_candidates", "SYSTEM_SOCKET_PATH", "jsonable", "ERROR_CODES", "FETCH_MAX_BYTES",
     "TOKEN_RE",
 ]
 
@@ -403,28 +403,57 @@ def decode_reply(line: bytes) -> dict:
 
 
 # --------------------------------------------------------------------------- socket path
+SYSTEM_SOCKET_PATH = Path("/run/cdps/cdpsd.sock")
+
+
 def default_socket_path(env: Mapping[str, str] | None = None, euid: int | None = None) -> Path:
-    """The socket path cdpsd and cdpsctl agree on without a configuration:
-    ``$CDPS_SOCKET`` if set; for root (a system service) ``/run/cdps/cdpsd.sock``; for a user
-    ``$XDG_RUNTIME_DIR/cdps/cdpsd.sock``, or ``/tmp/cdps-<uid>/cdpsd.sock`` without one."""
+    """The socket path cdpsd listens on without a configuration: ``$CDPS_SOCKET`` if set;
+    under systemd with ``RuntimeDirectory=cdps``, ``$RUNTIME_DIRECTORY/cdpsd.sock``; for root
+    ``/run/cdps/cdpsd.sock``; for a user ``$XDG_RUNTIME_DIR/cdps/cdpsd.sock``, or
+    ``/tmp/cdps-<uid>/cdpsd.sock`` without one."""
     env = os.environ if env is None else env
     uid = os.geteuid() if euid is None else euid
     if env.get("CDPS_SOCKET"):
         return Path(env["CDPS_SOCKET"])
+    rd = env.get("RUNTIME_DIRECTORY", "").split(":")[0]
+    if rd and os.path.isabs(rd):
+        return Path(rd) / "cdpsd.sock"
     if uid == 0:
-        return Path("/run/cdps/cdpsd.sock")
+        return SYSTEM_SOCKET_PATH
     xdg = env.get("XDG_RUNTIME_DIR")
     if xdg and os.path.isabs(xdg):
         return Path(xdg) / "cdps" / "cdpsd.sock"
     return Path(f"/tmp/cdps-{uid}") / "cdpsd.sock"
 
 
+def client_socket_candidates(env: Mapping[str, str] | None = None, euid: int | None = None) -> list[Path]:
+    """Where cdpsctl looks without --socket/--config: ``$CDPS_SOCKET`` only, if set; else the
+    user's own daemon (:func:`default_socket_path`) then the system service's
+    ``/run/cdps/cdpsd.sock``."""
+    env = os.environ if env is None else env
+    if env.get("CDPS_SOCKET"):
+        return [Path(env["CDPS_SOCKET"])]
+    out = [default_socket_path(env, euid)]
+    if SYSTEM_SOCKET_PATH not in out:
+        out.append(SYSTEM_SOCKET_PATH)
+    return out
+
+
 def resolve_socket_path(explicit: str | os.PathLike | None = None, configured: str | None = None,
-                        env: Mapping[str, str] | None = None, euid: int | None = None) -> Path:
+                        env: Mapping[str, str] | None = None, euid: int | None = None,
+                        *, client: bool = False) -> Path:
     """The socket path: an explicit ``--socket`` wins, then the configuration's
-    ``daemon.socket`` (unless "default"), then :func:`default_socket_path`."""
+    ``daemon.socket`` (unless "default"), then the default — for the daemon
+    :func:`default_socket_path`; for a client (``client=True``) the first of
+    :func:`client_socket_candidates` that exists (the first one when none does)."""
     if explicit:
         return Path(explicit)
     if configured and configured != "default":
         return Path(configured)
-    return default_socket_path(env, euid)
+    if not client:
+        return default_socket_path(env, euid)
+    cands = client_socket_candidates(env, euid)
+    for p in cands:
+        if p.exists():
+            return p
+    return cands[0]

@@ -97,7 +97,7 @@ def socket_path_for(args: argparse.Namespace):
             configured = load_config(args.config).daemon.socket_path
         except ConfigError as e:
             raise _Usage(f"bad configuration {args.config}: {e}") from None
-    return api.resolve_socket_path(getattr(args, "socket", None), configured)
+    return api.resolve_socket_path(getattr(args, "socket", None), configured, client=True)
 
 
 class _Usage(Exception):

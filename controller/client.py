@@ -58,7 +58,7 @@ class Client:
     """One connection to cdpsd; requests are answered in order."""
 
     def __init__(self, path: str | os.PathLike | None = None, timeout_s: float = 10.0):
-        self.path = Path(path) if path is not None else api.default_socket_path()
+        self.path = Path(path) if path is not None else api.resolve_socket_path(client=True)
         self.timeout_s = timeout_s
         self._sock: socket.socket | None = None
         self._buf = bytearray()

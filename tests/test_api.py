@@ -229,6 +229,25 @@ def test_default_socket_path_resolution():
     assert api.resolve_socket_path("/a.sock", "/b.sock", {}, 0) == Path("/a.sock")
     assert api.resolve_socket_path(None, "/b.sock", {}, 0) == Path("/b.sock")
     assert api.resolve_socket_path(None, "default", {}, 0) == Path("/run/cdps/cdpsd.sock")
+    # systemd RuntimeDirectory=cdps (the unit runs as an unprivileged user)
+    assert api.default_socket_path({"RUNTIME_DIRECTORY": "/run/cdps"}, 998) == Path("/run/cdps/cdpsd.sock")
+    # a user's cdpsctl: its own daemon first, then the system service
+    assert api.client_socket_candidates({"XDG_RUNTIME_DIR": "/run/user/1000"}, 1000) == [
+        Path("/run/user/1000/cdps/cdpsd.sock"), Path("/run/cdps/cdpsd.sock")]
+    assert api.client_socket_candidates({"CDPS_SOCKET": "/x.sock"}, 1000) == [Path("/x.sock")]
+    assert api.client_socket_candidates({}, 0) == [Path("/run/cdps/cdpsd.sock")]
+
+
+def test_client_finds_the_first_existing_candidate(tmp_path):
+    user = tmp_path / "user"
+    env = {"XDG_RUNTIME_DIR": str(user)}
+    assert api.resolve_socket_path(env=env, euid=1000, client=True) in (
+        user / "cdps" / "cdpsd.sock", Path("/run/cdps/cdpsd.sock"))
+    (user / "cdps").mkdir(parents=True)
+    (user / "cdps" / "cdpsd.sock").write_text("")  # exists -> chosen
+    assert api.resolve_socket_path(env=env, euid=1000, client=True) == user / "cdps" / "cdpsd.sock"
+    # the daemon never probes: it always takes its own default
+    assert api.resolve_socket_path(env={"XDG_RUNTIME_DIR": "/nope"}, euid=1000) == Path("/nope/cdps/cdpsd.sock")
 
 
 # ----------------------------------------------------------------------------- the server
@@ -515,3 +534,16 @@ def test_fuzz_requests_are_valid_or_refused_with_a_field(cmd, args, rid):
             assert fs.hi is None or v <= fs.hi
     if cmd == "move" and not r.args["relative"] and "roll_rad" in r.args and "pitch_rad" in r.args:
         assert math.hypot(r.args["roll_rad"], r.args["pitch_rad"]) <= LIMITS.max_tilt_rad + 1e-12
+
+
+def test_socket_group_is_applied(tmp_path):
+    import grp
+    gname = grp.getgrgid(os.getgid()).gr_name
+    srv = ApiServer(tmp_path / "grp" / "g.sock", FakeDispatcher(), group=gname)
+    srv.bind()
+    try:
+        st = os.stat(srv.path)
+        assert st.st_gid == os.getgid() and stat.S_IMODE(st.st_mode) == 0o660
+        assert stat.S_IMODE(os.stat(srv.path.parent).st_mode) == 0o750
+    finally:
+        srv.close()

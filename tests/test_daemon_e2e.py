@@ -289,6 +289,21 @@ def test_many_clients_and_a_stuck_one_do_not_disturb_the_daemon(c, daemon):
     assert st["state"] == "READY" and st["active_fault"] is None and st["faults"] == []
 
 
+def test_client_disconnecting_mid_command_changes_nothing_else(c, daemon):
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(str(daemon["sock"]))
+    s.sendall(b'{"v":1,"id":1,"cmd":"move","args":{"roll_rad":0.05}}\n')
+    s.close()  # gone before the reply
+    end = time.monotonic() + 10
+    while time.monotonic() < end:
+        st = status(c)
+        if st["move"]["target"] and abs(st["move"]["target"]["roll_rad"] - 0.05) < 1e-9 and not st["move"]["active"]:
+            break
+        time.sleep(0.02)
+    assert st["move"]["result"] == "arrived" and st["state"] == "READY"  # the accepted move completes
+    assert st["active_fault"] is None and st["faults"] == []
+
+
 def test_injected_fault_holds_until_reset(c):
     c.call("sim_inject", {"fault": "emcy", "drive": 2})
     end = time.monotonic() + 5
