@@ -256,7 +256,8 @@ def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: S
     assert max(missed) <= allowed, f"missed TPDOs {missed} of {loop.cycles} cycles (allowed {allowed:.0f})"
 
 
-def test_heartbeat_loss_is_detected_within_the_timeout(master: Cia402Master, sim: SimProcess) -> None:
+def test_heartbeat_loss_is_detected_within_the_timeout(master: Cia402Master, sim: SimProcess,
+                                                       hil_trace_dir: Path) -> None:
     loop = enable(master)
     for _ in range(5):
         loop.cycle()
@@ -274,6 +275,9 @@ def test_heartbeat_loss_is_detected_within_the_timeout(master: Cia402Master, sim
     fb2 = master.feedback[1]
     assert not fb2.heartbeat_ok
     age = lost[0].time_s - fb2.last_heartbeat_s
+    (hil_trace_dir / "heartbeat_summary.json").write_text(json.dumps({
+        "timeout_s": timeout, "declared_after_last_heartbeat_s": age,
+        "declared_after_inject_s": lost[0].time_s - t_inject, "period_s": PERIOD_S}, indent=1))
     # declared once the heartbeat is `timeout` late, and no later than one cycle after that
     assert timeout <= age <= timeout + 2 * PERIOD_S + 0.1 * TIME_SCALE, f"declared after {age:.3f} s"
     assert all(f.heartbeat_ok for f in master.feedback if f.node_id != 2)
