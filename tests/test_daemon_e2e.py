@@ -199,6 +199,10 @@ def test_tilt_limit_refusals_name_the_limit(c):
     # relative: each increment is in range, but the target leaves the tilt limit (the loop checks)
     e = refused(c, "move", {"roll_rad": math.radians(14), "pitch_rad": math.radians(14), "relative": True})
     assert e.code == "refused" and "tilt" in e.message and "max_tilt" in e.message
+    # inside every per-axis range, but cable 2 would go slack along the way: the planned-move check
+    e = refused(c, "move", {"roll_rad": math.radians(17), "yaw_rad": math.radians(40), "lift_m": 0.070})
+    assert e.code == "refused" and "cable" in e.message and "tension" in e.message, e.message
+    assert "floor" in e.message and " at t=" in e.message, e.message
     e = refused(c, "move", {"lift_m": 0.080})
     assert e.field == "args.lift_m" and "limits.lift" in e.message
     e = refused(c, "move", {"roll_rad": 0.01, "speed": 0})
