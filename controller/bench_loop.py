@@ -4,7 +4,10 @@ For each rate (default 250, 500 and 617 Hz) the real loop thread runs for N seco
 60) with the CiA 402 master and the simulated drives stepped inside the cycle (as `cdpsd
 --sim` does): pretension, then back-and-forth jerk-limited moves. Prints compute time and wake
 lateness (median, p99, p99.9, max), the simulator's share of the compute, and the deadline
-misses per rate. Usage: tools/bench_loop [--seconds N] [--rates 250,500,617] [--no-rt]
+misses per rate. Usage: tools/bench_loop [--seconds N] [--rates 250,500,617] [--no-rt] [--cpus 0]
+
+Other SCHED_FIFO processes on the same CPU (e.g. a cdpsd left running) share it at equal
+priority and show up as lateness and misses: benchmark on a quiet host, or pin with --cpus.
 """
 
 from __future__ import annotations
@@ -65,7 +68,8 @@ class _TimedSim:
 _chan = itertools.count()
 
 
-def bench_rate(rate_hz: float, seconds: float, realtime: bool = True) -> dict:
+def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
+               cpus: tuple[int, ...] | None = None) -> dict:
     import can
 
     from . import commands as C
@@ -77,7 +81,9 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True) -> dict:
     base = load_config()
     cfg = replace(base, bus=replace(base.bus, interface="virtual", channel=f"bench{next(_chan)}"),
                   control=replace(base.control, rate_hz=rate_hz,
-                                  status_rate_hz=min(base.control.status_rate_hz, rate_hz)),
+                                  status_rate_hz=min(base.control.status_rate_hz, rate_hz),
+                                  realtime=base.control.realtime if cpus is None else
+                                  replace(base.control.realtime, cpus=cpus)),
                   telemetry=replace(base.telemetry, ring_s=max(10.0, min(60.0, seconds))))
     n = int(rate_hz * (seconds + 30)) + 1000
     sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
@@ -87,7 +93,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True) -> dict:
         master = Cia402Master(cfg.drives, cfg.bus, 1.0 / rate_hz)
     except DriveError as e:   # the bus-budget guard refuses the rate: report it, not a crash
         sim_bus.shutdown()
-        return {"rate_hz": rate_hz, "refused": str(e)}
+        return {"rate_hz": rate_hz, "rate_refused": str(e)}
     ctl = Controller(cfg, master, sim=sim, realtime=realtime, acct_cycles=n)
     sim.ctl = ctl
     ctl.start()
@@ -119,7 +125,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True) -> dict:
         sim_t = list(sim.times[c0:c1])
         misses = sum(1 for a, b in zip(late, comp) if a + b > 1.0 / rate_hz)
         stf = ctl.status()
-        return {"rate_hz": rate_hz, "cycles": c1 - c0, "late": late, "comp": comp, "sim": sim_t,
+        return {"rate_hz": rate_hz, "c0": c0, "cycles": c1 - c0, "late": late, "comp": comp, "sim": sim_t,
                 "misses": misses, "misses_total": ctl.misses_total, "moves": moves, "refused": refused,
                 "state": stf.state, "faults": [f"{f.code}: {f.cause}" for f in stf.faults],
                 "realtime": ctl.realtime_text}
@@ -133,11 +139,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="seconds per rate (default 60)")
     ap.add_argument("--rates", default="250,500,617", help="comma-separated rates in Hz")
     ap.add_argument("--no-rt", action="store_true", help="do not try SCHED_FIFO/mlockall/affinity")
+    ap.add_argument("--cpus", default=None, help="CPU affinity of the loop, e.g. 0 or 0,1 (default: config)")
     a = ap.parse_args(argv)
     try:
         rates = [float(x) for x in a.rates.split(",") if x.strip()]
     except ValueError:
         print(f"bench_loop: --rates must be numbers in Hz, got {a.rates!r}", file=sys.stderr)
+        return 2
+    try:
+        cpus = None if a.cpus is None else tuple(int(x) for x in a.cpus.split(",") if x.strip())
+    except ValueError:
+        print(f"bench_loop: --cpus must be CPU numbers, got {a.cpus!r}", file=sys.stderr)
         return 2
     if not a.seconds > 0 or not rates or any(not r > 0 for r in rates):
         print("bench_loop: --seconds and every rate must be > 0", file=sys.stderr)
@@ -147,10 +159,10 @@ def main(argv: list[str] | None = None) -> int:
           f"on a python-can virtual bus, {a.seconds:g} s per rate")
     ok = True
     for rate in rates:
-        r = bench_rate(rate, a.seconds, realtime=not a.no_rt)
+        r = bench_rate(rate, a.seconds, realtime=not a.no_rt, cpus=cpus)
         print(f"\n{rate:g} Hz (period {1e6 / rate:.0f} us)")
-        if "refused" in r:
-            print(f"  refused at start by the bus budget (drivers.busload, bus.load_ceiling): {r['refused']}")
+        if "rate_refused" in r:
+            print(f"  refused at start by the bus budget (drivers.busload, bus.load_ceiling): {r['rate_refused']}")
             continue
         if "error" in r:
             print("  ERROR:", r["error"])

@@ -23,7 +23,7 @@ from .kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobi
 from .model import JointModel
 from .statics import PretensionError, auto_lift, elastic_equilibrium, solve_statics, stability
 
-__all__ = ["Violation", "workspace_violation", "check_planned_move", "auto_lift_target",
+__all__ = ["Violation", "workspace_violation", "check_sample", "check_planned_move", "auto_lift_target",
            "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",
            "PretensionDecision", "pretension_step", "rest_length_compliance", "geometric_lengths", "rest_lengths",
            "estimate_pose"]
@@ -103,32 +103,42 @@ def auto_lift_target(model: JointModel, roll: float, pitch: float, yaw: float,
                                             f"yaw {_deg(yaw)}: {e}")
 
 
+def check_sample(model: JointModel, t_s: float, pose: Pose, limits: LimitsConfig,
+                 names: Sequence[str], *, check_stability: bool = False) -> Violation | None:
+    """One sample of a planned move: workspace, condition, tension window and (optionally)
+    elastic stability. The violation's message ends with the time along the move."""
+    v = workspace_violation(pose, limits)
+    if v is None:
+        v, res = _tension_violation(model, pose, limits, names)
+        if v is None and check_stability:
+            st = stability(model, pose, res.tensions_n)
+            if not st.stable:
+                v = Violation("unstable", f"equilibrium unstable (stiffness eigenvalue "
+                                          f"{min(st.eigenvalues):.3g} <= 0)",
+                              value=min(st.eigenvalues), limit=0.0)
+    if v is not None:
+        return v._replace(message=f"{v.message} at t={t_s:.3f} s of the move", time_s=t_s)
+    return None
+
+
 def check_planned_move(model: JointModel, samples: Sequence[tuple[float, Pose]],
                        limits: LimitsConfig, names: Sequence[str], *,
                        stability_every_s: float | None = None,
                        pause: Callable[[], None] | None = None) -> Violation | None:
-    """Check every sample (t, pose) of a planned move: workspace, condition, tension window;
-    and every ``stability_every_s`` (None: never) the elastic stability of the equilibrium.
-    Returns the first violation with the time along the move in the message, or None.
-    ``pause`` (if given) is called after every sample: a worker thread yields there to the
-    control loop (the GIL)."""
+    """Check every sample (t, pose) of a planned move (``check_sample``), the stability every
+    ``stability_every_s`` (None: never) and at the end. Returns the first violation, or None.
+    ``pause`` (if given) is called before every sample (a worker yields there)."""
     next_stab = 0.0
     last = len(samples) - 1
     for k, (t, pose) in enumerate(samples):
         if pause is not None:
             pause()
-        v = workspace_violation(pose, limits)
-        if v is None:
-            v, res = _tension_violation(model, pose, limits, names)
-            if v is None and stability_every_s is not None and (t >= next_stab or k == last):
-                next_stab = t + stability_every_s
-                st = stability(model, pose, res.tensions_n)
-                if not st.stable:
-                    v = Violation("unstable", f"equilibrium unstable (stiffness eigenvalue "
-                                              f"{min(st.eigenvalues):.3g} <= 0)",
-                                  value=min(st.eigenvalues), limit=0.0)
+        stab = stability_every_s is not None and (t >= next_stab or k == last)
+        if stab:
+            next_stab = t + stability_every_s
+        v = check_sample(model, t, pose, limits, names, check_stability=stab)
         if v is not None:
-            return v._replace(message=f"{v.message} at t={t:.3f} s of the move", time_s=t)
+            return v
     return None
 
 

@@ -10,8 +10,10 @@ Each cycle (period = 1 / control.rate):
 
 Timing: absolute deadlines on the monotonic clock (next += period), sleep until
 control.busy_wait before the deadline, then spin. gc is frozen and disabled in the loop;
-SCHED_FIFO / mlockall / affinity when permitted (controller.rt). Moves are validated off the
-loop thread (worker "cdps-planner"); files are written by "cdps-writer". The public API is
+SCHED_FIFO / mlockall / affinity when permitted (controller.rt). Moves are validated inside
+the loop thread, one trajectory sample at a time in each cycle's slack (until WORK_FRACTION
+of the period): no other thread competes with the cycle for the GIL. Files are written by the
+"cdps-writer" thread, which defers to the cycle. The public API is
 /work/notes/CONTROLLER_CONTRACT.md: ``Controller(cfg, drives, sim)``, ``start``, ``submit``,
 ``status``, ``shutdown``, ``run_cycles`` (tests, no real time).
 """
@@ -31,7 +33,7 @@ from typing import Any, Callable, Sequence
 from . import commands as C
 from .config import Config
 from .interlocks import (MeasuredInput, Violation, auto_lift_target, check_measured,
-                         check_output, check_planned_move, output_bounds, pretension_step,
+                         check_output, check_sample, output_bounds, pretension_step,
                          rest_length_compliance, workspace_violation)
 from .kinematics import FKError, Pose, forward_kinematics, jacobian
 from .model import model_from_joint
@@ -39,13 +41,15 @@ from .rt import apply_realtime, gc_frozen, set_switch_interval
 from .states import FaultClass, FaultHistory, FaultRecord, State, fault_class, transition
 from .statics import solve_statics
 from .telemetry import STATE_CODES, Ring, postmortem_path, write_csv
-from .trajectory import MotionState, PlanError, Planner, plan_offline, sample_poses
+from .trajectory import MotionState, PlanError, Planner, plan_offline
 
 __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
 
 log = logging.getLogger(__name__)
 
 RETARGET_LEAD_S = 0.1        # a retarget while moving starts this long after it is received
+WORK_FRACTION = 0.5          # move validation runs in each cycle until this fraction of the period
+SAMPLE_COST_S = 120e-6       # assumed cost of one validated sample (statics, amortized stability)
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
 POSTMORTEM_DELAY_S = 0.5     # the post-mortem includes this much of the reaction
 ACCT_LEN = 4096              # cycles of lateness/compute kept for the status statistics
@@ -215,7 +219,10 @@ class Controller:
                       "elapsed_s": 0.0, "target": None}
         self._pt: _Pretension | None = None
         # workers
-        self._plan_q: queue.Queue = queue.Queue(maxsize=8)
+        self._jobs: deque = deque()      # move validations waiting for the in-loop planner
+        self._gen = None                 # the running validation (a generator) and its job
+        self._gen_job: _MoveJob | None = None
+        self._t_cycle0 = 0.0
         self._write_q: queue.Queue = queue.Queue(maxsize=16)
         self._done_q: deque = deque()
         self._postmortems: list = []    # (due_s, record, end_count)
@@ -305,7 +312,7 @@ class Controller:
     def drain_workers(self, timeout_s: float = 5.0) -> None:
         """Wait until the planner and writer queues are empty (tests)."""
         end = time.monotonic() + timeout_s
-        while (self._plan_q.unfinished_tasks or self._write_q.unfinished_tasks) and time.monotonic() < end:
+        while self._write_q.unfinished_tasks and time.monotonic() < end:
             time.sleep(0.001)
 
     # ================================================================== thread
@@ -343,11 +350,10 @@ class Controller:
         except Exception as e:
             log.warning("closing the drives: %s", e)
         for _ in self._workers:
-            for q in (self._plan_q, self._write_q):
-                try:
-                    q.put_nowait(None)
-                except queue.Full:
-                    pass
+            try:
+                self._write_q.put_nowait(None)
+            except queue.Full:
+                pass
         if not (keep_fault and self.state is State.FAULT):
             self._set_state(State.OFF, "shutdown")
         self._publish()
@@ -355,7 +361,7 @@ class Controller:
     def _start_workers(self) -> None:
         if self._workers:
             return
-        for name, fn in (("cdps-planner", self._planner_worker), ("cdps-writer", self._writer_worker)):
+        for name, fn in (("cdps-writer", self._writer_worker),):
             t = threading.Thread(target=fn, name=name, daemon=True)
             t.start()
             self._workers.append(t)
@@ -483,6 +489,7 @@ class Controller:
 
     def _cycle(self, now: float, late: float) -> None:
         self._now = now
+        self._t_cycle0 = time.perf_counter()
         self._in_cycle = True
         try:
             self._cycle_body(now, late)
@@ -581,6 +588,9 @@ class Controller:
                       self._tensions_planned, m.tensions_n, self._cmd_tq, self._torque_meas)
         if self._postmortems:
             self._postmortem_due(now)
+        # move validation in the cycle's slack (no other thread competes for the GIL)
+        if self._gen is not None or self._jobs:
+            self._work(now)
 
     def _map_and_send(self, now: float) -> None:
         pose = self.planner.state.pose
@@ -787,17 +797,33 @@ class Controller:
         if self.planner.mode == "idle":
             start, switch = self.planner.state, None
         else:
-            lead = int(math.ceil(RETARGET_LEAD_S / self.period_s))
+            lead = self._retarget_lead(tgt, cmd.speed)
             start, switch = self.planner.predicted(lead * self.period_s), self.cycle_count + lead
         self._cancel_pending("superseded by a newer move")
         self._job_seq += 1
         job = _MoveJob(self._job_seq, start, tuple(tgt), cmd.speed, switch, reply)
         self._pending = job
+        self._enqueue(job)
+
+    def _retarget_lead(self, tgt, speed: float) -> int:
+        """Cycles until a retarget starts: at least RETARGET_LEAD_S, longer when the new move
+        is long enough that its validation needs more cycles of slack."""
+        lead = int(math.ceil(RETARGET_LEAD_S / self.period_s))
         try:
-            self._plan_q.put_nowait(job)
-        except queue.Full:
-            self._pending = None
-            self._refuse(reply, "move refused: planner busy")
+            t = [x if x is not None else self.planner.state.pose[3] for x in tgt]
+            dur = plan_offline(self.cfg.trajectory, self.planner.predicted(lead * self.period_s), t, speed).duration
+        except PlanError:
+            return lead
+        samples = dur / self.cfg.trajectory.check_step_s + 2
+        per_cycle = max(1.0, (WORK_FRACTION * self.period_s) / SAMPLE_COST_S)
+        return max(lead, int(math.ceil(1.5 * samples / per_cycle)) + 5)
+
+    def _enqueue(self, job: _MoveJob) -> None:
+        if len(self._jobs) >= 8:
+            old = self._jobs.popleft()
+            if old.reply is not None:
+                old.reply.resolve(C.Result(False, "move refused: planner busy", {}))
+        self._jobs.append(job)
 
     def _cancel_pending(self, why: str) -> None:
         if self._pending is not None and self._pending.reply is not None:
@@ -805,21 +831,39 @@ class Controller:
         self._pending = None
 
     # ================================================================== workers
-    def _planner_worker(self) -> None:
-        while True:
-            job = self._plan_q.get()
-            try:
-                if job is None:
+    def _work(self, now: float) -> None:
+        """Advance the move validation until WORK_FRACTION of the period has been used in
+        this cycle (at least one step, so that it always progresses)."""
+        until = self._t_cycle0 + WORK_FRACTION * self.period_s
+        first = True
+        while first or time.perf_counter() < until:
+            first = False
+            if self._gen is None:
+                while self._jobs:
+                    job = self._jobs.popleft()
+                    if job.purpose == "move" and job is not self._pending:
+                        continue          # superseded or cancelled: its reply was answered
+                    self._gen, self._gen_job = self._validation(job), job
+                    break
+                else:
                     return
-                self._validate(job)
-                self._done_q.append(("plan", job))
-            except Exception as e:  # pragma: no cover
-                job.error = f"planner error: {e!r}"
-                self._done_q.append(("plan", job))
-            finally:
-                self._plan_q.task_done()
+            job = self._gen_job
+            if job.purpose == "move" and job is not self._pending:
+                self._gen = self._gen_job = None
+                continue
+            try:
+                next(self._gen)
+            except StopIteration:
+                self._gen = self._gen_job = None
+                self._plan_done(job, now)
+            except Exception as e:  # pragma: no cover - never let the planner kill the cycle
+                log.exception("move validation")
+                self._gen = self._gen_job = None
+                job.error = f"move refused: planner error {e!r}"
+                self._plan_done(job, now)
 
-    def _validate(self, job: _MoveJob) -> None:
+    def _validation(self, job: _MoveJob):
+        """Generator: the planned-move check of ``job``, one sample per step (results in job)."""
         cfg = self.cfg
         tgt = list(job.target)
         if tgt[3] is None:
@@ -828,22 +872,34 @@ class Controller:
                 job.error = f"move refused: {v.message}"
                 return
             tgt[3] = lift
+            yield
         target = Pose(*tgt)
         try:
             traj = plan_offline(cfg.trajectory, job.start, target, job.speed)
         except PlanError as e:
             job.error = f"move refused: {e}"
             return
-        samples = sample_poses(traj, cfg.trajectory.check_step_s)
-        v = check_planned_move(self.model, samples, cfg.limits, self.names,
-                               stability_every_s=cfg.trajectory.stability_step_s
-                               if cfg.interlocks.stability_check else None,
-                               pause=self._yield_to_loop)
-        if v is not None:
-            job.error = f"move refused: {v.message}"
-            return
+        yield
+        step = cfg.trajectory.check_step_s
+        stab_step = cfg.trajectory.stability_step_s if cfg.interlocks.stability_check else None
+        dur = traj.duration
+        n = max(1, int(math.ceil(dur / step - 1e-9)))
+        next_stab = 0.0
+        for k in range(n + 1):
+            t = min(k * step, dur)
+            pose = Pose(*traj.at_time(t)[0])
+            stab = stab_step is not None and (t >= next_stab or t >= dur)
+            if stab:
+                next_stab = t + stab_step
+            v = check_sample(self.model, t, pose, cfg.limits, self.names, check_stability=stab)
+            if v is not None:
+                job.error = f"move refused: {v.message}"
+                return
+            if t >= dur:
+                break
+            yield
         job.final_target = target
-        job.duration_s = traj.duration
+        job.duration_s = dur
 
     def _writer_worker(self) -> None:
         while True:
@@ -1040,10 +1096,7 @@ class Controller:
     def _submit_pretension_move(self, target: Pose) -> None:
         self._job_seq += 1
         job = _MoveJob(self._job_seq, self.planner.state, tuple(target), 1.0, None, None, "pretension")
-        try:
-            self._plan_q.put_nowait(job)
-        except queue.Full:
-            self._pretension_fail("planner busy")
+        self._enqueue(job)
 
     def _pretension_fail(self, why: str, to_disabled: bool = True) -> None:
         pt = self._pt

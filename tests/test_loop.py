@@ -51,8 +51,6 @@ def wait(ctl, reply, max_cycles=5000):
         if reply.done():
             return reply.wait(0)
         ctl.run_cycles(1)
-        if not reply.done() and ctl._plan_q.unfinished_tasks:
-            ctl.drain_workers(1.0)
     raise AssertionError("no reply")
 
 
@@ -61,8 +59,6 @@ def run_until(ctl, pred, max_cycles=20000):
         if pred():
             return
         ctl.run_cycles(1)
-        if ctl._plan_q.unfinished_tasks:
-            ctl.drain_workers(1.0)
     raise AssertionError("condition never met")
 
 
