@@ -119,13 +119,14 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
                 break
             time.sleep(0.05)
         c1 = min(ctl.cycle_count, n)
-        late, comp, _ = ctl.accounting()
+        late, comp, work, _ = ctl.accounting()
         late = list(late[c0:c1])
         comp = list(comp[c0:c1])
+        work = list(work[c0:c1])
         sim_t = list(sim.times[c0:c1])
         misses = sum(1 for a, b in zip(late, comp) if a + b > 1.0 / rate_hz)
         stf = ctl.status()
-        return {"rate_hz": rate_hz, "c0": c0, "cycles": c1 - c0, "late": late, "comp": comp, "sim": sim_t,
+        return {"rate_hz": rate_hz, "c0": c0, "cycles": c1 - c0, "late": late, "comp": comp, "work": work, "sim": sim_t,
                 "misses": misses, "misses_total": ctl.misses_total, "moves": moves, "refused": refused,
                 "state": stf.state, "faults": [f"{f.code}: {f.cause}" for f in stf.faults],
                 "realtime": ctl.realtime_text}
@@ -171,9 +172,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  real-time: {r['realtime']}")
         print(f"  cycles {r['cycles']}, moves {r['moves']} ({r['refused']} refused), final state {r['state']}")
         print(_row("compute (whole cycle)", r["comp"]))
+        print("  of which:")
+        print(_row("  move validation slice", r["work"]))
         if r["sim"]:
-            print(_row("  of which sim.poll", r["sim"]))
-            ctl_only = [c - s for c, s in zip(r["comp"], r["sim"])]
+            print(_row("  sim.poll", r["sim"]))
+            ctl_only = [c - s - w for c, s, w in zip(r["comp"], r["sim"], r["work"])]
             print(_row("  controller + master", ctl_only))
         print(_row("wake lateness", r["late"]))
         per10k = r["misses"] / max(1, r["cycles"]) * 1e4

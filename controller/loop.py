@@ -50,6 +50,7 @@ log = logging.getLogger(__name__)
 RETARGET_LEAD_S = 0.1        # a retarget while moving starts this long after it is received
 WORK_FRACTION = 0.5          # move validation runs in each cycle until this fraction of the period
 SAMPLE_COST_S = 120e-6       # assumed cost of one validated sample (statics, amortized stability)
+WORK_MAX_S = 600e-6          # ... and at most this long per cycle
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
 POSTMORTEM_DELAY_S = 0.5     # the post-mortem includes this much of the reaction
 ACCT_LEN = 4096              # cycles of lateness/compute kept for the status statistics
@@ -183,6 +184,7 @@ class Controller:
         self._acct_len = max(ACCT_LEN, int(acct_cycles))
         self._late = array("d", bytes(8 * self._acct_len))
         self._comp = array("d", bytes(8 * self._acct_len))
+        self._worka = array("d", bytes(8 * self._acct_len))
         self._now = 0.0
         self._cycle_started_s: float | None = None
         # commands
@@ -223,6 +225,7 @@ class Controller:
         self._gen = None                 # the running validation (a generator) and its job
         self._gen_job: _MoveJob | None = None
         self._t_cycle0 = 0.0
+        self._work_s = 0.0               # time spent on move validation in the current cycle
         self._write_q: queue.Queue = queue.Queue(maxsize=16)
         self._done_q: deque = deque()
         self._postmortems: list = []    # (due_s, record, end_count)
@@ -304,10 +307,11 @@ class Controller:
             self._account(0.0, time.perf_counter() - t_start, timed=False)
             now += self.period_s
 
-    def accounting(self) -> tuple[array, array, int]:
-        """(wake lateness s, compute s, cycles) of the last cycles kept (tools/bench_loop)."""
+    def accounting(self) -> tuple[array, array, array, int]:
+        """(wake lateness s, compute s, of which move validation s, cycles) of the cycles kept
+        (tools/bench_loop)."""
         n = min(self.cycle_count, self._acct_len)
-        return self._late[:n], self._comp[:n], self.cycle_count
+        return self._late[:n], self._comp[:n], self._worka[:n], self.cycle_count
 
     def drain_workers(self, timeout_s: float = 5.0) -> None:
         """Wait until the planner and writer queues are empty (tests)."""
@@ -453,6 +457,8 @@ class Controller:
         i = self.cycle_count % self._acct_len
         self._late[i] = late
         self._comp[i] = comp
+        self._worka[i] = self._work_s
+        self._work_s = 0.0
         self.cycle_count += 1
         miss = timed and (skipped > 0 or late + comp > self.period_s)
         if miss:
@@ -834,8 +840,16 @@ class Controller:
     def _work(self, now: float) -> None:
         """Advance the move validation until WORK_FRACTION of the period has been used in
         this cycle (at least one step, so that it always progresses)."""
-        until = self._t_cycle0 + WORK_FRACTION * self.period_s
-        first = True
+        t_in = time.perf_counter()
+        until = min(self._t_cycle0 + WORK_FRACTION * self.period_s, t_in + WORK_MAX_S)
+        # at least one step (progress) unless the cycle is already late in its period
+        first = t_in < self._t_cycle0 + 0.75 * self.period_s
+        try:
+            self._work_steps(now, until, first)
+        finally:
+            self._work_s = time.perf_counter() - t_in
+
+    def _work_steps(self, now: float, until: float, first: bool) -> None:
         while first or time.perf_counter() < until:
             first = False
             if self._gen is None:
@@ -1035,9 +1049,6 @@ class Controller:
             self._power_replies.append(("disabled", reply))
         if self.state is not State.FAULT:
             self._event("disable", reason)
-        for tgt, rep in list(self._power_replies):
-            if tgt == "disabled" and rep is not reply:
-                pass
 
     # ================================================================== pretension
     def _pretension_progress(self, now: float) -> None:
@@ -1132,7 +1143,6 @@ class Controller:
         if not self.history.add(rec):
             return
         log.error("FAULT (%s, %s): %s", cls.value, code, cause)
-        prev = self.history.active_class
         if self.state is not State.FAULT:
             self._event("fault", cause)
         self._cancel_pending("cancelled by a fault")
@@ -1158,7 +1168,6 @@ class Controller:
             self._move["active"] = eff is FaultClass.SOFT and self.planner.mode != "idle"
         self.pretensioned = self.pretensioned and eff is FaultClass.SOFT
         self._postmortems.append((self._now + POSTMORTEM_DELAY_S, rec))
-        del prev
         self._publish()
 
     def _postmortem_due(self, now: float) -> None:
