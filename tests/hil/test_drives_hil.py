@@ -350,7 +350,9 @@ def test_master_killed_drives_quick_stop_by_consumer_heartbeat(
         sim: SimProcess, start_process, socketcan_bus_factory, can_channel: str,
         hil_trace_dir: Path) -> None:
     sim.command("clear")
-    listener = socketcan_bus_factory(can_filters=[{"can_id": 0x080, "can_mask": 0x780, "extended": False}])
+    master_hb_id = 0x700 + DRIVES.master_node_id
+    listener = socketcan_bus_factory(can_filters=[{"can_id": 0x080, "can_mask": 0x780, "extended": False},
+                                                  {"can_id": master_hb_id, "can_mask": 0x7FF, "extended": False}])
     reset = socketcan_bus_factory()
     reset.send(can.Message(arbitration_id=0x000, data=bytes([0x81, 0]), is_extended_id=False, check=True))
     time.sleep(0.2 * TIME_SCALE)
@@ -359,31 +361,48 @@ def test_master_killed_drives_quick_stop_by_consumer_heartbeat(
         "drive_heartbeat_timeout_s", "boot_timeout_s", "sdo_timeout_s", "state_timeout_s")}
     args = json.dumps({"config": str(CONFIG_PATH), "drives": drives, "channel": can_channel,
                        "period": PERIOD_S, "trace": str(hil_trace_dir / "master_bus.log")})
-    proc = start_process(["-c", MASTER_SCRIPT, args], ready=r"^MASTER ENABLED",
-                         timeout_s=DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE, name="master")
-    for n, s in sim.status().items():
-        assert s["state"] == "Operation_enabled", (n, s)
-    while listener.recv(0.0) is not None:   # EMCYs of the start-up are not what we wait for
-        pass
-    proc.popen.kill()                        # SIGKILL: no close(), no disable, no heartbeat
-    t_kill = time.monotonic()
-    proc.popen.wait()
-    got: dict[int, float] = {}
-    limit = DRIVES.drive_consumer_timeout_s + DRIVES.master_heartbeat_period_s
-    deadline = t_kill + limit + 2.0 * TIME_SCALE
-    with can.Logger(str(hil_trace_dir / "after_kill.log")) as trace:
+    # The killed master cannot flush its own trace: this process records SYNC, EMCY and the
+    # master's heartbeat for the whole test in bus_sync_emcy_hb.log (kernel timestamps).
+    with can.Logger(str(hil_trace_dir / "bus_sync_emcy_hb.log")) as trace:
+        proc = start_process(["-c", MASTER_SCRIPT, args], ready=r"^MASTER ENABLED",
+                             timeout_s=DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE, name="master")
+        for n, s in sim.status().items():
+            assert s["state"] == "Operation_enabled", (n, s)
+        last_hb = None
+        while (msg := listener.recv(0.0)) is not None:   # start-up frames: logged, not awaited
+            trace.on_message_received(msg)
+            if msg.arbitration_id == master_hb_id:
+                last_hb = msg.timestamp
+        proc.popen.kill()                        # SIGKILL: no close(), no disable, no heartbeat
+        t_kill = time.monotonic()
+        proc.popen.wait()
+        got: dict[int, float] = {}
+        after_hb: dict[int, float] = {}
+        timeout = DRIVES.drive_consumer_timeout_s
+        deadline = t_kill + timeout + DRIVES.master_heartbeat_period_s + 2.0 * TIME_SCALE
         while len(got) < 4 and time.monotonic() < deadline:
             msg = listener.recv(0.1)
             if msg is None:
                 continue
             trace.on_message_received(msg)
+            if msg.arbitration_id == master_hb_id:
+                last_hb = msg.timestamp          # (a heartbeat sent just before the kill)
+                continue
             node = msg.arbitration_id - 0x080
             if node in NODE_IDS and len(msg.data) == 8 and msg.data[0] == 0x30 and msg.data[1] == 0x81:
                 got.setdefault(node, time.monotonic() - t_kill)
+                if last_hb is not None:
+                    after_hb.setdefault(node, msg.timestamp - last_hb)
     assert sorted(got) == list(NODE_IDS), f"EMCY 0x8130 only from {sorted(got)}"
-    assert max(got.values()) <= limit + 1.0 * TIME_SCALE, f"quick stop after {got} s (limit {limit:.2f} s)"
+    # each drive reacts once the master's heartbeat is `timeout` late, and promptly after that
+    slack = 0.5 if IN_GUEST else 0.1
+    assert sorted(after_hb) == list(NODE_IDS), "no master heartbeat seen before the kill"
+    for node, dt in after_hb.items():
+        assert timeout <= dt <= timeout + slack, f"node {node}: EMCY 0x8130 {dt:.3f} s after the last " \
+                                                 f"master heartbeat (consumer timeout {timeout:g} s)"
     for n, s in sim.status().items():
         assert s["state"] == "Quick_stop_active", (n, s)
         assert "0x8130" in s["emcy"]
     (hil_trace_dir / "kill_summary.json").write_text(json.dumps(
-        {"emcy_8130_after_kill_s": got, "limit_s": limit}, indent=1))
+        {"emcy_8130_after_kill_s": got, "emcy_8130_after_last_master_heartbeat_s": after_hb,
+         "consumer_timeout_s": timeout}, indent=1))
