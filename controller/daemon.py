@@ -345,8 +345,10 @@ def run(argv: list[str] | None = None) -> int:
             def handle(self, r):  # pragma: no cover - the server starts after wiring
                 return api.error_reply(r.id, "unavailable", "cdpsd is starting; retry in a moment")
 
+        rt = cfg.control.realtime.sched_fifo_priority
         server = ApiServer(sock_path, _Starting(), max_clients=cfg.daemon.max_clients,
-                           max_message_bytes=cfg.daemon.max_message_bytes, group=cfg.daemon.group)
+                           max_message_bytes=cfg.daemon.max_message_bytes, group=cfg.daemon.group,
+                           rt_priority=max(1, rt // 8) if rt else 0)  # below the loop: no GIL inversion
         server.bind()
         # 2. drives (and the simulator)
         if args.sim:

@@ -110,9 +110,10 @@ class ApiServer:
 
     def __init__(self, path: str | os.PathLike, dispatcher: Dispatcher, *, max_clients: int = 8,
                  max_message_bytes: int = api.MAX_MESSAGE_BYTES, group: str | None = None,
-                 mode: int = 0o660, max_output_bytes: int = 4 * 1024 * 1024,
+                 mode: int = 0o660, max_output_bytes: int = 1024 * 1024,
                  idle_timeout_s: float = 300.0, rate_per_s: float = 500.0, burst: float = 100.0,
                  total_rate_per_s: float = 1500.0, request_timeout_s: float = 10.0,
+                 rt_priority: int = 0,
                  poll_s: float = 0.001, clock: Callable[[], float] = time.monotonic):
         self.path = Path(path)
         self.dispatcher = dispatcher
@@ -122,6 +123,8 @@ class ApiServer:
         self.max_output_bytes = max_output_bytes
         self.idle_timeout_s = idle_timeout_s
         self.request_timeout_s = request_timeout_s
+        self.rt_priority = rt_priority
+        self.rt_text = "SCHED_OTHER"
         self.rate_per_s, self.burst = rate_per_s, burst
         # all clients together: bounds the API thread's share of the interpreter (GIL)
         self.total_rate_per_s = total_rate_per_s
@@ -213,12 +216,25 @@ class ApiServer:
 
     # ------------------------------------------------------------------ the thread
     def _run(self) -> None:
+        if self.rt_priority:
+            self._apply_rt()
         while not self._stop.is_set():
             try:
                 self._iterate()
             except Exception:  # pragma: no cover - a bug here must not kill the API
                 log.exception("API server iteration failed; continuing")
                 time.sleep(0.01)
+
+    def _apply_rt(self) -> None:
+        """SCHED_FIFO at ``rt_priority`` (below the loop's) when permitted: while this thread
+        holds the interpreter lock it must not be preempted by ordinary processes, or the loop
+        would wait for the lock (priority inversion). Its work is bounded by the rate buckets."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            self.rt_text = f"SCHED_FIFO {self.rt_priority}"
+        except (PermissionError, OSError, AttributeError) as e:
+            self.rt_text = f"not permitted ({e})"
+        log.info("API thread scheduling: %s", self.rt_text)
 
     def _iterate(self) -> None:
         now = self._clock()
