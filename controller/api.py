@@ -14,6 +14,29 @@ Arguments are SI (rad, m, s; speed is a fraction of the configured axis limits).
 request is validated here before it reaches the control loop: unknown keys and commands are
 refused, every field is type- and range-checked, and each error names the field and the
 allowed range. This module is pure (no I/O besides the default socket path resolution).
+
+Commands (``args`` in SI; ``[]`` optional, defaults filled):
+
+=========== ================================================== =========================
+cmd         args                                               result
+=========== ================================================== =========================
+info        -                                                  protocol, mode, limits
+status      -                                                  the loop's status snapshot
+faults      [limit 1..1000]                                    {faults: [...]}
+enable      -                                                  drives on, holding
+disable     -                                                  stop, drives off
+pretension  -                                                  {tensions_n, trims_m, lift_m}
+move        [roll_rad pitch_rad yaw_rad lift_m] (one at least)  {move_id, duration_s, target}
+            [relative false] [speed 0<s<=1, 1]
+stop        -                                                  jerk-limited stop
+reset       -                                                  FAULT -> DISABLED
+record      seconds (0, telemetry.ring]                        {token, rows, bytes}
+fetch       token [offset 0] [length <= FETCH_MAX_BYTES]       {data, next_offset, eof}
+sim_inject  fault (simulator name) [drive node id] [value]     (cdpsd --sim only)
+sim_clear   [fault] [drive]                                    (cdpsd --sim only)
+=========== ================================================== =========================
+
+Error codes: see ``ERROR_CODES``; ``refused`` carries the loop's reason (limit, value, time).
 """
 
 from __future__ import annotations
