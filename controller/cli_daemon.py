@@ -210,8 +210,7 @@ def format_status(st: dict) -> str:
     cy = st.get("cycle") or {}
     if cy:
         lat, comp = cy.get("lateness_p99_s"), cy.get("compute_p99_s")
-        lines.append(f"cycle        {cy.get('rate_hz')} Hz, {cy.get('count')} cycles, "
-                     f"{cy.get('misses_total')} misses"
+        lines.append(f"cycle        {cy.get('rate_hz')} Hz, {cy.get('misses_total')} deadline misses so far"
                      + (f", p99 lateness {lat * 1e6:.0f} us" if isinstance(lat, (int, float)) else "")
                      + (f", p99 compute {comp * 1e6:.0f} us" if isinstance(comp, (int, float)) else "")
                      + (f"; realtime: {cy['realtime']}" if cy.get("realtime") else ""))
@@ -287,7 +286,7 @@ def _move(c: Client, args) -> int:
         if now > deadline:
             sys.stderr.write(f"cdpsctl move: the move did not finish within {duration:.1f} s + margin\n")
             return EXIT_FAILED
-        if not args.json and now - last_print >= (0.1 if tty else 0.5):
+        if not args.json and now - last_print >= (0.1 if tty else 0.25):
             last_print = now
             line = (f"moving {mv.get('elapsed_s') or 0:5.2f}/{duration:.2f} s  "
                     f"{_pose_text(st.get('pose_measured'))}")
@@ -298,6 +297,8 @@ def _move(c: Client, args) -> int:
         time.sleep(0.05)
     if tty and not args.json:
         sys.stdout.write("\n")
+    if (st.get("move") or {}).get("result") == "arrived":
+        st = _settled(c, st)
     mv = st.get("move") or {}
     result = mv.get("result") if mv.get("id") == move_id else ("fault" if st.get("state") == "FAULT" else "superseded")
     ok = result == "arrived"
@@ -319,6 +320,24 @@ def _move(c: Client, args) -> int:
     if not ok:
         sys.stderr.write(f"cdpsctl move: the move ended {result}, not arrived\n")
     return EXIT_OK if ok else EXIT_FAILED
+
+
+def _settled(c: Client, st: dict, max_s: float = 0.5) -> dict:
+    """After arrival, the measured pose a moment later, once it has stopped changing (the
+    cables' elastic response lags the plan by a few cycles); at most ``max_s``."""
+    end = time.monotonic() + max_s
+    prev = st.get("pose_measured")
+    while time.monotonic() < end:
+        time.sleep(0.05)
+        st = c.call("status")
+        cur = st.get("pose_measured")
+        if not prev or not cur:
+            break
+        d_ang = max(abs((cur[k] or 0.0) - (prev[k] or 0.0)) for k in ("roll_rad", "pitch_rad", "yaw_rad"))
+        if d_ang < math.radians(0.002) and abs((cur["lift_m"] or 0.0) - (prev["lift_m"] or 0.0)) < 2e-6:
+            break
+        prev = cur
+    return st
 
 
 def _faults(c: Client, args) -> int:
