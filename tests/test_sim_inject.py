@@ -1,0 +1,184 @@
+"""`cdpsctl sim inject FAULT [--drive N]` / `sim clear` through the daemon's path: the API
+schema, the dispatcher (ControllerDispatcher), the real Controller and the simulated drives'
+fault switches (drivers.sim.faults) on a virtual bus. Every simulator fault is reachable;
+real mode refuses the commands and changes nothing."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import replace
+
+import can
+import pytest
+
+from controller import api
+from controller import commands as C
+from controller.cli import build_parser
+from controller.config import load_config
+from controller.daemon import ControllerDispatcher, build_sim, sim_config
+from controller.loop import Controller
+from drivers.cia402 import Cia402Master
+from drivers.sim.faults import BUS_FAULTS, DRIVE_FAULTS, FAULT_NAMES
+from drivers.sim.network import SimNetwork
+
+_chan = itertools.count()
+
+
+@pytest.fixture
+def rig(tmp_path):
+    c = load_config()
+    c = replace(c, telemetry=replace(c.telemetry, postmortem_dir=str(tmp_path / "pm")),
+                bus=replace(c.bus, interface="virtual", channel=f"siminject{next(_chan)}"),
+                drives=replace(c.drives, boot_timeout_s=2.0))
+    sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
+    sim = SimNetwork(c, sim_bus)
+    master = Cia402Master(c.drives, c.bus, 1.0 / c.control.rate_hz)
+    ctl = Controller(c, master, sim=sim, realtime=False)
+    try:
+        assert ctl.connect(), ctl.history.active
+        ctl.run_cycles(5)
+        yield c, ctl, sim
+    finally:
+        ctl.shutdown()
+        sim_bus.shutdown()
+
+
+def dispatch(disp: ControllerDispatcher, ctl: Controller, cmd: str, args: dict) -> dict:
+    """One request through schema validation and the dispatcher; the loop runs until answered."""
+    try:
+        req = api.parse_request(api.encode_request(cmd, args, 1), disp.schema)
+    except api.RequestError as e:
+        return api.error_reply(1, e.code, e.message, e.field)
+    out = disp.handle(req)
+    for _ in range(200):
+        if isinstance(out, dict):
+            return out
+        rep = out.poll()
+        if rep is not None:
+            return rep
+        ctl.run_cycles(1)
+    raise AssertionError(f"{cmd} {args}: no reply")
+
+
+def switches(sim: SimNetwork, node: int) -> dict:
+    d = sim.faults.drive(node)
+    return {"heartbeat_stop": d.heartbeat_stop, "snap": d.snap, "stall": d.stall,
+            "garbage": d.garbage, "spike": d.spike_n, "emcy": d.emcy_pending, "silent": sim.faults.silent}
+
+
+def test_every_simulator_fault_is_accepted_by_the_daemon_schema():
+    handle, names = build_sim(sim_config(load_config(), f"siminject{next(_chan)}"))
+    handle.close()
+    schema = api.build_schema(load_config().limits, sim_faults=FAULT_NAMES)
+    assert set(schema["sim_inject"].fields["fault"].choices) == set(FAULT_NAMES) == set(names)
+    assert set(schema["sim_clear"].fields["fault"].choices) == set(FAULT_NAMES)
+    assert schema["sim_inject"].sim_only and schema["sim_clear"].sim_only
+    # cdpsctl accepts every name and passes drive and value through
+    p = build_parser()
+    for f in FAULT_NAMES:
+        a = p.parse_args(["sim", "inject", f, "--drive", "2", "--value", "7"])
+        assert (a.fault, a.drive, a.value) == (f, 2, 7.0)
+
+
+@pytest.mark.parametrize("fault", DRIVE_FAULTS + BUS_FAULTS)
+def test_sim_inject_reaches_the_simulated_drives_and_clear_undoes_it(rig, fault):
+    cfg, ctl, sim = rig
+    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    before = {n: switches(sim, n) for n in (1, 2, 3, 4)}
+    args: dict = {"fault": fault}
+    if fault in DRIVE_FAULTS:
+        args["drive"] = 2
+    if fault == "spike":
+        args["value"] = 80.0
+    if fault == "emcy":
+        args["value"] = float(0x4310)
+    if fault == "emcy":
+        # one shot: consumed by the drive at its next tick; check the EMCY reached the master
+        rep = dispatch(disp, ctl, "sim_inject", args)
+        assert rep["ok"], rep
+        ctl.run_cycles(5)
+        fb = ctl.drives.feedback[1]
+        assert fb.last_emcy is not None and fb.last_emcy.error_code == 0x4310
+        assert ctl.state.value == "FAULT" and ctl.history.active.drive == 2
+        return
+    rep = dispatch(disp, ctl, "sim_inject", args)
+    assert rep["ok"] and fault in rep["result"]["sim"], rep
+    after = switches(sim, 2)
+    expect = {"heartbeat_stop": True, "snap": True, "stall": True, "garbage": True, "spike": 80.0,
+              "silent": True}[fault]
+    assert after[fault] == expect, after
+    for n in (1, 3, 4):  # only the named drive (or the bus) changed
+        if fault != "silent":
+            assert switches(sim, n) == before[n]
+    rep = dispatch(disp, ctl, "sim_clear", {})
+    assert rep["ok"], rep
+    assert all(switches(sim, n) == before[n] for n in (1, 2, 3, 4))
+
+
+def test_sim_clear_of_one_fault_on_one_drive(rig):
+    cfg, ctl, sim = rig
+    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    for n in (2, 3):
+        assert dispatch(disp, ctl, "sim_inject", {"fault": "garbage", "drive": n})["ok"]
+    assert dispatch(disp, ctl, "sim_inject", {"fault": "stall", "drive": 2})["ok"]
+    rep = dispatch(disp, ctl, "sim_clear", {"fault": "garbage", "drive": 2})
+    assert rep["ok"], rep
+    assert switches(sim, 2)["garbage"] is False and switches(sim, 2)["stall"] is True
+    assert switches(sim, 3)["garbage"] is True
+
+
+def test_sim_inject_bad_input_is_refused_with_the_field(rig):
+    cfg, ctl, sim = rig
+    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    rep = dispatch(disp, ctl, "sim_inject", {"fault": "meteor", "drive": 2})
+    assert not rep["ok"] and rep["error"]["field"] == "args.fault" and "heartbeat_stop" in rep["error"]["message"]
+    rep = dispatch(disp, ctl, "sim_inject", {"fault": "snap", "drive": 9})
+    assert not rep["ok"] and "1,2,3,4" in rep["error"]["message"], rep  # no such drive: refused by the sim
+    rep = dispatch(disp, ctl, "sim_inject", {"fault": "spike", "drive": 2, "value": 1e6})
+    assert not rep["ok"] and rep["error"]["field"] == "args.value", rep
+    assert all(not any(v for v in switches(sim, n).values()) for n in (1, 2, 3, 4))
+
+
+def test_real_mode_refuses_sim_commands_and_changes_nothing(rig):
+    cfg, ctl, sim = rig
+    disp = ControllerDispatcher(ctl, cfg, sim_mode=False)
+    for cmd, args in (("sim_inject", {"fault": "snap", "drive": 2}), ("sim_clear", {})):
+        rep = dispatch(disp, ctl, cmd, args)
+        assert not rep["ok"] and rep["error"]["code"] == "unavailable", rep
+        assert "cdpsd --sim" in rep["error"]["message"]
+    assert not switches(sim, 2)["snap"]
+    # and the controller itself refuses without a simulator
+    ctl2 = Controller(cfg, Cia402Master(cfg.drives, replace(cfg.bus, channel="nosim"), 1 / cfg.control.rate_hz),
+                      sim=None, realtime=False)
+    rep = ctl2.submit(C.SimInject("snap", 2))
+    ctl2._handle_commands(0.0)
+    assert not rep.wait(0).ok and "cdpsd --sim" in rep.wait(0).error
+    ctl2.drives.close()
+
+
+def test_sim_config_forces_the_virtual_bus():
+    cfg = sim_config(load_config(), "x")
+    assert cfg.bus.interface == "virtual" and cfg.bus.channel == "x"
+
+
+@pytest.mark.xfail(strict=True, reason="the API and cdpsctl say 'no --drive: every drive', but "
+                   "drivers.sim.faults refuses a drive fault without a node (requests-faults.md)")
+def test_sim_inject_without_drive_means_every_drive(rig):
+    cfg, ctl, sim = rig
+    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    rep = dispatch(disp, ctl, "sim_inject", {"fault": "garbage"})
+    assert rep["ok"], rep
+    assert all(switches(sim, n)["garbage"] for n in (1, 2, 3, 4))
+
+
+@pytest.mark.xfail(strict=True, reason="sim_clear with a drive but no fault builds 'clear 2', which "
+                   "the sim refuses (requests-faults.md)")
+def test_sim_clear_of_one_drive(rig):
+    cfg, ctl, sim = rig
+    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    for n in (2, 3):
+        assert dispatch(disp, ctl, "sim_inject", {"fault": "garbage", "drive": n})["ok"]
+    rep = dispatch(disp, ctl, "sim_clear", {"drive": 2})
+    assert rep["ok"], rep
+    assert not switches(sim, 2)["garbage"] and switches(sim, 3)["garbage"]
