@@ -211,6 +211,7 @@ class Controller:
         self._follow = False           # drives enabled and following the planned setpoints
         self._power_target = "disabled"
         self._power_pending = False
+        self._reset = None   # (reply, deadline_s) while a fault reset is in progress
         self._power_replies: list = []
         self._disable_after_stop = False
         self._hold: list | None = None  # hard fault: the setpoint held
@@ -531,7 +532,10 @@ class Controller:
             m.drive_fault[i] = f.fault
             if f.emcy_count != self._emcy_seen[i]:
                 self._emcy_seen[i] = f.emcy_count
-                m.emcy[i] = f.last_emcy.text() if f.last_emcy is not None else "EMCY"
+                e = f.last_emcy
+                # EMCY 0x0000 is "error reset / no error": the end of an error, not a new one
+                m.emcy[i] = None if (e is not None and e.error_code == 0) else (
+                    e.text() if e is not None else "EMCY")
             else:
                 m.emcy[i] = None
             m.heartbeat_ok[i] = f.heartbeat_ok or now < self._heartbeat_grace_until
@@ -563,6 +567,8 @@ class Controller:
                                 fk_residual_m=self.cfg.interlocks.fk_residual_m, names=self.names)
             if vs:
                 for v in vs:
+                    if self._reset is not None and v.code in ("drive_fault", "emcy"):
+                        continue  # being reset: judged when the reset completes
                     self._fault_v(v)
         # drive events (logged)
         for ev in self.drives.events():
@@ -571,6 +577,8 @@ class Controller:
         self._handle_commands(now)
         self._handle_done(now)
         self._power_progress(now)
+        if self._reset is not None:
+            self._reset_progress(now)
         if self._pt is not None:
             self._pretension_progress(now)
         # trajectory
@@ -745,6 +753,11 @@ class Controller:
         elif isinstance(cmd, C.Reset):
             if st is not State.FAULT:
                 return self._refuse(reply, f"reset refused in {st.value}: reset is only for the FAULT state")
+            if self._reset is not None:
+                return self._refuse(reply, "reset already in progress")
+            # The fault episode closes only once every drive has really left CiA 402 Fault
+            # (bit-7 edge, then "disabled" reached); until then the state stays FAULT and the
+            # drive-fault/EMCY interlocks are not re-armed.
             self.drives.fault_reset()
             self._request_power("disabled")
             self._follow = False
@@ -752,11 +765,7 @@ class Controller:
             self._last_safe = None
             self.pretensioned = False
             self.trims = [0.0] * 4
-            self.planner.reset(self.pose_measured or self.planner.state.pose)
-            self.history.reset()
-            self.consecutive_misses = 0
-            self._event("reset", "operator reset")
-            reply.resolve(C.Result(True, "", {"state": self.state.value}))
+            self._reset = (reply, now + 2.0 * self.cfg.drives.state_timeout_s + 1.0)
         elif isinstance(cmd, C.Record):
             rows = int(cmd.seconds * self.cfg.control.rate_hz)
             if rows > self.ring.max_rows():
@@ -1040,6 +1049,26 @@ class Controller:
             if tgt == self._power_target:
                 rep.resolve(C.Result(True, "", {"power": tgt}))
                 self._power_replies.remove((tgt, rep))
+
+    def _reset_progress(self, now: float) -> None:
+        """Finish a fault reset once no drive is in Fault and the drives reached "disabled";
+        refuse it (state stays FAULT) when they do not within the deadline."""
+        reply, deadline = self._reset
+        faulted = [self.cfg.drives.nodes[i].node_id for i in range(4) if self._meas.drive_fault[i]]
+        err = None if self._power_pending else self.drives.power_state().error
+        if err or now > deadline:
+            self._reset = None
+            why = (f"drive(s) {', '.join(map(str, faulted))} still in CiA 402 Fault" if faulted
+                   else f"drives did not reach disabled ({err or 'timeout'})")
+            reply.resolve(C.Result(False, f"reset failed: {why}; the fault is kept (FAULT)", {}))
+            return
+        if not self._power_pending and not faulted and self.state is State.FAULT:
+            self._reset = None
+            self.planner.reset(self.pose_measured or self.planner.state.pose)
+            self.history.reset()
+            self.consecutive_misses = 0
+            self._event("reset", "operator reset")
+            reply.resolve(C.Result(True, "", {"state": self.state.value}))
 
     def _do_disable(self, reason: str, reply: C.Reply | None = None) -> None:
         self._disable_after_stop = False

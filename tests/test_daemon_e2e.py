@@ -326,9 +326,6 @@ def test_injected_fault_holds_until_reset(c):
     assert faults and faults[-1]["drive"] == 2 and "time_s" in faults[-1] and "class" in faults[-1]
 
 
-@pytest.mark.xfail(strict=True, reason="controller core: Reset answers DISABLED before the faulted "
-                   "drive has left CiA 402 Fault, so the measured interlock raises drive_fault again "
-                   "(reported to the core helper)")
 def test_one_reset_then_pretension_recovers(c):
     assert status(c)["state"] == "FAULT"
     c.call("reset")

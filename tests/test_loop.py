@@ -330,6 +330,33 @@ def test_sim_stop_mid_move_refusal_and_snap_fault(sim_rig):
                if fb.node_id != master.feedback[2].node_id) or master.power_state().target == "quick_stop"
 
 
+def test_sim_emcy_fault_reset_waits_for_drives_then_pretension_recovers(sim_rig):
+    """Reset closes the episode only once the faulted drive has left CiA 402 Fault; the
+    EMCY 0x0000 that ends the error is no new fault; pretension brings the joint back."""
+    ctl, sim, master = sim_rig
+    pretension(ctl)
+    node = master.feedback[1].node_id
+    assert wait(ctl, ctl.submit(C.SimInject("emcy", node))).ok
+    run_until(ctl, lambda: ctl.state.value == "FAULT", 500)
+    assert ctl.history.active.drive == node
+    r = ctl.submit(C.Reset())
+    ctl.run_cycles(1)
+    assert ctl.state.value == "FAULT"  # not before the drive has left Fault
+    res = wait(ctl, r)
+    assert res.ok, res.error
+    assert ctl.state.value == "DISABLED" and ctl.history.active is None
+    ctl.run_cycles(100)
+    assert ctl.state.value == "DISABLED", ctl.history.active
+    pretension(ctl)
+    assert ctl.state.value == "READY"
+
+
+def test_reset_refused_outside_fault(cfg):
+    ctl, drives = make(cfg)
+    res = wait(ctl, ctl.submit(C.Reset()))
+    assert not res.ok and "only for the FAULT state" in res.error
+
+
 # ============================================================================ real thread
 def test_real_time_thread_with_fake_drives(cfg):
     import time as _t
