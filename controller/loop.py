@@ -324,6 +324,13 @@ class Controller:
     def _thread_main(self) -> None:
         ok = False
         try:
+            # RT settings BEFORE the drives start: mlockall can take seconds (8.6 s in the
+            # emulated HIL guest), and once drives.start() returns their consumer heartbeat
+            # runs; a gap longer than drive_consumer_timeout quick-stops them (EMCY 0x8130).
+            if self._realtime:
+                self.realtime_text = apply_realtime(self.cfg.control.realtime)
+            else:
+                self.realtime_text = "real-time settings off (tool/test)"
             ok = self._connect()
             if ok:
                 self._run_realtime()
@@ -403,10 +410,6 @@ class Controller:
     def _run_realtime(self) -> None:
         set_switch_interval(1e-4)
         self._rt_mode = True
-        if self._realtime:
-            self.realtime_text = apply_realtime(self.cfg.control.realtime)
-        else:
-            self.realtime_text = "real-time settings off (tool/test)"
         period = self.period_s
         spin = self.cfg.control.busy_wait_s
         clock, sleep, perf = self.clock, self._sleep, time.perf_counter
