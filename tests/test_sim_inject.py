@@ -63,7 +63,7 @@ def dispatch(disp: ControllerDispatcher, ctl: Controller, cmd: str, args: dict) 
 
 def switches(sim: SimNetwork, node: int) -> dict:
     d = sim.faults.drive(node)
-    return {"heartbeat_stop": d.heartbeat_stop, "snap": d.snap, "stall": d.stall,
+    return {"heartbeat_stop": d.heartbeat_stop, "snap": d.snap, "stall": d.stall, "tpdo_stop": d.tpdo_stop,
             "garbage": d.garbage, "spike": d.spike_n, "emcy": d.emcy_pending, "silent": sim.faults.silent}
 
 
@@ -105,7 +105,7 @@ def test_sim_inject_reaches_the_simulated_drives_and_clear_undoes_it(rig, fault)
     rep = dispatch(disp, ctl, "sim_inject", args)
     assert rep["ok"] and fault in rep["result"]["sim"], rep
     after = switches(sim, 2)
-    expect = {"heartbeat_stop": True, "snap": True, "stall": True, "garbage": True, "spike": 80.0,
+    expect = {"heartbeat_stop": True, "snap": True, "stall": True, "tpdo_stop": True, "garbage": True, "spike": 80.0,
               "silent": True}[fault]
     assert after[fault] == expect, after
     for n in (1, 3, 4):  # only the named drive (or the bus) changed
@@ -162,8 +162,6 @@ def test_sim_config_forces_the_virtual_bus():
     assert cfg.bus.interface == "virtual" and cfg.bus.channel == "x"
 
 
-@pytest.mark.xfail(strict=True, reason="the API and cdpsctl say 'no --drive: every drive', but "
-                   "drivers.sim.faults refuses a drive fault without a node (requests-faults.md)")
 def test_sim_inject_without_drive_means_every_drive(rig):
     cfg, ctl, sim = rig
     disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
@@ -172,8 +170,6 @@ def test_sim_inject_without_drive_means_every_drive(rig):
     assert all(switches(sim, n)["garbage"] for n in (1, 2, 3, 4))
 
 
-@pytest.mark.xfail(strict=True, reason="sim_clear with a drive but no fault builds 'clear 2', which "
-                   "the sim refuses (requests-faults.md)")
 def test_sim_clear_of_one_drive(rig):
     cfg, ctl, sim = rig
     disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)

@@ -523,7 +523,7 @@ def test_cli_answers_every_command_line_and_stops_cleanly() -> None:
     answers = [line for line in out if line.startswith(("OK", "ERROR"))]
     assert answers[0].startswith("OK faults") and len([x for x in out if x.startswith("STATUS node")]) == 4
     assert answers[1:] == ["OK inject snap nodes=2",
-                           "ERROR fault must be one of heartbeat_stop, emcy, snap, spike, stall, garbage, "
+                           "ERROR fault must be one of heartbeat_stop, emcy, snap, spike, stall, tpdo_stop, garbage, "
                            "silent, got 'melt'",
                            "OK inject spike nodes=1,2,3,4 30", "OK cleared all faults", "OK bye"]
     assert out[-1].startswith("STOPPED ")
@@ -612,3 +612,31 @@ def test_stepped_poll_reads_past_frames_dropped_by_software_filters() -> None:
     finally:
         sim_bus.shutdown()
         master.shutdown()
+
+
+def test_fault_switch_tpdo_stop_and_clear_one_drive():
+    """tpdo_stop silences one drive's TPDOs only; 'clear <node>' clears that drive's faults."""
+    from drivers.sim.faults import CommandError, FaultSwitches
+    fs = FaultSwitches((1, 2, 3, 4))
+    fs.inject("tpdo_stop", 2)
+    fs.inject("garbage", 3)
+    assert fs.drive(2).tpdo_stop and not fs.drive(1).tpdo_stop
+    fs.clear(None, 2)
+    assert not fs.drive(2).tpdo_stop and fs.drive(3).garbage
+    fs.inject("stall")  # no node: every drive
+    assert all(fs.drive(n).stall for n in (1, 2, 3, 4))
+    with pytest.raises(CommandError, match="node"):
+        fs.execute("clear 9")
+
+
+def test_tpdo_stop_silences_only_that_drives_tpdos(m: Master) -> None:
+    m.step()
+    m.send(0x000, bytes([0x01, 0]))
+    m.step()
+    m.net.faults.inject("tpdo_stop", 2)
+    m.send(0x080)
+    t = m.tpdos(m.step(0.01))
+    assert sorted(t) == [n for n in NODES if n != 2]
+    m.net.faults.clear("tpdo_stop", 2)
+    m.send(0x080)
+    assert sorted(m.tpdos(m.step(0.01))) == list(NODES)

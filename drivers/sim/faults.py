@@ -8,6 +8,7 @@ Per drive (node id):
 - ``snap``            its cable snaps: tension 0 (see :mod:`drivers.sim.plant`)
 - ``spike [N]``       a tension spike of N newtons (default 100) added to its torque actual
 - ``stall``           its motor stalls (position frozen): following error, then Fault
+- ``tpdo_stop``       the drive stops sending its TPDOs (heartbeat, EMCY and SDO go on)
 - ``garbage``         on every SYNC the drive also sends a malformed frame on one of its own
                       COB-IDs (TPDO, EMCY, heartbeat, SDO response in turn)
 
@@ -16,7 +17,8 @@ For the whole bus:
 - ``silent``          the sim sends nothing at all (it still receives and runs)
 
 Commands (one per line): ``inject <fault> <node|all> [value]``, ``inject silent``,
-``clear`` (everything), ``clear <fault> [<node|all>]``, ``status``, ``help``, ``quit``.
+``clear`` (everything), ``clear <node>`` (every fault of that drive),
+``clear <fault> [<node|all>]``, ``status``, ``help``, ``quit``.
 :func:`parse_command` turns a line into a :class:`Command`, refusing bad input with a message
 naming the field and the allowed values; :meth:`FaultSwitches.apply` applies it.
 """
@@ -29,7 +31,7 @@ from dataclasses import dataclass, field
 __all__ = ["DRIVE_FAULTS", "BUS_FAULTS", "FAULT_NAMES", "DriveFaults", "FaultSwitches",
            "Command", "CommandError", "parse_command", "DEFAULT_EMCY_CODE", "DEFAULT_SPIKE_N"]
 
-DRIVE_FAULTS = ("heartbeat_stop", "emcy", "snap", "spike", "stall", "garbage")
+DRIVE_FAULTS = ("heartbeat_stop", "emcy", "snap", "spike", "stall", "tpdo_stop", "garbage")
 BUS_FAULTS = ("silent",)
 FAULT_NAMES = DRIVE_FAULTS + BUS_FAULTS
 DEFAULT_EMCY_CODE = 0x2310
@@ -45,16 +47,17 @@ class DriveFaults:
     snap: bool = False
     spike_n: float = 0.0
     stall: bool = False
+    tpdo_stop: bool = False
     garbage: bool = False
     emcy_pending: int | None = None
 
     def reset(self) -> None:
-        self.heartbeat_stop = self.snap = self.stall = self.garbage = False
+        self.heartbeat_stop = self.snap = self.stall = self.garbage = self.tpdo_stop = False
         self.spike_n = 0.0
         self.emcy_pending = None
 
     def active(self) -> list[str]:
-        out = [n for n in ("heartbeat_stop", "snap", "stall", "garbage") if getattr(self, n)]
+        out = [n for n in ("heartbeat_stop", "snap", "stall", "tpdo_stop", "garbage") if getattr(self, n)]
         if self.spike_n:
             out.append(f"spike={self.spike_n:g}N")
         if self.emcy_pending is not None:
@@ -104,6 +107,12 @@ def parse_command(line: str, node_ids: tuple[int, ...]) -> Command | None:
     if not args:
         raise CommandError(f"'inject' needs a fault: one of {', '.join(FAULT_NAMES)}")
     fault = args[0].lower()
+    if verb == "clear" and fault not in FAULT_NAMES and len(args) == 1:
+        try:  # "clear <node|all>": every fault of those drives
+            return Command("clear", None, _nodes(args[0], node_ids))
+        except CommandError:
+            raise CommandError(f"'clear' takes nothing, a fault ({', '.join(FAULT_NAMES)}) or a node "
+                               f"({','.join(map(str, node_ids))} or 'all'), got {args[0]!r}") from None
     if fault not in FAULT_NAMES:
         raise CommandError(f"fault must be one of {', '.join(FAULT_NAMES)}, got {args[0]!r}")
     if fault in BUS_FAULTS:
@@ -161,6 +170,8 @@ class FaultSwitches:
 
     # convenience for tests
     def inject(self, fault: str, node: int | str | None = None, value: float | None = None) -> str:
+        if node is None and fault in DRIVE_FAULTS:
+            node = "all"  # no drive given: every drive
         parts = ["inject", fault] + ([str(node)] if node is not None else []) + \
                 ([repr(value) if fault == "spike" else str(int(value))] if value is not None else [])
         return self.execute(" ".join(parts))
@@ -186,6 +197,10 @@ class FaultSwitches:
             if cmd.verb == "quit":
                 return "bye"
             on = cmd.verb == "inject"
+            if cmd.fault is None and cmd.nodes:  # clear every fault of these drives
+                for n in cmd.nodes:
+                    self.drives[n].reset()
+                return f"cleared all faults of nodes={','.join(map(str, cmd.nodes))}"
             if cmd.fault is None:  # clear everything
                 self.silent = False
                 for n in self.node_ids:

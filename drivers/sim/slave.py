@@ -301,7 +301,7 @@ class SimSlave:
                 d = self.drive
                 self.plant.set_setpoint(self.index, theta_from_counts(target, d.counts_per_rev, d.direction),
                                         self.interpolation_s)
-        if self.tpdo_valid:
+        if self.tpdo_valid and not self.faults.tpdo_stop:
             self._send(self.cob_tpdo, TPDO_STRUCT.pack(self.statusword(), self.position_counts(),
                                                        self.torque_permille()))
             self.tpdo_count += 1
