@@ -19,7 +19,7 @@ from .config import Config, ConfigError, Payload, load_config
 from .kinematics import FKError, Pose, forward_kinematics, paper_from_pose
 from .model import model_from_joint
 from .statics import PretensionError, auto_lift, check_tensions, solve_statics, stability
-from .units import UnitError, accepted_units, parse_quantity
+from .units import UnitError, parse_quantity, quantity_type
 
 __all__ = ["main", "build_parser", "CliError"]
 
@@ -32,15 +32,7 @@ class CliError(Exception):
 
 def quantity(dim: str, *more: str):
     """argparse type: a quantity with a unit of the given dimension(s), returned in SI."""
-    dims = (dim,) + more
-
-    def parse(text: str) -> float:
-        try:
-            return parse_quantity(text, *dims)
-        except UnitError as e:
-            raise argparse.ArgumentTypeError(str(e)) from None
-    parse.__name__ = f"{dim} quantity ({accepted_units(*dims)})"
-    return parse
+    return quantity_type(dim, *more)
 
 
 class _Parser(argparse.ArgumentParser):

@@ -21,7 +21,7 @@ from typing import Any, Callable
 
 from . import api
 from .client import Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
-from .units import UnitError, accepted_units, parse_quantity
+from .units import UnitError, parse_quantity, quantity_type
 
 __all__ = ["register", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_NOT_RUNNING",
            "format_status", "socket_path_for"]
@@ -39,13 +39,7 @@ _TIMEOUT_S = {"pretension": 60.0, "enable": 15.0, "disable": 15.0, "reset": 15.0
 
 
 def _q(*dims: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            return parse_quantity(text, *dims)
-        except UnitError as e:
-            raise argparse.ArgumentTypeError(str(e)) from None
-    parse.__name__ = f"{'/'.join(dims)} quantity ({accepted_units(*dims)})"
-    return parse
+    return quantity_type(*dims)
 
 
 def _fraction(text: str) -> float:

@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
+from .linalg4 import solve4
+
 __all__ = [
     "Pose", "Geometry", "FKError", "FKResult", "HOME",
     "tilt_from_roll_pitch", "roll_pitch_from_tilt", "pose_from_paper", "paper_from_pose",
@@ -197,34 +199,6 @@ def jacobian_from_state(pose: Pose, st: CableState) -> tuple[tuple[float, float,
 def jacobian(geo: Geometry, pose: Pose) -> tuple[tuple[float, float, float, float], ...]:
     """Analytic dL/d(roll, pitch, yaw, lift), 4x4, rows per cable."""
     return jacobian_from_state(pose, cable_vectors(geo, pose))
-
-
-# ----------------------------------------------------------------------------- 4x4 algebra
-def solve4(A: Sequence[Sequence[float]], b: Sequence[float]) -> list[float] | None:
-    """Solve A x = b (4x4) by Gaussian elimination with partial pivoting; None if singular."""
-    m = [list(A[0]) + [b[0]], list(A[1]) + [b[1]], list(A[2]) + [b[2]], list(A[3]) + [b[3]]]
-    for k in range(4):
-        piv = max(range(k, 4), key=lambda r: abs(m[r][k]))
-        if abs(m[piv][k]) < 1e-300:
-            return None
-        if piv != k:
-            m[k], m[piv] = m[piv], m[k]
-        rk = m[k]
-        inv = 1.0 / rk[k]
-        for r in range(k + 1, 4):
-            rr = m[r]
-            fac = rr[k] * inv
-            if fac != 0.0:
-                for c in range(k, 5):
-                    rr[c] -= fac * rk[c]
-    x = [0.0, 0.0, 0.0, 0.0]
-    for k in (3, 2, 1, 0):
-        rk = m[k]
-        s = rk[4]
-        for c in range(k + 1, 4):
-            s -= rk[c] * x[c]
-        x[k] = s / rk[k]
-    return x
 
 
 # ----------------------------------------------------------------------------- forward

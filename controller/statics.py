@@ -14,8 +14,10 @@ import math
 from dataclasses import replace
 from typing import NamedTuple, Sequence
 
-from .kinematics import (CableState, Pose, cable_vectors, jacobian_from_state, rotation_rates,
-                         solve4)
+from .kinematics import CableState, Pose, cable_vectors, jacobian_from_state, rotation_rates
+from .linalg4 import lu4 as _lu4
+from .linalg4 import lu_solve as _lu_solve
+from .linalg4 import solve4
 from .model import JointModel, model_from_joint
 
 __all__ = [
@@ -71,48 +73,6 @@ def _system(model: JointModel, pose: Pose, st: CableState):
     b = [-(Gy * Fz - Gz * Fy) * inv_p, -(Gz * Fx - Gx * Fz) * inv_p, -(Gx * Fy - Gy * Fx) * inv_p,
          -(spring_force(model, pose[3]) + Fx * n[0] + Fy * n[1] + Fz * n[2])]
     return A, b
-
-
-def _lu4(A: list[list[float]]):
-    """In-place LU with partial pivoting; returns (LU rows, permutation) or None if singular."""
-    perm = [0, 1, 2, 3]
-    for k in range(4):
-        piv, best = k, abs(A[k][k])
-        for r in range(k + 1, 4):
-            v = abs(A[r][k])
-            if v > best:
-                piv, best = r, v
-        if best < 1e-300:
-            return None
-        if piv != k:
-            A[k], A[piv] = A[piv], A[k]
-            perm[k], perm[piv] = perm[piv], perm[k]
-        rk = A[k]
-        inv = 1.0 / rk[k]
-        for r in range(k + 1, 4):
-            rr = A[r]
-            f = rr[k] * inv
-            rr[k] = f
-            for c in range(k + 1, 4):
-                rr[c] -= f * rk[c]
-    return A, perm
-
-
-def _lu_solve(LU, perm, b):
-    y = [b[perm[0]], b[perm[1]], b[perm[2]], b[perm[3]]]
-    for i in range(1, 4):
-        row = LU[i]
-        s = y[i]
-        for j in range(i):
-            s -= row[j] * y[j]
-        y[i] = s
-    for i in (3, 2, 1, 0):
-        row = LU[i]
-        s = y[i]
-        for j in range(i + 1, 4):
-            s -= row[j] * y[j]
-        y[i] = s / row[i]
-    return y
 
 
 def _solve_with_condition(A: list[list[float]], b: list[float]):

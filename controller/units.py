@@ -150,6 +150,20 @@ def parse_quantity(text: object, *dimensions: str) -> float:
     return value
 
 
+def quantity_type(*dimensions: str):
+    """An argparse ``type=``: a quantity of one of ``dimensions`` returned in SI; a bad one is an
+    ``argparse.ArgumentTypeError`` naming the accepted units (argparse adds the option)."""
+    import argparse
+
+    def parse(text: str) -> float:
+        try:
+            return parse_quantity(text, *dimensions)
+        except UnitError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+    parse.__name__ = f"{'/'.join(dimensions)} quantity ({accepted_units(*dimensions)})"
+    return parse
+
+
 def format_quantity(value_si: float, unit: str, digits: int = 3) -> str:
     """Format an SI value in the given display unit, e.g. (0.0872, 'deg') -> '5.000 deg'."""
     if unit not in _UNITS:
