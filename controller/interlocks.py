@@ -74,22 +74,32 @@ def workspace_violation(pose: Sequence[float], limits: LimitsConfig) -> Violatio
     return None
 
 
-def _tension_violation(model: JointModel, pose: Pose, limits: LimitsConfig, names: Sequence[str]):
+# Planned moves keep this far inside [tension_floor, tension_ceiling]: the measured interlock trips
+# at the limits themselves, and measured tensions differ from planned ones by the torque resolution
+# (1 per mille of 2.12 N*m at a 10 mm drum = 0.21 N), friction and tracking (up to 0.65 N seen in
+# tests/test_fuzz_moves.py). Without it an accepted move planned 0.1 N above the floor faulted
+# (requests-fuzz.md).
+PLANNED_TENSION_MARGIN_N = 1.0
+
+
+def _tension_violation(model: JointModel, pose: Pose, limits: LimitsConfig, names: Sequence[str],
+                       margin_n: float = 0.0):
     res = solve_statics(model, pose)
     if not res.condition <= limits.max_condition:
         return Violation("ill_conditioned",
                          f"statics ill-conditioned: condition {res.condition:.3g} above "
                          f"limits.max_condition {limits.max_condition:.3g} (cables nearly coplanar)",
                          value=res.condition, limit=limits.max_condition), res
+    extra = f" (with the {margin_n:.2f} N planning margin)" if margin_n else ""
     for i, t in enumerate(res.tensions_n):
-        if not t >= limits.tension_floor_n:
+        if not t >= limits.tension_floor_n + margin_n:
             return Violation("tension_low", f"cable {names[i]} tension {t:.2f} N below "
-                             f"limits.tension_floor {limits.tension_floor_n:.2f} N",
-                             cable=i, value=t, limit=limits.tension_floor_n), res
-        if not t <= limits.tension_ceiling_n:
+                             f"limits.tension_floor {limits.tension_floor_n:.2f} N{extra}",
+                             cable=i, value=t, limit=limits.tension_floor_n + margin_n), res
+        if not t <= limits.tension_ceiling_n - margin_n:
             return Violation("tension_high", f"cable {names[i]} tension {t:.2f} N above "
-                             f"limits.tension_ceiling {limits.tension_ceiling_n:.2f} N",
-                             cable=i, value=t, limit=limits.tension_ceiling_n), res
+                             f"limits.tension_ceiling {limits.tension_ceiling_n:.2f} N{extra}",
+                             cable=i, value=t, limit=limits.tension_ceiling_n - margin_n), res
     return None, res
 
 
@@ -109,7 +119,7 @@ def check_sample(model: JointModel, t_s: float, pose: Pose, limits: LimitsConfig
     elastic stability. The violation's message ends with the time along the move."""
     v = workspace_violation(pose, limits)
     if v is None:
-        v, res = _tension_violation(model, pose, limits, names)
+        v, res = _tension_violation(model, pose, limits, names, PLANNED_TENSION_MARGIN_N)
         if v is None and check_stability:
             st = stability(model, pose, res.tensions_n)
             if not st.stable:
