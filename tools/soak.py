@@ -109,14 +109,18 @@ class Soak:
         self.proc: subprocess.Popen | None = None
         self.client: Client | None = None
         self.counts = {"moves_accepted": 0, "moves_refused": 0, "retargets": 0, "stops": 0,
-                       "holds": 0, "arrived": 0, "stopped": 0, "status_polls": 0}
+                       "holds": 0, "arrived": 0, "stopped": 0, "status_polls": 0,
+                       "recoveries": 0}
         self.refusals: dict[str, int] = {}
         self.rss: list[tuple[float, float]] = []
         self.rss_start: float | None = None
         self.t0 = 0.0
         self.last_status: dict | None = None
-        self.faults: list[dict] = []
+        self.faults: list[dict] = []      # every fault entry seen (all episodes)
+        self._fault_keys: set = set()
+        self.new_fault = False
         self.problems: list[str] = []
+        self.problems_soft: list[str] = []
         self.worst_lateness_p99_s = 0.0
         self.worst_compute_p99_s = 0.0
         self.compute_max_s = 0.0
@@ -185,8 +189,12 @@ class Soak:
         self.worst_lateness_p99_s = max(self.worst_lateness_p99_s, cyc.get("lateness_p99_s") or 0.0)
         self.worst_compute_p99_s = max(self.worst_compute_p99_s, cyc.get("compute_p99_s") or 0.0)
         self.compute_max_s = max(self.compute_max_s, cyc.get("compute_max_s") or 0.0)
-        if st.get("faults"):
-            self.faults = st["faults"]
+        for f in st.get("faults") or ():
+            key = (f.get("time_s"), f.get("code"), f.get("cable"), f.get("drive"))
+            if key not in self._fault_keys:
+                self._fault_keys.add(key)
+                self.faults.append(f)
+                self.new_fault = True
         return st
 
     def sample_rss(self, force: bool = False) -> None:
@@ -202,9 +210,32 @@ class Soak:
         if not self.alive():
             self.problems.append(f"cdpsd died (exit {self.proc.returncode if self.proc else None})")
             return False
-        if self.last_status is not None and (self.last_status["state"] == "FAULT" or self.faults):
+        if self.new_fault or (self.last_status is not None and self.last_status["state"] == "FAULT"):
             return False
         return True
+
+    def recover(self) -> bool:
+        """After a fault: wait for the reaction, reset, pretension again (True: READY)."""
+        self.counts["recoveries"] += 1
+        time.sleep(1.0)                      # the reaction and the post-mortem (0.5 s)
+        for attempt in range(5):
+            try:
+                st = self.status()
+                if st["state"] == "FAULT":
+                    self.call("reset")
+                time.sleep(0.5)
+                st = self.status()
+                if st["state"] == "DISABLED":
+                    self.call("pretension", timeout_s=60.0)
+                    st = self.status()
+                    if st["state"] == "READY":
+                        self.new_fault = False
+                        return True
+            except CommandFailed as e:
+                self.problems_soft.append(f"recovery attempt {attempt + 1}: {e}")
+            time.sleep(0.5)
+        self.problems.append("could not recover from the fault (reset + pretension failed 5 times)")
+        return False
 
     # ------------------------------------------------------------------ motion
     def random_target(self) -> dict:
@@ -341,7 +372,13 @@ class Soak:
         self.t0 = time.monotonic()  # the soak proper starts here
         self.rss = []
         self.sample_rss(force=True)
-        self.run_moves()
+        while True:
+            self.run_moves()
+            faulted = self.new_fault or (self.last_status or {}).get("state") == "FAULT"
+            if not self.alive() or not faulted or self.args.stop_on_fault:
+                break
+            if not self.recover() or time.monotonic() >= self.t0 + self.duration_s:
+                break
         final = self.go_home()
         self.sample_rss(force=True)
         report["elapsed_s"] = time.monotonic() - self.t0
@@ -360,6 +397,7 @@ class Soak:
                             for f in self.faults]
         report["state_end"] = st.get("state")
         report.update(self.counts)
+        report["recovery_notes"] = list(self.problems_soft)
         report["refusals"] = dict(self.refusals)
         # RSS
         after = [(t, v) for t, v in self.rss if t >= self.warmup_s]
@@ -427,7 +465,8 @@ def table(report: dict) -> str:
         ("deadline misses", f"{_f(r.get('misses_total'), 'd')} total, {_f(r.get('misses_per_10k'), '.2f')} per 10k cycles"),
         ("lateness p99 (worst window)", _f(r.get("lateness_p99_worst_s", 0) * 1e3, ".3f", "ms")),
         ("compute p99 / max", f"{_f(r.get('compute_p99_worst_s', 0) * 1e3, '.3f')} / {_f(r.get('compute_max_s', 0) * 1e3, '.3f')} ms"),
-        ("faults", f"{len(r.get('faults') or [])}" + (f" ({r['faults'][0]['code']}: {r['faults'][0]['cause']})" if r.get("faults") else "")),
+        ("faults", f"{len(r.get('faults') or [])}" + (f" (first {r['faults'][0]['code']}: {r['faults'][0]['cause']}; "
+                                                 f"{r.get('recoveries', 0)} recoveries by reset + pretension)" if r.get("faults") else "")),
         ("moves", f"{r.get('moves_accepted')} accepted ({r.get('arrived')} arrived, {r.get('stopped')} stopped), "
                   f"{r.get('retargets')} retargeted, {r.get('stops')} stops, {r.get('moves_refused')} refused"),
         ("refusals", ", ".join(f"{k}: {v}" for k, v in (r.get("refusals") or {}).items()) or "none"),
@@ -459,6 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"fail above this RSS growth after the warm-up (default {DEFAULT_MAX_RSS_GROWTH_MB:g} MB)")
     ap.add_argument("--miss-limit", type=int, default=None,
                     help="control.deadline_miss_limit of the daemon (default: config/joint.yaml)")
+    ap.add_argument("--stop-on-fault", action="store_true",
+                    help="end the run at the first fault (default: reset, pretension again and go on; "
+                         "the exit status is non-zero either way)")
     ap.add_argument("--inject", metavar="FAULT[:NODE]", help="(tests) inject a simulator fault during the run")
     ap.add_argument("--inject-at", type=float, default=0.5, help="(tests) ... at this fraction of the run")
     return ap
