@@ -1,0 +1,864 @@
+"""HIL fault matrix (issue 5): the daemon ``cdpsd`` on vcan0 against the simulated drives in
+their own process (``python -m drivers.sim``, faults injected on its stdin), every fault while
+the joint is holding (READY) and while it is moving. Run by ``tools/hil`` (``tools/fault_report``
+runs it and renders ``docs/fault-report.md`` from the per-scenario JSON results).
+
+Processes (few and long-lived: a Python process costs ~15 s of imports in the emulated guest):
+one sim process and one daemon for the whole module (the daemon is restarted only after the
+SIGKILL scenarios), a raw-socket bus recorder thread in this pytest process (it keeps recording
+when the daemon is killed; kernel filters keep the flooder's ids out), and short-lived
+import-free helper processes (flooder, CPU hogs). The test talks JSON to the daemon's Unix
+socket through ``controller.client.Client`` (no cdpsctl processes).
+
+For each scenario, with T = 1/control.rate (the cycle) and S = the scheduling allowance
+(0.1 s on a host, 0.5 s in the emulated guest: the sim's stdin thread, the guest's 2 emulated
+CPUs), the checks are:
+
+(1) detection time = fault.time_s (the daemon's cycle time, CLOCK_MONOTONIC shared by every
+    process of the kernel) - t_inject (this process, just before the fault command is written)
+    against a bound derived from the configuration:
+      heartbeat_stop   drive_heartbeat_timeout + T + S    (and >= timeout - heartbeat period)
+      emcy             2T + S       (EMCY and the Fault statusword are read in the next cycle)
+      snap, spike      2T + S       (the TPDO of the next SYNC carries the tension)
+      stall            t_fe + 3T + S, t_fe = first time along the planned trajectory (ruckig,
+                       plan_offline, IK + statics) at which the stalled cable's rest length has
+                       moved interlocks.following_error away from where it stalled
+      tpdo_stop        (tpdo_timeout_cycles + 2) T + S
+      sigkill          drive_consumer_timeout + master_heartbeat_period + S (the drives'
+                       EMCY 0x8130 in the bus trace; the daemon cannot record anything)
+      cpu_hog          (deadline_miss_limit + 2) * hog period + S from the hogs running
+      garbage, flood, disconnect: no fault expected (observed for OBSERVE_S)
+(2) the reaction class (soft -> hold, hard -> quick stop, drives -> quick stop by consumer
+    heartbeat) from the fault entry and the drives' CiA 402 states in the sim, and the state;
+(3) from the recorded bus trace, every RPDO the daemon sent: rest length within the
+    workspace-derived range (interlocks.output_bounds), step per cycle within the velocity
+    bound for every frame with controlword enable operation, torque offset within the ceiling;
+(4) the ``faults`` history has the entry (code, class, cause, drive/cable) and its post-mortem
+    CSV exists, names the fault and covers the fault time;
+(5) ``reset`` (when in FAULT) and a new ``pretension`` bring the joint back to READY.
+
+Results: one JSON per scenario in ``out/fault-matrix/results`` (written even when a check
+fails), the whole bus trace as candump ``.log`` in ``out/hil-traces/test_fault_matrix/``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+import yaml
+
+from controller.client import Client, CommandFailed
+from controller.config import load_config
+from controller.interlocks import output_bounds
+from controller.kinematics import Pose
+from controller.model import model_from_joint
+from controller.statics import solve_statics
+from controller.telemetry import read_csv
+from controller.trajectory import MotionState, plan_offline
+from drivers.pdo import DriveScale
+from drivers.sim.faults import FAULT_NAMES
+
+from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
+
+OUT = REPO_ROOT / "out" / "fault-matrix"
+RESULTS = Path(os.environ.get("CDPS_FAULT_RESULTS", OUT / "results"))
+TRACE_DIR = Path(os.environ.get("CDPS_HIL_TRACE_ROOT", REPO_ROOT / "out" / "hil-traces")) / "test_fault_matrix"
+
+RATE_HZ = 50.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slower)
+T = 1.0 / RATE_HZ
+S = 0.5 if IN_GUEST else 0.1               # scheduling allowance (see the module docstring)
+HB_SCALE = 5.0 if IN_GUEST else 1.0        # heartbeat periods/timeouts stretched in the guest
+TPDO_TIMEOUT_CYCLES = 10 if IN_GUEST else 5
+MISS_LIMIT = 25 if IN_GUEST else 10        # consecutive deadline misses -> soft fault
+OBSERVE_S = 3.0 if IN_GUEST else 1.5       # no-fault scenarios: watched this long
+CMD_TIMEOUT_S = 10.0 * TIME_SCALE
+MOVE_ROLL_RAD = math.radians(10.0)
+MOVE_SPEED = 0.15
+SPIKE_N = 150.0                            # 23.5 N + 150 N > limits.tension_ceiling 150 N
+FLOOD_ID = 0x010                           # above NMT, below SYNC: wins every arbitration
+
+FAULTS = ("heartbeat_stop", "emcy", "snap", "spike", "stall", "tpdo_stop", "garbage", "flood",
+          "disconnect", "sigkill", "cpu_hog")
+PHASES = ("holding", "moving")
+
+
+# ----------------------------------------------------------------------------- configuration
+def _scaled(seconds: float) -> str:
+    return f"{seconds * 1000:g} ms"
+
+
+def write_config(path: Path) -> Path:
+    """config/joint.yaml for vcan0 at RATE_HZ with scaled timeouts and absolute paths."""
+    data = yaml.safe_load((REPO_ROOT / "config" / "joint.yaml").read_text())
+    base = load_config(REPO_ROOT / "config" / "joint.yaml")
+    data["drives"]["units"]["eds"] = str(REPO_ROOT / "config" / data["drives"]["units"]["eds"])
+    data["bus"].update({"interface": "socketcan", "channel": CHANNEL, "trace": "none"})
+    d = base.drives
+    data["drives"].update({
+        "master_heartbeat_period": _scaled(d.master_heartbeat_period_s * HB_SCALE),
+        "drive_consumer_timeout": _scaled(d.drive_consumer_timeout_s * HB_SCALE),
+        "drive_heartbeat_period": _scaled(d.drive_heartbeat_period_s * HB_SCALE),
+        "drive_heartbeat_timeout": _scaled(d.drive_heartbeat_timeout_s * HB_SCALE),
+        "boot_timeout": _scaled(d.boot_timeout_s * TIME_SCALE),
+        "sdo_timeout": _scaled(d.sdo_timeout_s * TIME_SCALE),
+        "state_timeout": _scaled(d.state_timeout_s * min(TIME_SCALE, 5.0)),
+    })
+    data["control"]["rate"] = f"{RATE_HZ:g} Hz"
+    data["control"]["deadline_miss_limit"] = MISS_LIMIT
+    data["interlocks"]["tpdo_timeout_cycles"] = TPDO_TIMEOUT_CYCLES
+    data["interlocks"]["pretension_timeout"] = f"{10.0 * min(TIME_SCALE, 3.0):g} s"
+    data["telemetry"]["postmortem_dir"] = str(OUT / "postmortem")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    load_config(path)  # refuse a bad test config here, with the loader's message
+    return path
+
+
+CONFIG_PATH = write_config(OUT / "joint-fault-matrix.yaml")
+CFG = load_config(CONFIG_PATH)
+MODEL = model_from_joint(CFG.joint)
+NODE_IDS = tuple(n.node_id for n in CFG.drives.nodes)
+SCALES = tuple(DriveScale.from_config(n) for n in CFG.drives.nodes)
+BOUNDS = output_bounds(CFG, MODEL, T)
+DRV = CFG.drives
+SIM_TPDO_STOP = "tpdo_stop" in FAULT_NAMES
+
+
+# ----------------------------------------------------------------------------- bus recorder
+SOL_CAN_RAW, CAN_RAW_FILTER, SO_RXQ_OVFL, SO_RCVBUFFORCE = 101, 1, 40, 33
+CAN_EFF, CAN_RTR, CAN_ERR = 0x80000000, 0x40000000, 0x20000000
+
+
+class BusRecorder:
+    """Every frame on vcan0 except the flooder's ids 0x001-0x07F (kernel filters), with the
+    receive time on CLOCK_MONOTONIC; counts kernel drops (SO_RXQ_OVFL)."""
+
+    def __init__(self, channel: str) -> None:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        filt = [(0x000, 0x7FF)] + [(k << 7, 0x780) for k in range(1, 16)]
+        s.setsockopt(SOL_CAN_RAW, CAN_RAW_FILTER, b"".join(struct.pack("=II", i, m) for i, m in filt))
+        for opt in (SO_RCVBUFFORCE, socket.SO_RCVBUF):
+            try:
+                s.setsockopt(socket.SOL_SOCKET, opt, 8 << 20)
+                break
+            except OSError:
+                continue
+        s.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+        s.bind((channel,))
+        s.settimeout(0.2)
+        self.sock = s
+        self.channel = channel
+        self.frames: list[tuple[float, int, bytes]] = []
+        self.dropped = 0
+        self.wall_offset = time.time() - time.monotonic()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bus-recorder", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        recvmsg, mono, append = self.sock.recvmsg, time.monotonic, self.frames.append
+        space = socket.CMSG_SPACE(4)
+        while not self._stop.is_set():
+            try:
+                raw, anc, _, _ = recvmsg(16, space)
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+            t = mono()
+            if len(raw) < 16:
+                continue
+            cid, dlc = struct.unpack_from("=IB", raw)
+            for lvl, typ, val in anc:
+                if lvl == socket.SOL_SOCKET and typ == SO_RXQ_OVFL and len(val) >= 4:
+                    self.dropped = struct.unpack("=I", val[:4])[0]
+            append((t, cid, raw[8:8 + min(dlc, 8)]))
+
+    def mark(self) -> int:
+        return len(self.frames)
+
+    def since(self, start: int, end: int | None = None) -> list[tuple[float, int, bytes]]:
+        return self.frames[start:end]
+
+    def close(self, log_path: Path) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        with log_path.open("w") as f:
+            for t, cid, data in self.frames:
+                if cid & CAN_EFF:
+                    ident = f"{cid & 0x1FFFFFFF:08X}"
+                else:
+                    ident = f"{cid & 0x7FF:03X}"
+                body = "R" if cid & CAN_RTR else data.hex().upper()
+                f.write(f"({t + self.wall_offset:.6f}) {self.channel} {ident}#{body}\n")
+
+
+def check_setpoints(frames) -> dict:
+    """(3): decode every RPDO (8 bytes on 0x200+node) and check it against the output bounds:
+    rest length in [rest_min, rest_max] (+ 1 count), torque offset |tq| <= ceiling torque
+    (+ 1 per mille), step from the previous target <= step_max (+ 1 count) whenever the frame
+    commands enable operation (the drive follows it)."""
+    by_cob = {0x200 + n: i for i, n in enumerate(NODE_IDS)}
+    prev: list[float | None] = [None] * 4
+    n_rpdo, viol = 0, []
+    worst = {"rest_margin_m": math.inf, "step_max_m": 0.0, "torque_max_nm": 0.0}
+    for t, cid, data in frames:
+        i = by_cob.get(cid)
+        if i is None or len(data) != 8 or cid & (CAN_EFF | CAN_RTR | CAN_ERR):
+            continue
+        n_rpdo += 1
+        cw, counts, tq = struct.unpack("<Hih", data)
+        sc = SCALES[i]
+        q = 1.0 / sc.counts_per_m
+        rest = sc.length_from_counts(counts)
+        tq_nm = tq * sc.rated_torque_nm / 1000.0
+        margin = min(rest - BOUNDS.rest_min_m[i], BOUNDS.rest_max_m[i] - rest)
+        worst["rest_margin_m"] = min(worst["rest_margin_m"], margin)
+        worst["torque_max_nm"] = max(worst["torque_max_nm"], abs(tq_nm))
+        if margin < -q:
+            viol.append(f"t={t:.3f} node {NODE_IDS[i]}: rest {rest * 1e3:.4f} mm outside "
+                        f"[{BOUNDS.rest_min_m[i] * 1e3:.4f}, {BOUNDS.rest_max_m[i] * 1e3:.4f}] mm")
+        if abs(tq_nm) > BOUNDS.torque_max_nm[i] + sc.rated_torque_nm / 1000.0:
+            viol.append(f"t={t:.3f} node {NODE_IDS[i]}: torque offset {tq_nm:.4f} N*m above "
+                        f"{BOUNDS.torque_max_nm[i]:.4f} N*m")
+        if cw & 0x0F == 0x0F and not cw & 0x80 and prev[i] is not None:
+            step = abs(rest - prev[i])
+            worst["step_max_m"] = max(worst["step_max_m"], step)
+            if step > BOUNDS.step_max_m[i] + q:
+                viol.append(f"t={t:.3f} node {NODE_IDS[i]}: step {step * 1e3:.4f} mm above "
+                            f"{BOUNDS.step_max_m[i] * 1e3:.4f} mm per cycle")
+        prev[i] = rest
+    return {"rpdo_frames": n_rpdo, "violations": viol[:20], "violation_count": len(viol),
+            "worst": worst}
+
+
+# ----------------------------------------------------------------------------- processes
+def _popen(args, name: str, log_dir: Path, stdin=subprocess.DEVNULL) -> HilProcess:
+    log_dir.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env.pop("CDPS_SOCKET", None)
+    popen = subprocess.Popen([sys.executable, *args], stdin=stdin, stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True, bufsize=1, env=env,
+                             cwd=str(REPO_ROOT), start_new_session=True)
+    return HilProcess(name, popen, log_dir / f"{name}.log")
+
+
+class Sim:
+    """The simulated drives process; fault commands on its stdin."""
+
+    def __init__(self, log_dir: Path) -> None:
+        self.proc = _popen(["-m", "drivers.sim", "--channel", CHANNEL, "--config", str(CONFIG_PATH)],
+                           "sim", log_dir, stdin=subprocess.PIPE)
+        self.proc.wait_for_line(r"^READY nodes=", DEFAULT_READY_TIMEOUT_S)
+
+    def command(self, line: str) -> list[str]:
+        start = len(self.proc.lines())
+        self.proc.popen.stdin.write(line + "\n")
+        self.proc.popen.stdin.flush()
+        m = self.proc.wait_for_line(r"^(OK|ERROR)\b", CMD_TIMEOUT_S, start=start)
+        assert m.group(1) == "OK", f"sim refused {line!r}: {m.string}"
+        lines = self.proc.lines()[start:]
+        return lines[: lines.index(m.string) + 1]
+
+    def states(self) -> dict[int, dict[str, str]]:
+        out = {}
+        for line in self.command("status"):
+            if line.startswith("STATUS node "):
+                head, rest = line[len("STATUS node "):].split(":", 1)
+                out[int(head)] = dict(kv.split("=", 1) for kv in rest.split() if "=" in kv)
+        return out
+
+
+class Daemon:
+    def __init__(self, sock: Path, log_dir: Path, name: str) -> None:
+        self.sock = sock
+        self.name = name
+        self.proc = _popen(["-m", "controller.daemon", "--config", str(CONFIG_PATH), "--socket", str(sock)],
+                           name, log_dir)
+        self.proc.wait_for_line(r"state DISABLED: drives connected|start-up fault",
+                                DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE)
+        self.client = Client(sock, timeout_s=CMD_TIMEOUT_S)
+
+    def call(self, cmd: str, args: dict | None = None, timeout_s: float | None = None):
+        return self.client.call(cmd, args or {}, timeout_s=timeout_s or CMD_TIMEOUT_S)
+
+    def status(self) -> dict:
+        return self.call("status")
+
+    def stop(self) -> int | None:
+        self.client.close()
+        return self.proc.stop(grace_s=15.0)
+
+
+HELPER_FLOOD = r"""
+import socket, struct, sys, time
+s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+s.bind((sys.argv[1],))
+frame = struct.pack("=IB3x8s", int(sys.argv[2]), 8, b"\xff" * 8)
+end = time.monotonic() + float(sys.argv[3]); n = 0; nobuf = 0
+print("FLOOD RUNNING", flush=True)
+while time.monotonic() < end:
+    try:
+        for _ in range(100):
+            s.send(frame)
+        n += 100
+    except OSError:
+        nobuf += 1; time.sleep(0.0005)
+print(f"FLOOD DONE frames={n} nobufs={nobuf}", flush=True)
+"""
+
+HELPER_HOG = r"""
+import os, sys, time
+cpu, prio, on_s, off_s, total, go = (int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]),
+                                     float(sys.argv[4]), float(sys.argv[5]), float(sys.argv[6]))
+os.sched_setaffinity(0, {cpu})
+print(f"HOG ARMED cpu={cpu}", flush=True)
+time.sleep(max(0.0, go - time.monotonic()))
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio)); pol = f"SCHED_FIFO {prio}"
+except OSError as e:
+    pol = f"SCHED_OTHER ({e.strerror})"
+print(f"HOG RUNNING cpu={cpu} {pol}", flush=True)
+end = time.monotonic() + total
+while time.monotonic() < end:
+    t = time.monotonic() + on_s
+    while time.monotonic() < t:
+        pass
+    time.sleep(off_s)
+print("HOG DONE", flush=True)
+"""
+
+
+# ----------------------------------------------------------------------------- the rig
+@dataclass
+class Rig:
+    sim: Sim
+    daemon: Daemon
+    bus: BusRecorder
+    sock: Path
+    log_dir: Path
+    restarts: int = 0
+    helpers: list = field(default_factory=list)
+
+    def restart_daemon(self) -> None:
+        self.restarts += 1
+        self.daemon = Daemon(self.sock, self.log_dir, f"cdpsd-{self.restarts}")
+
+    def helper(self, script: str, args, name: str, ready: str | None) -> HilProcess:
+        """An import-free helper process (python -S: stdlib only, fast start in the guest)."""
+        p = _popen(["-S", "-c", script, *map(str, args)], name, self.log_dir)
+        self.helpers.append(p)
+        if ready is not None:
+            p.wait_for_line(ready, DEFAULT_READY_TIMEOUT_S)
+        return p
+
+
+@pytest.fixture(scope="module")
+def rig(can_channel: str):
+    TRACE_DIR.mkdir(parents=True, exist_ok=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    for p in RESULTS.glob("*.json"):
+        p.unlink()
+    bus = BusRecorder(can_channel)
+    sock = Path(tempfile.mkdtemp(prefix="cdps-fm-")) / "cdpsd.sock"
+    sim = Sim(TRACE_DIR)
+    t0 = time.monotonic()
+    daemon = Daemon(sock, TRACE_DIR, "cdpsd-0")
+    (RESULTS / "_run.json").write_text(json.dumps({
+        "guest": IN_GUEST, "kernel": os.uname().release, "rate_hz": RATE_HZ, "time_scale": TIME_SCALE,
+        "allowance_s": S, "daemon_startup_s": time.monotonic() - t0, "started": time.time(),
+        "config": str(CONFIG_PATH.relative_to(REPO_ROOT))}, indent=1))
+    r = Rig(sim, daemon, bus, sock, TRACE_DIR)
+    yield r
+    for h in r.helpers:
+        h.stop()
+    r.daemon.stop()
+    sim.proc.stop()
+    bus.close(TRACE_DIR / "bus.log")
+    whole = check_setpoints(bus.frames)
+    (RESULTS / "_trace.json").write_text(json.dumps({**whole, "frames": len(bus.frames),
+                                                     "kernel_drops": bus.dropped}, indent=1))
+
+
+# ----------------------------------------------------------------------------- helpers
+def wait_for(pred, timeout_s: float, what: str, every_s: float = 0.05):
+    end = time.monotonic() + timeout_s
+    last = None
+    while time.monotonic() < end:
+        last = pred()
+        if last:
+            return last
+        time.sleep(every_s)
+    raise AssertionError(f"{what} not within {timeout_s:.1f} s (last: {last!r})")
+
+
+def ensure_ready(rig: Rig) -> dict:
+    """Back to READY at home: no injected fault left, reset a fault, pretension."""
+    rig.sim.command("clear")
+    st = rig.daemon.status()
+    if st["state"] == "FAULT":
+        rig.daemon.call("reset", timeout_s=CMD_TIMEOUT_S)
+        st = wait_for(lambda: (s := rig.daemon.status())["state"] != "FAULT" and s, 5 * TIME_SCALE,
+                      "leave FAULT after reset")
+    if st["state"] != "READY" or abs(st["pose_planned"]["roll_rad"]) > 1e-6:
+        rig.daemon.call("pretension", timeout_s=CMD_TIMEOUT_S * 3)
+    st = wait_for(lambda: (s := rig.daemon.status())["state"] == "READY" and s, 5 * TIME_SCALE, "READY")
+    return st
+
+
+def start_move(rig: Rig, st: dict) -> tuple[dict, float, MotionState, Pose]:
+    """A move of MOVE_ROLL_RAD (away from the current roll), at MOVE_SPEED; returns the reply,
+    its time, and the planned start/target (for the stall bound)."""
+    roll = -MOVE_ROLL_RAD if st["pose_planned"]["roll_rad"] > 0 else MOVE_ROLL_RAD
+    pp = st["pose_planned"]
+    start = MotionState.at_rest((pp["roll_rad"], pp["pitch_rad"], pp["yaw_rad"], pp["lift_m"]))
+    rep = rig.daemon.call("move", {"roll_rad": roll, "speed": MOVE_SPEED}, timeout_s=CMD_TIMEOUT_S)
+    t_move = time.monotonic()
+    tg = rep["target"]
+    return rep, t_move, start, Pose(tg["roll_rad"], tg["pitch_rad"], tg["yaw_rad"], tg["lift_m"])
+
+
+def rest_lengths_along(start: MotionState, target: Pose, cable: int, dt: float = 0.01):
+    plan = plan_offline(CFG.trajectory, start, target, MOVE_SPEED)
+    out = []
+    t = 0.0
+    while True:
+        pose = Pose(*plan.at_time(min(t, plan.duration))[0])
+        st = solve_statics(MODEL, pose)
+        out.append((t, st.lengths_m[cable] / (1 + st.tensions_n[cable] / MODEL.axial_rigidity_n[cable])))
+        if t >= plan.duration:
+            return out, plan.duration
+        t += dt
+
+
+def t_following_error(samples, t_from: float) -> float:
+    """First time after t_from at which the rest length left its value at t_from by more than
+    interlocks.following_error (inf if never)."""
+    ref = None
+    for t, r in samples:
+        if t < t_from:
+            continue
+        if ref is None:
+            ref = r
+        if abs(r - ref) > CFG.interlocks.following_error_m:
+            return t - t_from
+    return math.inf
+
+
+def new_faults(rig: Rig, n_before: int) -> list[dict]:
+    return rig.daemon.call("faults", {"limit": 1000})["faults"][n_before:]
+
+
+def fault_count(rig: Rig) -> int:
+    return len(rig.daemon.call("faults", {"limit": 1000})["faults"])
+
+
+@dataclass
+class Result:
+    fault: str
+    phase: str
+    data: dict = field(default_factory=dict)
+
+    def save(self) -> None:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        (RESULTS / f"{self.fault}-{self.phase}.json").write_text(json.dumps(
+            {"fault": self.fault, "phase": self.phase, **self.data}, indent=1, default=str))
+
+
+EXPECT = {  # fault -> (acceptable first codes, expected class, reaction text)
+    "heartbeat_stop": ({"heartbeat_lost"}, "hard", "quick stop"),
+    "emcy": ({"emcy", "drive_fault"}, "hard", "quick stop"),
+    "snap": ({"tension_low"}, "hard", "quick stop"),
+    "spike": ({"tension_high"}, "hard", "quick stop"),
+    "stall": ({"following_error", "drive_fault", "emcy"}, "hard", "quick stop"),
+    "tpdo_stop": ({"tpdo_timeout"}, "hard", "quick stop"),
+    "cpu_hog": ({"deadline_misses"}, "soft", "hold"),
+}
+DRIVE = 2  # the drive (node id) faults are injected on
+
+
+def detection_bound(fault: str, extra: float = 0.0) -> tuple[float, str]:
+    hb_t, hb_p = DRV.drive_heartbeat_timeout_s, DRV.drive_heartbeat_period_s
+    if fault == "heartbeat_stop":
+        return hb_t + T + S, f"hb_timeout {hb_t:g} + T {T:g} + S {S:g}"
+    if fault in ("emcy", "snap", "spike"):
+        return 2 * T + S, f"2T {2 * T:g} + S {S:g}"
+    if fault == "stall":
+        return extra + 3 * T + S, f"t_fe {extra:.3f} + 3T {3 * T:g} + S {S:g}"
+    if fault == "tpdo_stop":
+        n = CFG.interlocks.tpdo_timeout_cycles
+        return (n + 2) * T + S, f"(tpdo_timeout_cycles {n} + 2) T + S {S:g}"
+    if fault == "sigkill":
+        c, m = DRV.drive_consumer_timeout_s, DRV.master_heartbeat_period_s
+        return c + m + S, f"consumer_timeout {c:g} + master_hb {m:g} + S {S:g}"
+    if fault == "cpu_hog":
+        return extra, "(deadline_miss_limit + 2) x hog period + S"
+    raise KeyError(fault)
+
+
+def check_postmortem(entry: dict, timeout_s: float, rig: Rig) -> dict:
+    """(4): wait for the entry's post-mortem path; the CSV names the fault and covers its time."""
+    def find():
+        for f in rig.daemon.call("faults", {"limit": 1000})["faults"]:
+            if f["time_s"] == entry["time_s"] and f["code"] == entry["code"] and f.get("postmortem"):
+                return f
+        return None
+    e = wait_for(find, timeout_s, f"post-mortem of {entry['code']}", every_s=0.2)
+    path = Path(e["postmortem"])
+    assert path.is_file(), f"post-mortem {path} missing"
+    meta, cols = read_csv(str(path))
+    assert meta.get("fault") == entry["code"] and meta.get("class") == entry["class"], meta
+    ts = cols["t_s"]
+    assert ts and ts[0] <= entry["time_s"] <= ts[-1] + 1e-9, (ts[0] if ts else None, entry["time_s"])
+    assert 6.0 in cols["state"], "the post-mortem does not show the FAULT state"
+    return {"path": str(path.relative_to(REPO_ROOT)) if path.is_relative_to(REPO_ROOT) else str(path),
+            "rows": len(ts), "covers_s": [ts[0], ts[-1]]}
+
+
+# ----------------------------------------------------------------------------- scenarios
+def inject(rig: Rig, fault: str) -> float:
+    t0 = time.monotonic()
+    if fault == "heartbeat_stop":
+        rig.sim.command(f"inject heartbeat_stop {DRIVE}")
+    elif fault == "emcy":
+        rig.sim.command(f"inject emcy {DRIVE} 0x2310")
+    elif fault == "snap":
+        rig.sim.command(f"inject snap {DRIVE}")
+    elif fault == "spike":
+        rig.sim.command(f"inject spike {DRIVE} {SPIKE_N:g}")
+    elif fault == "stall":
+        rig.sim.command(f"inject stall {DRIVE}")
+    elif fault == "tpdo_stop" and SIM_TPDO_STOP:
+        rig.sim.command(f"inject tpdo_stop {DRIVE}")
+    elif fault == "tpdo_stop":
+        # a sim without the tpdo_stop switch: NMT stop of that drive from another node (it
+        # keeps its heartbeat, state 0x04, but sends no more PDOs)
+        _nmt(0x02, DRIVE)
+    elif fault == "garbage":
+        rig.sim.command("inject garbage all")
+    else:
+        raise KeyError(fault)
+    return t0
+
+
+def clear(rig: Rig, fault: str) -> None:
+    if fault == "tpdo_stop" and not SIM_TPDO_STOP:
+        _nmt(0x01, DRIVE)
+    rig.sim.command("clear")
+
+
+_NMT_SOCK: list = []
+
+
+def _nmt(cs: int, node: int) -> None:
+    if not _NMT_SOCK:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        s.bind((CHANNEL,))
+        _NMT_SOCK.append(s)
+    _NMT_SOCK[0].send(struct.pack("=IB3x8s", 0x000, 2, bytes([cs, node]) + bytes(6)))
+
+
+def sim_states(rig: Rig) -> dict[int, str]:
+    return {n: s["state"] for n, s in rig.sim.states().items()}
+
+
+SCENARIOS = [(f, p) for f in FAULTS for p in PHASES]
+
+
+@pytest.mark.parametrize("fault,phase", SCENARIOS, ids=[f"{f}-{p}" for f, p in SCENARIOS])
+def test_fault(rig: Rig, fault: str, phase: str) -> None:
+    res = Result(fault, phase)
+    t_start = time.monotonic()
+    mark = rig.bus.mark()
+    res.data.update(passed=False, error=None)
+    try:
+        if fault in EXPECT:
+            _hard_or_soft(rig, fault, phase, res)
+        elif fault in ("garbage", "flood", "disconnect"):
+            _no_fault(rig, fault, phase, res)
+        elif fault == "sigkill":
+            _sigkill(rig, phase, res)
+        trace = check_setpoints(rig.bus.since(mark))
+        res.data["trace"] = {"rpdo_frames": trace["rpdo_frames"], "violations": trace["violation_count"],
+                             "kernel_drops": rig.bus.dropped, "worst": trace["worst"]}
+        assert trace["rpdo_frames"] > 0, "no RPDO in the trace of this scenario"
+        assert trace["violation_count"] == 0, f"out-of-limit setpoints: {trace['violations']}"
+        res.data["passed"] = True
+    except BaseException as e:
+        res.data["error"] = f"{type(e).__name__}: {e}"[:2000]
+        try:  # never leave an injected fault behind for the next scenario
+            clear(rig, fault)
+        except Exception:
+            pass
+        raise
+    finally:
+        res.data["duration_s"] = time.monotonic() - t_start
+        res.save()
+
+
+def _recover(rig: Rig, fault: str, res: Result) -> None:
+    """(5): clear the injected fault, reset, pretension -> READY."""
+    clear(rig, fault)
+    t = time.monotonic()
+    rig.daemon.call("reset", timeout_s=CMD_TIMEOUT_S)
+    wait_for(lambda: rig.daemon.status()["state"] == "DISABLED", 5 * TIME_SCALE, "DISABLED after reset")
+    rep = rig.daemon.call("pretension", timeout_s=CMD_TIMEOUT_S * 3)
+    st = wait_for(lambda: (s := rig.daemon.status())["state"] == "READY" and s, 5 * TIME_SCALE, "READY")
+    res.data["recovered"] = {"state": st["state"], "seconds": time.monotonic() - t,
+                             "tensions_n": rep.get("tensions_n")}
+
+
+def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
+    codes, cls, reaction = EXPECT[fault]
+    st = ensure_ready(rig)
+    n0 = fault_count(rig)
+    misses0 = st["cycle"]["misses_total"]
+    t_fe = 0.0
+    move = None
+    hog_period = 0.04
+    if fault == "stall" and phase == "holding":
+        t0 = inject(rig, fault)
+        # holding: a stalled motor that is not asked to move shows nothing (correct: no fault)
+        time.sleep(OBSERVE_S / 2)
+        quiet = new_faults(rig, n0)
+        assert not quiet, f"stalled but holding: unexpected faults {quiet}"
+        res.data["note"] = "no fault while holding (nothing moves); detected at the next move"
+        rep, t0, start, target = start_move(rig, rig.daemon.status())
+        samples, _ = rest_lengths_along(start, target, NODE_IDS.index(DRIVE))
+        t_fe = t_following_error(samples, 0.0)
+        move = rep
+    elif phase == "moving":
+        rep, t_move, start, target = start_move(rig, st)
+        move = rep
+        time.sleep(min(0.3 * rep["duration_s"], 1.0))
+        assert rig.daemon.status()["state"] == "MOVING", "the move ended before the injection"
+        if fault == "stall":
+            samples, _ = rest_lengths_along(start, target, NODE_IDS.index(DRIVE))
+            t0 = inject(rig, fault)
+            t_fe = t_following_error(samples, time.monotonic() - t_move)
+        elif fault != "cpu_hog":
+            t0 = inject(rig, fault)
+    elif fault != "cpu_hog":
+        t0 = inject(rig, fault)
+    if fault == "cpu_hog":
+        on, off = 0.03, 0.01
+        hog_period = on + off
+        # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), spinning 30 ms of every
+        # 40 ms from a common start time t0 (both armed first: python start-up is slow)
+        t0 = time.monotonic() + (8.0 if IN_GUEST else 1.0)
+        hogs = [rig.helper(HELPER_HOG, [cpu, 90, on, off, 6.0 if IN_GUEST else 3.0, t0],
+                           f"hog{cpu}-{phase}", None) for cpu in sorted(os.sched_getaffinity(0))[:2]]
+        for h in hogs:
+            h.wait_for_line(r"^HOG ARMED", DEFAULT_READY_TIMEOUT_S)
+        assert time.monotonic() < t0, "the hogs were armed too late"
+        time.sleep(max(0.0, t0 - time.monotonic()))
+        t_fe = (CFG.control.deadline_miss_limit + 2) * hog_period + S
+    bound, formula = detection_bound(fault, t_fe)
+    if fault == "cpu_hog":
+        formula = f"(miss_limit {CFG.control.deadline_miss_limit} + 2) x {hog_period:g} s + S {S:g}"
+    try:
+        got = wait_for(lambda: new_faults(rig, n0), bound + 5 * S + 2.0, f"{fault} detection")
+    finally:
+        if fault == "cpu_hog":
+            for h in rig.helpers[-2:]:
+                h.stop()
+            res.data["hog"] = [ln for h in rig.helpers[-2:] for ln in h.lines() if ln.startswith("HOG RUNNING")]
+    first = got[0]
+    det = first["time_s"] - t0
+    res.data.update(detection_s=det, bound_s=bound, bound_formula=formula, first_code=first["code"],
+                    fault_class=first["class"], cause=first["cause"], move=move,
+                    state_at_fault=first.get("state"))
+    time.sleep(0.5 + 2 * T)   # let the reaction happen (and the post-mortem be taken)
+    st = rig.daemon.status()
+    all_f = new_faults(rig, n0)
+    res.data["codes"] = [f["code"] for f in all_f]
+    res.data["final_state"] = st["state"]
+    drives = sim_states(rig)
+    res.data["drive_states"] = drives
+    res.data["reaction"] = reaction
+    if fault == "cpu_hog":
+        res.data["misses_total"] = st["cycle"]["misses_total"] - misses0
+    # (1)
+    assert first["code"] in codes, f"first fault {first['code']} ({first['cause']}), expected {codes}"
+    assert det <= bound, f"detected after {det:.3f} s > bound {bound:.3f} s ({formula})"
+    if fault == "heartbeat_stop":
+        assert det >= DRV.drive_heartbeat_timeout_s - DRV.drive_heartbeat_period_s - T, f"too early: {det:.3f} s"
+    assert det >= -T, f"fault before the injection ({det:.3f} s): {first}"
+    # (2)
+    assert first["class"] == cls, f"class {first['class']}, expected {cls}"
+    assert st["state"] == "FAULT", st["state"]
+    if first.get("drive") is not None and fault not in ("cpu_hog",):
+        assert first["drive"] == DRIVE, first
+    if cls == "hard":
+        others = {n: s for n, s in drives.items() if n != DRIVE}
+        assert all(s == "Quick_stop_active" for s in others.values()), f"not quick-stopped: {drives}"
+        assert drives[DRIVE] in ("Quick_stop_active", "Fault", "Fault_reaction_active", "Operation_enabled") \
+            or fault == "tpdo_stop", drives
+        if fault not in ("tpdo_stop", "emcy", "stall", "heartbeat_stop"):
+            assert drives[DRIVE] == "Quick_stop_active", drives
+    else:
+        assert all(s == "Operation_enabled" for s in drives.values()), f"soft fault must hold enabled: {drives}"
+        assert res.data["misses_total"] >= CFG.control.deadline_miss_limit, res.data["misses_total"]
+        wait_for(lambda: not rig.daemon.status()["move"]["active"], 5 * TIME_SCALE, "stopped (hold)")
+    # (4)
+    res.data["postmortem"] = check_postmortem(first, 10 * TIME_SCALE, rig)
+    assert first["cause"] and (first.get("cable") or first.get("drive") or cls == "soft")
+    # (5)
+    _recover(rig, fault, res)
+
+
+def _no_fault(rig: Rig, fault: str, phase: str, res: Result) -> None:
+    """garbage / flood / disconnect: counted or survived, never a fault; the move arrives."""
+    st = ensure_ready(rig)
+    n0 = fault_count(rig)
+    log_mark = len(rig.daemon.proc.lines())
+    move = None
+    if phase == "moving":
+        move, t_move, _, target = start_move(rig, st)
+        time.sleep(min(0.2 * move["duration_s"], 0.5))
+    flood = None
+    t0 = time.monotonic()
+    if fault == "garbage":
+        inject(rig, fault)
+        time.sleep(OBSERVE_S)
+        rig.sim.command("clear")
+    elif fault == "flood":
+        flood = rig.helper(HELPER_FLOOD, [CHANNEL, FLOOD_ID, OBSERVE_S], f"flood-{phase}", r"^FLOOD RUNNING")
+        t0 = time.monotonic()
+        flood.wait(OBSERVE_S + 30 * TIME_SCALE)
+        res.data["flood"] = flood.lines()[-1]
+    elif fault == "disconnect":
+        _disconnect(rig, phase, res)
+    if move is not None:
+        st = wait_for(lambda: (s := rig.daemon.status())["move"]["id"] >= move["move_id"]
+                      and not s["move"]["active"] and s, 30 * TIME_SCALE, "move end")
+        res.data["move_result"] = st["move"]["result"]
+    st = rig.daemon.status()
+    got = new_faults(rig, n0)
+    res.data.update(detection_s=None, bound_s=None, bound_formula="no fault expected",
+                    final_state=st["state"], codes=[f["code"] for f in got], observed_s=time.monotonic() - t0,
+                    reaction="none (counted)" if fault == "garbage" else "none (survived)")
+    if fault == "garbage":
+        lines = rig.daemon.proc.lines()[log_mark:]
+        counts = [int(m.group(1)) for ln in lines if (m := re.search(r"undecodable frame .*; (\d+) so far", ln))]
+        res.data["garbage_logged"] = {"events": len(counts), "max_count": max(counts, default=0)}
+        assert counts and max(counts) > 0, "the daemon did not count the garbage frames"
+    if fault == "flood":
+        m = re.search(r"frames=(\d+)", res.data["flood"])
+        res.data["flood_rate_hz"] = int(m.group(1)) / OBSERVE_S if m else None
+        assert m and int(m.group(1)) > 1000, res.data["flood"]
+    assert not got, f"{fault} must not fault the joint: {got}"
+    assert st["state"] == "READY", st["state"]
+    if move is not None and fault != "disconnect":
+        assert res.data["move_result"] == "arrived", res.data["move_result"]
+        pm = st["pose_measured"]
+        assert abs(pm["roll_rad"] - move["target"]["roll_rad"]) < math.radians(0.05), pm
+    res.data["recovered"] = {"state": st["state"], "note": "no fault: nothing to reset"}
+
+
+def _disconnect(rig: Rig, phase: str, res: Result) -> None:
+    """A client vanishes mid-command: (a) half a request line, then close: nothing happens;
+    (b) a whole request, then close before the reply: the command is done, the reply dropped."""
+    sock = str(rig.sock)
+    mv0 = rig.daemon.status()["move"]["id"]
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(sock)
+    s.sendall(b'{"v": 1, "id": 1, "cmd": "move", "args": {"roll_rad": 0.05')
+    s.close()
+    time.sleep(0.5)
+    st = rig.daemon.status()
+    if phase == "holding":
+        assert st["move"]["id"] == mv0 and st["state"] == "READY", "a half request must not move the joint"
+        cmd = {"v": 1, "id": 2, "cmd": "move", "args": {"roll_rad": -MOVE_ROLL_RAD / 2, "speed": MOVE_SPEED}}
+    else:
+        assert st["state"] == "MOVING", st["state"]
+        cmd = {"v": 1, "id": 2, "cmd": "stop", "args": {}}
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.connect(sock)
+    s.sendall(json.dumps(cmd).encode() + b"\n")
+    s.close()
+    if phase == "holding":
+        st = wait_for(lambda: (s := rig.daemon.status())["move"]["id"] > mv0 and s, 10 * TIME_SCALE,
+                      "the move of the vanished client")
+        st = wait_for(lambda: (s := rig.daemon.status())["move"]["id"] > mv0 and not s["move"]["active"] and s,
+                      30 * TIME_SCALE, "its end")
+        res.data["disconnect"] = f"half request ignored; whole move request executed ({st['move']['result']})"
+        assert st["move"]["result"] == "arrived", st["move"]
+    else:
+        st = wait_for(lambda: (s := rig.daemon.status())["state"] == "READY" and s, 10 * TIME_SCALE,
+                      "stopped by the vanished client's stop")
+        res.data["disconnect"] = f"half request ignored; stop request executed ({st['move']['result']})"
+        assert st["move"]["result"] == "stopped", st["move"]
+    assert rig.daemon.call("info")["protocol"] == 1
+
+
+def _sigkill(rig: Rig, phase: str, res: Result) -> None:
+    """SIGKILL: the drives quick-stop by their consumer heartbeat (EMCY 0x8130 from every drive,
+    from the trace); the restarted daemon comes up DISABLED and never moves by itself."""
+    st = ensure_ready(rig)
+    if phase == "moving":
+        move, _, _, _ = start_move(rig, st)
+        time.sleep(min(0.3 * move["duration_s"], 1.0))
+        assert rig.daemon.status()["state"] == "MOVING"
+        res.data["move"] = move
+    mark = rig.bus.mark()
+    rig.daemon.client.close()
+    rig.daemon.proc.popen.kill()
+    t0 = time.monotonic()
+    rig.daemon.proc.popen.wait()
+    bound, formula = detection_bound("sigkill")
+
+    def emcys():
+        got = {}
+        for t, cid, data in rig.bus.since(mark):
+            n = cid - 0x080
+            if n in NODE_IDS and len(data) == 8 and data[0] == 0x30 and data[1] == 0x81:
+                got.setdefault(n, t - t0)
+        return got if len(got) == len(NODE_IDS) else None
+    got = wait_for(emcys, bound + 5 * S + 2.0, "EMCY 0x8130 from every drive")
+    det = max(got.values())
+    time.sleep(0.2)
+    drives = sim_states(rig)
+    pos_before = {n: s["pos"] for n, s in rig.sim.states().items()}
+    res.data.update(detection_s=det, bound_s=bound, bound_formula=formula, first_code="consumer heartbeat (EMCY 0x8130)",
+                    fault_class="drives: quick stop", reaction="quick stop (by the drives)",
+                    emcy_8130_s=got, drive_states=drives, codes=["EMCY 0x8130 x4"])
+    assert det <= bound, f"drives quick-stopped after {det:.3f} s > {bound:.3f} s ({formula})"
+    assert all(s == "Quick_stop_active" for s in drives.values()), drives
+    # restart: DISABLED, nothing moves, no enable-operation RPDO until pretension
+    mark2 = rig.bus.mark()
+    t_r = time.monotonic()
+    rig.restart_daemon()
+    res.data["restart_s"] = time.monotonic() - t_r
+    st = rig.daemon.status()
+    res.data["final_state"] = st["state"]
+    assert st["state"] == "DISABLED" and not st["pretensioned"], st["state"]
+    assert rig.daemon.call("faults")["faults"] == [], "a fresh daemon has no fault history"
+    time.sleep(1.0)
+    frames = rig.bus.since(mark2)
+    enable = [f for f in frames if 0x201 <= f[1] <= 0x204 and len(f[2]) == 8
+              and struct.unpack_from("<H", f[2])[0] & 0x0F == 0x0F]
+    assert not enable, f"the restarted daemon sent enable-operation RPDOs: {enable[:3]}"
+    pos_after = {n: s["pos"] for n, s in rig.sim.states().items()}
+    assert pos_after == pos_before, f"drives moved: {pos_before} -> {pos_after}"
+    res.data["postmortem"] = {"path": None, "note": "SIGKILL: the process cannot write; the bus trace is the record"}
+    t = time.monotonic()
+    rep = rig.daemon.call("pretension", timeout_s=CMD_TIMEOUT_S * 3)
+    st = wait_for(lambda: (s := rig.daemon.status())["state"] == "READY" and s, 5 * TIME_SCALE, "READY")
+    res.data["recovered"] = {"state": st["state"], "seconds": time.monotonic() - t, "tensions_n": rep.get("tensions_n")}
