@@ -128,6 +128,10 @@ class Soak:
         self.pretension_n = 0.0
         self.limits: dict = {}
         self.injected = False
+        self.rate_hz = None
+        self.pretension: dict | None = None
+        self.final: dict | None = None
+        self.home_measured0: dict = {}
 
     # ------------------------------------------------------------------ daemon
     def start_daemon(self) -> None:
@@ -353,8 +357,8 @@ class Soak:
         return self.status()
 
     # ------------------------------------------------------------------ main
-    def run(self) -> dict:
-        report: dict = {"minutes": self.args.minutes, "seed": self.args.seed, "out": str(self.out)}
+    def run(self) -> None:
+        """The procedure; its figures accumulate in self (build_report works at any point)."""
         self.start_daemon()
         self.t0 = time.monotonic()
         self.sample_rss(force=True)
@@ -362,13 +366,13 @@ class Soak:
         info = self.call("info")
         self.limits = info["limits"]
         self.pretension_n = float(info["pretension_n"])
-        report["rate_hz"] = info["rate_hz"]
+        self.rate_hz = info["rate_hz"]
         pt = self.call("pretension", timeout_s=60.0)
         st = self.status()
         self.home = dict(st["pose_planned"])
         self.home_measured0 = dict(st["pose_measured"])
-        report["pretension"] = {"lift_m": pt.get("lift_m"), "tensions_n": pt.get("tensions_n"),
-                                "iterations": pt.get("iterations")}
+        self.pretension = {"lift_m": pt.get("lift_m"), "tensions_n": pt.get("tensions_n"),
+                           "iterations": pt.get("iterations")}
         self.t0 = time.monotonic()  # the soak proper starts here
         self.rss = []
         self.sample_rss(force=True)
@@ -379,9 +383,14 @@ class Soak:
                 break
             if not self.recover() or time.monotonic() >= self.t0 + self.duration_s:
                 break
-        final = self.go_home()
+        self.final = self.go_home()
         self.sample_rss(force=True)
-        report["elapsed_s"] = time.monotonic() - self.t0
+
+    def build_report(self) -> dict:
+        report: dict = {"minutes": self.args.minutes, "seed": self.args.seed, "out": str(self.out),
+                        "rate_hz": self.rate_hz, "pretension": self.pretension}
+        final = self.final
+        report["elapsed_s"] = time.monotonic() - self.t0 if self.t0 else 0.0
         st = self.last_status or {}
         cyc = st.get("cycle") or {}
         cycles = int(cyc.get("count") or 0)
@@ -414,7 +423,7 @@ class Soak:
             "bound_growth": self.args.max_rss_growth_mb,
         }
         # drift
-        if final is not None and final.get("pose_measured"):
+        if final is not None and final.get("pose_measured") and self.home is not None:
             pm, h = final["pose_measured"], self.home
             tm = final["tensions_measured_n"]
             report["drift"] = {
@@ -450,6 +459,10 @@ def verdict(report: dict, rc: int | None, problems: list[str]) -> list[str]:
     return why
 
 
+def _ms(x):
+    return None if x is None else x * 1e3
+
+
 def _f(x, fmt: str, unit: str = "") -> str:
     return "n/a" if x is None else (format(x, fmt) + (f" {unit}" if unit else ""))
 
@@ -463,8 +476,8 @@ def table(report: dict) -> str:
         ("control rate", _f(r.get("rate_hz"), "g", "Hz") + f", {r.get('realtime')}"),
         ("cycles run", _f(r.get("cycles"), "d")),
         ("deadline misses", f"{_f(r.get('misses_total'), 'd')} total, {_f(r.get('misses_per_10k'), '.2f')} per 10k cycles"),
-        ("lateness p99 (worst window)", _f(r.get("lateness_p99_worst_s", 0) * 1e3, ".3f", "ms")),
-        ("compute p99 / max", f"{_f(r.get('compute_p99_worst_s', 0) * 1e3, '.3f')} / {_f(r.get('compute_max_s', 0) * 1e3, '.3f')} ms"),
+        ("lateness p99 (worst window)", _f(_ms(r.get("lateness_p99_worst_s")), ".3f", "ms")),
+        ("compute p99 / max", f"{_f(_ms(r.get('compute_p99_worst_s')), '.3f')} / {_f(_ms(r.get('compute_max_s')), '.3f')} ms"),
         ("faults", f"{len(r.get('faults') or [])}" + (f" (first {r['faults'][0]['code']}: {r['faults'][0]['cause']}; "
                                                  f"{r.get('recoveries', 0)} recoveries by reset + pretension)" if r.get("faults") else "")),
         ("moves", f"{r.get('moves_accepted')} accepted ({r.get('arrived')} arrived, {r.get('stopped')} stopped), "
@@ -472,7 +485,7 @@ def table(report: dict) -> str:
         ("refusals", ", ".join(f"{k}: {v}" for k, v in (r.get("refusals") or {}).items()) or "none"),
         ("RSS start / after warm-up / end", f"{_f(rss.get('start'), '.1f')} / {_f(rss.get('after_warmup'), '.1f')} / "
                                             f"{_f(rss.get('end'), '.1f')} MB (warm-up {rss.get('warmup_s', 0):.0f} s)"),
-        ("RSS growth after warm-up", f"{_f(rss.get('growth_after_warmup'), '+.2f', 'MB')} (bound {rss.get('bound_growth'):g} MB), "
+        ("RSS growth after warm-up", f"{_f(rss.get('growth_after_warmup'), '+.2f', 'MB')} (bound {_f(rss.get('bound_growth'), 'g')} MB), "
                                      f"slope {_f(rss.get('slope_mb_per_h'), '+.2f', 'MB/h')}"),
         ("end-pose drift (vs home)", "n/a" if not d else
          f"roll {d['roll_deg']:+.4f} deg, pitch {d['pitch_deg']:+.4f} deg, yaw {d['yaw_deg']:+.4f} deg, lift {d['lift_mm']:+.4f} mm"),
@@ -518,12 +531,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"tools/soak: --reach must be in (0, 1], got {args.reach}", file=sys.stderr)
         return 2
     s = Soak(args)
-    report: dict = {"minutes": args.minutes, "seed": args.seed, "out": str(s.out)}
     rc = None
     code = 0
     try:
         try:
-            report = s.run()
+            s.run()
         except RuntimeError as e:   # start-up
             s.problems.append(str(e))
             code = 2
@@ -532,6 +544,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         s.problems.append("interrupted")
     finally:
+        s.sample_rss(force=True)
+        report = s.build_report()
         rc = s.stop_daemon()
         shutil.rmtree(s.rundir, ignore_errors=True)
     report["daemon_exit"] = rc
