@@ -436,6 +436,8 @@ class Cia402Master(DriveSet):
         send(self._sync)
         pack = RPDO.pack_into
         for i in range(n):
+            if fbs[i].tpdo_count == 0:
+                continue  # actual position not known yet: never command a target we cannot hold
             msg = self._rpdo[i]
             pack(msg.data, 0, cws[i], targets[i], torques[i])
             send(msg)

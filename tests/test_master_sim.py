@@ -194,3 +194,43 @@ def test_garbage_from_drives_counted_and_streaming_goes_on(rig):
     assert all(fb.garbage_frames > 10 for fb in m.feedback), [fb.garbage_frames for fb in m.feedback]
     assert m.power_state().reached and m.power_state().error is None
     assert any(e.kind == "garbage" for e in m.events())
+
+
+def test_no_rpdo_before_the_drives_actual_position_is_known(rig):
+    """Until a drive's first TPDO the master sends SYNC only for it: no target it cannot hold."""
+    cfg, sim, m = rig
+    spy = can.Bus(interface="virtual", channel=cfg.bus.channel, receive_own_messages=False)
+    try:
+        m.start()
+        for _ in range(10000):
+            if spy.recv(0) is None:
+                break
+        now = time.monotonic()
+        m.poll(now)
+        assert all(fb.tpdo_count == 0 for fb in m.feedback)
+        m.send(now, [0.144] * 4, [0.0] * 4)
+        frames = []
+        t_end = time.monotonic() + 0.3
+        while time.monotonic() < t_end:
+            f = spy.recv(0.05)
+            if f is not None:
+                frames.append(f.arbitration_id)
+        assert 0x080 in frames
+        assert not [i for i in frames if 0x201 <= i <= 0x204], frames
+        # once the TPDOs are in, every drive gets its RPDO (holding its actual position)
+        time.sleep(0.05)
+        m.poll(time.monotonic())
+        assert all(fb.tpdo_count > 0 for fb in m.feedback)
+        for _ in range(1000):
+            if spy.recv(0) is None:
+                break
+        m.send(time.monotonic(), [0.144] * 4, [0.0] * 4)
+        ids = []
+        t_end = time.monotonic() + 0.3
+        while time.monotonic() < t_end:
+            f = spy.recv(0.05)
+            if f is not None:
+                ids.append(f.arbitration_id)
+        assert sorted(i for i in ids if 0x201 <= i <= 0x204) == [0x201, 0x202, 0x203, 0x204]
+    finally:
+        spy.shutdown()
