@@ -38,6 +38,8 @@ limits:
   yaw: [-45 deg, 45 deg]           # statics degenerate as |yaw| -> 90 deg
   lift: [30 mm, 70 mm]             # d2 range of the linear bearing
   max_condition: 1000              # 4x4 statics (moment rows scaled by 1/p), 1-norm condition
+  planning_margin: 1 N             # planned moves keep tensions in [floor + m, ceiling - m]: measured
+                                   # tensions differ by torque resolution (0.21 N), friction, tracking
 
 bus:
   interface: socketcan             # socketcan (can0 / vcan0) or virtual (in-process); cdpsd --sim forces virtual

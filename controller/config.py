@@ -72,6 +72,7 @@ class LimitsConfig:
     lift_min_m: float
     lift_max_m: float
     max_condition: float
+    planning_margin_n: float  # planned tensions keep this far inside [floor, ceiling]
 
 
 @dataclass(frozen=True, slots=True)
@@ -405,8 +406,12 @@ def _limits(sec: _Section) -> LimitsConfig:
     if lift_lo <= 0:
         raise ConfigError(sec.key("lift") + "[0]", sec.data["lift"][0], "a positive lift")
     cond = sec.number("max_condition", lo=1.0, lo_open=True)
+    margin = sec.q("planning_margin", "force", lo=0.0, lo_open=False)
+    if 2.0 * margin >= ceiling - floor:
+        raise ConfigError(sec.key("planning_margin"), sec.data["planning_margin"],
+                          f"a margin below half the tension window ({(ceiling - floor) / 2:g} N)")
     sec.done()
-    return LimitsConfig(floor, ceiling, max_tilt, yaw_lo, yaw_hi, lift_lo, lift_hi, cond)
+    return LimitsConfig(floor, ceiling, max_tilt, yaw_lo, yaw_hi, lift_lo, lift_hi, cond, margin)
 
 
 def _bus(sec: _Section) -> BusConfig:

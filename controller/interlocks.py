@@ -74,12 +74,10 @@ def workspace_violation(pose: Sequence[float], limits: LimitsConfig) -> Violatio
     return None
 
 
-# Planned moves keep this far inside [tension_floor, tension_ceiling]: the measured interlock trips
-# at the limits themselves, and measured tensions differ from planned ones by the torque resolution
-# (1 per mille of 2.12 N*m at a 10 mm drum = 0.21 N), friction and tracking (up to 0.65 N seen in
-# tests/test_fuzz_moves.py). Without it an accepted move planned 0.1 N above the floor faulted
-# (requests-fuzz.md).
-PLANNED_TENSION_MARGIN_N = 1.0
+# Planned moves keep limits.planning_margin inside [tension_floor, tension_ceiling]: the measured
+# interlock trips at the limits themselves, and measured tensions differ from planned ones by the
+# torque resolution (1 per mille of 2.12 N*m at a 10 mm drum = 0.21 N), friction and tracking (up
+# to 0.65 N seen in tests/test_fuzz_moves.py).
 
 
 def _tension_violation(model: JointModel, pose: Pose, limits: LimitsConfig, names: Sequence[str],
@@ -119,7 +117,7 @@ def check_sample(model: JointModel, t_s: float, pose: Pose, limits: LimitsConfig
     elastic stability. The violation's message ends with the time along the move."""
     v = workspace_violation(pose, limits)
     if v is None:
-        v, res = _tension_violation(model, pose, limits, names, PLANNED_TENSION_MARGIN_N)
+        v, res = _tension_violation(model, pose, limits, names, limits.planning_margin_n)
         if v is None and check_stability:
             st = stability(model, pose, res.tensions_n)
             if not st.stable:
