@@ -199,6 +199,11 @@ class SimNetwork:
                     msg = self.bus.recv(0.0)
                     if msg is not None:
                         now = clock()
+                        # a permanent backlog (a slow host) must not starve the periodic
+                        # duties: heartbeats and the consumer-heartbeat check when due
+                        if deadline is not None and now >= deadline:
+                            self.advance(now)
+                            deadline = self.next_deadline_s()
                 if now - (self._last_tick_s or now) >= MIN_TICK_S or \
                         (deadline is not None and now >= deadline):
                     self.advance(now)
