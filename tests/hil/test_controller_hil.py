@@ -46,7 +46,9 @@ RATE_HZ = 50.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slowe
 HB_SCALE = 5.0 if IN_GUEST else 1.0        # heartbeat periods/timeouts stretched in the guest
 CONFIG_PATH = write_config(
     OUT / "joint-hil-controller.yaml", rate_hz=RATE_HZ, hb_scale=HB_SCALE,
-    tpdo_timeout_cycles=10 if IN_GUEST else 5, miss_limit=25 if IN_GUEST else 10,
+    tpdo_timeout_cycles=10 if IN_GUEST else 5,
+    # no deadline-miss tests here: 25 consecutive misses at 50 Hz happened once in the guest (run 2)
+    miss_limit=250 if IN_GUEST else 10,
     pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
     # the planned-move check runs ~1 sample per cycle in the guest (each sample ~20x slower than
     # WORK_MAX_S): coarser samples keep the move replies inside the daemon's fixed 10 s deadline
