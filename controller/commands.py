@@ -23,6 +23,9 @@ class Result(NamedTuple):
     data: dict = {}
 
 
+_RESOLVE_LOCK = threading.Lock()  # resolve vs abandon race between the loop and the API thread
+
+
 class Reply:
     """A one-shot reply: ``wait(timeout_s) -> Result | None``; resolved once by the loop."""
 
@@ -32,10 +35,20 @@ class Reply:
         self._event = threading.Event()
         self._result: Result | None = None
 
-    def resolve(self, result: Result) -> None:
-        if self._result is None:
+    def resolve(self, result: Result) -> bool:
+        """Answer once; True if this call answered (False: it was answered or abandoned before)."""
+        with _RESOLVE_LOCK:
+            if self._result is not None:
+                return False
             self._result = result
-            self._event.set()
+        self._event.set()
+        return True
+
+    def abandon(self, text: str) -> bool:
+        """The requester gives up (e.g. the API's deadline passed): the reply is answered with
+        ``text`` as a failure, so the loop's later resolve() returns False and the command
+        (a move not yet started) is dropped instead of acted on. True if it was still open."""
+        return self.resolve(Result(False, text, {}))
 
     def done(self) -> bool:
         return self._event.is_set()

@@ -43,6 +43,11 @@ class _LoopPending:
         self.reply, self.rid, self.deadline_s, self.cmd = reply, rid, deadline_s, cmd
         self.on_ok = on_ok  # data dict -> result dict (e.g. record: path -> token)
 
+    def abandon(self) -> bool:
+        """The API's deadline passed: answer the loop's reply ourselves so that a move not yet
+        started is dropped by the loop, never started after the client was told 'timeout'."""
+        return self.reply.abandon(f"{self.cmd} abandoned: the controller did not answer in time")
+
     def poll(self) -> dict | None:
         if not self.reply.done():
             return None

@@ -1000,12 +1000,15 @@ class Controller:
 
     def _start_move(self, job: _MoveJob) -> None:
         self._pending = None
+        if not job.reply.resolve(C.Result(True, "", {"move_id": job.job_id, "duration_s": job.duration_s,
+                                                     "target": pose_dict(job.final_target)})):
+            log.warning("move %s not started: its requester gave up waiting (%s)", job.job_id,
+                        job.reply.wait(0).error if job.reply.wait(0) else "answered")
+            return
         self.planner.set_target(job.final_target, job.speed)
         self._event("move_start", f"move {job.job_id}")
         self._move = {"id": job.job_id, "active": True, "result": None, "duration_s": job.duration_s,
                       "elapsed_s": 0.0, "target": pose_dict(job.final_target)}
-        job.reply.resolve(C.Result(True, "", {"move_id": job.job_id, "duration_s": job.duration_s,
-                                              "target": pose_dict(job.final_target)}))
 
     # ================================================================== power
     def _request_power(self, target: str) -> None:

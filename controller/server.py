@@ -359,9 +359,15 @@ class ApiServer:
                 log.exception("command failed in dispatch")
                 reply = api.error_reply(c.pending_id, "internal", f"internal error: {e}")
             if reply is None and now > c.pending.deadline_s:
-                self.stats["timeouts"] += 1
-                reply = api.error_reply(c.pending_id, "timeout",
-                                        "the controller did not answer in time; check `cdpsctl status`")
+                abandon = getattr(c.pending, "abandon", None)
+                if abandon is None or abandon():
+                    self.stats["timeouts"] += 1
+                    reply = api.error_reply(c.pending_id, "timeout",
+                                            "the controller did not answer in time: the command was "
+                                            "abandoned (a move not yet started will not start); "
+                                            "check `cdpsctl status`")
+                else:  # the loop answered in the meantime: report its answer
+                    reply = c.pending.poll()
             if reply is not None:
                 c.pending = None
                 self._send(c, reply)

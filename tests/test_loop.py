@@ -357,6 +357,21 @@ def test_reset_refused_outside_fault(cfg):
     assert not res.ok and "only for the FAULT state" in res.error
 
 
+def test_abandoned_move_never_starts(cfg):
+    """A move whose requester gave up (API deadline) before it started is dropped, not started."""
+    ctl, drives = make(cfg)
+    pretension(ctl)
+    before = ctl.status().pose_planned
+    r = ctl.submit(C.Move(roll_rad=D(5)))
+    assert r.abandon("move abandoned: test")
+    ctl.run_cycles(400)
+    assert ctl.state.value == "READY"
+    assert ctl.status().pose_planned == pytest.approx(before, abs=1e-12)
+    assert not r.wait(0).ok and "abandoned" in r.wait(0).error
+    # a move that is not abandoned still runs
+    assert wait(ctl, ctl.submit(C.Move(roll_rad=D(5)))).ok
+
+
 # ============================================================================ real thread
 def test_real_time_thread_with_fake_drives(cfg):
     import time as _t
