@@ -122,7 +122,8 @@ def render(results: Path, wall_s: float | None = None, junit: Path | None = None
             det = _fmt_s(d.get("detection_s"))
             if d.get("detection_s") is None and d.get("observed_s") is not None:
                 det = f"none in {d['observed_s']:.1f} s"
-            bound = _fmt_s(d.get("bound_s")) if d.get("bound_s") is not None else "no fault expected"
+            bound = _fmt_s(d.get("bound_s")) if d.get("bound_s") is not None else (
+                "no fault expected" if d.get("bound_formula") == "no fault expected" else "-")
             if d.get("bound_formula") and d.get("bound_s") is not None:
                 bound += f" ({d['bound_formula']})"
             if d.get("first_code"):
@@ -131,7 +132,7 @@ def render(results: Path, wall_s: float | None = None, junit: Path | None = None
                 reaction = d.get("reaction", "-")
                 extra = []
                 if d.get("garbage_logged"):
-                    extra.append(f"{d['garbage_logged']['max_count']} garbage frames counted")
+                    extra.append(f">= {d['garbage_logged']['max_count']} garbage frames counted (daemon log)")
                 if d.get("flood_rate_hz"):
                     extra.append(f"flood {d['flood_rate_hz']:.0f} frames/s")
                 if d.get("move_result"):

@@ -78,16 +78,22 @@ OUT = REPO_ROOT / "out" / "fault-matrix"
 RESULTS = Path(os.environ.get("CDPS_FAULT_RESULTS", OUT / "results"))
 TRACE_DIR = Path(os.environ.get("CDPS_HIL_TRACE_ROOT", REPO_ROOT / "out" / "hil-traces")) / "test_fault_matrix"
 
-RATE_HZ = 50.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slower)
+RATE_HZ = 25.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slower; at 50 Hz the
+                                           # sim's plant step, up to 27 ms, cannot keep up)
 T = 1.0 / RATE_HZ
 S = 0.5 if IN_GUEST else 0.1               # scheduling allowance (see the module docstring)
 HB_SCALE = 5.0 if IN_GUEST else 1.0        # heartbeat periods/timeouts stretched in the guest
+HB_TIMEOUT_EXTRA = 1.5 if IN_GUEST else 1.0  # drive heartbeat timeout 6 periods there: the sim
+                                           # process is slow (emulated) and shares 2 CPUs
+VEL_SCALE = 0.25 if IN_GUEST else 1.0      # trajectory limits: the CSP pipeline lags ~3 cycles
+FE_M = 3e-3 if IN_GUEST else 1e-3          # interlocks.following_error at that lag
 TPDO_TIMEOUT_CYCLES = 10 if IN_GUEST else 5
 MISS_LIMIT = 25 if IN_GUEST else 10        # consecutive deadline misses -> soft fault
+MISS_LIMIT_B = 3                           # the restarted daemon (after SIGKILL), for the CPU hog
 OBSERVE_S = 3.0 if IN_GUEST else 1.5       # no-fault scenarios: watched this long
 CMD_TIMEOUT_S = 10.0 * TIME_SCALE
 MOVE_ROLL_RAD = math.radians(10.0)
-MOVE_SPEED = 0.15
+MOVE_SPEED = 0.6 if IN_GUEST else 0.15     # of the (scaled) limits: 4.5 deg/s, a 2.6 s move
 SPIKE_N = 150.0                            # 23.5 N + 150 N > limits.tension_ceiling 150 N
 FLOOD_ID = 0x010                           # above NMT, below SYNC: wins every arbitration
 
@@ -101,7 +107,7 @@ def _scaled(seconds: float) -> str:
     return f"{seconds * 1000:g} ms"
 
 
-def write_config(path: Path) -> Path:
+def write_config(path: Path, miss_limit: int = MISS_LIMIT) -> Path:
     """config/joint.yaml for vcan0 at RATE_HZ with scaled timeouts and absolute paths."""
     data = yaml.safe_load((REPO_ROOT / "config" / "joint.yaml").read_text())
     base = load_config(REPO_ROOT / "config" / "joint.yaml")
@@ -112,14 +118,23 @@ def write_config(path: Path) -> Path:
         "master_heartbeat_period": _scaled(d.master_heartbeat_period_s * HB_SCALE),
         "drive_consumer_timeout": _scaled(d.drive_consumer_timeout_s * HB_SCALE),
         "drive_heartbeat_period": _scaled(d.drive_heartbeat_period_s * HB_SCALE),
-        "drive_heartbeat_timeout": _scaled(d.drive_heartbeat_timeout_s * HB_SCALE),
+        "drive_heartbeat_timeout": _scaled(d.drive_heartbeat_timeout_s * HB_SCALE * HB_TIMEOUT_EXTRA),
         "boot_timeout": _scaled(d.boot_timeout_s * TIME_SCALE),
         "sdo_timeout": _scaled(d.sdo_timeout_s * TIME_SCALE),
         "state_timeout": _scaled(d.state_timeout_s * min(TIME_SCALE, 5.0)),
     })
     data["control"]["rate"] = f"{RATE_HZ:g} Hz"
-    data["control"]["deadline_miss_limit"] = MISS_LIMIT
+    data["control"]["status_rate"] = f"{min(RATE_HZ, 50.0):g} Hz"
+    data["control"]["deadline_miss_limit"] = miss_limit
     data["interlocks"]["tpdo_timeout_cycles"] = TPDO_TIMEOUT_CYCLES
+    data["interlocks"]["following_error"] = f"{FE_M * 1e3:g} mm"
+    # at 25 Hz the whole move is checked at the cycle (one sample per cycle fits the slack)
+    data["trajectory"]["check_step"] = f"{max(10.0, 1000.0 / RATE_HZ):g} ms"
+    for ax, unit in (("roll", "deg"), ("pitch", "deg"), ("yaw", "deg"), ("lift", "mm")):
+        lim = data["trajectory"][ax]
+        for k in ("velocity", "acceleration", "jerk"):
+            num, u = str(lim[k]).split(" ", 1)
+            lim[k] = f"{float(num) * VEL_SCALE:g} {u}"
     data["interlocks"]["pretension_timeout"] = f"{10.0 * min(TIME_SCALE, 3.0):g} s"
     data["telemetry"]["postmortem_dir"] = str(OUT / "postmortem")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -129,6 +144,7 @@ def write_config(path: Path) -> Path:
 
 
 CONFIG_PATH = write_config(OUT / "joint-fault-matrix.yaml")
+CONFIG_B = write_config(OUT / "joint-fault-matrix-b.yaml", MISS_LIMIT_B)
 CFG = load_config(CONFIG_PATH)
 MODEL = model_from_joint(CFG.joint)
 NODE_IDS = tuple(n.node_id for n in CFG.drives.nodes)
@@ -286,14 +302,29 @@ class Sim:
 
 
 class Daemon:
-    def __init__(self, sock: Path, log_dir: Path, name: str) -> None:
+    """cdpsd on vcan0 (log level WARNING: the loop thread pays for every log line, and in the
+    guest INFO lines cost cycles); ready when its socket answers DISABLED or FAULT."""
+
+    def __init__(self, sock: Path, log_dir: Path, name: str, config: Path = CONFIG_PATH,
+                 miss_limit: int = MISS_LIMIT) -> None:
         self.sock = sock
         self.name = name
-        self.proc = _popen(["-m", "controller.daemon", "--config", str(CONFIG_PATH), "--socket", str(sock)],
-                           name, log_dir)
-        self.proc.wait_for_line(r"state DISABLED: drives connected|start-up fault",
-                                DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE)
+        self.miss_limit = miss_limit
+        self.proc = _popen(["-m", "controller.daemon", "--config", str(config), "--socket", str(sock),
+                            "--log-level", "WARNING"], name, log_dir)
         self.client = Client(sock, timeout_s=CMD_TIMEOUT_S)
+        end = time.monotonic() + DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE
+        while True:
+            if self.proc.returncode is not None:
+                raise AssertionError(f"{name} exited {self.proc.returncode}:\n{self.proc.tail()}")
+            try:
+                if self.client.call("status")["state"] in ("DISABLED", "FAULT"):
+                    break
+            except Exception:
+                self.client.close()
+            if time.monotonic() > end:
+                raise AssertionError(f"{name} not up:\n{self.proc.tail()}")
+            time.sleep(0.5)
 
     def call(self, cmd: str, args: dict | None = None, timeout_s: float | None = None):
         return self.client.call(cmd, args or {}, timeout_s=timeout_s or CMD_TIMEOUT_S)
@@ -358,7 +389,7 @@ class Rig:
 
     def restart_daemon(self) -> None:
         self.restarts += 1
-        self.daemon = Daemon(self.sock, self.log_dir, f"cdpsd-{self.restarts}")
+        self.daemon = Daemon(self.sock, self.log_dir, f"cdpsd-{self.restarts}", CONFIG_B, MISS_LIMIT_B)
 
     def helper(self, script: str, args, name: str, ready: str | None) -> HilProcess:
         """An import-free helper process (python -S: stdlib only, fast start in the guest)."""
@@ -397,7 +428,7 @@ def rig(can_channel: str):
 
 
 # ----------------------------------------------------------------------------- helpers
-def wait_for(pred, timeout_s: float, what: str, every_s: float = 0.05):
+def wait_for(pred, timeout_s: float, what: str, every_s: float = 0.1 if IN_GUEST else 0.05):
     end = time.monotonic() + timeout_s
     last = None
     while time.monotonic() < end:
@@ -569,6 +600,7 @@ _NMT_SOCK: list = []
 def _nmt(cs: int, node: int) -> None:
     if not _NMT_SOCK:
         s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+        s.setsockopt(SOL_CAN_RAW, CAN_RAW_FILTER, b"")   # send only: receive nothing
         s.bind((CHANNEL,))
         _NMT_SOCK.append(s)
     _NMT_SOCK[0].send(struct.pack("=IB3x8s", 0x000, 2, bytes([cs, node]) + bytes(6)))
@@ -657,10 +689,10 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     elif fault != "cpu_hog":
         t0 = inject(rig, fault)
     if fault == "cpu_hog":
-        on, off = 0.03, 0.01
+        on, off = 0.07, 0.005
         hog_period = on + off
-        # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), spinning 30 ms of every
-        # 40 ms from a common start time t0 (both armed first: python start-up is slow)
+        # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), spinning 70 ms of every
+        # 75 ms from a common start time t0 (both armed first: python start-up is slow)
         t0 = time.monotonic() + (8.0 if IN_GUEST else 1.0)
         hogs = [rig.helper(HELPER_HOG, [cpu, 90, on, off, 6.0 if IN_GUEST else 3.0, t0],
                            f"hog{cpu}-{phase}", None) for cpu in sorted(os.sched_getaffinity(0))[:2]]
@@ -668,10 +700,10 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
             h.wait_for_line(r"^HOG ARMED", DEFAULT_READY_TIMEOUT_S)
         assert time.monotonic() < t0, "the hogs were armed too late"
         time.sleep(max(0.0, t0 - time.monotonic()))
-        t_fe = (CFG.control.deadline_miss_limit + 2) * hog_period + S
+        t_fe = (rig.daemon.miss_limit + 2) * hog_period + S
     bound, formula = detection_bound(fault, t_fe)
     if fault == "cpu_hog":
-        formula = f"(miss_limit {CFG.control.deadline_miss_limit} + 2) x {hog_period:g} s + S {S:g}"
+        formula = f"(miss_limit {rig.daemon.miss_limit} + 2) x {hog_period:g} s + S {S:g}"
     try:
         got = wait_for(lambda: new_faults(rig, n0), bound + 5 * S + 2.0, f"{fault} detection")
     finally:
@@ -714,7 +746,7 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
             assert drives[DRIVE] == "Quick_stop_active", drives
     else:
         assert all(s == "Operation_enabled" for s in drives.values()), f"soft fault must hold enabled: {drives}"
-        assert res.data["misses_total"] >= CFG.control.deadline_miss_limit, res.data["misses_total"]
+        assert res.data["misses_total"] >= rig.daemon.miss_limit, res.data["misses_total"]
         wait_for(lambda: not rig.daemon.status()["move"]["active"], 5 * TIME_SCALE, "stopped (hold)")
     # (4)
     res.data["postmortem"] = check_postmortem(first, 10 * TIME_SCALE, rig)
@@ -833,9 +865,17 @@ def _sigkill(rig: Rig, phase: str, res: Result) -> None:
         return got if len(got) == len(NODE_IDS) else None
     got = wait_for(emcys, bound + 5 * S + 2.0, "EMCY 0x8130 from every drive")
     det = max(got.values())
-    time.sleep(0.2)
     drives = sim_states(rig)
-    pos_before = {n: s["pos"] for n, s in rig.sim.states().items()}
+
+    def positions():
+        return {n: s["pos"] for n, s in rig.sim.states().items()}
+    seen = [positions()]
+
+    def settled():  # the quick stop decelerates: wait until every motor is at rest
+        time.sleep(0.3)
+        seen.append(positions())
+        return seen[-1] == seen[-2] and seen[-1]
+    pos_before = wait_for(settled, 10 * TIME_SCALE, "motors at rest after the quick stop")
     res.data.update(detection_s=det, bound_s=bound, bound_formula=formula, first_code="consumer heartbeat (EMCY 0x8130)",
                     fault_class="drives: quick stop", reaction="quick stop (by the drives)",
                     emcy_8130_s=got, drive_states=drives, codes=["EMCY 0x8130 x4"])
