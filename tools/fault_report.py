@@ -30,12 +30,13 @@ WHAT = {
     "snap": "cable 2 snaps: tension 0 (sim `inject snap 2`)",
     "spike": "tension spike +150 N on cable 2, above the 150 N ceiling (sim `inject spike 2 150`)",
     "stall": "motor 2 stalls (sim `inject stall 2`): following error once it must move",
-    "tpdo_stop": "drive 2 stops its TPDOs (NMT stop of node 2 from the test: heartbeat goes on)",
+    "tpdo_stop": "drive 2 stops its TPDOs, heartbeat and EMCY go on (sim `inject tpdo_stop 2`)",
     "garbage": "malformed/wrong-length frames on every drive's TPDO/EMCY/heartbeat/SDO ids",
     "flood": "another node floods vcan0 with id 0x010 (above NMT, wins every arbitration)",
     "disconnect": "a client sends half a request / a whole request and disconnects",
-    "sigkill": "cdpsd killed with SIGKILL; restarted",
-    "cpu_hog": "SCHED_FIFO 90 hog on both CPUs, 30 ms busy of every 40 ms",
+    "sigkill": "cdpsd killed with SIGKILL, then restarted (drive EMCYs from the bus trace)",
+    "cpu_hog": "a SCHED_FIFO 90 hog (above the loop's 80) on each CPU, busy 70 ms of every 75 ms; "
+               "on the restarted daemon, control.deadline_miss_limit 3",
 }
 EXPECTED = {
     "heartbeat_stop": "hard: heartbeat_lost -> quick stop, FAULT",

@@ -26,7 +26,9 @@ CPUs), the checks are:
       tpdo_stop        (tpdo_timeout_cycles + 2) T + S
       sigkill          drive_consumer_timeout + master_heartbeat_period + S (the drives'
                        EMCY 0x8130 in the bus trace; the daemon cannot record anything)
-      cpu_hog          (deadline_miss_limit + 2) * hog period + S from the hogs running
+      cpu_hog          (deadline_miss_limit + 1) * ceil(C99 / idle) * hog period + S from the
+                       hogs' start (the loop runs only in the hogs' idle windows; C99 = the
+                       cycle's compute p99 from the status before the hog)
       garbage, flood, disconnect: no fault expected (observed for OBSERVE_S)
 (2) the reaction class (soft -> hold, hard -> quick stop, drives -> quick stop by consumer
     heartbeat) from the fault entry and the drives' CiA 402 states in the sim, and the state;
@@ -356,11 +358,11 @@ print(f"FLOOD DONE frames={n} nobufs={nobuf}", flush=True)
 
 HELPER_HOG = r"""
 import os, sys, time
-cpu, prio, on_s, off_s, total, go = (int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]),
-                                     float(sys.argv[4]), float(sys.argv[5]), float(sys.argv[6]))
+cpu, prio, on_s, off_s, total = (int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]),
+                                 float(sys.argv[4]), float(sys.argv[5]))
 os.sched_setaffinity(0, {cpu})
 print(f"HOG ARMED cpu={cpu}", flush=True)
-time.sleep(max(0.0, go - time.monotonic()))
+sys.stdin.readline()                    # "go"
 try:
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio)); pol = f"SCHED_FIFO {prio}"
 except OSError as e:
@@ -391,9 +393,9 @@ class Rig:
         self.restarts += 1
         self.daemon = Daemon(self.sock, self.log_dir, f"cdpsd-{self.restarts}", CONFIG_B, MISS_LIMIT_B)
 
-    def helper(self, script: str, args, name: str, ready: str | None) -> HilProcess:
+    def helper(self, script: str, args, name: str, ready: str | None, stdin=subprocess.DEVNULL) -> HilProcess:
         """An import-free helper process (python -S: stdlib only, fast start in the guest)."""
-        p = _popen(["-S", "-c", script, *map(str, args)], name, self.log_dir)
+        p = _popen(["-S", "-c", script, *map(str, args)], name, self.log_dir, stdin=stdin)
         self.helpers.append(p)
         if ready is not None:
             p.wait_for_line(ready, DEFAULT_READY_TIMEOUT_S)
@@ -539,7 +541,7 @@ def detection_bound(fault: str, extra: float = 0.0) -> tuple[float, str]:
         c, m = DRV.drive_consumer_timeout_s, DRV.master_heartbeat_period_s
         return c + m + S, f"consumer_timeout {c:g} + master_hb {m:g} + S {S:g}"
     if fault == "cpu_hog":
-        return extra, "(deadline_miss_limit + 2) x hog period + S"
+        return extra, "(deadline_miss_limit + 1) x ceil(compute p99 / hog idle) x hog period + S"
     raise KeyError(fault)
 
 
@@ -585,6 +587,19 @@ def inject(rig: Rig, fault: str) -> float:
         rig.sim.command("inject garbage all")
     else:
         raise KeyError(fault)
+    return t0
+
+
+def trigger(rig: Rig, fault: str, hogs: list) -> float:
+    """Inject the fault (the CPU hogs: start them); returns the injection time."""
+    if fault != "cpu_hog":
+        return inject(rig, fault)
+    t0 = time.monotonic()
+    for h in hogs:
+        h.popen.stdin.write("go\n")
+        h.popen.stdin.flush()
+    for h in hogs:
+        h.wait_for_line(r"^HOG RUNNING", DEFAULT_READY_TIMEOUT_S)
     return t0
 
 
@@ -663,7 +678,22 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     misses0 = st["cycle"]["misses_total"]
     t_fe = 0.0
     move = None
-    hog_period = 0.04
+    hogs: list = []
+    on, off = 0.07, 0.005
+    hog_period = on + off
+    if fault == "cpu_hog":
+        # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), busy 70 ms of every 75 ms;
+        # armed first (python start-up is slow), started together by a line on their stdin
+        hogs = [rig.helper(HELPER_HOG, [cpu, 90, on, off, 6.0 if IN_GUEST else 3.0], f"hog{cpu}-{phase}",
+                           r"^HOG ARMED", stdin=subprocess.PIPE) for cpu in sorted(os.sched_getaffinity(0))[:2]]
+        compute_s = st["cycle"]["compute_p99_s"] or T / 2
+        # the loop (pinned to one CPU) runs only in the hog's idle windows: one cycle of compute C
+        # needs ceil(C / off) windows; each of the miss_limit + 1 accounted cycles then takes
+        # that many hog periods
+        k = max(1, math.ceil(compute_s / off))
+        t_fe = (rig.daemon.miss_limit + 1) * k * hog_period + S
+        res.data["hog_formula"] = (f"(miss_limit {rig.daemon.miss_limit} + 1) x ceil(C99 {compute_s * 1e3:.1f} ms"
+                                   f" / idle {off * 1e3:g} ms) = {k} x hog period {hog_period * 1e3:g} ms + S {S:g}")
     if fault == "stall" and phase == "holding":
         t0 = inject(rig, fault)
         # holding: a stalled motor that is not asked to move shows nothing (correct: no fault)
@@ -684,33 +714,19 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
             samples, _ = rest_lengths_along(start, target, NODE_IDS.index(DRIVE))
             t0 = inject(rig, fault)
             t_fe = t_following_error(samples, time.monotonic() - t_move)
-        elif fault != "cpu_hog":
-            t0 = inject(rig, fault)
-    elif fault != "cpu_hog":
-        t0 = inject(rig, fault)
-    if fault == "cpu_hog":
-        on, off = 0.07, 0.005
-        hog_period = on + off
-        # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), spinning 70 ms of every
-        # 75 ms from a common start time t0 (both armed first: python start-up is slow)
-        t0 = time.monotonic() + (8.0 if IN_GUEST else 1.0)
-        hogs = [rig.helper(HELPER_HOG, [cpu, 90, on, off, 6.0 if IN_GUEST else 3.0, t0],
-                           f"hog{cpu}-{phase}", None) for cpu in sorted(os.sched_getaffinity(0))[:2]]
-        for h in hogs:
-            h.wait_for_line(r"^HOG ARMED", DEFAULT_READY_TIMEOUT_S)
-        assert time.monotonic() < t0, "the hogs were armed too late"
-        time.sleep(max(0.0, t0 - time.monotonic()))
-        t_fe = (rig.daemon.miss_limit + 2) * hog_period + S
+        else:
+            t0 = trigger(rig, fault, hogs)
+    else:
+        t0 = trigger(rig, fault, hogs)
     bound, formula = detection_bound(fault, t_fe)
     if fault == "cpu_hog":
-        formula = f"(miss_limit {rig.daemon.miss_limit} + 2) x {hog_period:g} s + S {S:g}"
+        formula = res.data["hog_formula"]
     try:
         got = wait_for(lambda: new_faults(rig, n0), bound + 5 * S + 2.0, f"{fault} detection")
     finally:
-        if fault == "cpu_hog":
-            for h in rig.helpers[-2:]:
-                h.stop()
-            res.data["hog"] = [ln for h in rig.helpers[-2:] for ln in h.lines() if ln.startswith("HOG RUNNING")]
+        for h in hogs:
+            h.stop()
+        res.data["hog"] = [ln for h in hogs for ln in h.lines() if ln.startswith("HOG RUNNING")]
     first = got[0]
     det = first["time_s"] - t0
     res.data.update(detection_s=det, bound_s=bound, bound_formula=formula, first_code=first["code"],
@@ -725,7 +741,11 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     res.data["drive_states"] = drives
     res.data["reaction"] = reaction
     if fault == "cpu_hog":
-        res.data["misses_total"] = st["cycle"]["misses_total"] - misses0
+        # the cycle statistics in the status are refreshed every 50 publishes: wait for a newer one
+        c0 = st["cycle"]["count"]
+        st2 = wait_for(lambda: (s := rig.daemon.status())["cycle"]["count"] > c0 and s, 10 * TIME_SCALE,
+                       "fresh cycle statistics")
+        res.data["misses_total"] = st2["cycle"]["misses_total"] - misses0
     # (1)
     assert first["code"] in codes, f"first fault {first['code']} ({first['cause']}), expected {codes}"
     assert det <= bound, f"detected after {det:.3f} s > bound {bound:.3f} s ({formula})"
@@ -876,10 +896,11 @@ def _sigkill(rig: Rig, phase: str, res: Result) -> None:
         seen.append(positions())
         return seen[-1] == seen[-2] and seen[-1]
     pos_before = wait_for(settled, 10 * TIME_SCALE, "motors at rest after the quick stop")
-    res.data.update(detection_s=det, bound_s=bound, bound_formula=formula, first_code="consumer heartbeat (EMCY 0x8130)",
-                    fault_class="drives: quick stop", reaction="quick stop (by the drives)",
+    res.data.update(detection_s=det, bound_s=bound, bound_formula=formula, first_code="EMCY 0x8130 from all 4 drives",
+                    fault_class="drives", reaction="quick stop by their consumer heartbeat",
                     emcy_8130_s=got, drive_states=drives, codes=["EMCY 0x8130 x4"])
     assert det <= bound, f"drives quick-stopped after {det:.3f} s > {bound:.3f} s ({formula})"
+    assert det >= DRV.drive_consumer_timeout_s - DRV.master_heartbeat_period_s - T, f"too early: {det:.3f} s"
     assert all(s == "Quick_stop_active" for s in drives.values()), drives
     # restart: DISABLED, nothing moves, no enable-operation RPDO until pretension
     mark2 = rig.bus.mark()
@@ -902,3 +923,27 @@ def _sigkill(rig: Rig, phase: str, res: Result) -> None:
     rep = rig.daemon.call("pretension", timeout_s=CMD_TIMEOUT_S * 3)
     st = wait_for(lambda: (s := rig.daemon.status())["state"] == "READY" and s, 5 * TIME_SCALE, "READY")
     res.data["recovered"] = {"state": st["state"], "seconds": time.monotonic() - t, "tensions_n": rep.get("tensions_n")}
+
+
+def test_setpoint_checker_flags_out_of_limit_frames() -> None:
+    """(3) can fail: the RPDO checker on synthetic frames (one count = 1/counts_per_m)."""
+    sc = SCALES[0]
+    ok_rest = 0.5 * (BOUNDS.rest_min_m[0] + BOUNDS.rest_max_m[0])
+
+    def rpdo(cw, rest, tq_permille=0, node=NODE_IDS[0]):
+        counts = round((rest - sc.zero_length_m) * sc.counts_per_m)
+        return (0.0, 0x200 + node, struct.pack("<Hih", cw, counts, tq_permille))
+    good = [rpdo(0x0F, ok_rest), rpdo(0x0F, ok_rest + 0.5 * BOUNDS.step_max_m[0])]
+    assert check_setpoints(good)["violation_count"] == 0
+    assert check_setpoints(good)["rpdo_frames"] == 2
+    out = check_setpoints([rpdo(0x06, BOUNDS.rest_max_m[0] + 1e-4)])
+    assert out["violation_count"] == 1 and "outside" in out["violations"][0]
+    step = check_setpoints([rpdo(0x0F, ok_rest), rpdo(0x0F, ok_rest + 2 * BOUNDS.step_max_m[0])])
+    assert step["violation_count"] == 1 and "step" in step["violations"][0]
+    # a jump while not enabled (the drive does not follow it) is not a step violation
+    assert check_setpoints([rpdo(0x0F, ok_rest), rpdo(0x02, ok_rest + 2 * BOUNDS.step_max_m[0])])["violation_count"] == 0
+    too_much = round(BOUNDS.torque_max_nm[0] * 1000 / sc.rated_torque_nm) + 2
+    tq = check_setpoints([rpdo(0x0F, ok_rest, too_much)])
+    assert tq["violation_count"] == 1 and "torque" in tq["violations"][0]
+    # frames of other lengths on the RPDO id (garbage) are not setpoints
+    assert check_setpoints([(0.0, 0x200 + NODE_IDS[0], b"\x0f\x00")])["rpdo_frames"] == 0
