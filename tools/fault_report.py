@@ -105,8 +105,10 @@ def render(results: Path, wall_s: float | None = None, junit: Path | None = None
                    f"{trace.get('rpdo_frames', '?')} RPDO setpoints decoded, "
                    f"{trace.get('violation_count', '?')} outside the limits.")
     out += ["", "Detection time = the fault's cycle time in the daemon minus the injection time "
-            "(one CLOCK_MONOTONIC for all processes). Bounds: T = cycle, S = scheduling allowance; "
-            "formulas in the test's docstring and per row.", "",
+            "(one CLOCK_MONOTONIC for all processes), with the daemon's state at that moment. "
+            "Bounds: T = cycle, S = scheduling allowance; formulas in the test's docstring and per "
+            "row. Setpoints checked: every RPDO the daemon sent during the scenario, decoded from "
+            "the bus trace (rest length in the workspace range, step per cycle, torque offset).", "",
             "| fault | phase | detection | bound | reaction (first code, class) | final state | "
             "back to READY | setpoints checked | pass |",
             "|---|---|---|---|---|---|---|---|---|"]
@@ -121,6 +123,8 @@ def render(results: Path, wall_s: float | None = None, junit: Path | None = None
             ok = bool(d.get("passed"))
             all_pass &= ok
             det = _fmt_s(d.get("detection_s"))
+            if d.get("state_at_fault"):
+                det += f" (in {d['state_at_fault']})"
             if d.get("detection_s") is None and d.get("observed_s") is not None:
                 det = f"none in {d['observed_s']:.1f} s"
             bound = _fmt_s(d.get("bound_s")) if d.get("bound_s") is not None else (
