@@ -118,6 +118,7 @@ class Soak:
         self.last_status: dict | None = None
         self.faults: list[dict] = []      # every fault entry seen (all episodes)
         self._fault_keys: set = set()
+        self.fault_wall_s: list[float] = []   # when each fault was seen (s since the soak start)
         self.new_fault = False
         self.problems: list[str] = []
         self.problems_soft: list[str] = []
@@ -198,6 +199,7 @@ class Soak:
             if key not in self._fault_keys:
                 self._fault_keys.add(key)
                 self.faults.append(f)
+                self.fault_wall_s.append(time.monotonic() - self.t0)
                 self.new_fault = True
         return st
 
@@ -421,7 +423,11 @@ class Soak:
             "slope_mb_per_h": slope_per_hour(after),
             "samples": len(self.rss),
             "bound_growth": self.args.max_rss_growth_mb,
+            # (s since the start of the soak, MB), at most ~240 points: steps at faults are the
+            # post-mortem writes' high-water mark (mlockall keeps freed pages resident), a slope a leak
+            "series": [[round(t, 1), round(v, 3)] for t, v in self.rss[::max(1, len(self.rss) // 240)]],
         }
+        report["fault_soak_times_s"] = [round(t, 1) for t in self.fault_wall_s]
         # drift
         if final is not None and final.get("pose_measured") and self.home is not None:
             pm, h = final["pose_measured"], self.home
