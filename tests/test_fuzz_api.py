@@ -19,6 +19,7 @@ import math
 import os
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -41,6 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CFG = load_config()
 LIM = CFG.limits
 MAX_MSG = CFG.daemon.max_message_bytes
+api_struct = struct.Struct("<Hih")   # RPDO1: controlword, target position, torque offset (contract)
 
 
 # ----------------------------------------------------------------------------- daemon
@@ -506,7 +508,3 @@ def test_zz_daemon_survived_and_the_bus_trace_carries_no_out_of_limit_setpoint(d
     assert enabled_frames > 4 * 250                  # ... including the enabled, moving part
     assert max(moved) > 0                            # the setpoints did move
 
-
-import struct  # noqa: E402
-
-api_struct = struct.Struct("<Hih")
