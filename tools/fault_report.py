@@ -35,7 +35,7 @@ WHAT = {
     "flood": "another node floods vcan0 with id 0x010 (above NMT, wins every arbitration)",
     "disconnect": "a client sends half a request / a whole request and disconnects",
     "sigkill": "cdpsd killed with SIGKILL, then restarted (drive EMCYs from the bus trace)",
-    "cpu_hog": "a SCHED_FIFO 90 hog (above the loop's 80) on each CPU, busy 70 ms of every 75 ms; "
+    "cpu_hog": "a SCHED_FIFO 90 hog (above the loop's 80) on each CPU, busy 65 ms of every 75 ms; "
                "on the restarted daemon, control.deadline_miss_limit 3",
 }
 EXPECTED = {
@@ -46,10 +46,14 @@ EXPECTED = {
     "stall": "hard: following_error (or the drive's own 0x8611 Fault) -> quick stop, FAULT",
     "tpdo_stop": "hard: tpdo_timeout -> quick stop, FAULT",
     "garbage": "counted (daemon log), never a fault; moves arrive",
-    "flood": "survived: vcan has no arbitration and kernel filters drop the ids; never a fault",
+    "flood": "survived, never a fault: vcan has no arbitration (the flood cannot delay a frame) and "
+             "kernel filters keep the ids out of the daemon's socket; on a real bus the same flood "
+             "would starve SYNC/TPDOs and be caught as tpdo_timeout (hard), tested above",
     "disconnect": "half request ignored, whole request executed, reply dropped; no fault",
     "sigkill": "drives quick-stop by consumer heartbeat (EMCY 0x8130); restart DISABLED, nothing moves",
-    "cpu_hog": "soft: deadline_misses -> hold (drives enabled), FAULT",
+    "cpu_hog": "soft: deadline_misses -> hold (drives enabled), FAULT; if the starved loop cannot send "
+               "the master heartbeat for longer than the consumer timeout, the drives quick-stop by "
+               "themselves (EMCY 0x8130, the episode escalates to hard)",
 }
 
 

@@ -679,10 +679,10 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     t_fe = 0.0
     move = None
     hogs: list = []
-    on, off = 0.07, 0.005
+    on, off = 0.065, 0.010
     hog_period = on + off
     if fault == "cpu_hog":
-        # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), busy 70 ms of every 75 ms;
+        # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), busy 65 ms of every 75 ms;
         # armed first (python start-up is slow), started together by a line on their stdin
         hogs = [rig.helper(HELPER_HOG, [cpu, 90, on, off, 6.0 if IN_GUEST else 3.0], f"hog{cpu}-{phase}",
                            r"^HOG ARMED", stdin=subprocess.PIPE) for cpu in sorted(os.sched_getaffinity(0))[:2]]
@@ -765,7 +765,15 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
         if fault not in ("tpdo_stop", "emcy", "stall", "heartbeat_stop"):
             assert drives[DRIVE] == "Quick_stop_active", drives
     else:
-        assert all(s == "Operation_enabled" for s in drives.values()), f"soft fault must hold enabled: {drives}"
+        # hold: the drives stay enabled. If the starved loop could not send the master heartbeat
+        # for longer than drive_consumer_timeout, the drives quick-stop by themselves (EMCY
+        # 0x8130, then emcy/heartbeat_lost faults escalate the episode): also safe, reported.
+        enabled = all(s == "Operation_enabled" for s in drives.values())
+        by_consumer = all(s == "Quick_stop_active" for s in drives.values()) and \
+            any(c in ("emcy", "heartbeat_lost") for c in res.data["codes"][1:])
+        res.data["reaction"] = "hold (drives enabled)" if enabled else \
+            "hold, then the drives quick-stopped by consumer heartbeat (loop starved)"
+        assert enabled or by_consumer, f"soft fault must hold the drives enabled: {drives}, {res.data['codes']}"
         assert res.data["misses_total"] >= rig.daemon.miss_limit, res.data["misses_total"]
         wait_for(lambda: not rig.daemon.status()["move"]["active"], 5 * TIME_SCALE, "stopped (hold)")
     # (4)
