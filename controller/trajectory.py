@@ -38,6 +38,22 @@ def _un(x) -> tuple:
     return (x[0], x[1], x[2], x[3] * 1e-3)
 
 
+# ruckig's result codes; the Python binding's enum lacks some (then int -> Result raises ValueError)
+_RUCKIG_CODES = {-1: "Error", -100: "ErrorInvalidInput", -101: "ErrorTrajectoryDuration (the move "
+                 "would last longer than ruckig's numerical limit: raise --speed)",
+                 -102: "ErrorPositionalLimits", -104: "ErrorZeroLimits",
+                 -110: "ErrorExecutionTimeCalculation", -111: "ErrorSynchronizationCalculation"}
+
+
+def _result_text(e: ValueError) -> str:
+    m = str(e).split(" is not a valid", 1)[0].strip()
+    try:
+        code = int(m)
+    except ValueError:
+        return str(e)
+    return f"code {code}: {_RUCKIG_CODES.get(code, 'unknown ruckig result')}"
+
+
 class PlanError(ValueError):
     """ruckig could not plan (invalid input or limits); the message says why."""
 
@@ -66,12 +82,16 @@ def check_speed(speed: float) -> None:
 
 
 def scaled_limits(cfg: TrajectoryConfig, speed: float = 1.0):
-    """(max_velocity, max_acceleration, max_jerk) lists for ruckig, time-scaled by ``speed``."""
+    """(max_velocity, max_acceleration, max_jerk) lists for ruckig, each limit scaled by ``speed``.
+
+    Not a pure time-stretch (which would scale acceleration by s^2 and jerk by s^3): a retarget
+    at a low speed from a fast motion must still be able to brake, and with s^3 jerk ruckig
+    needs hours to shed the excess velocity (ErrorTrajectoryDuration)."""
     check_speed(speed)
     axes = cfg.axes
     return ([a.velocity * speed for a in axes],
-            [a.acceleration * speed * speed for a in axes],
-            [a.jerk * speed * speed * speed for a in axes])
+            [a.acceleration * speed for a in axes],
+            [a.jerk * speed for a in axes])
 
 
 def _ruckig_limits(cfg: TrajectoryConfig, speed: float):
@@ -119,6 +139,10 @@ def plan_offline(cfg: TrajectoryConfig, start: MotionState, target: Sequence[flo
         res = Ruckig(4).calculate(inp, traj)
     except RuntimeError as e:
         raise PlanError(f"ruckig could not plan the move: {str(e).strip().splitlines()[0]}") from None
+    except Exception as e:  # ruckig.RuckigError is not a RuntimeError in every binding version
+        if isinstance(e, (PlanError, ValueError)):
+            raise PlanError(f"ruckig could not plan the move ({_result_text(e)})") from None
+        raise PlanError(f"ruckig could not plan the move: {str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}") from None
     if res not in (Result.Working, Result.Finished):
         raise PlanError(f"ruckig could not plan the move ({res.name})")
     return OfflinePlan(traj)
@@ -209,6 +233,9 @@ class Planner:
         except RuntimeError as e:
             self.mode = "idle"
             raise PlanError(f"ruckig step failed: {str(e).strip().splitlines()[0]}") from None
+        except ValueError as e:  # a result code the binding's enum lacks (e.g. -101)
+            self.mode = "idle"
+            raise PlanError(f"ruckig step failed ({_result_text(e)})") from None
         if res is not Result.Working and res is not Result.Finished:
             self.mode = "idle"
             raise PlanError(f"ruckig step failed ({res.name})")

@@ -52,14 +52,21 @@ def test_offline_matches_online():
         assert max(abs(a - b) for a, b in zip(p, states[k].pose)) < 1e-9
 
 
-def test_speed_scale_stretches_time():
+def test_speed_scale_slows_the_move_and_still_brakes():
     target = Pose(math.radians(5), 0.0, 0.0, 0.05)
     d1 = plan_offline(TR, MotionState.at_rest(HOME), target, 1.0).duration
     d2 = plan_offline(TR, MotionState.at_rest(HOME), target, 0.5).duration
-    assert d2 == pytest.approx(2 * d1, rel=1e-6)
+    assert 1.2 * d1 < d2 < 2.5 * d1
     v, a, j = scaled_limits(TR, 0.5)
-    assert v[0] == pytest.approx(TR.roll.velocity * 0.5) and a[0] == pytest.approx(TR.roll.acceleration * 0.25)
-    assert j[3] == pytest.approx(TR.lift.jerk * 0.125)
+    assert v[0] == pytest.approx(TR.roll.velocity * 0.5) and a[0] == pytest.approx(TR.roll.acceleration * 0.5)
+    assert j[3] == pytest.approx(TR.lift.jerk * 0.5)
+    # a slow retarget from a full-speed motion brakes in bounded time (with s^3 jerk scaling
+    # ruckig returned ErrorTrajectoryDuration here: the soak found it)
+    fast = plan_offline(TR, MotionState.at_rest(HOME), Pose(math.radians(15), 0.0, 0.0, 0.05), 1.0)
+    mid = fast.at_time(fast.duration / 2)
+    st = MotionState(Pose(*mid[0]), tuple(mid[1]), tuple(mid[2]))
+    slow = plan_offline(TR, st, Pose(0.0, math.radians(5), 0.0, 0.05), 0.155)
+    assert slow.duration < 20.0
     for bad in (0.0, -1.0, 1.5, math.nan, True):
         with pytest.raises(PlanError, match="speed"):
             scaled_limits(TR, bad)
