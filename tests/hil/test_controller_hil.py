@@ -52,7 +52,10 @@ CONFIG_PATH = write_config(
     pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
     # the planned-move check runs ~1 sample per cycle in the guest (each sample ~20x slower than
     # WORK_MAX_S): coarser samples keep the move replies inside the daemon's fixed 10 s deadline
-    overrides={"trajectory.check_step": "40 ms", "trajectory.stability_step": "200 ms"} if IN_GUEST else None)
+    # the emulated guest stalls for 100+ ms at times while the setpoint stream goes on: the
+    # following-error interlock (1 mm on a host) tripped at 1.06 mm there mid-move
+    overrides={"trajectory.check_step": "40 ms", "trajectory.stability_step": "200 ms",
+               "interlocks.following_error": "4 mm"} if IN_GUEST else None)
 CFG = load_config(CONFIG_PATH)
 MODEL = model_from_joint(CFG.joint)
 NODE_IDS = tuple(n.node_id for n in CFG.drives.nodes)
