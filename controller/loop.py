@@ -570,7 +570,8 @@ class Controller:
                                 fk_residual_m=self.cfg.interlocks.fk_residual_m, names=self.names)
             if vs:
                 for v in vs:
-                    if self._reset is not None and v.code in ("drive_fault", "emcy"):
+                    if self._reset is not None and v.code in ("drive_fault", "emcy", "heartbeat_lost",
+                                                              "tpdo_timeout"):
                         continue  # being reset: judged when the reset completes
                     self._fault_v(v)
         # drive events (logged)
@@ -1060,11 +1061,17 @@ class Controller:
         """Finish a fault reset once no drive is in Fault and the drives reached "disabled";
         refuse it (state stays FAULT) when they do not within the deadline."""
         reply, deadline = self._reset
-        faulted = [self.cfg.drives.nodes[i].node_id for i in range(4) if self._meas.drive_fault[i]]
+        m = self._meas
+        nodes = self.cfg.drives.nodes
+        # a cause still present would fault again at once: wait for it to go (or fail naming it)
+        faulted = [f"{nodes[i].node_id} in CiA 402 Fault" for i in range(4) if m.drive_fault[i]]
+        faulted += [f"{nodes[i].node_id} heartbeat lost" for i in range(4) if not m.heartbeat_ok[i]]
+        faulted += [f"{nodes[i].node_id} sends no TPDO" for i in range(4)
+                    if m.missed_tpdo[i] >= self.cfg.interlocks.tpdo_timeout_cycles]
         err = None if self._power_pending else self.drives.power_state().error
         if err or now > deadline:
             self._reset = None
-            why = (f"drive(s) {', '.join(map(str, faulted))} still in CiA 402 Fault" if faulted
+            why = (f"drive {', drive '.join(faulted)}" if faulted
                    else f"drives did not reach disabled ({err or 'timeout'})")
             reply.resolve(C.Result(False, f"reset failed: {why}; the fault is kept (FAULT)", {}))
             return

@@ -351,6 +351,24 @@ def test_sim_emcy_fault_reset_waits_for_drives_then_pretension_recovers(sim_rig)
     assert ctl.state.value == "READY"
 
 
+def test_sim_reset_waits_for_a_lost_heartbeat_and_names_it(sim_rig):
+    """A reset while a cause is still present (heartbeat lost) does not close the episode:
+    it fails naming the drive; once the heartbeat is back, reset succeeds and stays DISABLED."""
+    ctl, sim, master = sim_rig
+    pretension(ctl)
+    node = master.feedback[1].node_id
+    assert wait(ctl, ctl.submit(C.SimInject("heartbeat_stop", node))).ok
+    run_until(ctl, lambda: ctl.state.value == "FAULT", 2000)
+    assert ctl.history.active.code == "heartbeat_lost"
+    res = wait(ctl, ctl.submit(C.Reset()), 5000)
+    assert not res.ok and f"drive {node} heartbeat lost" in res.error and ctl.state.value == "FAULT"
+    assert wait(ctl, ctl.submit(C.SimClear())).ok
+    res = wait(ctl, ctl.submit(C.Reset()), 5000)
+    assert res.ok, res.error
+    ctl.run_cycles(200)
+    assert ctl.state.value == "DISABLED", ctl.history.active
+
+
 def test_reset_refused_outside_fault(cfg):
     ctl, drives = make(cfg)
     res = wait(ctl, ctl.submit(C.Reset()))
