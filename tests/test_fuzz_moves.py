@@ -18,14 +18,13 @@ import itertools
 import math
 from dataclasses import replace
 
-import can
 import pytest
+from sim_rig import sim_controller, wait
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from controller import commands as C
 from controller.config import load_config
 from controller.kinematics import Pose, cable_lengths
-from controller.loop import Controller
 
 D = math.radians
 CFG0 = load_config()
@@ -43,37 +42,16 @@ VARIANTS = {"default": {}, "tight": {"tension_floor_n": 12.0, "tension_ceiling_n
 
 @pytest.fixture(scope="module", params=sorted(VARIANTS))
 def rig(request, tmp_path_factory):
-    from drivers.cia402 import Cia402Master
-    from drivers.sim.network import SimNetwork
     d = tmp_path_factory.mktemp("fuzzmoves")
     lim = replace(CFG0.limits, **VARIANTS[request.param])
-    c = replace(CFG0, limits=lim, bus=replace(CFG0.bus, interface="virtual", channel=f"fuzzmoves{next(_chan)}"),
-                drives=replace(CFG0.drives, boot_timeout_s=3.0),
-                telemetry=replace(CFG0.telemetry, postmortem_dir=str(d / "pm"), ring_s=40.0))
-    sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
-    sim = SimNetwork(c, sim_bus)
-    master = Cia402Master(c.drives, c.bus, 1.0 / c.control.rate_hz)
-    ctl = Controller(c, master, sim=sim, realtime=False)
-    try:
-        assert ctl.connect(), ctl.history.active
-        ctl.run_cycles(5)
+    c = replace(CFG0, limits=lim, telemetry=replace(CFG0.telemetry, postmortem_dir=str(d / "pm"), ring_s=40.0))
+    with sim_controller(c, "fuzzmoves", boot_timeout_s=3.0) as (ctl, _, _m, _c):
         res = wait(ctl, ctl.submit(C.Pretension()))
         assert res.ok, res.error
         assert ctl.state.value == "READY"
         ctl.home_pose = tuple(ctl.planner.state.pose)
         ctl.variant = request.param
         yield ctl
-    finally:
-        ctl.shutdown()
-        sim_bus.shutdown()
-
-
-def wait(ctl, reply, max_cycles=5000):
-    for _ in range(max_cycles):
-        if reply.done():
-            return reply.wait(0)
-        ctl.run_cycles(1)
-    raise AssertionError("no reply within %d cycles" % max_cycles)
 
 
 def run_until(ctl, pred, max_cycles=20000):

@@ -15,6 +15,7 @@ from controller.model import model_from_joint
 from controller.telemetry import read_csv
 
 from fake_drives import FakeDrives
+from sim_rig import sim_controller
 
 D = math.radians
 
@@ -265,23 +266,8 @@ _chan = itertools.count()
 
 @pytest.fixture
 def sim_rig(cfg):
-    import can
-    from drivers.cia402 import Cia402Master
-    from drivers.sim.network import SimNetwork
-    c = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=f"loop{next(_chan)}"),
-                drives=replace(cfg.drives, boot_timeout_s=2.0))
-    sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
-    sim = SimNetwork(c, sim_bus)
-    master = Cia402Master(c.drives, c.bus, 1.0 / c.control.rate_hz)
-    ctl = Controller(c, master, sim=sim, realtime=False)
-    try:
-        assert ctl.connect(), ctl.history.active
-        ctl.run_cycles(5)
-        assert ctl.state.value == "DISABLED"
+    with sim_controller(cfg, "loop") as (ctl, sim, master, _):
         yield ctl, sim, master
-    finally:
-        ctl.shutdown()
-        sim_bus.shutdown()
 
 
 def test_sim_pretension_move_5deg_lands_by_fk_on_reported_positions(sim_rig):

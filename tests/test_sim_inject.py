@@ -6,11 +6,10 @@ real mode refuses the commands and changes nothing."""
 from __future__ import annotations
 
 import itertools
-import math
 from dataclasses import replace
 
-import can
 import pytest
+from sim_rig import sim_controller
 
 from controller import api
 from controller import commands as C
@@ -28,20 +27,9 @@ _chan = itertools.count()
 @pytest.fixture
 def rig(tmp_path):
     c = load_config()
-    c = replace(c, telemetry=replace(c.telemetry, postmortem_dir=str(tmp_path / "pm")),
-                bus=replace(c.bus, interface="virtual", channel=f"siminject{next(_chan)}"),
-                drives=replace(c.drives, boot_timeout_s=2.0))
-    sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
-    sim = SimNetwork(c, sim_bus)
-    master = Cia402Master(c.drives, c.bus, 1.0 / c.control.rate_hz)
-    ctl = Controller(c, master, sim=sim, realtime=False)
-    try:
-        assert ctl.connect(), ctl.history.active
-        ctl.run_cycles(5)
-        yield c, ctl, sim
-    finally:
-        ctl.shutdown()
-        sim_bus.shutdown()
+    c = replace(c, telemetry=replace(c.telemetry, postmortem_dir=str(tmp_path / "pm")))
+    with sim_controller(c, "siminject") as (ctl, sim, _, c2):
+        yield c2, ctl, sim
 
 
 def dispatch(disp: ControllerDispatcher, ctl: Controller, cmd: str, args: dict) -> dict:

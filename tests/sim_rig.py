@@ -1,0 +1,44 @@
+"""The controller on the CiA 402 master + simulated drives on a python-can virtual bus, run on a
+simulated clock (Controller.run_cycles): shared by the loop, sim-inject and fuzz tests."""
+
+from __future__ import annotations
+
+import itertools
+from contextlib import contextmanager
+from dataclasses import replace
+
+import can
+
+from controller.loop import Controller
+
+_chan = itertools.count()
+
+
+@contextmanager
+def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0):
+    """Yield (ctl, sim, master, cfg) connected and DISABLED, on a fresh virtual channel."""
+    from drivers.cia402 import Cia402Master
+    from drivers.sim.network import SimNetwork
+    c = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=f"{prefix}{next(_chan)}"),
+                drives=replace(cfg.drives, boot_timeout_s=boot_timeout_s))
+    sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
+    sim = SimNetwork(c, sim_bus)
+    master = Cia402Master(c.drives, c.bus, 1.0 / c.control.rate_hz)
+    ctl = Controller(c, master, sim=sim, realtime=False)
+    try:
+        assert ctl.connect(), ctl.history.active
+        ctl.run_cycles(5)
+        assert ctl.state.value == "DISABLED"
+        yield ctl, sim, master, c
+    finally:
+        ctl.shutdown()
+        sim_bus.shutdown()
+
+
+def wait(ctl, reply, max_cycles: int = 5000):
+    """Run cycles until ``reply`` is answered; its Result."""
+    for _ in range(max_cycles):
+        if reply.done():
+            return reply.wait(0)
+        ctl.run_cycles(1)
+    raise AssertionError("no reply")
