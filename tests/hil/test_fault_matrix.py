@@ -91,7 +91,8 @@ VEL_SCALE = 0.25 if IN_GUEST else 1.0      # trajectory limits: the CSP pipeline
 FE_M = 3e-3 if IN_GUEST else 1e-3          # interlocks.following_error at that lag
 TPDO_TIMEOUT_CYCLES = 10 if IN_GUEST else 5
 MISS_LIMIT = 25 if IN_GUEST else 10        # consecutive deadline misses -> soft fault
-MISS_LIMIT_B = 3                           # the restarted daemon (after SIGKILL), for the CPU hog
+MISS_LIMIT_B = 8                           # the restarted daemon (after SIGKILL), for the CPU hog
+                                           # (3 tripped without a hog in the guest: bursts of late cycles)
 OBSERVE_S = 3.0 if IN_GUEST else 1.5       # no-fault scenarios: watched this long
 CMD_TIMEOUT_S = 10.0 * TIME_SCALE
 MOVE_ROLL_RAD = math.radians(10.0)
@@ -684,7 +685,7 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     if fault == "cpu_hog":
         # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), busy 65 ms of every 75 ms;
         # armed first (python start-up is slow), started together by a line on their stdin
-        hogs = [rig.helper(HELPER_HOG, [cpu, 90, on, off, 6.0 if IN_GUEST else 3.0], f"hog{cpu}-{phase}",
+        hogs = [rig.helper(HELPER_HOG, [cpu, 90, on, off, 10.0 if IN_GUEST else 3.0], f"hog{cpu}-{phase}",
                            r"^HOG ARMED", stdin=subprocess.PIPE) for cpu in sorted(os.sched_getaffinity(0))[:2]]
         compute_s = st["cycle"]["compute_p99_s"] or T / 2
         # the loop (pinned to one CPU) runs only in the hog's idle windows: one cycle of compute C
@@ -827,8 +828,13 @@ def _no_fault(rig: Rig, fault: str, phase: str, res: Result) -> None:
     assert st["state"] == "READY", st["state"]
     if move is not None and fault != "disconnect":
         assert res.data["move_result"] == "arrived", res.data["move_result"]
-        pm = st["pose_measured"]
-        assert abs(pm["roll_rad"] - move["target"]["roll_rad"]) < math.radians(0.05), pm
+        # the drives' reported positions trail the plan by the CSP pipeline (a few cycles, more
+        # when the sim process is slowed by the flood): let them settle on the target
+        tgt = move["target"]["roll_rad"]
+        st = wait_for(lambda: (s := rig.daemon.status())["pose_measured"] and
+                      abs(s["pose_measured"]["roll_rad"] - tgt) < math.radians(0.05) and s,
+                      3.0 * max(1.0, TIME_SCALE / 4), "measured roll on the target within 0.05 deg")
+        res.data["landed_error_deg"] = math.degrees(st["pose_measured"]["roll_rad"] - tgt)
     res.data["recovered"] = {"state": st["state"], "note": "no fault: nothing to reset"}
 
 
