@@ -36,7 +36,7 @@ WHAT = {
     "disconnect": "a client sends half a request / a whole request and disconnects",
     "sigkill": "cdpsd killed with SIGKILL, then restarted (drive EMCYs from the bus trace)",
     "cpu_hog": "a SCHED_FIFO 90 hog (above the loop's 80) on each CPU, busy 65 ms of every 75 ms; "
-               "on the restarted daemon, control.deadline_miss_limit 3",
+               "on the restarted daemon, control.deadline_miss_limit 8",
 }
 EXPECTED = {
     "heartbeat_stop": "hard: heartbeat_lost -> quick stop, FAULT",
