@@ -163,18 +163,13 @@ def go_home(ctl) -> None:
     assert ctl.state.value == "READY", ctl.history.active
 
 
-STATS: dict = {}
-
-
-@settings(max_examples=35, deadline=None, derandomize=False,
+@settings(max_examples=35, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(steps)
 def test_random_moves_respect_every_limit_or_never_move(rig, script):
     ctl = rig
     assert ctl.state.value == "READY", ctl.history.active
     go_home(ctl)
-    S = STATS.setdefault(ctl.variant, {"accepted": 0, "refused_at_rest": 0, "refused_retarget": 0, "examples": 0})
-    S["examples"] += 1
     count0 = ctl.ring.count
     faults0 = len(ctl.history.snapshot())
     for k, (mv, gap) in enumerate(script):
@@ -186,11 +181,9 @@ def test_random_moves_respect_every_limit_or_never_move(rig, script):
         res = wait(ctl, ctl.submit(mv))
         what = f"step {k} {mv}"
         if res.ok:
-            S["accepted"] += 1
             tgt = res.data["target"]
             assert math.hypot(tgt["roll_rad"], tgt["pitch_rad"]) <= LIM.max_tilt_rad + 1e-12, what
         elif at_rest:
-            S["refused_at_rest"] += 1
             assert "refused" in res.error or "outside" in res.error, res.error
             c0 = ctl.ring.count
             ctl.run_cycles(30)
@@ -201,7 +194,6 @@ def test_random_moves_respect_every_limit_or_never_move(rig, script):
             assert tuple(ctl.planner.state.pose) == pose0, what
             assert ctl.state.value == "READY", what
         else:
-            S["refused_retarget"] += 1
             if running_target is not None and ctl.planner.mode == "move":
                 assert ctl.planner.target == running_target, f"{what}: a refused retarget changed the move"
         if gap:
@@ -215,17 +207,26 @@ def test_random_moves_respect_every_limit_or_never_move(rig, script):
     run_until(ctl, lambda: idle(ctl))
     ctl.run_cycles(50)                       # settle: the measured pose must stay inside too
     assert len(ctl.history.snapshot()) == faults0, ctl.history.snapshot()[-1]
-    worst = check_trajectory(ctl, columns(ctl, count0), f"script {script}")
-    S["tilt_meas_over_deg"] = max(S.get("tilt_meas_over_deg", -90.0), math.degrees(worst["tilt_meas_over_rad"]))
-    S["tension_planned_max_n"] = max(S.get("tension_planned_max_n", 0.0), worst["tension_planned_max"])
-    S["tension_planned_min_n"] = min(S.get("tension_planned_min_n", 1e9), worst["tension_planned_min"])
-    S["tension_gap_max_n"] = max(S.get("tension_gap_max_n", 0.0), worst["tension_gap_max"])
+    check_trajectory(ctl, columns(ctl, count0), f"script {script}")
 
 
-def test_the_fuzzing_exercised_both_outcomes():
-    """Runs after the property (file order): both accepted and refused moves were generated."""
-    if not STATS:
-        pytest.skip("the property test did not run (deselected)")
-    print("fuzz moves:", STATS)
-    for v, S in STATS.items():
-        assert S["accepted"] >= 5 and S["refused_at_rest"] >= 5, (v, S)
+def test_both_outcomes_on_known_moves(rig):
+    """Independent of what hypothesis generated: an accepted move keeps every limit along the
+    executed trajectory and ends on target; a refused one never moves a cable."""
+    ctl = rig
+    go_home(ctl)
+    count0 = ctl.ring.count
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=math.radians(4), pitch_rad=math.radians(-2))))
+    assert res.ok, res.error
+    run_until(ctl, lambda: idle(ctl))
+    ctl.run_cycles(50)
+    check_trajectory(ctl, columns(ctl, count0), "known accepted move")
+    assert ctl.planner.state.pose[0] == pytest.approx(math.radians(4), abs=1e-9)
+    rest0 = list(ctl._cmd_rest)
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=math.radians(17), pitch_rad=math.radians(10))))
+    assert not res.ok and "max_tilt" in res.error, res.error
+    c0 = ctl.ring.count
+    ctl.run_cycles(30)
+    cols = columns(ctl, c0)
+    for i in range(4):
+        assert all(x == rest0[i] for x in cols[f"rest_cmd_{i + 1}_m"])
