@@ -193,6 +193,15 @@ class MeasuredInput:
     fk_residual_m: float = 0.0
     enabled: bool = False
     taut: bool = False
+    resetting: bool = False         # a fault reset is in progress: drive health judged at its end
+
+
+def reset_blockers(m: MeasuredInput, tpdo_timeout_cycles: int) -> list[str]:
+    """Causes still present that would fault again at once if a reset completed now."""
+    out = [f"{m.node_ids[i]} in CiA 402 Fault" for i in range(4) if m.drive_fault[i]]
+    out += [f"{m.node_ids[i]} heartbeat lost" for i in range(4) if not m.heartbeat_ok[i]]
+    out += [f"{m.node_ids[i]} sends no TPDO" for i in range(4) if m.missed_tpdo[i] >= tpdo_timeout_cycles]
+    return out
 
 
 def check_measured(m: MeasuredInput, limits: LimitsConfig, *, following_error_m: float,
@@ -209,13 +218,15 @@ def check_measured(m: MeasuredInput, limits: LimitsConfig, *, following_error_m:
 
     for i in range(4):
         node = m.node_ids[i]
-        if m.drive_fault[i]:
+        if m.resetting:
+            pass  # drive fault/EMCY/heartbeat/TPDO: the reset's completion checks reset_blockers
+        elif m.drive_fault[i]:
             add(Violation("drive_fault", f"drive {node} (cable {names[i]}) in CiA 402 Fault", cable=i, drive=node))
-        if m.emcy[i]:
+        if m.emcy[i] and not m.resetting:
             add(Violation("emcy", f"drive {node} (cable {names[i]}) EMCY: {m.emcy[i]}", cable=i, drive=node))
-        if not m.heartbeat_ok[i]:
+        if not m.heartbeat_ok[i] and not m.resetting:
             add(Violation("heartbeat_lost", f"drive {node} (cable {names[i]}) heartbeat lost", cable=i, drive=node))
-        if m.missed_tpdo[i] >= tpdo_timeout_cycles:
+        if m.missed_tpdo[i] >= tpdo_timeout_cycles and not m.resetting:
             add(Violation("tpdo_timeout", f"drive {node} (cable {names[i]}) missed {m.missed_tpdo[i]} "
                           f"consecutive TPDOs (limit interlocks.tpdo_timeout_cycles {tpdo_timeout_cycles})",
                           cable=i, drive=node, value=m.missed_tpdo[i], limit=tpdo_timeout_cycles))

@@ -34,7 +34,7 @@ from . import commands as C
 from .config import Config
 from .interlocks import (MeasuredInput, Violation, auto_lift_target, check_measured,
                          check_output, check_sample, output_bounds, pretension_step,
-                         rest_length_compliance, workspace_violation)
+                         reset_blockers, rest_length_compliance, workspace_violation)
 from .kinematics import FKError, Pose, forward_kinematics, jacobian
 from .model import model_from_joint
 from .rt import apply_realtime, gc_frozen, set_switch_interval
@@ -559,6 +559,7 @@ class Controller:
             self.pose_measured = None
             m.fk_error = "no valid position/tension from the drives yet"
         m.consecutive_misses = self.consecutive_misses
+        m.resetting = self._reset is not None
         m.enabled = self._follow
         m.taut = self.pretensioned and self.state in (State.READY, State.MOVING, State.FAULT)
         for i in range(4):
@@ -570,9 +571,6 @@ class Controller:
                                 fk_residual_m=self.cfg.interlocks.fk_residual_m, names=self.names)
             if vs:
                 for v in vs:
-                    if self._reset is not None and v.code in ("drive_fault", "emcy", "heartbeat_lost",
-                                                              "tpdo_timeout"):
-                        continue  # being reset: judged when the reset completes
                     self._fault_v(v)
         # drive events (logged)
         for ev in self.drives.events():
@@ -1061,13 +1059,8 @@ class Controller:
         """Finish a fault reset once no drive is in Fault and the drives reached "disabled";
         refuse it (state stays FAULT) when they do not within the deadline."""
         reply, deadline = self._reset
-        m = self._meas
-        nodes = self.cfg.drives.nodes
         # a cause still present would fault again at once: wait for it to go (or fail naming it)
-        faulted = [f"{nodes[i].node_id} in CiA 402 Fault" for i in range(4) if m.drive_fault[i]]
-        faulted += [f"{nodes[i].node_id} heartbeat lost" for i in range(4) if not m.heartbeat_ok[i]]
-        faulted += [f"{nodes[i].node_id} sends no TPDO" for i in range(4)
-                    if m.missed_tpdo[i] >= self.cfg.interlocks.tpdo_timeout_cycles]
+        faulted = reset_blockers(self._meas, self.cfg.interlocks.tpdo_timeout_cycles)
         err = None if self._power_pending else self.drives.power_state().error
         if err or now > deadline:
             self._reset = None

@@ -261,3 +261,18 @@ def test_pretension_failures_name_the_cable():
     assert d.failed and "cable 2 at 30.00 N" in d.failed.message and "pretension_timeout" in d.failed.message
     d = pstep([60.0] * 4, lift=0.0699)
     assert d.failed and "outside limits.lift" in d.failed.message
+
+
+def test_resetting_defers_drive_health_and_reset_blockers_name_the_cause():
+    from controller.interlocks import MeasuredInput, check_measured, reset_blockers
+    m = MeasuredInput(tensions_n=[23.5] * 4, rest_m=[0.144] * 4, commanded_rest_m=[0.144] * 4,
+                      drive_fault=[False, True, False, False], emcy=[None, "EMCY 0x2310", None, None],
+                      heartbeat_ok=[True, True, False, True], missed_tpdo=[0, 0, 0, 12],
+                      node_ids=[1, 2, 3, 4])
+    kw = dict(following_error_m=1e-3, tpdo_timeout_cycles=10, deadline_miss_limit=5, fk_residual_m=1e-6,
+              names=["1", "2", "3", "4"])
+    codes = {v.code for v in check_measured(m, LIM, **kw)}
+    assert codes == {"drive_fault", "emcy", "heartbeat_lost", "tpdo_timeout"}
+    m.resetting = True
+    assert check_measured(m, LIM, **kw) is None
+    assert reset_blockers(m, 10) == ["2 in CiA 402 Fault", "3 heartbeat lost", "4 sends no TPDO"]
