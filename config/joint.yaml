@@ -88,6 +88,9 @@ control:
     sched_fifo_priority: 80        # SCHED_FIFO priority of the loop thread (0: off)
     lock_memory: true              # mlockall(MCL_CURRENT | MCL_FUTURE)
     cpus: [1]                      # CPU affinity of the loop thread ([]: no pinning)
+    cpu_wakeup_latency: 0 us       # PM QoS request (/dev/cpu_dma_latency) while the loop runs; off: none.
+                                   # 0 keeps idle CPUs polling: on a VM host a halted vCPU woke
+                                   # up to 19 ms late (10 misses/10k at 500 Hz), polling: 0.
 
 trajectory:
   # ruckig limits in the (roll, pitch, yaw, lift) chart of MODEL.md.

@@ -1,10 +1,15 @@
-"""Benchmark of the control loop with the four simulated drives on a python-can virtual bus.
+"""Benchmark of the control loop (controller + CiA 402 master) with four simulated drives.
 
 For each rate (default 250, 500 and 617 Hz) the real loop thread runs for N seconds (default
-60) with the CiA 402 master and the simulated drives stepped inside the cycle (as `cdpsd
---sim` does): pretension, then back-and-forth jerk-limited moves. Prints compute time and wake
-lateness (median, p99, p99.9, max), the simulator's share of the compute, and the deadline
-misses per rate. Usage: tools/bench_loop [--seconds N] [--rates 250,500,617] [--no-rt] [--cpus 0]
+60): pretension, then back-and-forth jerk-limited moves. By default the simulated drives run in
+their own process on a socket-pair bus (drivers.pairbus) and answer each SYNC as hardware would,
+so the loop thread carries exactly what it carries with real drives; ``--sim cycle`` steps them
+inside each cycle as ``cdpsd --sim`` does. Prints compute time and wake lateness (median, p99,
+p99.9, max) and the deadline misses per rate, each miss broken down; then a host floor: a thread
+with the same real-time settings and rate running a fixed work unit of the loop's median compute,
+so that misses the host itself causes (slowed or late-woken vCPUs) are told from the loop's.
+Usage: tools/bench_loop [--seconds N] [--rates 250,500,617] [--no-rt] [--cpus 0]
+[--sim process|thread|cycle] [--floor-seconds N]
 
 Other SCHED_FIFO processes on the same CPU (e.g. a cdpsd left running) share it at equal
 priority and show up as lateness and misses: benchmark on a quiet host, or pin with --cpus.
@@ -13,9 +18,11 @@ priority and show up as lateness and misses: benchmark on a quiet host, or pin w
 from __future__ import annotations
 
 import argparse
+import gc
 import itertools
 import logging
 import math
+import os
 import random
 import sys
 import time
@@ -68,13 +75,28 @@ class _TimedSim:
 _chan = itertools.count()
 
 
+def _other_cpus(loop_cpus: tuple[int, ...]) -> set[int] | None:
+    """CPUs for the simulated drives' process: those the loop is not pinned to (None: any)."""
+    try:
+        avail = os.sched_getaffinity(0)
+    except (AttributeError, OSError):
+        return None
+    rest = avail - set(loop_cpus)
+    return rest or None
+
+
 def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
-               cpus: tuple[int, ...] | None = None) -> dict:
+               cpus: tuple[int, ...] | None = None, sim_stepping: str = "process") -> dict:
+    """One rate. ``sim_stepping``: "process" (the drives in their own process on a socket-pair
+    bus, as hardware), "thread" (their own thread on a virtual bus) or "cycle" (stepped
+    inside each cycle on a virtual bus, as ``cdpsd --sim`` does)."""
     import can
 
     from . import commands as C
     from .config import load_config
     from .loop import Controller
+    from drivers.base import DriveError
+    from drivers.busload import BusLoadError, check_cycle_rate
     from drivers.cia402 import Cia402Master
     from drivers.sim.network import SimNetwork
 
@@ -85,26 +107,47 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
                                   realtime=base.control.realtime if cpus is None else
                                   replace(base.control.realtime, cpus=cpus)),
                   telemetry=replace(base.telemetry, ring_s=max(10.0, min(60.0, seconds))))
-    n = int(rate_hz * (seconds + 30)) + 1000
-    sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
-    sim = _TimedSim(SimNetwork(cfg, sim_bus), n)
-    from drivers.base import DriveError
-    try:
-        master = Cia402Master(cfg.drives, cfg.bus, 1.0 / rate_hz)
-    except DriveError as e:   # the bus-budget guard refuses the rate: report it, not a crash
-        sim_bus.shutdown()
+    try:   # the bus-budget guard refuses the rate: report it, not a crash
+        check_cycle_rate(rate_hz, cfg.bus.bitrate_bps, len(cfg.drives.nodes), cfg.bus.load_ceiling,
+                         drive_heartbeat_period_s=cfg.drives.drive_heartbeat_period_s,
+                         master_heartbeat_period_s=cfg.drives.master_heartbeat_period_s)
+    except BusLoadError as e:
         return {"rate_hz": rate_hz, "rate_refused": str(e)}
-    ctl = Controller(cfg, master, sim=sim, realtime=realtime, acct_cycles=n)
-    sim.ctl = ctl
+    n = int(rate_hz * (seconds + 30)) + 1000
+    sim = sim_bus = sp = None
+    if sim_stepping == "process":
+        from drivers.sim.process import SimProcess
+        prio = cfg.control.realtime.sched_fifo_priority
+        sp = SimProcess.start(None if base.source == "<memory>" else base.source,
+                              cpus=_other_cpus(cfg.control.realtime.cpus),
+                              sched_fifo_priority=max(0, prio - 10) if realtime and prio > 10 else 0)
+        master_bus = sp.bus
+    else:
+        sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
+        sim = _TimedSim(SimNetwork(cfg, sim_bus), n)
+        master_bus = None
+    try:
+        master = Cia402Master(cfg.drives, cfg.bus, 1.0 / rate_hz, bus=master_bus)
+    except DriveError as e:
+        if sp is not None:
+            sp.stop()
+        if sim_bus is not None:
+            sim_bus.shutdown()
+        return {"rate_hz": rate_hz, "error": str(e)}
+    ctl = Controller(cfg, master, sim=sim, realtime=realtime, acct_cycles=n,
+                     sim_stepping="thread" if sim_stepping == "process" else sim_stepping)
+    if sim is not None:
+        sim.ctl = ctl
     ctl.start()
     try:
-        st = ctl.wait_state({"DISABLED", "FAULT"}, 20.0)
+        st = ctl.wait_state({"DISABLED", "FAULT"}, 60.0)
         if st != "DISABLED":
             return {"rate_hz": rate_hz, "error": f"did not connect: {st} {ctl.status().active_fault}"}
         r = ctl.submit(C.Pretension()).wait(30.0)
         if r is None or not r.ok:
             return {"rate_hz": rate_hz, "error": f"pretension: {r}"}
         c0 = ctl.cycle_count
+        missing0 = sum(f.get("missed_tpdo_total", 0) for f in ctl.status().drives)
         t_end = time.monotonic() + seconds
         rng = random.Random(1)
         moves = refused = 0
@@ -123,24 +166,119 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
         late = list(late[c0:c1])
         comp = list(comp[c0:c1])
         work = list(work[c0:c1])
-        sim_t = list(sim.times[c0:c1])
-        misses = sum(1 for a, b in zip(late, comp) if a + b > 1.0 / rate_hz)
+        sim_t = list(sim.times[c0:c1]) if sim_stepping == "cycle" else [0.0] * (c1 - c0)
+        missed = [k for k, (a, b) in enumerate(zip(late, comp)) if a + b > 1.0 / rate_hz]
+        miss_detail = [(c0 + k, late[k], comp[k], sim_t[k], work[k]) for k in missed]
         stf = ctl.status()
-        return {"rate_hz": rate_hz, "c0": c0, "cycles": c1 - c0, "late": late, "comp": comp, "work": work, "sim": sim_t,
-                "misses": misses, "misses_total": ctl.misses_total, "moves": moves, "refused": refused,
+        missing_tpdo = sum(f.get("missed_tpdo_total", 0) for f in stf.drives) - missing0
+        return {"rate_hz": rate_hz, "c0": c0, "cycles": c1 - c0, "late": late, "comp": comp, "work": work,
+                "sim": sim_t if sim_stepping == "cycle" else [], "sim_stepping": sim_stepping,
+                "misses": len(missed), "miss_detail": miss_detail, "misses_total": ctl.misses_total,
+                "missing_tpdo": missing_tpdo, "moves": moves, "refused": refused,
                 "state": stf.state, "faults": [f"{f.code}: {f.cause}" for f in stf.faults],
-                "realtime": ctl.realtime_text}
+                "realtime": ctl.realtime_text, "rt_config": cfg.control.realtime,
+                "busy_wait_s": cfg.control.busy_wait_s}
     finally:
         ctl.shutdown(5.0)
-        sim_bus.shutdown()
+        if sp is not None:
+            sp.stop()
+        if sim_bus is not None:
+            sim_bus.shutdown()
+
+
+def _work_unit(iterations: int) -> float:
+    """A fixed piece of pure-Python float work (the same instructions every call)."""
+    s = 0.0
+    x = 0.001
+    for i in range(iterations):
+        s += math.sin(x * i) * 1.0001
+    return s
+
+
+def host_floor(rate_hz: float, seconds: float, work_s: float, rt_cfg, busy_wait_s: float,
+               realtime: bool = True) -> dict:
+    """The host's own share of misses: a thread with the loop's real-time settings, sleeping
+    to absolute deadlines at ``rate_hz`` like the loop and running each cycle a FIXED
+    pure-Python work unit calibrated to take ``work_s`` (s, median). Whatever makes identical
+    work slower or a sleeping thread wake late (other tenants of a VM host, stolen time)
+    shows up here as it does in the loop; nothing of the controller runs."""
+    import threading
+
+    from .rt import apply_realtime
+
+    out: dict = {}
+
+    def run() -> None:
+        rs = apply_realtime(rt_cfg) if realtime else None
+        try:
+            t0 = time.perf_counter()
+            _work_unit(20000)
+            per_it = (time.perf_counter() - t0) / 20000
+            iters = max(1, int(work_s / per_it))
+            for _ in range(3):                      # refine on the median of a few calls
+                ts = []
+                for _ in range(21):
+                    t0 = time.perf_counter()
+                    _work_unit(iters)
+                    ts.append(time.perf_counter() - t0)
+                ts.sort()
+                iters = max(1, int(iters * work_s / max(ts[10], 1e-9)))
+            period = 1.0 / rate_hz
+            n = max(1, int(seconds * rate_hz))
+            late = array("d", bytes(8 * n))
+            comp = array("d", bytes(8 * n))
+            clock, perf = time.monotonic, time.perf_counter
+            gc.collect()
+            gc.disable()
+            try:
+                nxt = clock() + period
+                for i in range(n):
+                    t = clock()
+                    if nxt - t > busy_wait_s:
+                        time.sleep(nxt - t - busy_wait_s)
+                    while clock() < nxt:
+                        pass
+                    late[i] = clock() - nxt
+                    t0 = perf()
+                    _work_unit(iters)
+                    comp[i] = perf() - t0
+                    nxt += period
+                    after = clock()
+                    if after > nxt:
+                        nxt += (int((after - nxt) / period) + 1) * period
+            finally:
+                gc.enable()
+            out.update(late=list(late), comp=list(comp), iterations=iters,
+                       realtime=rs.text if rs is not None else "off")
+        finally:
+            if rs is not None:
+                rs.close()
+
+    th = threading.Thread(target=run, name="host-floor")
+    th.start()
+    th.join()
+    late, comp = out["late"], out["comp"]
+    misses = sum(1 for a, b in zip(late, comp) if a + b > 1.0 / rate_hz)
+    return {"cycles": len(late), "late": late, "comp": comp, "misses": misses,
+            "iterations": out["iterations"], "realtime": out["realtime"]}
+
+
+def _per10k(k: int, n: int) -> float:
+    return k / max(1, n) * 1e4
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="bench_loop", description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="seconds per rate (default 60)")
     ap.add_argument("--rates", default="250,500,617", help="comma-separated rates in Hz")
-    ap.add_argument("--no-rt", action="store_true", help="do not try SCHED_FIFO/mlockall/affinity")
+    ap.add_argument("--no-rt", action="store_true", help="do not try SCHED_FIFO/mlockall/affinity/latency")
     ap.add_argument("--cpus", default=None, help="CPU affinity of the loop, e.g. 0 or 0,1 (default: config)")
+    ap.add_argument("--sim", default="process", choices=("process", "thread", "cycle"),
+                    help="where the simulated drives run: their own process on a socket-pair bus "
+                         "(default, as hardware), their own thread, or stepped inside each cycle "
+                         "(as cdpsd --sim)")
+    ap.add_argument("--floor-seconds", type=float, default=None,
+                    help="seconds of the host-floor run after each rate (default: --seconds; 0: none)")
     a = ap.parse_args(argv)
     try:
         rates = [float(x) for x in a.rates.split(",") if x.strip()]
@@ -152,15 +290,21 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         print(f"bench_loop: --cpus must be CPU numbers, got {a.cpus!r}", file=sys.stderr)
         return 2
-    if not a.seconds > 0 or not rates or any(not r > 0 for r in rates):
-        print("bench_loop: --seconds and every rate must be > 0", file=sys.stderr)
+    floor_s = a.seconds if a.floor_seconds is None else a.floor_seconds
+    if not a.seconds > 0 or not rates or any(not r > 0 for r in rates) or not floor_s >= 0:
+        print("bench_loop: --seconds and every rate must be > 0, --floor-seconds >= 0", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    print(f"bench_loop: control loop + CiA 402 master + 4 simulated drives (stepped in the cycle) "
-          f"on a python-can virtual bus, {a.seconds:g} s per rate")
+    # each late TPDO is a warning of the master; the benchmark counts them instead
+    logging.getLogger("drivers.cia402").setLevel(logging.ERROR)
+    where = {"process": "in their own process on a socket-pair bus (drivers.pairbus), answering each SYNC",
+             "thread": "in their own thread on a python-can virtual bus, answering each SYNC",
+             "cycle": "stepped inside each cycle on a python-can virtual bus (as cdpsd --sim)"}[a.sim]
+    print(f"bench_loop: control loop + CiA 402 master; 4 simulated drives {where}; "
+          f"{a.seconds:g} s per rate" + (f", then {floor_s:g} s of host floor" if floor_s else ""))
     ok = True
     for rate in rates:
-        r = bench_rate(rate, a.seconds, realtime=not a.no_rt, cpus=cpus)
+        r = bench_rate(rate, a.seconds, realtime=not a.no_rt, cpus=cpus, sim_stepping=a.sim)
         print(f"\n{rate:g} Hz (period {1e6 / rate:.0f} us)")
         if "rate_refused" in r:
             print(f"  refused at start by the bus budget (drivers.busload, bus.load_ceiling): {r['rate_refused']}")
@@ -170,19 +314,40 @@ def main(argv: list[str] | None = None) -> int:
             ok = False
             continue
         print(f"  real-time: {r['realtime']}")
-        print(f"  cycles {r['cycles']}, moves {r['moves']} ({r['refused']} refused), final state {r['state']}")
+        print(f"  cycles {r['cycles']}, moves {r['moves']} ({r['refused']} refused), final state {r['state']}, "
+              f"TPDOs missing at their cycle {r['missing_tpdo']} (all drives)")
         print(_row("compute (whole cycle)", r["comp"]))
         print("  of which:")
         print(_row("  move validation slice", r["work"]))
         if r["sim"]:
             print(_row("  sim.poll", r["sim"]))
             ctl_only = [c - s - w for c, s, w in zip(r["comp"], r["sim"], r["work"])]
-            print(_row("  controller + master", ctl_only))
+        else:
+            ctl_only = [c - w for c, w in zip(r["comp"], r["work"])]
+        print(_row("  controller + master", ctl_only))
         print(_row("wake lateness", r["late"]))
-        per10k = r["misses"] / max(1, r["cycles"]) * 1e4
-        print(f"  deadline misses {r['misses']} ({per10k:.2f} per 10 000 cycles)")
+        print(f"  deadline misses {r['misses']} ({_per10k(r['misses'], r['cycles']):.2f} per 10 000 cycles)")
+        for cyc, lt, cp, sm, wk in r["miss_detail"][:12]:
+            simtxt = f"sim {sm * 1e6:.0f}, " if r["sim"] else ""
+            print(f"    cycle {cyc}: lateness {lt * 1e6:.0f} us + compute {cp * 1e6:.0f} us "
+                  f"({simtxt}validation {wk * 1e6:.0f}, controller + master {(cp - sm - wk) * 1e6:.0f})")
         if r["faults"]:
             print("  faults:", "; ".join(r["faults"]))
+        if floor_s:
+            med = sorted(r["comp"])[len(r["comp"]) // 2]
+            f = host_floor(rate, floor_s, med, r["rt_config"], r["busy_wait_s"], realtime=not a.no_rt)
+            fc = sorted(f["comp"])
+            fm = fc[len(fc) // 2]
+            print(f"  host floor: the same thread settings and rate, a fixed pure-Python work unit of "
+                  f"the loop's median compute ({fm * 1e6:.0f} us), nothing of the controller:")
+            print(f"    identical work took  p99 {_pct(fc, 0.99) / fm:.2f}x   p99.9 {_pct(fc, 0.999) / fm:.2f}x   "
+                  f"max {fc[-1] / fm:.2f}x its median; cycles slower than 2x: {sum(x > 2 * fm for x in fc)}")
+            print(_row("  wake lateness", f["late"]))
+            fp = _per10k(f["misses"], f["cycles"])
+            lp = _per10k(r["misses"], r["cycles"])
+            print(f"    deadline misses {f['misses']} in {f['cycles']} cycles ({fp:.2f} per 10 000): "
+                  f"the loop's {lp:.2f} per 10 000 is {lp - fp:+.2f} beyond this host's floor")
+    gc.collect()     # free the planners' ruckig objects before the interpreter exits
     return 0 if ok else 1
 
 

@@ -201,6 +201,11 @@ def format_status(st: dict) -> str:
         lines.append("drives       " + "  ".join(
             f"{d.get('node_id')}:{d.get('cia402_state')}{'' if d.get('heartbeat_ok') else ' (no heartbeat)'}"
             for d in drives))
+        bad = [f"{d.get('node_id')}: {d.get('missed_tpdo_total') or 0} missed TPDOs, "
+               f"{d.get('garbage_frames') or 0} undecodable frames" for d in drives
+               if d.get("missed_tpdo_total") or d.get("garbage_frames")]
+        if bad:
+            lines.append("bus          " + "; ".join(bad))
     cy = st.get("cycle") or {}
     if cy:
         lat, comp = cy.get("lateness_p99_s"), cy.get("compute_p99_s")

@@ -148,11 +148,15 @@ class DaemonConfig:
 @dataclass(frozen=True, slots=True)
 class RealtimeConfig:
     """Real-time settings of the loop thread, each applied only when permitted (logged if not):
-    SCHED_FIFO priority (0: off), mlockall, CPU affinity (empty: no pinning)."""
+    SCHED_FIFO priority (0: off), mlockall, CPU affinity (empty: no pinning), and the CPU
+    wake-up latency requested through PM QoS (/dev/cpu_dma_latency, s; None: no request) while
+    the loop runs: 0 keeps idle CPUs polling instead of halting, so a sleeping loop wakes on
+    time (cyclictest does the same)."""
 
     sched_fifo_priority: int = 80
     lock_memory: bool = True
     cpus: tuple[int, ...] = (1,)
+    cpu_wakeup_latency_s: float | None = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -527,11 +531,16 @@ def _control(sec: _Section) -> ControlConfig:
     if not isinstance(cpus_raw, list) or not all(
             isinstance(c, int) and not isinstance(c, bool) and 0 <= c < 1024 for c in cpus_raw):
         raise ConfigError(rt.key("cpus"), cpus_raw, "a list of CPU numbers (0..1023), [] for no pinning")
+    wake_raw = rt.raw("cpu_wakeup_latency")
+    try:
+        wake = None if wake_raw == "off" else rt.q("cpu_wakeup_latency", "time", lo=0.0, lo_open=False, hi=0.01)
+    except ConfigError as e:
+        raise ConfigError(e.key, e.value, e.expected + ", or off (no PM QoS request)") from None
     rt.done()
     sec.done()
     return ControlConfig(rate_hz=rate, deadline_miss_limit=int(misses), command_queue=int(queue),
                          busy_wait_s=busy, status_rate_hz=status,
-                         realtime=RealtimeConfig(int(prio), lock, tuple(cpus_raw)))
+                         realtime=RealtimeConfig(int(prio), lock, tuple(cpus_raw), wake))
 
 
 def _axis(sec: _Section, angular: bool) -> AxisLimits:

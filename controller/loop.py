@@ -150,10 +150,17 @@ class Controller:
 
     def __init__(self, cfg: Config, drives, sim=None, *, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, realtime: bool = True,
-                 acct_cycles: int = ACCT_LEN):
+                 acct_cycles: int = ACCT_LEN, sim_stepping: str = "cycle"):
+        if sim_stepping not in ("cycle", "thread"):
+            raise ValueError(f"sim_stepping: got {sim_stepping!r}; expected 'cycle' or 'thread'")
         self.cfg = cfg
         self.drives = drives
         self.sim = sim
+        # "cycle": the simulated drives are stepped at the start of each cycle (deterministic);
+        # "thread": they run in their own thread and answer each SYNC as hardware does, so
+        # the loop thread carries only the controller and the master
+        self._sim_in_cycle = sim is not None and sim_stepping == "cycle"
+        self._sim_thread = sim is not None and sim_stepping == "thread"
         self.clock = clock
         self._sleep = sleep
         self._realtime = realtime
@@ -323,12 +330,14 @@ class Controller:
     # ================================================================== thread
     def _thread_main(self) -> None:
         ok = False
+        rt_settings = None
         try:
             # RT settings BEFORE the drives start: mlockall can take seconds (8.6 s in the
             # emulated HIL guest), and once drives.start() returns their consumer heartbeat
             # runs; a gap longer than drive_consumer_timeout quick-stops them (EMCY 0x8130).
             if self._realtime:
-                self.realtime_text = apply_realtime(self.cfg.control.realtime)
+                rt_settings = apply_realtime(self.cfg.control.realtime)
+                self.realtime_text = rt_settings.text
             else:
                 self.realtime_text = "real-time settings off (tool/test)"
             ok = self._connect()
@@ -340,6 +349,8 @@ class Controller:
         finally:
             # a failed start-up stays visible as FAULT (with its cause); else OFF
             self._finish(keep_fault=not ok)
+            if rt_settings is not None:
+                rt_settings.close()           # drop the CPU wake-up latency request
 
     def _finish(self, keep_fault: bool = False) -> None:
         if self._shutdown_done.is_set():
@@ -351,8 +362,10 @@ class Controller:
                 # a few cycles so that the disable controlword reaches the drives
                 for _ in range(3):
                     now = self.clock()
-                    if self.sim is not None:
+                    if self._sim_in_cycle:
                         self.sim.poll(now)
+                    elif self._sim_thread:
+                        self._sleep(self.period_s)
                     self.drives.poll(now)
                     self.drives.send(now, self._hold_or_measured(), (0.0,) * 4)
         except Exception as e:
@@ -361,6 +374,8 @@ class Controller:
             self.drives.close()
         except Exception as e:
             log.warning("closing the drives: %s", e)
+        if self._sim_thread:
+            self.sim.stop_thread()
         for _ in self._workers:
             try:
                 self._write_q.put_nowait(None)
@@ -400,7 +415,7 @@ class Controller:
                             drive=getattr(e, "node_id", None))
             return False
         finally:
-            if stepping == "thread":
+            if stepping == "thread" and not self._sim_thread:
                 self.sim.stop_thread()
         self._heartbeat_grace_until = self.clock() + self.cfg.drives.drive_heartbeat_timeout_s
         self._set_state(State.DISABLED, "drives connected")
@@ -470,6 +485,7 @@ class Controller:
             self.consecutive_misses += 1
         else:
             self.consecutive_misses = 0
+        self.ring.set_timing(comp, miss)       # this cycle's row: put during the cycle
         if self.cycle_count % self._status_every == 0:
             if self.cycle_count % (self._status_every * 50) == 0 or self._stats.count == 0:
                 self._stats = self._cycle_stats()
@@ -514,7 +530,7 @@ class Controller:
             self._in_cycle = False
 
     def _cycle_body(self, now: float, late: float) -> None:
-        if self.sim is not None:
+        if self._sim_in_cycle:
             self.sim.poll(now)
         fb = self.drives.poll(now)
         m = self._meas
@@ -1227,6 +1243,7 @@ class Controller:
         for f in fb:
             out.append({"node_id": f.node_id, "cable": f.cable, "cia402_state": f.state,
                         "heartbeat_ok": f.heartbeat_ok, "missed_tpdo_total": f.missed_total,
+                        "garbage_frames": f.garbage_frames,
                         "emcy": f.last_emcy.text() if f.last_emcy is not None else None})
         return tuple(out)
 

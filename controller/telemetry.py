@@ -104,6 +104,14 @@ class Ring:
             k += 4
         self.count += 1
 
+    def set_timing(self, compute_s: float, miss: bool) -> None:
+        """Complete the newest row with its cycle's compute time (s) and deadline miss, known
+        only once the cycle has ended (the loop thread only, after put)."""
+        if self.count:
+            i = (self.count - 1) % self.capacity
+            self._cols[2][i] = compute_s
+            self._cols[4][i] = 1.0 if miss else 0.0
+
     def max_rows(self) -> int:
         """The most rows a snapshot may take (90 % of the ring: safe against overwrite)."""
         return max(1, int(self.capacity * 0.9))

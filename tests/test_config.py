@@ -154,3 +154,15 @@ def test_cli_bad_config_exits_nonzero(tmp_path, raw_config):
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert "joint.base_hole_radius" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_cpu_wakeup_latency(parse, raw_config, cfg):
+    assert cfg.control.realtime.cpu_wakeup_latency_s == 0.0
+    raw_config["control"]["realtime"]["cpu_wakeup_latency"] = "off"
+    assert parse(raw_config).control.realtime.cpu_wakeup_latency_s is None
+    raw_config["control"]["realtime"]["cpu_wakeup_latency"] = "50 us"
+    assert parse(raw_config).control.realtime.cpu_wakeup_latency_s == pytest.approx(50e-6)
+    for bad in ("-1 us", "20 ms", "fast", 5):
+        raw_config["control"]["realtime"]["cpu_wakeup_latency"] = bad
+        e = _err(parse, raw_config)
+        assert e.key == "control.realtime.cpu_wakeup_latency" and "or off" in e.expected, (bad, e)

@@ -419,9 +419,35 @@ def test_realtime_settings_never_crash():
     import gc
     from controller.config import RealtimeConfig
     from controller.rt import apply_realtime, gc_frozen
-    text = apply_realtime(RealtimeConfig(sched_fifo_priority=0, lock_memory=False, cpus=(999,)))
-    assert "not permitted" in text and "cpus [999]" in text
+    rs = apply_realtime(RealtimeConfig(sched_fifo_priority=0, lock_memory=False, cpus=(999,),
+                                       cpu_wakeup_latency_s=None))
+    assert "not permitted" in rs.text and "cpus [999]" in rs.text and "wake-up" not in rs.text
+    rs.close()
+    assert rs.latency_fd is None
     was = gc.isenabled()
     with gc_frozen():
         assert not gc.isenabled()
     assert gc.isenabled() == was
+
+
+def test_cpu_latency_request_held_and_released(tmp_path):
+    """The PM QoS request writes the latency as a 32-bit count of us and lasts while the fd is
+    open; a device that cannot be opened is a reason in the text, never an exception."""
+    import os
+    import struct
+    from controller.config import RealtimeConfig
+    from controller.rt import apply_realtime, request_cpu_latency
+    dev = tmp_path / "cpu_dma_latency"
+    dev.write_bytes(b"")
+    fd, err = request_cpu_latency(25e-6, str(dev))
+    assert err is None and fd is not None
+    os.close(fd)
+    assert struct.unpack("=i", dev.read_bytes()) == (25,)
+    fd, err = request_cpu_latency(0.0, str(tmp_path / "missing" / "dev"))
+    assert fd is None and "needs root or write access" in err
+    rs = apply_realtime(RealtimeConfig(sched_fifo_priority=0, lock_memory=False, cpus=(),
+                                       cpu_wakeup_latency_s=0.0))
+    assert "cpu wake-up latency 0 us" in rs.text
+    rs.close()
+    rs.close()
+    assert rs.latency_fd is None

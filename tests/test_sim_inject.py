@@ -166,3 +166,19 @@ def test_sim_clear_of_one_drive(rig):
     rep = dispatch(disp, ctl, "sim_clear", {"drive": 2})
     assert rep["ok"], rep
     assert not switches(sim, 2)["garbage"] and switches(sim, 3)["garbage"]
+
+
+def test_garbage_frames_are_counted_in_the_status(rig):
+    """Undecodable frames on a drive's COB-IDs are counted per drive in the status (the API's
+    `drives` list and the CLI's status lines), not only logged."""
+    from controller.cli_daemon import format_status
+    cfg, ctl, sim = rig
+    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    before = {d["node_id"]: d["garbage_frames"] for d in ctl.status().drives}
+    assert before == {1: 0, 2: 0, 3: 0, 4: 0}
+    assert dispatch(disp, ctl, "sim_inject", {"fault": "garbage", "drive": 3})["ok"]
+    ctl.run_cycles(60)
+    after = {d["node_id"]: d["garbage_frames"] for d in ctl.status().drives}
+    assert after[3] > 0 and after[1] == after[2] == after[4] == 0, after
+    text = format_status(ctl.status().to_dict())
+    assert "undecodable frames" in text and f"{after[3]} undecodable frames" in text, text

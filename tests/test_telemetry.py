@@ -63,3 +63,30 @@ def test_postmortem_path_unique_and_safe(tmp_path):
     b = postmortem_path(str(tmp_path), "bad/code x", 1_800_000_000.456)
     assert a != b and a.endswith("-tension_low.csv") and os.path.dirname(b) == str(tmp_path)
     assert "/" not in os.path.basename(b).replace(".csv", "")[:-10]
+
+
+def test_set_timing_completes_the_newest_row_after_the_cycle():
+    r = Ring(10)
+    r.set_timing(1.0, True)                  # nothing written yet: no row to complete, no error
+    fill(r, 12)
+    r.set_timing(3.5e-4, True)
+    s = r.snapshot(3)
+    comp, miss = list(s.column("compute_s")), list(s.column("miss"))
+    assert comp[-1] == 3.5e-4 and miss[-1] == 1.0
+    assert comp[:2] == [2e-5, 2e-5]          # older rows keep what they had
+
+
+def test_loop_records_compute_time_and_misses_in_the_ring():
+    """The controller's CSV columns compute_s and miss carry each cycle's figures (they were
+    written as 0 before the cycle's end was known)."""
+    from sim_rig import sim_controller
+    from controller.config import load_config
+    with sim_controller(load_config(), "ringtiming") as (ctl, _sim, _m, _cfg):
+        ctl.run_cycles(50)
+        s = ctl.ring.snapshot(40)
+        comp = list(s.column("compute_s"))
+        _, comp_acct, _, _ = ctl.accounting()
+        assert all(c > 0.0 for c in comp), comp
+        n = ctl.cycle_count
+        assert comp[-1] == comp_acct[(n - 1) % len(comp_acct)]
+        assert set(s.column("miss")) <= {0.0, 1.0}

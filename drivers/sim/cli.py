@@ -3,6 +3,9 @@
     cdps-drive-sim --channel vcan0 [--config config/joint.yaml] [--interface socketcan]
                    [--fault "snap 2"]... [--log-level WARNING]
 
+``--interface pair --channel FD`` uses an inherited Unix socket pair (drivers.pairbus) instead
+of a CAN interface: the benchmark runs the drives in their own process that way.
+
 Opens the bus (kernel receive filters for the frames the drives consume), powers the four
 drives on (boot-up messages), runs them in a thread and prints ``READY nodes=1,2,3,4 ...``.
 Then it reads fault commands on stdin, one per line (see :mod:`drivers.sim.faults`), e.g.
@@ -29,8 +32,9 @@ def _parser() -> argparse.ArgumentParser:
                                 description="Simulated CiA 402 cable drives with the joint as their load.")
     p.add_argument("--channel", required=True, help="CAN channel, e.g. vcan0 (virtual: any name)")
     p.add_argument("--config", default=None, help="joint configuration (default config/joint.yaml)")
-    p.add_argument("--interface", default="socketcan", choices=("socketcan", "virtual"),
-                   help="python-can interface (default socketcan)")
+    p.add_argument("--interface", default="socketcan", choices=("socketcan", "virtual", "pair"),
+                   help="python-can interface (default socketcan; pair: the channel is an inherited "
+                        "socket-pair file descriptor)")
     p.add_argument("--fault", action="append", default=[], metavar="'FAULT NODE [VALUE]'",
                    help="fault active from the start, as after 'inject', e.g. --fault 'snap 2' (repeatable)")
     p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
@@ -66,8 +70,12 @@ def main(argv: list[str] | None = None) -> int:
             _say(f"ERROR --fault {spec!r}: {exc}")
             return 2
     try:
-        bus = can.Bus(interface=args.interface, channel=args.channel,
-                      can_filters=sim_can_filters(cfg) if args.interface == "socketcan" else None)
+        if args.interface == "pair":
+            from drivers.pairbus import PairBus
+            bus = PairBus(channel=args.channel, can_filters=sim_can_filters(cfg))
+        else:
+            bus = can.Bus(interface=args.interface, channel=args.channel,
+                          can_filters=sim_can_filters(cfg) if args.interface == "socketcan" else None)
     except (OSError, can.CanError, ValueError) as exc:
         hint = (f"; create it with: ip link add dev {args.channel} type vcan && ip link set up {args.channel}"
                 if args.interface == "socketcan" else "")
@@ -109,7 +117,9 @@ def main(argv: list[str] | None = None) -> int:
         threading.Thread(target=read_commands, name="sim-stdin", daemon=True).start()
     try:
         while not stop.wait(0.5):
-            pass
+            if not net.thread_running:       # the bus went away: nothing left to simulate
+                _say(f"ERROR bus: {net.bus_error or 'the drives thread ended'}")
+                break
     finally:
         net.stop_thread()
         bus.shutdown()

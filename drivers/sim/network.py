@@ -74,6 +74,7 @@ class SimNetwork:
         self.tx_errors = 0
         self.foreign_frames = 0     # extended ids, error frames, ids no drive listens to
         self.step_s_max = 0.0
+        self.bus_error: str | None = None   # thread mode: why the thread ended on its own
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -191,7 +192,13 @@ class SimNetwork:
             now = clock()
             deadline = self.next_deadline_s()
             wait = MAX_WAIT_S if deadline is None else min(MAX_WAIT_S, max(deadline - now, MIN_TICK_S))
-            msg = self.bus.recv(wait)
+            try:
+                msg = self.bus.recv(wait)
+            except can.CanOperationError as exc:   # the bus went away (e.g. a socket pair's peer)
+                log.warning("sim: bus receive failed, drives stopped: %s", exc)
+                self.bus_error = str(exc)
+                self._stop.set()
+                return
             with self._lock:
                 now = clock()
                 while msg is not None:
@@ -217,6 +224,10 @@ class SimNetwork:
             self.power_on(self.clock())
         self._thread = threading.Thread(target=self.run, name="cdps-drive-sim", daemon=True)
         self._thread.start()
+
+    @property
+    def thread_running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
 
     def stop_thread(self, timeout_s: float = 2.0) -> None:
         self._stop.set()
