@@ -21,12 +21,12 @@ from typing import Callable, NamedTuple, Sequence
 from .config import Config, LimitsConfig
 from .kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
 from .model import JointModel
-from .statics import PretensionError, auto_lift, elastic_equilibrium, solve_statics, stability
+from .statics import PretensionError, Stability, auto_lift, elastic_equilibrium, solve_statics, stability
 
 __all__ = ["Violation", "workspace_violation", "check_sample", "check_planned_move", "auto_lift_target",
            "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",
            "PretensionDecision", "pretension_step", "rest_length_compliance", "geometric_lengths", "rest_lengths",
-           "estimate_pose"]
+           "estimate_pose", "stability_violation", "at_move_time"]
 
 _AXES = ("roll", "pitch", "yaw", "lift")
 
@@ -119,11 +119,20 @@ def check_sample(model: JointModel, t_s: float, pose: Pose, limits: LimitsConfig
     if v is None:
         v, res = _tension_violation(model, pose, limits, names, limits.planning_margin_n)
         if v is None and check_stability:
-            st = stability(model, pose, res.tensions_n)
-            if not st.stable:
-                v = Violation("unstable", f"equilibrium unstable (stiffness eigenvalue "
-                                          f"{min(st.eigenvalues):.3g} <= 0)",
-                              value=min(st.eigenvalues), limit=0.0)
+            v = stability_violation(stability(model, pose, res.tensions_n))
+    return at_move_time(v, t_s)
+
+
+def stability_violation(st: Stability) -> Violation | None:
+    """The violation of an unstable equilibrium (``statics.stability``'s verdict), or None."""
+    if st.stable:
+        return None
+    return Violation("unstable", f"equilibrium unstable (stiffness eigenvalue {min(st.eigenvalues):.3g} <= 0)",
+                     value=min(st.eigenvalues), limit=0.0)
+
+
+def at_move_time(v: Violation | None, t_s: float) -> Violation | None:
+    """A planned-move violation with the time along the move (s) in its message."""
     if v is not None:
         return v._replace(message=f"{v.message} at t={t_s:.3f} s of the move", time_s=t_s)
     return None

@@ -32,14 +32,15 @@ from typing import Any, Callable, Sequence
 
 from . import commands as C
 from .config import Config
-from .interlocks import (MeasuredInput, Violation, auto_lift_target, check_measured,
+from .interlocks import (MeasuredInput, Violation, at_move_time, auto_lift_target, check_measured,
                          check_output, check_sample, output_bounds, pretension_step,
-                         reset_blockers, rest_length_compliance, workspace_violation)
+                         reset_blockers, rest_length_compliance, stability_violation,
+                         workspace_violation)
 from .kinematics import FKError, Pose, forward_kinematics, jacobian
 from .model import model_from_joint
 from .rt import apply_realtime, gc_frozen, set_switch_interval
 from .states import FaultClass, FaultHistory, FaultRecord, State, fault_class, transition
-from .statics import solve_statics
+from .statics import solve_statics, stability, stability_steps
 from .telemetry import STATE_CODES, Ring, postmortem_path, write_csv
 from .trajectory import MotionState, PlanError, Planner, plan_offline
 
@@ -48,7 +49,7 @@ __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
 log = logging.getLogger(__name__)
 
 RETARGET_LEAD_S = 0.1        # a retarget while moving starts this long after it is received
-WORK_FRACTION = 0.5          # move validation runs in each cycle until this fraction of the period
+WORK_FRACTION = 0.2          # move validation runs in each cycle until this fraction of the period
 SAMPLE_COST_S = 120e-6       # assumed cost of one validated sample (statics, amortized stability)
 WORK_MAX_S = 600e-6          # ... and at most this long per cycle
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
@@ -340,6 +341,7 @@ class Controller:
                 self.realtime_text = rt_settings.text
             else:
                 self.realtime_text = "real-time settings off (tool/test)"
+            self._warm_up()
             ok = self._connect()
             if ok:
                 self._run_realtime()
@@ -351,6 +353,25 @@ class Controller:
             self._finish(keep_fault=not ok)
             if rt_settings is not None:
                 rt_settings.close()           # drop the CPU wake-up latency request
+
+    def _warm_up(self) -> None:
+        """Make the expensive first calls before the first cycle instead of inside one: numpy's
+        LAPACK set-up in the stability check (47-126 ms on the development host) and ruckig's
+        first offline plan; then a whole validation of a small move. Never raises."""
+        t0 = time.perf_counter()
+        try:
+            home = self.model.home
+            stability(self.model, home)
+            tgt = Pose(home[0] + 0.01, home[1], home[2], home[3])
+            job = _MoveJob(0, MotionState(home, (0.0,) * 4, (0.0,) * 4), (tgt[0], tgt[1], tgt[2], None),
+                           0.5, None, None, purpose="warm-up")
+            for _ in self._validation(job):
+                pass
+            if job.error:
+                log.warning("warm-up validation of a 0.57 deg roll: %s", job.error)
+        except Exception as e:  # pragma: no cover - the warm-up only saves time
+            log.warning("warm-up failed (first move validation will be slower): %r", e)
+        log.info("warm-up %.1f ms", (time.perf_counter() - t0) * 1e3)
 
     def _finish(self, keep_fault: bool = False) -> None:
         if self._shutdown_done.is_set():
@@ -932,7 +953,12 @@ class Controller:
             stab = stab_step is not None and (t >= next_stab or t >= dur)
             if stab:
                 next_stab = t + stab_step
-            v = check_sample(self.model, t, pose, cfg.limits, self.names, check_stability=stab)
+            v = check_sample(self.model, t, pose, cfg.limits, self.names)
+            if v is None and stab:
+                # the stability check (~150 us) in short steps, so that a cycle's budget holds
+                yield
+                st = yield from stability_steps(self.model, pose)
+                v = at_move_time(stability_violation(st), t)
             if v is not None:
                 job.error = f"move refused: {v.message}"
                 return

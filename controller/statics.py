@@ -23,7 +23,7 @@ from .model import JointModel, model_from_joint
 __all__ = [
     "StaticsResult", "Verdict", "PretensionError", "solve_statics", "check_tensions",
     "auto_lift", "solve_free_length", "potential", "potential_gradient", "stiffness_matrix",
-    "stability", "elastic_equilibrium", "complete_joint_config", "home_lengths",
+    "stability", "stability_steps", "elastic_equilibrium", "complete_joint_config", "home_lengths",
     "spring_force",
 ]
 
@@ -226,29 +226,38 @@ def _elastic_gradient(model: JointModel, pose: Pose, rest: Sequence[float]):
     return grad, tens, st, J
 
 
-def stiffness_matrix(model: JointModel, pose: Pose, tensions_n: Sequence[float] | None = None,
-                     *, h: float = 1e-7) -> list[list[float]]:
-    """4x4 stiffness d^2U/dx^2 of the equilibrium at ``pose`` with elastic cables (E*A from
-    config) pretensioned to ``tensions_n`` (default: the statics solution). Units mix N/rad,
-    N*m/rad, N/m per (roll, pitch, yaw, lift). Central differences of the analytic gradient."""
+def _rest_for(model: JointModel, pose: Pose, tensions_n: Sequence[float] | None) -> list[float]:
     if tensions_n is None:
         tensions_n = solve_statics(model, pose).tensions_n
     L = cable_vectors(model.geo, pose).lengths
-    rest = [L[i] / (1.0 + tensions_n[i] / model.axial_rigidity_n[i]) for i in range(4)]
-    Kx = [[0.0] * 4 for _ in range(4)]
-    for k in range(4):
-        xp, xm = list(pose), list(pose)
-        xp[k] += h
-        xm[k] -= h
-        gp = _elastic_gradient(model, Pose(*xp), rest)[0]
-        gm = _elastic_gradient(model, Pose(*xm), rest)[0]
-        for r in range(4):
-            Kx[r][k] = (gp[r] - gm[r]) / (2.0 * h)
+    return [L[i] / (1.0 + tensions_n[i] / model.axial_rigidity_n[i]) for i in range(4)]
+
+
+def _stiffness_column(model: JointModel, pose: Pose, rest: Sequence[float], k: int, h: float) -> list[float]:
+    xp, xm = list(pose), list(pose)
+    xp[k] += h
+    xm[k] -= h
+    gp = _elastic_gradient(model, Pose(*xp), rest)[0]
+    gm = _elastic_gradient(model, Pose(*xm), rest)[0]
+    return [(gp[r] - gm[r]) / (2.0 * h) for r in range(4)]
+
+
+def _symmetrised(cols: Sequence[Sequence[float]]) -> list[list[float]]:
+    Kx = [[cols[c][r] for c in range(4)] for r in range(4)]
     for r in range(4):  # symmetrise the finite-difference round-off
         for c in range(r + 1, 4):
             s = 0.5 * (Kx[r][c] + Kx[c][r])
             Kx[r][c] = Kx[c][r] = s
     return Kx
+
+
+def stiffness_matrix(model: JointModel, pose: Pose, tensions_n: Sequence[float] | None = None,
+                     *, h: float = 1e-7) -> list[list[float]]:
+    """4x4 stiffness d^2U/dx^2 of the equilibrium at ``pose`` with elastic cables (E*A from
+    config) pretensioned to ``tensions_n`` (default: the statics solution). Units mix N/rad,
+    N*m/rad, N/m per (roll, pitch, yaw, lift). Central differences of the analytic gradient."""
+    rest = _rest_for(model, pose, tensions_n)
+    return _symmetrised([_stiffness_column(model, pose, rest, k, h) for k in range(4)])
 
 
 class Stability(NamedTuple):
@@ -257,14 +266,33 @@ class Stability(NamedTuple):
     stiffness: list[list[float]]
 
 
-def stability(model: JointModel, pose: Pose, tensions_n: Sequence[float] | None = None) -> Stability:
-    """Whether the elastic equilibrium is stable (stiffness positive definite)."""
+def _stability_of(model: JointModel, Kx: list[list[float]]) -> Stability:
     import numpy as np
 
-    Kx = np.array(stiffness_matrix(model, pose, tensions_n))
+    K = np.array(Kx)
     s = np.diag([1.0, 1.0, 1.0, model.geo.p_m])  # lift in units of p: comparable entries
-    ev = np.linalg.eigvalsh(s @ Kx @ s)
-    return Stability(bool(ev.min() > 0.0), tuple(float(v) for v in ev), Kx.tolist())
+    ev = np.linalg.eigvalsh(s @ K @ s)
+    return Stability(bool(ev.min() > 0.0), tuple(float(v) for v in ev), Kx)
+
+
+def stability(model: JointModel, pose: Pose, tensions_n: Sequence[float] | None = None) -> Stability:
+    """Whether the elastic equilibrium is stable (stiffness positive definite)."""
+    return _stability_of(model, stiffness_matrix(model, pose, tensions_n))
+
+
+def stability_steps(model: JointModel, pose: Pose, tensions_n: Sequence[float] | None = None,
+                    *, h: float = 1e-7):
+    """``stability`` cut into six short steps (statics, one stiffness column each, the
+    eigenvalues) for a caller that must stay inside a time budget: a generator that yields
+    None between the steps and returns the Stability (``st = yield from stability_steps(..)``);
+    the result is the same as ``stability``'s."""
+    rest = _rest_for(model, pose, tensions_n)
+    cols = []
+    for k in range(4):
+        yield
+        cols.append(_stiffness_column(model, pose, rest, k, h))
+    yield
+    return _stability_of(model, _symmetrised(cols))
 
 
 def elastic_equilibrium(model: JointModel, rest_lengths_m: Sequence[float], guess: Pose,

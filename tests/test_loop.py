@@ -451,3 +451,33 @@ def test_cpu_latency_request_held_and_released(tmp_path):
     rs.close()
     rs.close()
     assert rs.latency_fd is None
+
+
+def test_unstable_move_refused_by_the_budgeted_stability_check(cfg, monkeypatch):
+    """The in-loop validation runs the stability check in steps (statics.stability_steps): an
+    unstable sample refuses the move naming the eigenvalue and the time along the move."""
+    import controller.loop as L
+    from controller.statics import Stability
+
+    def unstable(model, pose, tensions_n=None):
+        yield
+        return Stability(abs(pose[0]) < D(2), (-3.0 if abs(pose[0]) >= D(2) else 1.0,), [])
+
+    ctl, _ = make(cfg)
+    pretension(ctl)
+    monkeypatch.setattr(L, "stability_steps", unstable)
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(4))))
+    assert not res.ok and "equilibrium unstable (stiffness eigenvalue -3 <= 0)" in res.error, res.error
+    assert "s of the move" in res.error
+    assert ctl.state.value == "READY"
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(1))))
+    assert res.ok, res.error
+
+
+def test_warm_up_makes_the_first_calls_before_the_loop(cfg, caplog):
+    import logging
+    ctl, _ = make(cfg)
+    with caplog.at_level(logging.INFO, logger="controller.loop"):
+        ctl._warm_up()
+    assert any("warm-up" in r.message and r.levelno == logging.INFO for r in caplog.records)
+    assert not any(r.levelno >= logging.WARNING for r in caplog.records), caplog.text

@@ -179,3 +179,24 @@ def test_elastic_equilibrium_recovers_pose(model):
     pose, tens, _ = elastic_equilibrium(model, rest, model.home)
     assert pose == pytest.approx(x, abs=1e-8)
     assert tens == pytest.approx(r.tensions_n, abs=1e-5)
+
+
+def test_stability_steps_is_stability_in_short_steps(model):
+    """The loop's budgeted form gives exactly stability's verdict, eigenvalues and stiffness,
+    in six steps (five yields)."""
+    from controller.statics import stability_steps
+    from dataclasses import replace
+    for mdl, pose in ((model, model.home), (model, Pose(0.1, 0.05, 0.2, 0.05)),
+                      (replace(model, axial_rigidity_n=(1e-3,) * 4), model.home)):
+        gen = stability_steps(mdl, pose)
+        yields = 0
+        try:
+            while True:
+                next(gen)
+                yields += 1
+        except StopIteration as stop:
+            st = stop.value
+        ref = stability(mdl, pose)
+        assert yields == 5
+        assert st.stable == ref.stable and st.eigenvalues == ref.eigenvalues and st.stiffness == ref.stiffness
+    assert not st.stable
