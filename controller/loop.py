@@ -553,6 +553,8 @@ class Controller:
     def _cycle_body(self, now: float, late: float) -> None:
         if self._sim_in_cycle:
             self.sim.poll(now)
+            # the simulated drives stand in for hardware: the validation budget is the controller's
+            self._t_cycle0 = time.perf_counter()
         fb = self.drives.poll(now)
         m = self._meas
         ea = self.ea
