@@ -50,7 +50,7 @@ log = logging.getLogger(__name__)
 
 RETARGET_LEAD_S = 0.1        # a retarget while moving starts this long after it is received
 WORK_FRACTION = 0.2          # move validation runs in each cycle until this fraction of the period
-SAMPLE_COST_S = 120e-6       # assumed cost of one validated sample (statics, amortized stability)
+SAMPLE_COST_S = 120e-6       # assumed cost of one validation step (a sample, or a sixth of a stability check)
 WORK_MAX_S = 600e-6          # ... and at most this long per cycle
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
 POSTMORTEM_DELAY_S = 0.5     # the post-mortem includes this much of the reaction
@@ -235,6 +235,7 @@ class Controller:
         self._gen_job: _MoveJob | None = None
         self._t_cycle0 = 0.0
         self._work_s = 0.0               # time spent on move validation in the current cycle
+        self._steps_per_cycle: float | None = None  # validation steps per budget-limited cycle (EWMA)
         self._write_q: queue.Queue = queue.Queue(maxsize=16)
         self._done_q: deque = deque()
         self._postmortems: list = []    # (due_s, record, end_count)
@@ -870,9 +871,14 @@ class Controller:
             dur = plan_offline(self.cfg.trajectory, self.planner.predicted(lead * self.period_s), t, speed).duration
         except PlanError:
             return lead
-        samples = dur / self.cfg.trajectory.check_step_s + 2
+        tc = self.cfg.trajectory
+        steps = dur / tc.check_step_s + 3
+        if self.cfg.interlocks.stability_check:
+            steps += 6 * (dur / tc.stability_step_s + 2)     # stability_steps + the step before it
         per_cycle = max(1.0, (WORK_FRACTION * self.period_s) / SAMPLE_COST_S)
-        return max(lead, int(math.ceil(1.5 * samples / per_cycle)) + 5)
+        if self._steps_per_cycle is not None:                # measured: slower on a loaded host
+            per_cycle = max(1.0, min(per_cycle, self._steps_per_cycle))
+        return max(lead, int(math.ceil(1.5 * steps / per_cycle)) + 5)
 
     def _enqueue(self, job: _MoveJob) -> None:
         if len(self._jobs) >= 8:
@@ -895,13 +901,20 @@ class Controller:
         # at least one step (progress) unless the cycle is already late in its period
         first = t_in < self._t_cycle0 + 0.75 * self.period_s
         try:
-            self._work_steps(now, until, first)
+            steps, limited = self._work_steps(now, until, first)
+            if limited and steps:   # validation steps a cycle's budget holds (for retarget leads)
+                e = self._steps_per_cycle
+                self._steps_per_cycle = float(steps) if e is None else 0.8 * e + 0.2 * steps
         finally:
             self._work_s = time.perf_counter() - t_in
 
-    def _work_steps(self, now: float, until: float, first: bool) -> None:
+    def _work_steps(self, now: float, until: float, first: bool) -> tuple[int, bool]:
+        """Run validation steps until ``until`` (perf_counter s); returns (steps run, whether
+        the budget rather than the lack of work ended them)."""
+        steps = 0
         while first or time.perf_counter() < until:
             first = False
+            steps += 1
             if self._gen is None:
                 while self._jobs:
                     job = self._jobs.popleft()
@@ -910,7 +923,7 @@ class Controller:
                     self._gen, self._gen_job = self._validation(job), job
                     break
                 else:
-                    return
+                    return steps - 1, False
             job = self._gen_job
             if job.purpose == "move" and job is not self._pending:
                 self._gen = self._gen_job = None
@@ -925,6 +938,7 @@ class Controller:
                 self._gen = self._gen_job = None
                 job.error = f"move refused: planner error {e!r}"
                 self._plan_done(job, now)
+        return steps, True
 
     def _validation(self, job: _MoveJob):
         """Generator: the planned-move check of ``job``, one sample per step (results in job)."""
