@@ -35,14 +35,22 @@ class Reply:
         self._event = threading.Event()
         self._result: Result | None = None
 
-    def resolve(self, result: Result) -> bool:
-        """Answer once; True if this call answered (False: it was answered or abandoned before)."""
+    def resolve(self, result: Result, *, deliver: bool = True) -> bool:
+        """Answer once; True if this call answered (False: it was answered or abandoned before).
+        ``deliver=False`` settles the answer (a later abandon fails) without waking the
+        requester yet: the loop first makes the state the answer announces visible, then
+        calls ``deliver()``."""
         with _RESOLVE_LOCK:
             if self._result is not None:
                 return False
             self._result = result
-        self._event.set()
+        if deliver:
+            self._event.set()
         return True
+
+    def deliver(self) -> None:
+        """Wake the requester of an answer settled with ``resolve(..., deliver=False)``."""
+        self._event.set()
 
     def abandon(self, text: str) -> bool:
         """The requester gives up (e.g. the API's deadline passed): the reply is answered with

@@ -11,8 +11,9 @@ Each cycle (period = 1 / control.rate):
 Timing: absolute deadlines on the monotonic clock (next += period), sleep until
 control.busy_wait before the deadline, then spin. gc is frozen and disabled in the loop;
 SCHED_FIFO / mlockall / affinity when permitted (controller.rt). Moves are validated inside
-the loop thread, one trajectory sample at a time in each cycle's slack (until WORK_FRACTION
-of the period): no other thread competes with the cycle for the GIL. Files are written by the
+the loop thread, in short steps after each cycle's output (until the cycle's compute reaches
+WORK_FRACTION of the period, at most WORK_CYCLE_S): no other thread competes with the cycle for
+the GIL. The first calls of numpy/ruckig are made before the first cycle (``_warm_up``). Files are written by the
 "cdps-writer" thread, which defers to the cycle. The public API is
 /work/notes/CONTROLLER_CONTRACT.md: ``Controller(cfg, drives, sim)``, ``start``, ``submit``,
 ``status``, ``shutdown``, ``run_cycles`` (tests, no real time).
@@ -50,8 +51,10 @@ log = logging.getLogger(__name__)
 
 RETARGET_LEAD_S = 0.1        # a retarget while moving starts this long after it is received
 WORK_FRACTION = 0.2          # move validation runs in each cycle until this fraction of the period
+WORK_CYCLE_S = 350e-6        # ... or until the cycle's compute reaches this, whichever is first
 SAMPLE_COST_S = 120e-6       # assumed cost of one validation step (a sample, or a sixth of a stability check)
 WORK_MAX_S = 600e-6          # ... and at most this long per cycle
+WORK_MIN_S = 100e-6          # ... but at least this long when the controller alone used the budget
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
 POSTMORTEM_DELAY_S = 0.5     # the post-mortem includes this much of the reaction
 ACCT_LEN = 4096              # cycles of lateness/compute kept for the status statistics
@@ -128,6 +131,7 @@ class _MoveJob:
     switch_cycle: int | None  # None: start as soon as validated (at rest)
     reply: C.Reply | None
     purpose: str = "move"    # "move" | "pretension"
+    lead_s: float = 0.0      # a retarget: time from its submission to its switch cycle (s)
     # results
     done: bool = False
     error: str | None = None
@@ -236,6 +240,7 @@ class Controller:
         self._t_cycle0 = 0.0
         self._work_s = 0.0               # time spent on move validation in the current cycle
         self._steps_per_cycle: float | None = None  # validation steps per budget-limited cycle (EWMA)
+        self._work_budget_s = min(WORK_FRACTION * self.period_s, WORK_CYCLE_S)
         self._write_q: queue.Queue = queue.Queue(maxsize=16)
         self._done_q: deque = deque()
         self._postmortems: list = []    # (due_s, record, end_count)
@@ -859,6 +864,8 @@ class Controller:
         self._cancel_pending("superseded by a newer move")
         self._job_seq += 1
         job = _MoveJob(self._job_seq, start, tuple(tgt), cmd.speed, switch, reply)
+        if switch is not None:
+            job.lead_s = (switch - self.cycle_count) * self.period_s
         self._pending = job
         self._enqueue(job)
 
@@ -875,7 +882,7 @@ class Controller:
         steps = dur / tc.check_step_s + 3
         if self.cfg.interlocks.stability_check:
             steps += 6 * (dur / tc.stability_step_s + 2)     # stability_steps + the step before it
-        per_cycle = max(1.0, (WORK_FRACTION * self.period_s) / SAMPLE_COST_S)
+        per_cycle = max(1.0, self._work_budget_s / SAMPLE_COST_S)
         if self._steps_per_cycle is not None:                # measured: slower on a loaded host
             per_cycle = max(1.0, min(per_cycle, self._steps_per_cycle))
         return max(lead, int(math.ceil(1.5 * steps / per_cycle)) + 5)
@@ -894,12 +901,16 @@ class Controller:
 
     # ================================================================== workers
     def _work(self, now: float) -> None:
-        """Advance the move validation until WORK_FRACTION of the period has been used in
-        this cycle (at least one step, so that it always progresses)."""
+        """Advance the move validation until the cycle's compute reaches its budget
+        (WORK_FRACTION of the period, at most WORK_CYCLE_S; at least one step while the cycle
+        is not late in its period, so that it always progresses)."""
         t_in = time.perf_counter()
-        until = min(self._t_cycle0 + WORK_FRACTION * self.period_s, t_in + WORK_MAX_S)
-        # at least one step (progress) unless the cycle is already late in its period
+        # progress (at least one step, at least WORK_MIN_S) unless the cycle is late in its period
         first = t_in < self._t_cycle0 + 0.75 * self.period_s
+        until = self._t_cycle0 + self._work_budget_s
+        if first:
+            until = max(until, t_in + WORK_MIN_S)
+        until = min(until, t_in + WORK_MAX_S)
         try:
             steps, limited = self._work_steps(now, until, first)
             if limited and steps:   # validation steps a cycle's budget holds (for retarget leads)
@@ -1052,20 +1063,24 @@ class Controller:
         elif self.cycle_count > job.switch_cycle:
             self._pending = None
             job.reply.resolve(C.Result(False, f"move refused: validating the retarget took longer than "
-                                              f"{RETARGET_LEAD_S * 1e3:.0f} ms; the current move continues", {}))
+                                              f"its {job.lead_s * 1e3:.0f} ms lead; the current move continues", {}))
         # else: wait for the switch cycle (checked every cycle below)
 
     def _start_move(self, job: _MoveJob) -> None:
         self._pending = None
+        # settle the answer first (a requester that gave up meanwhile cancels the move), make
+        # the move visible in the status, then wake the requester: whoever reads the status
+        # after an accepted move sees it MOVING, never the READY of before
         if not job.reply.resolve(C.Result(True, "", {"move_id": job.job_id, "duration_s": job.duration_s,
-                                                     "target": pose_dict(job.final_target)})):
+                                                     "target": pose_dict(job.final_target)}), deliver=False):
             log.warning("move %s not started: its requester gave up waiting (%s)", job.job_id,
                         job.reply.wait(0).error if job.reply.wait(0) else "answered")
             return
         self.planner.set_target(job.final_target, job.speed)
-        self._event("move_start", f"move {job.job_id}")
         self._move = {"id": job.job_id, "active": True, "result": None, "duration_s": job.duration_s,
                       "elapsed_s": 0.0, "target": pose_dict(job.final_target)}
+        self._event("move_start", f"move {job.job_id}")    # publishes the status
+        job.reply.deliver()
 
     # ================================================================== power
     def _request_power(self, target: str) -> None:

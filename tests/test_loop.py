@@ -481,3 +481,24 @@ def test_warm_up_makes_the_first_calls_before_the_loop(cfg, caplog):
         ctl._warm_up()
     assert any("warm-up" in r.message and r.levelno == logging.INFO for r in caplog.records)
     assert not any(r.levelno >= logging.WARNING for r in caplog.records), caplog.text
+
+
+def test_an_accepted_move_is_visible_before_its_requester_wakes(cfg):
+    """When a move's reply wakes the requester, the status already says MOVING with the move
+    active (a client polling the status right after the reply never sees the READY of before)."""
+    import threading
+    ctl, _ = make(cfg)
+    pretension(ctl)
+    reply = ctl.submit(C.Move(roll_rad=D(3)))
+    seen = []
+
+    class Recorder(threading.Event):
+        def set(self):
+            st = ctl.status()
+            seen.append((st.state, st.move["active"], st.move["id"]))
+            super().set()
+
+    reply._event = Recorder()
+    res = wait(ctl, reply)
+    assert res.ok, res.error
+    assert seen == [("MOVING", True, res.data["move_id"])], seen
