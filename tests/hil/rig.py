@@ -1,7 +1,7 @@
 """Shared HIL rig: the daemon ``cdpsd`` and the simulated drives (``python -m drivers.sim``) as
 separate processes on the real-kernel vcan, a raw-socket bus recorder in the test process and
-small helpers. Used by tests/hil/test_controller_hil.py (and meant for any HIL test that needs
-the daemon against the simulated drives over SocketCAN).
+small helpers. Used by tests/hil/test_controller_hil.py, tests/hil/test_fault_matrix.py and
+tests/hil/test_drives_hil.py (the sim only).
 
 Process cost in the emulated guest: ~15 s of imports per Python process, so a test module
 starts ONE sim and ONE daemon (module-scoped fixture), started concurrently (the master's
@@ -20,18 +20,19 @@ import subprocess
 import sys
 import threading
 import time
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 import yaml
 
 from controller.client import Client
-from controller.config import load_config
+from controller.config import Config, load_config
 
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, REPO_ROOT, TIME_SCALE, HilProcess
 
 __all__ = ["write_config", "popen_python", "SimProcess", "Daemon", "BusRecorder", "write_candump",
-           "wait_for", "Feedback", "tpdo_feedback", "rpdo_frames", "TRACE_ROOT"]
+           "wait_for", "Feedback", "tpdo_feedback", "rpdo_frames", "TRACE_ROOT", "TRAJECTORY_AXES"]
 
 TRACE_ROOT = Path(os.environ.get("CDPS_HIL_TRACE_ROOT", REPO_ROOT / "out" / "hil-traces"))
 """Where per-test and per-module trace directories go (as conftest.hil_trace_dir)."""
@@ -42,14 +43,26 @@ def _ms(seconds: float) -> str:
     return f"{seconds * 1000:g} ms"
 
 
-def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0,
+TRAJECTORY_AXES = ("roll", "pitch", "yaw", "lift")
+
+
+def _scale_quantity(text: Any, factor: float) -> str:
+    """``"30 deg/s"`` x 2 -> ``"60 deg/s"`` (a YAML quantity: number, space, unit)."""
+    num, unit = str(text).split(" ", 1)
+    return f"{float(num) * factor:g} {unit}"
+
+
+def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeout_extra: float = 1.0,
+                 limits_scale: float = 1.0,
                  tpdo_timeout_cycles: int | None = None, miss_limit: int | None = None,
                  pretension_timeout_s: float | None = None, postmortem_dir: Path | None = None,
                  channel: str = CHANNEL, overrides: dict[str, Any] | None = None) -> Path:
     """config/joint.yaml for SocketCAN ``channel`` at ``rate_hz``, heartbeat periods/timeouts
-    multiplied by ``hb_scale``, boot/SDO timeouts by TIME_SCALE, state timeouts by
-    min(TIME_SCALE, 5), absolute EDS/post-mortem paths; ``overrides``: dotted keys of the YAML
-    (e.g. ``{"trajectory.check_step": "40 ms"}``) set last. Validated by the loader before use."""
+    multiplied by ``hb_scale`` (the drive heartbeat timeout by ``hb_scale * hb_timeout_extra``),
+    boot/SDO timeouts by TIME_SCALE, state timeouts by min(TIME_SCALE, 5), every trajectory
+    axis's velocity/acceleration/jerk limit by ``limits_scale``, absolute EDS/post-mortem paths;
+    ``overrides``: dotted keys of the YAML (e.g. ``{"trajectory.check_step": "40 ms"}``) set
+    last. Validated by the loader before use."""
     src = REPO_ROOT / "config" / "joint.yaml"
     data = yaml.safe_load(src.read_text())
     base = load_config(src)
@@ -60,12 +73,17 @@ def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0,
         "master_heartbeat_period": _ms(d.master_heartbeat_period_s * hb_scale),
         "drive_consumer_timeout": _ms(d.drive_consumer_timeout_s * hb_scale),
         "drive_heartbeat_period": _ms(d.drive_heartbeat_period_s * hb_scale),
-        "drive_heartbeat_timeout": _ms(d.drive_heartbeat_timeout_s * hb_scale),
+        "drive_heartbeat_timeout": _ms(d.drive_heartbeat_timeout_s * hb_scale * hb_timeout_extra),
         "boot_timeout": _ms(d.boot_timeout_s * TIME_SCALE),
         "sdo_timeout": _ms(d.sdo_timeout_s * TIME_SCALE),
         "state_timeout": _ms(d.state_timeout_s * min(TIME_SCALE, 5.0)),
     })
     data["control"]["rate"] = f"{rate_hz:g} Hz"
+    if limits_scale != 1.0:
+        for ax in TRAJECTORY_AXES:
+            lim = data["trajectory"][ax]
+            for k in ("velocity", "acceleration", "jerk"):
+                lim[k] = _scale_quantity(lim[k], limits_scale)
     if miss_limit is not None:
         data["control"]["deadline_miss_limit"] = int(miss_limit)
     if tpdo_timeout_cycles is not None:
@@ -113,8 +131,10 @@ class SimProcess:
         self.proc = popen_python(["-m", "drivers.sim", "--channel", channel, "--config", str(config_path)],
                                  name, log_dir, stdin=subprocess.PIPE)
 
-    def wait_ready(self, timeout_s: float = DEFAULT_READY_TIMEOUT_S) -> str:
-        return self.proc.wait_for_line(r"^READY nodes=", timeout_s).string
+    def wait_ready(self, timeout_s: float = DEFAULT_READY_TIMEOUT_S, nodes: Sequence[int] | None = None) -> str:
+        """The sim's ``READY nodes=...`` line; with ``nodes``, exactly those node ids."""
+        pattern = r"^READY nodes=" if nodes is None else rf"^READY nodes={','.join(map(str, nodes))} "
+        return self.proc.wait_for_line(pattern, timeout_s).string
 
     def command(self, line: str) -> list[str]:
         """Send one stdin command; return its output lines up to its ``OK`` line (a test
@@ -145,12 +165,14 @@ class Daemon:
     """``python -m controller.daemon --config F --socket S`` (real SocketCAN mode).
 
     Construct (starts the process, returns at once), then :meth:`wait_ready` (the daemon's
-    "state DISABLED: drives connected" or "start-up fault" log line, needs --log-level INFO)."""
+    "state DISABLED: drives connected" or "start-up fault" log line, needs --log-level INFO) or,
+    at a quieter log level, :meth:`wait_serving` (its socket answers)."""
 
     READY_RE = r"state DISABLED: drives connected|start-up fault"
 
     def __init__(self, config_path: Path, sock: Path, log_dir: Path, name: str = "cdpsd",
                  log_level: str = "INFO", cmd_timeout_s: float = 10.0 * TIME_SCALE) -> None:
+        self.config_path = config_path
         self.sock = sock
         self.name = name
         self.cmd_timeout_s = cmd_timeout_s
@@ -158,8 +180,32 @@ class Daemon:
                                   "--socket", str(sock), "--log-level", log_level], name, log_dir)
         self.client = Client(sock, timeout_s=cmd_timeout_s)
 
+    @cached_property
+    def config(self) -> Config:
+        """The configuration the daemon was started with (loaded on first use)."""
+        return load_config(self.config_path)
+
     def wait_ready(self, timeout_s: float = DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE) -> str:
         return self.proc.wait_for_line(self.READY_RE, timeout_s).string
+
+    def wait_serving(self, states: Sequence[str] = ("DISABLED", "FAULT"),
+                     timeout_s: float = DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE,
+                     every_s: float = 0.5) -> dict:
+        """Poll ``status`` on the socket until the state is one of ``states`` (returned status);
+        AssertionError with the log tail if the daemon exits or is not up in ``timeout_s``."""
+        end = time.monotonic() + timeout_s
+        while True:
+            if self.proc.returncode is not None:
+                raise AssertionError(f"{self.name} exited {self.proc.returncode}:\n{self.proc.tail()}")
+            try:
+                st = self.client.call("status")
+                if st["state"] in states:
+                    return st
+            except Exception:
+                self.client.close()
+            if time.monotonic() > end:
+                raise AssertionError(f"{self.name} not up:\n{self.proc.tail()}")
+            time.sleep(every_s)
 
     def call(self, cmd: str, args: dict | None = None, timeout_s: float | None = None) -> Any:
         """``Client.call`` (result, or raises controller.client.CommandFailed)."""
@@ -283,28 +329,23 @@ def _plain(cid: int) -> bool:
     return not cid & (CAN_EFF | CAN_RTR | CAN_ERR)
 
 
-def tpdo_feedback(frames: Iterable[Frame], node_ids: Sequence[int]) -> list[Feedback]:
-    """Every TPDO1 (0x180 + node, 8 bytes: statusword u16, position i32, torque i16, LE)."""
-    cobs = {0x180 + n: n for n in node_ids}
-    out = []
+def _pdo1(frames: Iterable[Frame], node_ids: Sequence[int], cob_base: int) -> Iterable[tuple]:
+    """Every 8-byte classic frame on ``cob_base`` + node: (t_s, node_id, u16, i32, i16), LE."""
+    cobs = {cob_base + n: n for n in node_ids}
     for t, cid, data in frames:
         n = cobs.get(cid)
         if n is not None and _plain(cid) and len(data) == 8:
-            sw, counts, tq = struct.unpack("<Hih", data)
-            out.append(Feedback(t, n, sw, counts, tq))
-    return out
+            yield (t, n, *struct.unpack("<Hih", data))
+
+
+def tpdo_feedback(frames: Iterable[Frame], node_ids: Sequence[int]) -> list[Feedback]:
+    """Every TPDO1 (0x180 + node, 8 bytes: statusword u16, position i32, torque i16, LE)."""
+    return [Feedback(*f) for f in _pdo1(frames, node_ids, 0x180)]
 
 
 def rpdo_frames(frames: Iterable[Frame], node_ids: Sequence[int]) -> list[tuple[float, int, int, int, int]]:
     """Every RPDO1 (0x200 + node, 8 bytes): (t_s, node_id, controlword, target counts, torque offset ‰)."""
-    cobs = {0x200 + n: n for n in node_ids}
-    out = []
-    for t, cid, data in frames:
-        n = cobs.get(cid)
-        if n is not None and _plain(cid) and len(data) == 8:
-            cw, counts, tq = struct.unpack("<Hih", data)
-            out.append((t, n, cw, counts, tq))
-    return out
+    return list(_pdo1(frames, node_ids, 0x200))
 
 
 def wait_for(pred: Callable[[], Any], timeout_s: float, what: str, every_s: float = 0.05) -> Any:

@@ -12,9 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -29,7 +26,8 @@ from controller.kinematics import Pose
 from drivers import power as pw
 from drivers.cia402 import Cia402Master
 
-from .conftest import DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
+from .conftest import DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE
+from .rig import TRACE_ROOT, SimProcess
 
 CONFIG_PATH = REPO_ROOT / "config" / "joint.yaml"
 CFG = load_config(CONFIG_PATH)
@@ -52,50 +50,12 @@ COMMAND_TIMEOUT_S = 10.0 * TIME_SCALE
 TENSION_RESOLUTION_N = CFG.drives.nodes[0].rated_torque_nm / 1000 / CFG.drives.nodes[0].drum_radius_m
 
 
-def _trace_root() -> Path:
-    return Path(os.environ.get("CDPS_HIL_TRACE_ROOT", REPO_ROOT / "out" / "hil-traces"))
-
-
-class SimProcess:
-    """The sim drives process with a command pipe (stdin) and its output read by HilProcess."""
-
-    def __init__(self, channel: str, log_dir: Path) -> None:
-        log_dir.mkdir(parents=True, exist_ok=True)
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        popen = subprocess.Popen(
-            [sys.executable, "-m", "drivers.sim", "--channel", channel, "--config", str(CONFIG_PATH)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-            bufsize=1, env=env, cwd=str(REPO_ROOT), start_new_session=True)
-        self.proc = HilProcess("sim", popen, log_dir / "sim.log")
-        self.proc.wait_for_line(r"^READY nodes=1,2,3,4 ", DEFAULT_READY_TIMEOUT_S)
-
-    def command(self, line: str) -> list[str]:
-        """Send one command line; return the output lines up to and including its OK answer."""
-        start = len(self.proc.lines())
-        assert self.proc.popen.stdin is not None
-        self.proc.popen.stdin.write(line + "\n")
-        self.proc.popen.stdin.flush()
-        match = self.proc.wait_for_line(r"^(OK|ERROR)\b", COMMAND_TIMEOUT_S, start=start)
-        assert match.group(1) == "OK", f"sim refused {line!r}: {match.string}"
-        lines = self.proc.lines()[start:]
-        return lines[: lines.index(match.string) + 1]
-
-    def status(self) -> dict[int, dict[str, str]]:
-        """Per node: the key=value fields of the sim's STATUS lines."""
-        out = {}
-        for line in self.command("status"):
-            if line.startswith("STATUS node "):
-                head, rest = line[len("STATUS node "):].split(":", 1)
-                out[int(head)] = dict(kv.split("=", 1) for kv in rest.split() if "=" in kv)
-        return out
-
-    def stop(self) -> int:
-        return self.proc.stop()
-
-
 @pytest.fixture(scope="module")
 def sim(can_channel: str):
-    proc = SimProcess(can_channel, _trace_root() / "test_drives_hil" / "_sim_process")
+    """The sim drives process (rig.SimProcess: fault commands on stdin, ``states()`` per node)."""
+    proc = SimProcess(CONFIG_PATH, TRACE_ROOT / "test_drives_hil" / "_sim_process", channel=can_channel,
+                      cmd_timeout_s=COMMAND_TIMEOUT_S)
+    proc.wait_ready(DEFAULT_READY_TIMEOUT_S, nodes=NODE_IDS)
     yield proc
     rc = proc.stop()
     assert rc == 0, f"sim exited with {rc}; last output:\n{proc.proc.tail()}"
@@ -179,7 +139,7 @@ def test_boot_all_four_drives_to_operation_enabled(master: Cia402Master, sim: Si
     # the sim drives start at the home pose: 23.5 N in every cable (torque resolution 0.21 N)
     for f in fb:
         assert f.tension_n == pytest.approx(23.5, abs=TENSION_RESOLUTION_N + 0.05), f
-    status = sim.status()
+    status = sim.states()
     assert sorted(status) == list(NODE_IDS)
     for n, s in status.items():
         assert s["state"] == "Operation_enabled" and s["nmt"] == "operational" and s["mode"] == "8", s
@@ -314,7 +274,7 @@ def test_snapped_cable_and_tension_spike_show_in_the_feedback(master: Cia402Mast
     _, fb = loop.until(lambda fb: abs(fb[0].tension_n) < 0.5 and fb[3].tension_n > 70,
                        50 * PERIOD_S + 2 * TIME_SCALE, "snap and spike in the TPDOs")
     assert fb[3].tension_n == pytest.approx(23.5 + 60, abs=TENSION_RESOLUTION_N + 0.1)
-    assert sim.status()[1]["tension"] == "0.000N"
+    assert sim.states()[1]["tension"] == "0.000N"
     sim.command("clear")
     _, fb = loop.until(lambda fb: all(abs(f.tension_n - 23.5) < 0.5 for f in fb),
                        50 * PERIOD_S + 2 * TIME_SCALE, "tensions back")
@@ -366,7 +326,7 @@ def test_master_killed_drives_quick_stop_by_consumer_heartbeat(
     with can.Logger(str(hil_trace_dir / "bus_sync_emcy_hb.log")) as trace:
         proc = start_process(["-c", MASTER_SCRIPT, args], ready=r"^MASTER ENABLED",
                              timeout_s=DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE, name="master")
-        for n, s in sim.status().items():
+        for n, s in sim.states().items():
             assert s["state"] == "Operation_enabled", (n, s)
         last_hb = None
         while (msg := listener.recv(0.0)) is not None:   # start-up frames: logged, not awaited
@@ -400,7 +360,7 @@ def test_master_killed_drives_quick_stop_by_consumer_heartbeat(
     for node, dt in after_hb.items():
         assert timeout <= dt <= timeout + slack, f"node {node}: EMCY 0x8130 {dt:.3f} s after the last " \
                                                  f"master heartbeat (consumer timeout {timeout:g} s)"
-    for n, s in sim.status().items():
+    for n, s in sim.states().items():
         assert s["state"] == "Quick_stop_active", (n, s)
         assert "0x8130" in s["emcy"]
     (hil_trace_dir / "kill_summary.json").write_text(json.dumps(
