@@ -8,7 +8,8 @@ one sim process and one daemon for the whole module (the daemon is restarted onl
 SIGKILL scenarios), a raw-socket bus recorder thread in this pytest process (it keeps recording
 when the daemon is killed; kernel filters keep the flooder's ids out), and short-lived
 import-free helper processes (flooder, CPU hogs). The test talks JSON to the daemon's Unix
-socket through ``controller.client.Client`` (no cdpsctl processes).
+socket through ``controller.client.Client`` (no cdpsctl processes). The sim, daemon, recorder,
+configuration writer and frame decoding are tests/hil/rig.py's.
 
 For each scenario, with T = 1/control.rate (the cycle) and S = the scheduling allowance
 (0.1 s on a host, 0.5 s in the emulated guest: the sim's stdin thread, the guest's 2 emulated
@@ -45,25 +46,21 @@ fails), the whole bus trace as candump ``.log`` in ``out/hil-traces/test_fault_m
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 import re
-import signal
 import socket
 import struct
 import subprocess
-import sys
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-import yaml
 
-from controller.client import Client, CommandFailed
 from controller.config import load_config
 from controller.interlocks import output_bounds
 from controller.kinematics import Pose
@@ -74,11 +71,13 @@ from controller.trajectory import MotionState, plan_offline
 from drivers.pdo import DriveScale
 from drivers.sim.faults import FAULT_NAMES
 
+from . import rig as hil
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
+from .rig import SOL_CAN_RAW, CAN_RAW_FILTER, BusRecorder, Daemon, SimProcess, popen_python, rpdo_frames
 
 OUT = REPO_ROOT / "out" / "fault-matrix"
 RESULTS = Path(os.environ.get("CDPS_FAULT_RESULTS", OUT / "results"))
-TRACE_DIR = Path(os.environ.get("CDPS_HIL_TRACE_ROOT", REPO_ROOT / "out" / "hil-traces")) / "test_fault_matrix"
+TRACE_DIR = hil.TRACE_ROOT / "test_fault_matrix"
 
 RATE_HZ = 25.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slower; at 50 Hz the
                                            # sim's plant step, up to 27 ms, cannot keep up)
@@ -106,44 +105,16 @@ PHASES = ("holding", "moving")
 
 
 # ----------------------------------------------------------------------------- configuration
-def _scaled(seconds: float) -> str:
-    return f"{seconds * 1000:g} ms"
-
-
 def write_config(path: Path, miss_limit: int = MISS_LIMIT) -> Path:
-    """config/joint.yaml for vcan0 at RATE_HZ with scaled timeouts and absolute paths."""
-    data = yaml.safe_load((REPO_ROOT / "config" / "joint.yaml").read_text())
-    base = load_config(REPO_ROOT / "config" / "joint.yaml")
-    data["drives"]["units"]["eds"] = str(REPO_ROOT / "config" / data["drives"]["units"]["eds"])
-    data["bus"].update({"interface": "socketcan", "channel": CHANNEL, "trace": "none"})
-    d = base.drives
-    data["drives"].update({
-        "master_heartbeat_period": _scaled(d.master_heartbeat_period_s * HB_SCALE),
-        "drive_consumer_timeout": _scaled(d.drive_consumer_timeout_s * HB_SCALE),
-        "drive_heartbeat_period": _scaled(d.drive_heartbeat_period_s * HB_SCALE),
-        "drive_heartbeat_timeout": _scaled(d.drive_heartbeat_timeout_s * HB_SCALE * HB_TIMEOUT_EXTRA),
-        "boot_timeout": _scaled(d.boot_timeout_s * TIME_SCALE),
-        "sdo_timeout": _scaled(d.sdo_timeout_s * TIME_SCALE),
-        "state_timeout": _scaled(d.state_timeout_s * min(TIME_SCALE, 5.0)),
-    })
-    data["control"]["rate"] = f"{RATE_HZ:g} Hz"
-    data["control"]["status_rate"] = f"{min(RATE_HZ, 50.0):g} Hz"
-    data["control"]["deadline_miss_limit"] = miss_limit
-    data["interlocks"]["tpdo_timeout_cycles"] = TPDO_TIMEOUT_CYCLES
-    data["interlocks"]["following_error"] = f"{FE_M * 1e3:g} mm"
-    # at 25 Hz the whole move is checked at the cycle (one sample per cycle fits the slack)
-    data["trajectory"]["check_step"] = f"{max(10.0, 1000.0 / RATE_HZ):g} ms"
-    for ax, unit in (("roll", "deg"), ("pitch", "deg"), ("yaw", "deg"), ("lift", "mm")):
-        lim = data["trajectory"][ax]
-        for k in ("velocity", "acceleration", "jerk"):
-            num, u = str(lim[k]).split(" ", 1)
-            lim[k] = f"{float(num) * VEL_SCALE:g} {u}"
-    data["interlocks"]["pretension_timeout"] = f"{10.0 * min(TIME_SCALE, 3.0):g} s"
-    data["telemetry"]["postmortem_dir"] = str(OUT / "postmortem")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump(data, sort_keys=False))
-    load_config(path)  # refuse a bad test config here, with the loader's message
-    return path
+    """config/joint.yaml for vcan0 at RATE_HZ with scaled timeouts and limits (rig.write_config)."""
+    return hil.write_config(
+        path, rate_hz=RATE_HZ, hb_scale=HB_SCALE, hb_timeout_extra=HB_TIMEOUT_EXTRA, limits_scale=VEL_SCALE,
+        tpdo_timeout_cycles=TPDO_TIMEOUT_CYCLES, miss_limit=miss_limit,
+        pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
+        overrides={"control.status_rate": f"{min(RATE_HZ, 50.0):g} Hz",
+                   "interlocks.following_error": f"{FE_M * 1e3:g} mm",
+                   # at 25 Hz the whole move is checked at the cycle (one sample per cycle fits the slack)
+                   "trajectory.check_step": f"{max(10.0, 1000.0 / RATE_HZ):g} ms"})
 
 
 CONFIG_PATH = write_config(OUT / "joint-fault-matrix.yaml")
@@ -157,92 +128,19 @@ DRV = CFG.drives
 SIM_TPDO_STOP = "tpdo_stop" in FAULT_NAMES
 
 
-# ----------------------------------------------------------------------------- bus recorder
-SOL_CAN_RAW, CAN_RAW_FILTER, SO_RXQ_OVFL, SO_RCVBUFFORCE = 101, 1, 40, 33
-CAN_EFF, CAN_RTR, CAN_ERR = 0x80000000, 0x40000000, 0x20000000
-
-
-class BusRecorder:
-    """Every frame on vcan0 except the flooder's ids 0x001-0x07F (kernel filters), with the
-    receive time on CLOCK_MONOTONIC; counts kernel drops (SO_RXQ_OVFL)."""
-
-    def __init__(self, channel: str) -> None:
-        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
-        filt = [(0x000, 0x7FF)] + [(k << 7, 0x780) for k in range(1, 16)]
-        s.setsockopt(SOL_CAN_RAW, CAN_RAW_FILTER, b"".join(struct.pack("=II", i, m) for i, m in filt))
-        for opt in (SO_RCVBUFFORCE, socket.SO_RCVBUF):
-            try:
-                s.setsockopt(socket.SOL_SOCKET, opt, 8 << 20)
-                break
-            except OSError:
-                continue
-        s.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
-        s.bind((channel,))
-        s.settimeout(0.2)
-        self.sock = s
-        self.channel = channel
-        self.frames: list[tuple[float, int, bytes]] = []
-        self.dropped = 0
-        self.wall_offset = time.time() - time.monotonic()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="bus-recorder", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        recvmsg, mono, append = self.sock.recvmsg, time.monotonic, self.frames.append
-        space = socket.CMSG_SPACE(4)
-        while not self._stop.is_set():
-            try:
-                raw, anc, _, _ = recvmsg(16, space)
-            except socket.timeout:
-                continue
-            except OSError:
-                return
-            t = mono()
-            if len(raw) < 16:
-                continue
-            cid, dlc = struct.unpack_from("=IB", raw)
-            for lvl, typ, val in anc:
-                if lvl == socket.SOL_SOCKET and typ == SO_RXQ_OVFL and len(val) >= 4:
-                    self.dropped = struct.unpack("=I", val[:4])[0]
-            append((t, cid, raw[8:8 + min(dlc, 8)]))
-
-    def mark(self) -> int:
-        return len(self.frames)
-
-    def since(self, start: int, end: int | None = None) -> list[tuple[float, int, bytes]]:
-        return self.frames[start:end]
-
-    def close(self, log_path: Path) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.sock.close()
-        log_path.parent.mkdir(parents=True, exist_ok=True)
-        with log_path.open("w") as f:
-            for t, cid, data in self.frames:
-                if cid & CAN_EFF:
-                    ident = f"{cid & 0x1FFFFFFF:08X}"
-                else:
-                    ident = f"{cid & 0x7FF:03X}"
-                body = "R" if cid & CAN_RTR else data.hex().upper()
-                f.write(f"({t + self.wall_offset:.6f}) {self.channel} {ident}#{body}\n")
-
-
+# ----------------------------------------------------------------------------- setpoint check
 def check_setpoints(frames) -> dict:
     """(3): decode every RPDO (8 bytes on 0x200+node) and check it against the output bounds:
     rest length in [rest_min, rest_max] (+ 1 count), torque offset |tq| <= ceiling torque
     (+ 1 per mille), step from the previous target <= step_max (+ 1 count) whenever the frame
     commands enable operation (the drive follows it)."""
-    by_cob = {0x200 + n: i for i, n in enumerate(NODE_IDS)}
+    index = {n: i for i, n in enumerate(NODE_IDS)}
     prev: list[float | None] = [None] * 4
     n_rpdo, viol = 0, []
     worst = {"rest_margin_m": math.inf, "step_max_m": 0.0, "torque_max_nm": 0.0}
-    for t, cid, data in frames:
-        i = by_cob.get(cid)
-        if i is None or len(data) != 8 or cid & (CAN_EFF | CAN_RTR | CAN_ERR):
-            continue
+    for t, node, cw, counts, tq in rpdo_frames(frames, NODE_IDS):
+        i = index[node]
         n_rpdo += 1
-        cw, counts, tq = struct.unpack("<Hih", data)
         sc = SCALES[i]
         q = 1.0 / sc.counts_per_m
         rest = sc.length_from_counts(counts)
@@ -268,76 +166,12 @@ def check_setpoints(frames) -> dict:
 
 
 # ----------------------------------------------------------------------------- processes
-def _popen(args, name: str, log_dir: Path, stdin=subprocess.DEVNULL) -> HilProcess:
-    log_dir.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    env.pop("CDPS_SOCKET", None)
-    popen = subprocess.Popen([sys.executable, *args], stdin=stdin, stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True, bufsize=1, env=env,
-                             cwd=str(REPO_ROOT), start_new_session=True)
-    return HilProcess(name, popen, log_dir / f"{name}.log")
-
-
-class Sim:
-    """The simulated drives process; fault commands on its stdin."""
-
-    def __init__(self, log_dir: Path) -> None:
-        self.proc = _popen(["-m", "drivers.sim", "--channel", CHANNEL, "--config", str(CONFIG_PATH)],
-                           "sim", log_dir, stdin=subprocess.PIPE)
-        self.proc.wait_for_line(r"^READY nodes=", DEFAULT_READY_TIMEOUT_S)
-
-    def command(self, line: str) -> list[str]:
-        start = len(self.proc.lines())
-        self.proc.popen.stdin.write(line + "\n")
-        self.proc.popen.stdin.flush()
-        m = self.proc.wait_for_line(r"^(OK|ERROR)\b", CMD_TIMEOUT_S, start=start)
-        assert m.group(1) == "OK", f"sim refused {line!r}: {m.string}"
-        lines = self.proc.lines()[start:]
-        return lines[: lines.index(m.string) + 1]
-
-    def states(self) -> dict[int, dict[str, str]]:
-        out = {}
-        for line in self.command("status"):
-            if line.startswith("STATUS node "):
-                head, rest = line[len("STATUS node "):].split(":", 1)
-                out[int(head)] = dict(kv.split("=", 1) for kv in rest.split() if "=" in kv)
-        return out
-
-
-class Daemon:
+def start_daemon(sock: Path, log_dir: Path, name: str, config: Path = CONFIG_PATH) -> Daemon:
     """cdpsd on vcan0 (log level WARNING: the loop thread pays for every log line, and in the
-    guest INFO lines cost cycles); ready when its socket answers DISABLED or FAULT."""
-
-    def __init__(self, sock: Path, log_dir: Path, name: str, config: Path = CONFIG_PATH,
-                 miss_limit: int = MISS_LIMIT) -> None:
-        self.sock = sock
-        self.name = name
-        self.miss_limit = miss_limit
-        self.proc = _popen(["-m", "controller.daemon", "--config", str(config), "--socket", str(sock),
-                            "--log-level", "WARNING"], name, log_dir)
-        self.client = Client(sock, timeout_s=CMD_TIMEOUT_S)
-        end = time.monotonic() + DEFAULT_READY_TIMEOUT_S + 60 * TIME_SCALE
-        while True:
-            if self.proc.returncode is not None:
-                raise AssertionError(f"{name} exited {self.proc.returncode}:\n{self.proc.tail()}")
-            try:
-                if self.client.call("status")["state"] in ("DISABLED", "FAULT"):
-                    break
-            except Exception:
-                self.client.close()
-            if time.monotonic() > end:
-                raise AssertionError(f"{name} not up:\n{self.proc.tail()}")
-            time.sleep(0.5)
-
-    def call(self, cmd: str, args: dict | None = None, timeout_s: float | None = None):
-        return self.client.call(cmd, args or {}, timeout_s=timeout_s or CMD_TIMEOUT_S)
-
-    def status(self) -> dict:
-        return self.call("status")
-
-    def stop(self) -> int | None:
-        self.client.close()
-        return self.proc.stop(grace_s=15.0)
+    guest INFO lines cost cycles); returns once its socket answers DISABLED or FAULT."""
+    daemon = Daemon(config, sock, log_dir, name, log_level="WARNING", cmd_timeout_s=CMD_TIMEOUT_S)
+    daemon.wait_serving(("DISABLED", "FAULT"))
+    return daemon
 
 
 HELPER_FLOOD = r"""
@@ -382,7 +216,7 @@ print("HOG DONE", flush=True)
 # ----------------------------------------------------------------------------- the rig
 @dataclass
 class Rig:
-    sim: Sim
+    sim: SimProcess
     daemon: Daemon
     bus: BusRecorder
     sock: Path
@@ -392,11 +226,11 @@ class Rig:
 
     def restart_daemon(self) -> None:
         self.restarts += 1
-        self.daemon = Daemon(self.sock, self.log_dir, f"cdpsd-{self.restarts}", CONFIG_B, MISS_LIMIT_B)
+        self.daemon = start_daemon(self.sock, self.log_dir, f"cdpsd-{self.restarts}", CONFIG_B)
 
     def helper(self, script: str, args, name: str, ready: str | None, stdin=subprocess.DEVNULL) -> HilProcess:
         """An import-free helper process (python -S: stdlib only, fast start in the guest)."""
-        p = _popen(["-S", "-c", script, *map(str, args)], name, self.log_dir, stdin=stdin)
+        p = popen_python(["-S", "-c", script, *map(str, args)], name, self.log_dir, stdin=stdin)
         self.helpers.append(p)
         if ready is not None:
             p.wait_for_line(ready, DEFAULT_READY_TIMEOUT_S)
@@ -409,11 +243,12 @@ def rig(can_channel: str):
     RESULTS.mkdir(parents=True, exist_ok=True)
     for p in RESULTS.glob("*.json"):
         p.unlink()
-    bus = BusRecorder(can_channel)
+    bus = BusRecorder(can_channel, skip_low_ids=True)   # not the flooder's ids 0x001-0x07F
     sock = Path(tempfile.mkdtemp(prefix="cdps-fm-")) / "cdpsd.sock"
-    sim = Sim(TRACE_DIR)
+    sim = SimProcess(CONFIG_PATH, TRACE_DIR, cmd_timeout_s=CMD_TIMEOUT_S)
+    sim.wait_ready(DEFAULT_READY_TIMEOUT_S)
     t0 = time.monotonic()
-    daemon = Daemon(sock, TRACE_DIR, "cdpsd-0")
+    daemon = start_daemon(sock, TRACE_DIR, "cdpsd-0")
     (RESULTS / "_run.json").write_text(json.dumps({
         "guest": IN_GUEST, "kernel": os.uname().release, "rate_hz": RATE_HZ, "time_scale": TIME_SCALE,
         "allowance_s": S, "daemon_startup_s": time.monotonic() - t0, "started": time.time(),
@@ -424,22 +259,15 @@ def rig(can_channel: str):
         h.stop()
     r.daemon.stop()
     sim.proc.stop()
-    bus.close(TRACE_DIR / "bus.log")
+    bus.close()
+    hil.write_candump(bus.frames, TRACE_DIR / "bus.log", bus.channel, bus.wall_offset)
     whole = check_setpoints(bus.frames)
     (RESULTS / "_trace.json").write_text(json.dumps({**whole, "frames": len(bus.frames),
                                                      "kernel_drops": bus.dropped}, indent=1))
 
 
 # ----------------------------------------------------------------------------- helpers
-def wait_for(pred, timeout_s: float, what: str, every_s: float = 0.1 if IN_GUEST else 0.05):
-    end = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < end:
-        last = pred()
-        if last:
-            return last
-        time.sleep(every_s)
-    raise AssertionError(f"{what} not within {timeout_s:.1f} s (last: {last!r})")
+wait_for = functools.partial(hil.wait_for, every_s=0.1 if IN_GUEST else 0.05)
 
 
 def ensure_ready(rig: Rig) -> dict:
@@ -674,6 +502,7 @@ def _recover(rig: Rig, fault: str, res: Result) -> None:
 
 def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     codes, cls, reaction = EXPECT[fault]
+    miss_limit = rig.daemon.config.control.deadline_miss_limit   # MISS_LIMIT, MISS_LIMIT_B after a restart
     st = ensure_ready(rig)
     n0 = fault_count(rig)
     misses0 = st["cycle"]["misses_total"]
@@ -692,8 +521,8 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
         # needs ceil(C / off) windows; each of the miss_limit + 1 accounted cycles then takes
         # that many hog periods
         k = max(1, math.ceil(compute_s / off))
-        t_fe = (rig.daemon.miss_limit + 1) * k * hog_period + S
-        res.data["hog_formula"] = (f"(miss_limit {rig.daemon.miss_limit} + 1) x ceil(C99 {compute_s * 1e3:.1f} ms"
+        t_fe = (miss_limit + 1) * k * hog_period + S
+        res.data["hog_formula"] = (f"(miss_limit {miss_limit} + 1) x ceil(C99 {compute_s * 1e3:.1f} ms"
                                    f" / idle {off * 1e3:g} ms) = {k} x hog period {hog_period * 1e3:g} ms + S {S:g}")
     if fault == "stall" and phase == "holding":
         t0 = inject(rig, fault)
@@ -775,7 +604,7 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
         res.data["reaction"] = "hold (drives enabled)" if enabled else \
             "hold, then the drives quick-stopped by consumer heartbeat (loop starved)"
         assert enabled or by_consumer, f"soft fault must hold the drives enabled: {drives}, {res.data['codes']}"
-        assert res.data["misses_total"] >= rig.daemon.miss_limit, res.data["misses_total"]
+        assert res.data["misses_total"] >= miss_limit, res.data["misses_total"]
         wait_for(lambda: not rig.daemon.status()["move"]["active"], 5 * TIME_SCALE, "stopped (hold)")
     # (4)
     res.data["postmortem"] = check_postmortem(first, 10 * TIME_SCALE, rig)
@@ -926,9 +755,7 @@ def _sigkill(rig: Rig, phase: str, res: Result) -> None:
     assert st["state"] == "DISABLED" and not st["pretensioned"], st["state"]
     assert rig.daemon.call("faults")["faults"] == [], "a fresh daemon has no fault history"
     time.sleep(1.0)
-    frames = rig.bus.since(mark2)
-    enable = [f for f in frames if 0x201 <= f[1] <= 0x204 and len(f[2]) == 8
-              and struct.unpack_from("<H", f[2])[0] & 0x0F == 0x0F]
+    enable = [f for f in rpdo_frames(rig.bus.since(mark2), NODE_IDS) if f[2] & 0x0F == 0x0F]
     assert not enable, f"the restarted daemon sent enable-operation RPDOs: {enable[:3]}"
     pos_after = {n: s["pos"] for n, s in rig.sim.states().items()}
     assert pos_after == pos_before, f"drives moved: {pos_before} -> {pos_after}"
