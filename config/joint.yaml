@@ -82,7 +82,9 @@ control:
   rate: 500 Hz                     # refused at start if the bus budget (bus.load_ceiling) does not allow it
   deadline_miss_limit: 5           # consecutive late cycles -> soft fault (a single late cycle is only counted)
   command_queue: 32                # bounded queue between the API thread and the loop
-  busy_wait: 200 us                # sleep until this long before each deadline, then spin
+  busy_wait: 200 us                # sleep until this long before each deadline, then spin. On a VM
+                                   # whose timer wake-ups come late (tools/bench_loop shows it as
+                                   # wake lateness) 1.5 ms removed them at 500 Hz: 0 misses/10k
   status_rate: 50 Hz               # status snapshots published to the API (and on every state change)
   realtime:                        # each applied only when permitted; a log line says what was not
     sched_fifo_priority: 80        # SCHED_FIFO priority of the loop thread (0: off)

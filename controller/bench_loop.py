@@ -75,6 +75,54 @@ class _TimedSim:
 _chan = itertools.count()
 
 
+_WITNESS_SRC = r"""
+import json, os, signal, sys, time
+os.sched_setaffinity(0, {int(sys.argv[2])})
+end = [time.monotonic() + float(sys.argv[1])]
+signal.signal(signal.SIGTERM, lambda *a: end.__setitem__(0, 0.0))
+nap, gap = 0.0005, float(sys.argv[3])
+prev = time.monotonic(); gaps = []
+while prev < end[0]:
+    time.sleep(nap)
+    t = time.monotonic()
+    if t - prev > nap + gap:
+        gaps.append((prev, t - prev))
+    prev = t
+json.dump(gaps, sys.stdout)
+"""
+
+
+class _Witness:
+    """A process on another CPU than the loop's, sleeping 0.5 ms at a time and recording each
+    time it woke more than GAP_S late (monotonic start s, length s): when the loop misses a
+    deadline while the witness was held up too, the host stopped or slowed both CPUs (another
+    tenant of a VM host, stolen time) and the miss is the host's. It sleeps rather than spins
+    so that it does not slow the loop's CPU (a spinning witness added ~17 % to its compute)."""
+
+    GAP_S = 1e-3
+
+    def __init__(self, proc):
+        self.proc = proc
+
+    @classmethod
+    def start(cls, seconds: float, cpu: int | None) -> "_Witness | None":
+        if cpu is None:
+            return None
+        import subprocess
+        return cls(subprocess.Popen([sys.executable, "-c", _WITNESS_SRC, str(seconds), str(cpu), str(cls.GAP_S)],
+                                    stdout=subprocess.PIPE, text=True))
+
+    def result(self) -> list[tuple[float, float]] | None:
+        import json
+        try:
+            self.proc.terminate()             # it stops spinning and prints what it saw
+            out, _ = self.proc.communicate(timeout=30)
+            return [tuple(g) for g in json.loads(out)]
+        except Exception:     # no witness figures: misses are left unclassified
+            self.proc.kill()
+            return None
+
+
 def _other_cpus(loop_cpus: tuple[int, ...]) -> set[int] | None:
     """CPUs for the simulated drives' process: those the loop is not pinned to (None: any)."""
     try:
@@ -86,7 +134,8 @@ def _other_cpus(loop_cpus: tuple[int, ...]) -> set[int] | None:
 
 
 def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
-               cpus: tuple[int, ...] | None = None, sim_stepping: str = "process") -> dict:
+               cpus: tuple[int, ...] | None = None, sim_stepping: str = "process",
+               witness: bool = True, busy_wait_s: float | None = None) -> dict:
     """One rate. ``sim_stepping``: "process" (the drives in their own process on a socket-pair
     bus, as hardware), "thread" (their own thread on a virtual bus) or "cycle" (stepped
     inside each cycle on a virtual bus, as ``cdpsd --sim`` does)."""
@@ -103,10 +152,15 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
     base = load_config()
     cfg = replace(base, bus=replace(base.bus, interface="virtual", channel=f"bench{next(_chan)}"),
                   control=replace(base.control, rate_hz=rate_hz,
+                                  busy_wait_s=base.control.busy_wait_s if busy_wait_s is None else busy_wait_s,
                                   status_rate_hz=min(base.control.status_rate_hz, rate_hz),
                                   realtime=base.control.realtime if cpus is None else
                                   replace(base.control.realtime, cpus=cpus)),
-                  telemetry=replace(base.telemetry, ring_s=max(10.0, min(60.0, seconds))))
+                  telemetry=replace(base.telemetry, ring_s=max(10.0, min(60.0, seconds))),
+                  # the simulated drives share this host: a host stall of their CPU must not end
+                  # the timing run with a TPDO-timeout fault (missing TPDOs are counted instead)
+                  interlocks=replace(base.interlocks, tpdo_timeout_cycles=max(
+                      base.interlocks.tpdo_timeout_cycles, int(math.ceil(0.05 * rate_hz)))))
     try:   # the bus-budget guard refuses the rate: report it, not a crash
         check_cycle_rate(rate_hz, cfg.bus.bitrate_bps, len(cfg.drives.nodes), cfg.bus.load_ceiling,
                          drive_heartbeat_period_s=cfg.drives.drive_heartbeat_period_s,
@@ -114,6 +168,8 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
     except BusLoadError as e:
         return {"rate_hz": rate_hz, "rate_refused": str(e)}
     n = int(rate_hz * (seconds + 30)) + 1000
+    others = _other_cpus(cfg.control.realtime.cpus) if cfg.control.realtime.cpus else None
+    witness_cpu = min(others) if (witness and others) else None
     sim = sim_bus = sp = None
     if sim_stepping == "process":
         from drivers.sim.process import SimProcess
@@ -138,6 +194,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
                      sim_stepping="thread" if sim_stepping == "process" else sim_stepping)
     if sim is not None:
         sim.ctl = ctl
+    witness = None
     ctl.start()
     try:
         st = ctl.wait_state({"DISABLED", "FAULT"}, 60.0)
@@ -148,6 +205,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
             return {"rate_hz": rate_hz, "error": f"pretension: {r}"}
         c0 = ctl.cycle_count
         missing0 = sum(f.get("missed_tpdo_total", 0) for f in ctl.status().drives)
+        witness = _Witness.start(seconds + 1.0, witness_cpu)
         t_end = time.monotonic() + seconds
         rng = random.Random(1)
         moves = refused = 0
@@ -167,18 +225,32 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
         comp = list(comp[c0:c1])
         work = list(work[c0:c1])
         sim_t = list(sim.times[c0:c1]) if sim_stepping == "cycle" else [0.0] * (c1 - c0)
-        missed = [k for k, (a, b) in enumerate(zip(late, comp)) if a + b > 1.0 / rate_hz]
-        miss_detail = [(c0 + k, late[k], comp[k], sim_t[k], work[k]) for k in missed]
+        wake = list(ctl.wake_times()[c0:c1])
+        period = 1.0 / rate_hz
+        missed = [k for k, (a, b) in enumerate(zip(late, comp)) if a + b > period]
+        gaps = witness.result() if witness is not None else None
+        # a miss is the host's when the witness on another CPU was stalled at the same time:
+        # between the previous deadline and the end of the late cycle
+        host = [k for k in missed if gaps is not None and any(
+            g0 < wake[k] + comp[k] and g0 + d > wake[k] - late[k] - period for g0, d in gaps)]
+        miss_detail = [(c0 + k, late[k], comp[k], sim_t[k], work[k], k in host) for k in missed]
         stf = ctl.status()
         missing_tpdo = sum(f.get("missed_tpdo_total", 0) for f in stf.drives) - missing0
         return {"rate_hz": rate_hz, "c0": c0, "cycles": c1 - c0, "late": late, "comp": comp, "work": work,
                 "sim": sim_t if sim_stepping == "cycle" else [], "sim_stepping": sim_stepping,
                 "misses": len(missed), "miss_detail": miss_detail, "misses_total": ctl.misses_total,
+                "witness": None if gaps is None else {"cpu": witness_cpu, "gaps": len(gaps),
+                                                      "max_s": max((d for _, d in gaps), default=0.0),
+                                                      "host_misses": len(host)},
                 "missing_tpdo": missing_tpdo, "moves": moves, "refused": refused,
                 "state": stf.state, "faults": [f"{f.code}: {f.cause}" for f in stf.faults],
                 "realtime": ctl.realtime_text, "rt_config": cfg.control.realtime,
-                "busy_wait_s": cfg.control.busy_wait_s}
+                "busy_wait_s": cfg.control.busy_wait_s,
+                "tpdo_timeout_cycles": cfg.interlocks.tpdo_timeout_cycles}
     finally:
+        if witness is not None and witness.proc.poll() is None:
+            witness.proc.kill()
+            witness.proc.wait(5)
         ctl.shutdown(5.0)
         if sp is not None:
             sp.stop()
@@ -215,7 +287,7 @@ def host_floor(rate_hz: float, seconds: float, work_s: float, rt_cfg, busy_wait_
             _work_unit(20000)
             per_it = (time.perf_counter() - t0) / 20000
             iters = max(1, int(work_s / per_it))
-            for _ in range(3):                      # refine on the median of a few calls
+            for _ in range(5):                      # refine on the median of a few calls
                 ts = []
                 for _ in range(21):
                     t0 = time.perf_counter()
@@ -277,6 +349,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="where the simulated drives run: their own process on a socket-pair bus "
                          "(default, as hardware), their own thread, or stepped inside each cycle "
                          "(as cdpsd --sim)")
+    ap.add_argument("--busy-wait", default=None, metavar="TIME",
+                    help="override control.busy_wait (the spin before each deadline), e.g. 1.5ms")
+    ap.add_argument("--no-witness", action="store_true",
+                    help="no witness process on another CPU (misses are then not told host/loop)")
     ap.add_argument("--floor-seconds", type=float, default=None,
                     help="seconds of the host-floor run after each rate (default: --seconds; 0: none)")
     a = ap.parse_args(argv)
@@ -291,6 +367,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_loop: --cpus must be CPU numbers, got {a.cpus!r}", file=sys.stderr)
         return 2
     floor_s = a.seconds if a.floor_seconds is None else a.floor_seconds
+    busy = None
+    if a.busy_wait is not None:
+        from .units import UnitError, parse_quantity
+        try:
+            busy = parse_quantity(a.busy_wait, "time")
+        except UnitError as e:
+            print(f"bench_loop: --busy-wait must be a time with a unit (e.g. 1.5ms): {e}", file=sys.stderr)
+            return 2
+        if not 0.0 <= busy < 1.0 / max(rates or [1.0]):
+            print(f"bench_loop: --busy-wait must be >= 0 and shorter than the shortest period "
+                  f"({1e6 / max(rates or [1.0]):.0f} us), got {busy * 1e6:g} us", file=sys.stderr)
+            return 2
     if not a.seconds > 0 or not rates or any(not r > 0 for r in rates) or not floor_s >= 0:
         print("bench_loop: --seconds and every rate must be > 0, --floor-seconds >= 0", file=sys.stderr)
         return 2
@@ -304,7 +392,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{a.seconds:g} s per rate" + (f", then {floor_s:g} s of host floor" if floor_s else ""))
     ok = True
     for rate in rates:
-        r = bench_rate(rate, a.seconds, realtime=not a.no_rt, cpus=cpus, sim_stepping=a.sim)
+        r = bench_rate(rate, a.seconds, realtime=not a.no_rt, cpus=cpus, sim_stepping=a.sim,
+                       witness=not a.no_witness, busy_wait_s=busy)
         print(f"\n{rate:g} Hz (period {1e6 / rate:.0f} us)")
         if "rate_refused" in r:
             print(f"  refused at start by the bus budget (drivers.busload, bus.load_ceiling): {r['rate_refused']}")
@@ -313,9 +402,10 @@ def main(argv: list[str] | None = None) -> int:
             print("  ERROR:", r["error"])
             ok = False
             continue
-        print(f"  real-time: {r['realtime']}")
+        print(f"  real-time: {r['realtime']}; busy-wait {r['busy_wait_s'] * 1e6:.0f} us before each deadline")
         print(f"  cycles {r['cycles']}, moves {r['moves']} ({r['refused']} refused), final state {r['state']}, "
-              f"TPDOs missing at their cycle {r['missing_tpdo']} (all drives)")
+              f"TPDOs missing at their cycle {r['missing_tpdo']} (all drives; TPDO timeout raised to "
+              f"{r['tpdo_timeout_cycles']} cycles for this run)")
         print(_row("compute (whole cycle)", r["comp"]))
         print("  of which:")
         print(_row("  move validation slice", r["work"]))
@@ -327,10 +417,17 @@ def main(argv: list[str] | None = None) -> int:
         print(_row("  controller + master", ctl_only))
         print(_row("wake lateness", r["late"]))
         print(f"  deadline misses {r['misses']} ({_per10k(r['misses'], r['cycles']):.2f} per 10 000 cycles)")
-        for cyc, lt, cp, sm, wk in r["miss_detail"][:12]:
+        w = r.get("witness")
+        if w is not None:
+            own = r["misses"] - w["host_misses"]
+            print(f"    of which {w['host_misses']} while the witness on CPU {w['cpu']} was stalled too (the host's: "
+                  f"{w['gaps']} stalls > {_Witness.GAP_S * 1e3:g} ms there, longest {w['max_s'] * 1e3:.1f} ms); "
+                  f"not explained by the host: {own} ({_per10k(own, r['cycles']):.2f} per 10 000 cycles)")
+        for cyc, lt, cp, sm, wk, hst in r["miss_detail"][:12]:
             simtxt = f"sim {sm * 1e6:.0f}, " if r["sim"] else ""
             print(f"    cycle {cyc}: lateness {lt * 1e6:.0f} us + compute {cp * 1e6:.0f} us "
-                  f"({simtxt}validation {wk * 1e6:.0f}, controller + master {(cp - sm - wk) * 1e6:.0f})")
+                  f"({simtxt}validation {wk * 1e6:.0f}, controller + master {(cp - sm - wk) * 1e6:.0f})"
+                  + ("  [host: witness stalled]" if hst else ""))
         if r["faults"]:
             print("  faults:", "; ".join(r["faults"]))
         if floor_s:

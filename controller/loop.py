@@ -51,10 +51,11 @@ log = logging.getLogger(__name__)
 
 RETARGET_LEAD_S = 0.1        # a retarget while moving starts this long after it is received
 WORK_FRACTION = 0.2          # move validation runs in each cycle until this fraction of the period
-WORK_CYCLE_S = 350e-6        # ... or until the cycle's compute reaches this, whichever is first
+WORK_CYCLE_S = 300e-6        # ... or until the cycle's compute reaches this, whichever is first
 SAMPLE_COST_S = 120e-6       # assumed cost of one validation step (a sample, or a sixth of a stability check)
 WORK_MAX_S = 600e-6          # ... and at most this long per cycle
-WORK_MIN_S = 100e-6          # ... but at least this long when the controller alone used the budget
+WORK_MIN_FRACTION = 0.03     # ... but at least this fraction of the period (>= 1 step) when the
+                             # controller alone used the budget (a loaded host, the emulated guest)
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
 POSTMORTEM_DELAY_S = 0.5     # the post-mortem includes this much of the reaction
 ACCT_LEN = 4096              # cycles of lateness/compute kept for the status statistics
@@ -197,6 +198,7 @@ class Controller:
         self._late = array("d", bytes(8 * self._acct_len))
         self._comp = array("d", bytes(8 * self._acct_len))
         self._worka = array("d", bytes(8 * self._acct_len))
+        self._wakea = array("d", bytes(8 * self._acct_len))
         self._now = 0.0
         self._cycle_started_s: float | None = None
         # commands
@@ -327,6 +329,10 @@ class Controller:
         (tools/bench_loop)."""
         n = min(self.cycle_count, self._acct_len)
         return self._late[:n], self._comp[:n], self._worka[:n], self.cycle_count
+
+    def wake_times(self) -> array:
+        """Wake time (monotonic s) of each cycle kept, as accounting()'s."""
+        return self._wakea[:min(self.cycle_count, self._acct_len)]
 
     def drain_workers(self, timeout_s: float = 5.0) -> None:
         """Wait until the planner and writer queues are empty (tests)."""
@@ -504,6 +510,7 @@ class Controller:
         self._late[i] = late
         self._comp[i] = comp
         self._worka[i] = self._work_s
+        self._wakea[i] = self._now
         self._work_s = 0.0
         self.cycle_count += 1
         miss = timed and (skipped > 0 or late + comp > self.period_s)
@@ -905,11 +912,11 @@ class Controller:
         (WORK_FRACTION of the period, at most WORK_CYCLE_S; at least one step while the cycle
         is not late in its period, so that it always progresses)."""
         t_in = time.perf_counter()
-        # progress (at least one step, at least WORK_MIN_S) unless the cycle is late in its period
+        # progress (at least one step, at least WORK_MIN_FRACTION) unless the cycle is late in its period
         first = t_in < self._t_cycle0 + 0.75 * self.period_s
         until = self._t_cycle0 + self._work_budget_s
         if first:
-            until = max(until, t_in + WORK_MIN_S)
+            until = max(until, t_in + WORK_MIN_FRACTION * self.period_s)
         until = min(until, t_in + WORK_MAX_S)
         try:
             steps, limited = self._work_steps(now, until, first)

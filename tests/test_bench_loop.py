@@ -25,6 +25,20 @@ def test_bench_loop_reports_every_figure(sim, capsys):
     assert re.search(r"deadline misses \d+ \([\d.]+ per 10 000 cycles\)", out)
     assert "host floor" in out and re.search(r"deadline misses \d+ in \d+ cycles", out)
     assert "beyond this host's floor" in out
+    assert re.search(r"not explained by the host: \d+ \([\d.]+ per 10 000 cycles\)", out) or "witness" not in out
+    assert "busy-wait 200 us before each deadline" in out
+
+
+def test_bench_loop_busy_wait_override_and_its_bounds(capsys):
+    rc = bench_loop.main(["--seconds", "1", "--rates", "250", "--floor-seconds", "0", "--no-rt",
+                          "--busy-wait", "1.5ms", "--no-witness"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "busy-wait 1500 us before each deadline" in out, out
+    assert "witness" not in out
+    assert bench_loop.main(["--busy-wait", "3ms"]) == 2
+    assert bench_loop.main(["--busy-wait", "fast"]) == 2
+    err = capsys.readouterr().err
+    assert "shorter than the shortest period (1621 us)" in err and "a time with a unit" in err
 
 
 def test_bench_loop_rate_refused_by_the_bus_budget_and_bad_arguments(capsys):
