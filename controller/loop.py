@@ -12,7 +12,7 @@ Timing: absolute deadlines on the monotonic clock (next += period), sleep until
 control.busy_wait before the deadline, then spin. gc is frozen and disabled in the loop;
 SCHED_FIFO / mlockall / affinity when permitted (controller.rt). Moves are validated inside
 the loop thread, in short steps after each cycle's output (until the cycle's compute reaches
-WORK_FRACTION of the period, at most WORK_CYCLE_S): no other thread competes with the cycle for
+WORK_FRACTION of the period): no other thread competes with the cycle for
 the GIL. The first calls of numpy/ruckig are made before the first cycle (``_warm_up``). Files are written by the
 "cdps-writer" thread, which defers to the cycle. The public API is
 /work/notes/CONTROLLER_CONTRACT.md: ``Controller(cfg, drives, sim)``, ``start``, ``submit``,
@@ -50,11 +50,11 @@ __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
 log = logging.getLogger(__name__)
 
 RETARGET_LEAD_S = 0.1        # a retarget while moving starts this long after it is received
-WORK_FRACTION = 0.2          # move validation runs in each cycle until this fraction of the period
-WORK_CYCLE_S = 300e-6        # ... or until the cycle's compute reaches this, whichever is first
+WORK_FRACTION = 0.15         # move validation runs in each cycle until the cycle's compute reaches
+                             # this fraction of the period (300 us at 500 Hz)
 SAMPLE_COST_S = 120e-6       # assumed cost of one validation step (a sample, or a sixth of a stability check)
-WORK_MAX_S = 600e-6          # ... and at most this long per cycle
-WORK_MIN_FRACTION = 0.03     # ... but at least this fraction of the period (>= 1 step) when the
+WORK_MAX_FRACTION = 0.3      # ... and at most this fraction of the period per cycle
+WORK_MIN_FRACTION = 0.05     # ... but at least this fraction of the period (>= 1 step) when the
                              # controller alone used the budget (a loaded host, the emulated guest)
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
 POSTMORTEM_DELAY_S = 0.5     # the post-mortem includes this much of the reaction
@@ -242,7 +242,7 @@ class Controller:
         self._t_cycle0 = 0.0
         self._work_s = 0.0               # time spent on move validation in the current cycle
         self._steps_per_cycle: float | None = None  # validation steps per budget-limited cycle (EWMA)
-        self._work_budget_s = min(WORK_FRACTION * self.period_s, WORK_CYCLE_S)
+        self._work_budget_s = WORK_FRACTION * self.period_s
         self._write_q: queue.Queue = queue.Queue(maxsize=16)
         self._done_q: deque = deque()
         self._postmortems: list = []    # (due_s, record, end_count)
@@ -909,15 +909,15 @@ class Controller:
     # ================================================================== workers
     def _work(self, now: float) -> None:
         """Advance the move validation until the cycle's compute reaches its budget
-        (WORK_FRACTION of the period, at most WORK_CYCLE_S; at least one step while the cycle
-        is not late in its period, so that it always progresses)."""
+        (WORK_FRACTION of the period; at least one step and WORK_MIN_FRACTION while the cycle
+        is not late in its period, so that it always progresses; at most WORK_MAX_FRACTION)."""
         t_in = time.perf_counter()
         # progress (at least one step, at least WORK_MIN_FRACTION) unless the cycle is late in its period
         first = t_in < self._t_cycle0 + 0.75 * self.period_s
         until = self._t_cycle0 + self._work_budget_s
         if first:
             until = max(until, t_in + WORK_MIN_FRACTION * self.period_s)
-        until = min(until, t_in + WORK_MAX_S)
+        until = min(until, t_in + WORK_MAX_FRACTION * self.period_s)
         try:
             steps, limited = self._work_steps(now, until, first)
             if limited and steps:   # validation steps a cycle's budget holds (for retarget leads)

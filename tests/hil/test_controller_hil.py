@@ -51,7 +51,7 @@ CONFIG_PATH = write_config(
     miss_limit=250 if IN_GUEST else 10,
     pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
     # the planned-move check runs ~1 sample per cycle in the guest (each sample ~20x slower than
-    # WORK_MAX_S): coarser samples keep the move replies inside the daemon's fixed 10 s deadline
+    # WORK_MAX_FRACTION): coarser samples keep the move replies inside the daemon's fixed 10 s deadline
     # the emulated guest stalls for 100+ ms at times while the setpoint stream goes on: the
     # following-error interlock (1 mm on a host) tripped at 1.06 mm there mid-move
     overrides={"trajectory.check_step": "40 ms", "trajectory.stability_step": "200 ms",
