@@ -96,8 +96,9 @@ class _Witness:
     """A process on another CPU than the loop's, sleeping 0.5 ms at a time and recording each
     time it woke more than GAP_S late (monotonic start s, length s): when the loop misses a
     deadline while the witness was held up too, the host stopped or slowed both CPUs (another
-    tenant of a VM host, stolen time) and the miss is the host's. It sleeps rather than spins
-    so that it does not slow the loop's CPU (a spinning witness added ~17 % to its compute)."""
+    tenant of a VM host, stolen time) and the miss is the host's. It sleeps rather than spins,
+    so as to take no CPU time from the loop's sibling threads. It cannot see a stall of the
+    loop's CPU alone: an unmarked miss may still be the host's (compare the host floor)."""
 
     GAP_S = 1e-3
 
@@ -191,7 +192,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
             sim_bus.shutdown()
         return {"rate_hz": rate_hz, "error": str(e)}
     ctl = Controller(cfg, master, sim=sim, realtime=realtime, acct_cycles=n,
-                     sim_stepping="thread" if sim_stepping == "process" else sim_stepping)
+                     sim_stepping="cycle" if sim is None else sim_stepping)
     if sim is not None:
         sim.ctl = ctl
     witness = None

@@ -205,12 +205,29 @@ class MeasuredInput:
     resetting: bool = False         # a fault reset is in progress: drive health judged at its end
 
 
-def reset_blockers(m: MeasuredInput, tpdo_timeout_cycles: int) -> list[str]:
-    """Causes still present that would fault again at once if a reset completed now."""
-    out = [f"{m.node_ids[i]} in CiA 402 Fault" for i in range(4) if m.drive_fault[i]]
-    out += [f"{m.node_ids[i]} heartbeat lost" for i in range(4) if not m.heartbeat_ok[i]]
-    out += [f"{m.node_ids[i]} sends no TPDO" for i in range(4) if m.missed_tpdo[i] >= tpdo_timeout_cycles]
+def _drive_health(m: MeasuredInput, i: int, tpdo_timeout_cycles: int, names: Sequence[str]) -> list[Violation]:
+    """Drive ``i``'s health violations: CiA 402 Fault, EMCY, heartbeat lost, TPDO timeout."""
+    node = m.node_ids[i]
+    who = f"drive {node} (cable {names[i]})"
+    out = []
+    if m.drive_fault[i]:
+        out.append(Violation("drive_fault", f"{who} in CiA 402 Fault", cable=i, drive=node))
+    if m.emcy[i]:
+        out.append(Violation("emcy", f"{who} EMCY: {m.emcy[i]}", cable=i, drive=node))
+    if not m.heartbeat_ok[i]:
+        out.append(Violation("heartbeat_lost", f"{who} heartbeat lost", cable=i, drive=node))
+    if m.missed_tpdo[i] >= tpdo_timeout_cycles:
+        out.append(Violation("tpdo_timeout", f"{who} missed {m.missed_tpdo[i]} consecutive TPDOs (limit "
+                             f"interlocks.tpdo_timeout_cycles {tpdo_timeout_cycles})",
+                             cable=i, drive=node, value=m.missed_tpdo[i], limit=tpdo_timeout_cycles))
     return out
+
+
+def reset_blockers(m: MeasuredInput, tpdo_timeout_cycles: int, names: Sequence[str]) -> list[str]:
+    """Causes still present that would fault again at once if a reset completed now (the
+    drive-health interlocks but EMCY, an event that a reset acknowledges)."""
+    return [v.message for i in range(4) for v in _drive_health(m, i, tpdo_timeout_cycles, names)
+            if v.code != "emcy"]
 
 
 def check_measured(m: MeasuredInput, limits: LimitsConfig, *, following_error_m: float,
@@ -227,18 +244,11 @@ def check_measured(m: MeasuredInput, limits: LimitsConfig, *, following_error_m:
 
     for i in range(4):
         node = m.node_ids[i]
-        if m.resetting:
-            pass  # drive fault/EMCY/heartbeat/TPDO: the reset's completion checks reset_blockers
-        elif m.drive_fault[i]:
-            add(Violation("drive_fault", f"drive {node} (cable {names[i]}) in CiA 402 Fault", cable=i, drive=node))
-        if m.emcy[i] and not m.resetting:
-            add(Violation("emcy", f"drive {node} (cable {names[i]}) EMCY: {m.emcy[i]}", cable=i, drive=node))
-        if not m.heartbeat_ok[i] and not m.resetting:
-            add(Violation("heartbeat_lost", f"drive {node} (cable {names[i]}) heartbeat lost", cable=i, drive=node))
-        if m.missed_tpdo[i] >= tpdo_timeout_cycles and not m.resetting:
-            add(Violation("tpdo_timeout", f"drive {node} (cable {names[i]}) missed {m.missed_tpdo[i]} "
-                          f"consecutive TPDOs (limit interlocks.tpdo_timeout_cycles {tpdo_timeout_cycles})",
-                          cable=i, drive=node, value=m.missed_tpdo[i], limit=tpdo_timeout_cycles))
+        # while a fault reset runs, drive health is judged at its end (reset_blockers)
+        if not m.resetting and (m.drive_fault[i] or m.emcy[i] or not m.heartbeat_ok[i]
+                                or m.missed_tpdo[i] >= tpdo_timeout_cycles):
+            for v in _drive_health(m, i, tpdo_timeout_cycles, names):
+                add(v)
         if m.enabled:
             t = m.tensions_n[i]
             if m.taut and not t >= limits.tension_floor_n:

@@ -374,8 +374,7 @@ class Controller:
         try:
             home = self.model.home
             stability(self.model, home)
-            tgt = Pose(home[0] + 0.01, home[1], home[2], home[3])
-            job = _MoveJob(0, MotionState(home, (0.0,) * 4, (0.0,) * 4), (tgt[0], tgt[1], tgt[2], None),
+            job = _MoveJob(0, MotionState(home, (0.0,) * 4, (0.0,) * 4), (home[0] + 0.01, home[1], home[2], None),
                            0.5, None, None, purpose="warm-up")
             for _ in self._validation(job):
                 pass
@@ -1140,11 +1139,11 @@ class Controller:
         refuse it (state stays FAULT) when they do not within the deadline."""
         reply, deadline = self._reset
         # a cause still present would fault again at once: wait for it to go (or fail naming it)
-        faulted = reset_blockers(self._meas, self.cfg.interlocks.tpdo_timeout_cycles)
+        faulted = reset_blockers(self._meas, self.cfg.interlocks.tpdo_timeout_cycles, self.names)
         err = None if self._power_pending else self.drives.power_state().error
         if err or now > deadline:
             self._reset = None
-            why = (f"drive {', drive '.join(faulted)}" if faulted
+            why = ("; ".join(faulted) if faulted
                    else f"drives did not reach disabled ({err or 'timeout'})")
             reply.resolve(C.Result(False, f"reset failed: {why}; the fault is kept (FAULT)", {}))
             return

@@ -275,4 +275,6 @@ def test_resetting_defers_drive_health_and_reset_blockers_name_the_cause():
     assert codes == {"drive_fault", "emcy", "heartbeat_lost", "tpdo_timeout"}
     m.resetting = True
     assert check_measured(m, LIM, **kw) is None
-    assert reset_blockers(m, 10) == ["2 in CiA 402 Fault", "3 heartbeat lost", "4 sends no TPDO"]
+    assert reset_blockers(m, 10, kw["names"]) == [
+        "drive 2 (cable 2) in CiA 402 Fault", "drive 3 (cable 3) heartbeat lost",
+        "drive 4 (cable 4) missed 12 consecutive TPDOs (limit interlocks.tpdo_timeout_cycles 10)"]

@@ -347,7 +347,7 @@ def test_sim_reset_waits_for_a_lost_heartbeat_and_names_it(sim_rig):
     run_until(ctl, lambda: ctl.state.value == "FAULT", 2000)
     assert ctl.history.active.code == "heartbeat_lost"
     res = wait(ctl, ctl.submit(C.Reset()), 5000)
-    assert not res.ok and f"drive {node} heartbeat lost" in res.error and ctl.state.value == "FAULT"
+    assert not res.ok and f"drive {node} (cable 2) heartbeat lost" in res.error and ctl.state.value == "FAULT"
     assert wait(ctl, ctl.submit(C.SimClear())).ok
     res = wait(ctl, ctl.submit(C.Reset()), 5000)
     assert res.ok, res.error

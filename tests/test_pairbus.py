@@ -138,6 +138,6 @@ def test_sim_process_exits_when_the_master_side_closes():
     sp.bus.shutdown()
     try:
         assert sp.proc.wait(10) == 0
-        assert "bus" in sp.proc.stdout.read()
+        assert "ERROR bus: PairBus: " in sp.proc.stdout.read()    # EOF or reset, by timing
     finally:
         sp.stop()
