@@ -599,8 +599,17 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
         # for longer than drive_consumer_timeout, the drives quick-stop by themselves (EMCY
         # 0x8130, then emcy/heartbeat_lost faults escalate the episode): also safe, reported.
         enabled = all(s == "Operation_enabled" for s in drives.values())
-        by_consumer = all(s == "Quick_stop_active" for s in drives.values()) and \
-            any(c in ("emcy", "heartbeat_lost") for c in res.data["codes"][1:])
+        quick_stopped = all(s == "Quick_stop_active" for s in drives.values())
+        if quick_stopped:
+            # the drives quick-stopped on their own: the still-starved loop records their EMCY /
+            # lost heartbeat when it next reads the bus, which may be after the fixed wait above
+            try:
+                wait_for(lambda: any(f["code"] in ("emcy", "heartbeat_lost") for f in new_faults(rig, n0)[1:]),
+                         5 * T + 2 * TIME_SCALE, "the drives' consumer-heartbeat quick stop in the fault history")
+            except AssertionError:
+                pass                      # asserted below, with the codes that were recorded
+            res.data["codes"] = [f["code"] for f in new_faults(rig, n0)]
+        by_consumer = quick_stopped and any(c in ("emcy", "heartbeat_lost") for c in res.data["codes"][1:])
         res.data["reaction"] = "hold (drives enabled)" if enabled else \
             "hold, then the drives quick-stopped by consumer heartbeat (loop starved)"
         assert enabled or by_consumer, f"soft fault must hold the drives enabled: {drives}, {res.data['codes']}"
