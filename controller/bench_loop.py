@@ -150,6 +150,8 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
     from drivers.cia402 import Cia402Master
     from drivers.sim.network import SimNetwork
 
+    from .sim_truth import truth_from_config
+
     base = load_config()
     cfg = replace(base, bus=replace(base.bus, interface="virtual", channel=f"bench{next(_chan)}"),
                   control=replace(base.control, rate_hz=rate_hz,
@@ -181,7 +183,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
         master_bus = sp.bus
     else:
         sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
-        sim = _TimedSim(SimNetwork(cfg, sim_bus), n)
+        sim = _TimedSim(SimNetwork(truth_from_config(cfg), sim_bus), n)
         master_bus = None
     try:
         master = Cia402Master(cfg.drives, cfg.bus, 1.0 / rate_hz, bus=master_bus)

@@ -249,12 +249,12 @@ def sim_config(cfg: Config, channel: str | None = None) -> Config:
 class _SimHandle:
     """The embedded simulator: a SimNetwork on its own virtual-bus endpoint (stepped by the loop)."""
 
-    def __init__(self, cfg: Config):
+    def __init__(self, cfg: Config, truth):
         import can
         from drivers.sim.network import SimNetwork, sim_can_filters
-        self.bus = can.Bus(interface="virtual", channel=cfg.bus.channel, can_filters=sim_can_filters(cfg),
-                           receive_own_messages=False)
-        self.network = SimNetwork(cfg, self.bus)
+        self.bus = can.Bus(interface="virtual", channel=cfg.bus.channel,
+                           can_filters=sim_can_filters(truth.node_ids), receive_own_messages=False)
+        self.network = SimNetwork(truth, self.bus)
 
     def close(self) -> None:
         try:
@@ -263,10 +263,13 @@ class _SimHandle:
             self.bus.shutdown()
 
 
-def build_sim(cfg: Config) -> tuple[_SimHandle, tuple[str, ...]]:
-    """The four simulated drives on cfg.bus (virtual): (handle, fault names of the simulator)."""
+def build_sim(cfg: Config, truth=None) -> tuple[_SimHandle, tuple[str, ...]]:
+    """The four simulated drives on cfg.bus (virtual), their joint ``truth`` (default: the
+    configuration's): (handle, fault names of the simulator)."""
     from drivers.sim.faults import FAULT_NAMES
-    return _SimHandle(cfg), tuple(FAULT_NAMES)
+
+    from .sim_truth import truth_from_config
+    return _SimHandle(cfg, truth if truth is not None else truth_from_config(cfg)), tuple(FAULT_NAMES)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -274,6 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sim", action="store_true",
                     help="embed four simulated drives on an in-process virtual CAN bus (no hardware)")
     ap.add_argument("--config", metavar="FILE", help="configuration file (default config/joint.yaml)")
+    ap.add_argument("--truth", metavar="FILE", help="with --sim: the simulated joint's truth, a partial "
+                    "YAML with the configuration's keys and units (default: truth = configuration)")
     ap.add_argument("--socket", metavar="PATH", help="API socket (default: daemon.socket of the "
                     f"configuration, else {api.default_socket_path()})")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
@@ -316,8 +321,20 @@ def run(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         log.error("bad configuration %s: %s", args.config or "config/joint.yaml", e)
         return EXIT_USAGE
+    truth = None
+    if args.truth is not None and not args.sim:
+        log.error("--truth %s: needs --sim (it describes the simulated joint)", args.truth)
+        return EXIT_USAGE
     if args.sim:
         cfg = sim_config(cfg)
+        from drivers.sim.truth import TruthError
+
+        from .sim_truth import truth_from_config
+        try:
+            truth = truth_from_config(cfg, args.truth)
+        except TruthError as e:
+            log.error("bad truth file %s: %s", args.truth, e)
+            return EXIT_USAGE
     elif cfg.bus.interface == "virtual":
         log.warning("bus.interface is 'virtual' without --sim: nothing will answer on %s", cfg.bus.channel)
     # the loop thread must get the GIL back quickly from the API thread
@@ -357,7 +374,7 @@ def run(argv: list[str] | None = None) -> int:
         server.bind()
         # 2. drives (and the simulator)
         if args.sim:
-            sim, sim_faults = build_sim(cfg)
+            sim, sim_faults = build_sim(cfg, truth)
         drives = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
         # 3. the loop, then the API
         ctl = Controller(cfg, drives, sim=sim.network if sim is not None else None)

@@ -8,8 +8,11 @@ Frames (CiA 301/402, classic CAN, little endian):
 
 Position counts encode the cable's rest (unstretched, paid-out) length L0 (m):
     counts = round(direction * (L0 - zero_length_m) / (2 pi r_drum) * gear_ratio * counts_per_rev)
-Torques are per mille of the rated torque 0x6076 at the motor; positive = pulling the cable:
-    motor torque (N*m) = tension (N) * r_drum / gear_ratio.
+Torques on the wire (torque offset 0x60B2, torque actual 0x6077) are motor torques in per mille
+of the rated torque 0x6076, positive toward increasing counts (CiA 402). Inside the controller a
+torque is a *holding* torque: positive = pulling the cable in. A taut cable pulls its drum
+toward paying out, which is increasing counts for direction 1, so (one rule, DriveScale.wire_sign):
+    wire torque = -direction * holding torque;   holding torque (N*m) = tension (N) * r_drum / gear_ratio.
 """
 from __future__ import annotations
 
@@ -119,21 +122,29 @@ class DriveScale:
         """Rest length (m) for a position (counts)."""
         return self.zero_length_m + counts / self.counts_per_m
 
+    @property
+    def wire_sign(self) -> int:
+        """Sign from a holding torque (+ pulls the cable in) to the CiA 402 motor torque on the
+        wire (+ toward increasing counts): -direction, since paying out is +direction counts."""
+        return -self.direction
+
     def permille_from_torque(self, torque_nm: float) -> int:
-        """Per mille of rated torque (0x60B2) for a motor torque (N*m); SetpointError if not INT16."""
-        p = torque_nm * 1000.0 / self.rated_torque_nm
+        """Torque offset 0x60B2 (per mille of rated torque, CiA 402 sign) for a holding torque
+        (N*m at the motor, + pulling the cable in); SetpointError if not INT16."""
+        p = self.wire_sign * torque_nm * 1000.0 / self.rated_torque_nm
         if not INT16_MIN <= p <= INT16_MAX:
             raise SetpointError(f"drive node {self.node_id}: torque {torque_nm!r} N*m is {p!r} per mille "
                                 f"of {self.rated_torque_nm} N*m, outside the INT16 range of 0x60B2")
         return round(p)
 
     def torque_from_permille(self, permille: int) -> float:
-        """Motor torque (N*m) for a per mille value."""
-        return permille * self.rated_torque_nm / 1000.0
+        """Holding torque (N*m at the motor, + pulling the cable in) of a torque actual 0x6077
+        (per mille of rated torque, CiA 402 sign)."""
+        return self.wire_sign * permille * self.rated_torque_nm / 1000.0
 
     def tension_from_permille(self, permille: int) -> float:
-        """Cable tension (N) for a motor torque in per mille: T = torque * gear / r."""
-        return permille * self.rated_torque_nm * self.gear_ratio / (1000.0 * self.drum_radius_m)
+        """Cable tension (N) of a torque actual 0x6077 (per mille): T = holding torque * gear / r."""
+        return self.torque_from_permille(permille) * self.gear_ratio / self.drum_radius_m
 
     def torque_from_tension(self, tension_n: float) -> float:
         """Motor torque (N*m) that holds a cable tension (N): tension * r / gear."""

@@ -15,14 +15,16 @@ _chan = itertools.count()
 
 
 @contextmanager
-def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0):
-    """Yield (ctl, sim, master, cfg) connected and DISABLED, on a fresh virtual channel."""
+def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0, truth_file=None):
+    """Yield (ctl, sim, master, cfg) connected and DISABLED, on a fresh virtual channel; the
+    simulated joint is ``cfg``'s, overlaid by ``truth_file`` if given."""
     from drivers.cia402 import Cia402Master
+    from controller.sim_truth import truth_from_config
     from drivers.sim.network import SimNetwork
     c = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=f"{prefix}{next(_chan)}"),
                 drives=replace(cfg.drives, boot_timeout_s=boot_timeout_s))
     sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
-    sim = SimNetwork(c, sim_bus)
+    sim = SimNetwork(truth_from_config(c, truth_file), sim_bus)
     master = Cia402Master(c.drives, c.bus, 1.0 / c.control.rate_hz)
     ctl = Controller(c, master, sim=sim, realtime=False)
     try:

@@ -21,6 +21,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from controller.config import load_config
+from controller.sim_truth import truth_from_config
 from drivers.cia402 import Cia402Master
 from drivers.sim.network import SimNetwork, sim_can_filters
 
@@ -44,8 +45,9 @@ class Rig:
         cfg = replace(CFG0, bus=replace(CFG0.bus, interface="virtual", channel=f"fuzzcan{next(_chan)}"),
                       drives=replace(CFG0.drives, boot_timeout_s=3.0))
         self.cfg = cfg
-        self.sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel, can_filters=sim_can_filters(cfg))
-        self.sim = SimNetwork(cfg, self.sim_bus)
+        truth = truth_from_config(cfg)
+        self.sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel, can_filters=sim_can_filters(truth.node_ids))
+        self.sim = SimNetwork(truth, self.sim_bus)
         self.master = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
         self.sim.start_thread()
         try:
@@ -204,7 +206,9 @@ def test_random_frames_are_counted_and_decoded_exactly(rig, msgs):
             want_l = d.zero_length_m + a["position_counts"] / (
                 d.direction * d.gear_ratio * d.counts_per_rev / (2 * math.pi * d.drum_radius_m))
             assert a["rest_length_m"] == pytest.approx(want_l, rel=1e-12, abs=1e-15)
-            want_t = a["torque_permille"] / 1000.0 * d.rated_torque_nm * d.gear_ratio / d.drum_radius_m
+            # CiA 402: + toward increasing counts; direction 1 pays out with increasing counts,
+            # the way the cable pulls, so a holding (tension) torque is negative there
+            want_t = -d.direction * a["torque_permille"] / 1000.0 * d.rated_torque_nm * d.gear_ratio / d.drum_radius_m
             assert a["tension_n"] == pytest.approx(want_t, rel=1e-12, abs=1e-12)
             want_state = _state_of(a["statusword"])
             if want_state is not None:

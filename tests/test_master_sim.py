@@ -18,6 +18,7 @@ from controller.model import model_from_joint
 from controller.statics import elastic_equilibrium
 from drivers import power as P
 from drivers.cia402 import Cia402Master
+from controller.sim_truth import truth_from_config
 from drivers.sim.network import SimNetwork
 
 CYCLE_S = 0.002
@@ -30,7 +31,7 @@ def rig():
     cfg = replace(c, bus=replace(c.bus, interface="virtual", channel=f"ms{next(_chan)}"),
                   drives=replace(c.drives, boot_timeout_s=2.0, state_timeout_s=0.5))
     sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
-    sim = SimNetwork(cfg, sim_bus)
+    sim = SimNetwork(truth_from_config(cfg), sim_bus)
     sim.start_thread()
     m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S)
     try:
@@ -87,7 +88,12 @@ def test_boot_enable_stream_follow_and_tensions(rig):
     assert m.power_state().states == (P.OPERATION_ENABLED,) * 4
     assert all(s.state == P.OPERATION_ENABLED and s.mode == 8 for s in sim.slaves)
     assert all(s.interpolation_s == pytest.approx(CYCLE_S) for s in sim.slaves)
+    # hold 0.2 s where it is with the measured tension as torque offset (both frozen): the
+    # servo's integrator hands the load over to the feed-forward (switching 0x60B2 on is a
+    # torque step, its transient is not following)
     base = [fb.rest_length_m for fb in m.feedback]
+    tq0 = [sc.torque_from_tension(fb.tension_n) for sc, fb in zip(m._scales, m.feedback)]
+    loop.run(100, lambda k: (base, tq0))
     model = model_from_joint(cfg.joint)
     # at home the sim holds the home rest lengths: every cable near the 23.5 N pretension
     assert [fb.tension_n for fb in m.feedback] == pytest.approx([23.5] * 4, abs=1.0)

@@ -43,14 +43,18 @@ def test_torque_permille_and_tension():
     s = scale()
     # 23.5 N on a 10 mm drum = 0.235 N*m = 110.85 per mille of 2.12 N*m
     assert s.torque_from_tension(23.5) == pytest.approx(0.235)
-    assert s.permille_from_torque(0.235) == 111
-    assert s.tension_from_permille(111) == pytest.approx(111 * 2.12 / 1000 / 0.010)
     assert s.rated_torque_mnm == 2120
-    # direction does not flip the torque sign
+    # CiA 402: the wire torque is positive toward increasing counts. With direction 1 increasing
+    # counts pay cable out, the way a taut cable pulls: holding it is a negative motor torque.
+    assert s.permille_from_torque(0.235) == -111
+    assert s.tension_from_permille(-111) == pytest.approx(111 * 2.12 / 1000 / 0.010)
+    assert s.torque_from_permille(-111) == pytest.approx(111 * 2.12 / 1000)
+    # direction -1: increasing counts wind the cable in, holding it is a positive torque
     assert scale(direction=-1).permille_from_torque(0.235) == 111
+    assert scale(direction=-1).tension_from_permille(111) == pytest.approx(111 * 2.12 / 1000 / 0.010)
     # the gear divides the motor torque
     assert scale(gear=2.0).torque_from_tension(23.5) == pytest.approx(0.1175)
-    assert scale(gear=2.0).tension_from_permille(1000) == pytest.approx(2.12 * 2 / 0.010)
+    assert scale(gear=2.0).tension_from_permille(-1000) == pytest.approx(2.12 * 2 / 0.010)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, 1e6])

@@ -16,7 +16,8 @@ from controller.config import load_config
 from controller.statics import solve_statics
 from drivers.sim.faults import CommandError, FaultSwitches, parse_command
 from drivers.sim.network import SimNetwork
-from drivers.sim.plant import counts_from_rest_length, home_rest_lengths
+from controller.model import model_from_joint
+from controller.sim_truth import truth_from_config
 from drivers.sim.slave import (
     FAULT,
     OPERATION_ENABLED,
@@ -27,6 +28,8 @@ from drivers.sim.slave import (
 )
 
 CFG = load_config()
+TRUTH = truth_from_config(CFG)
+MODEL = model_from_joint(CFG.joint)
 NODES = (1, 2, 3, 4)
 MASTER_HB = 0x700 + CFG.drives.master_node_id
 _channels = itertools.count()
@@ -44,7 +47,7 @@ class Master:
         channel = f"sim-test-{next(_channels)}-{time.monotonic_ns()}"
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.sim_bus = can.Bus(interface="virtual", channel=channel)
-        self.net = SimNetwork(CFG, self.sim_bus)
+        self.net = SimNetwork(TRUTH, self.sim_bus)
         self.t = 0.0
         self.net.power_on(self.t)
 
@@ -194,14 +197,17 @@ def test_sdo_reads_of_the_contract_objects(m: Master) -> None:
     assert m.sdo_read(1, 0x1600, 0) == 3 and m.sdo_read(1, 0x1600, 2) == 0x607A0020
     assert m.sdo_read(1, 0x1A00, 3) == 0x60770010
     assert state_of(m.sdo_read(1, 0x6041)) == SWITCH_ON_DISABLED
-    home = home_rest_lengths(m.net.plant.model)
-    d = CFG.drives.nodes[1]
-    expect = counts_from_rest_length(home[1], d.zero_length_m, d.drum_radius_m, d.gear_ratio,
-                                     d.counts_per_rev, d.direction)
+    # at power-on the plant holds the home pose at the pretension: rest length L/(1 + T/EA),
+    # L = |(74, -74, -100) mm| the home span (MODEL.md), counts from the zero at L
+    L = math.sqrt(0.074 ** 2 + 0.074 ** 2 + 0.100 ** 2)
+    rest = L / (1.0 + 23.5 / 4700.0)
+    expect = round(-(rest - L) / (2 * math.pi * 0.010) * 65536)
     assert m.sdo_read(2, 0x6064, signed=True) == expect > 0    # direction -1: positive counts
     assert m.sdo_read(1, 0x6064, signed=True) == -expect
-    torque = m.sdo_read(1, 0x6077, signed=True)
-    assert torque == round(23.5 * 0.01 / 2.12 * 1000)          # 111 per mille
+    # CiA 402 sign: + toward increasing counts. Node 1 (direction 1) pays out with increasing
+    # counts, the way the cable pulls: holding it is -111 per mille; node 2 (direction -1) +111
+    assert m.sdo_read(1, 0x6077, signed=True) == -round(23.5 * 0.01 / 2.12 * 1000)
+    assert m.sdo_read(2, 0x6077, signed=True) == round(23.5 * 0.01 / 2.12 * 1000)
     assert m.sdo_read(1, 0x603F) == 0 and m.sdo_read(1, 0x6061) == 0
     assert s.garbage_frames == 0
 
@@ -225,7 +231,7 @@ def test_sdo_writes_are_validated_and_applied(m: Master) -> None:
     assert m.sdo_write(3, 0x2345, 0, 0, 2) == ABORT_NOT_IN_OD
     assert m.sdo_abort_code(3, 0x2345) == ABORT_NOT_IN_OD
     assert m.sdo_write(3, 0x6072, 0, 500, 2) == 0                  # max torque 50 %
-    assert m.net.plant.torque_limit_nm[2] == pytest.approx(1.06)
+    assert m.net.plant.servos[2].torque_limit_nm == pytest.approx(1.06)
     assert m.sdo_write(3, 0x6076, 0, 0, 4) == ABORT_VALUE_RANGE
     # the CiA 301 mapping sequence, with the contract mapping: accepted
     assert m.sdo_write(3, 0x1600, 1, 0x60400010, 4) != 0            # sub0 must be 0 first
@@ -243,7 +249,7 @@ def test_sdo_writes_are_validated_and_applied(m: Master) -> None:
 def test_sdo_server_talks_to_the_canopen_client_in_thread_mode() -> None:
     channel = f"sim-thread-{time.monotonic_ns()}"
     sim_bus = can.Bus(interface="virtual", channel=channel)
-    net = SimNetwork(CFG, sim_bus)
+    net = SimNetwork(TRUTH, sim_bus)
     network = canopen.Network()
     network.connect(interface="virtual", channel=channel)
     try:
@@ -285,7 +291,8 @@ def test_tpdo_on_every_sync_only_when_operational(m: Master) -> None:
         for n, (sw, pos, torque) in t.items():
             assert state_of(sw) == SWITCH_ON_DISABLED
             assert pos == m.net.slaves[n - 1].position_counts()
-            assert torque == 111
+            # CiA 402 sign of the holding torque: -direction (the prototype's directions)
+            assert torque == -TRUTH.drives[n - 1].direction * 111
     assert all(s.tpdo_count == 3 for s in m.net.slaves)
 
 
@@ -332,12 +339,13 @@ def test_csp_follows_the_target_and_reports_the_tension(m: Master) -> None:
     assert pos == start - 2000
     assert s.max_following_error_counts < 200                 # 2 % of the move at most
     plant = m.net.plant
-    assert plant.pose_status == "ok" and plant.pose != plant.model.home   # the joint moved
+    assert plant.pose_status == "ok" and abs(plant.pose.yaw_rad) + plant.pose.tilt_rad > 1e-4  # it moved
     t1 = plant.tensions_n[0]
-    statics = solve_statics(plant.model, plant.pose).tensions_n
-    assert t1 == pytest.approx(statics[0], abs=1e-4)
+    # at rest the dynamic plant sits in the controller's static equilibrium of its pose
+    statics = solve_statics(MODEL, plant.pose).tensions_n
+    assert t1 == pytest.approx(statics[0], abs=0.05)
     assert abs(t1 - 23.5) > 0.1
-    assert torque == round(t1 * 0.01 / 2.12 * 1000)
+    assert abs(torque + t1 * 0.01 / 2.12 * 1000) <= 1.0       # node 1 holds: negative torque
     # with 0x6060 = 0 the drive does not follow (but a change of mode is refused while enabled)
     assert m.sdo_write(1, 0x6060, 0, 0, 1) != 0
 
@@ -441,17 +449,24 @@ def test_fault_emcy(m: Master) -> None:
 
 def test_fault_snap_and_spike_show_in_torque_actual(m: Master) -> None:
     m.enable()
-    m.net.faults.inject("snap", 2)
+    hold = {n: -TRUTH.drives[n - 1].direction * 111 for n in NODES}   # 23.5 N, CiA 402 sign
+    assert {n: v[2] for n, v in m.tpdos(m.cycle(0x0F)).items()} == hold
+    # a spike is added to the reported torque as a tension: 80 N = 377 per mille, same sign
     m.net.faults.inject("spike", 3, 80.0)
     m.cycle(0x0F)
     t = m.tpdos(m.cycle(0x0F))
-    assert t[2][2] == 0                                   # snapped: no tension
-    assert t[3][2] == round((23.5 + 80.0) * 0.01 / 2.12 * 1000)
-    assert t[1][2] == 111
+    assert t[3][2] == -TRUTH.drives[2].direction * round((23.5 + 80.0) * 0.01 / 2.12 * 1000)
+    assert {n: t[n][2] for n in (1, 2, 4)} == {n: hold[n] for n in (1, 2, 4)}   # mechanics unchanged
     m.net.faults.clear()
-    m.cycle(0x0F)
-    t = m.tpdos(m.cycle(0x0F))
-    assert [t[n][2] for n in NODES] == [111] * 4
+    # a snapped cable: the drum carries nothing; once its servo has settled on the demand
+    # (integral time 4 ms) the motor torque is zero within the 1 per mille resolution
+    m.net.faults.inject("snap", 2)
+    for _ in range(10):
+        t = m.tpdos(m.cycle(0x0F))
+    assert abs(t[2][2]) <= 1 and m.net.plant.tensions_n[1] == 0.0
+    # the platform, held by three cables, moved: the others' tensions changed
+    assert max(abs(t[n][2] - hold[n]) for n in (1, 3, 4)) > 5
+    m.net.faults.clear()
 
 
 def test_fault_garbage_frames_on_the_drive_cob_ids(m: Master) -> None:
@@ -550,7 +565,7 @@ def test_cia402_master_boots_enables_and_streams_against_the_sim() -> None:
     channel = f"sim-master-{time.monotonic_ns()}"
     sim_bus = can.Bus(interface="virtual", channel=channel)
     master_bus = can.Bus(interface="virtual", channel=channel)
-    net = SimNetwork(CFG, sim_bus)
+    net = SimNetwork(TRUTH, sim_bus)
     net.start_thread()
     m = Cia402Master(CFG.drives, CFG.bus, 0.01, bus=master_bus)
     try:
@@ -581,7 +596,7 @@ def test_cia402_master_boots_enables_and_streams_against_the_sim() -> None:
         assert [f.state for f in fb] == [pw.OPERATION_ENABLED] * 4
         for f, g in zip(fb, goal):
             assert f.rest_length_m == pytest.approx(g, abs=2e-6)          # on target (1 count ~ 1 um)
-        statics = solve_statics(net.plant.model, net.plant.pose).tensions_n
+        statics = solve_statics(MODEL, net.plant.pose).tensions_n
         for f, t in zip(fb, statics):                                   # the model's tensions
             assert f.tension_n == pytest.approx(t, abs=0.25)
         assert max(f.missed_total for f in fb) <= 3
@@ -596,10 +611,10 @@ def test_stepped_poll_reads_past_frames_dropped_by_software_filters() -> None:
     from drivers.sim.network import sim_can_filters
 
     channel = f"sim-filter-{time.monotonic_ns()}"
-    sim_bus = can.Bus(interface="virtual", channel=channel, can_filters=sim_can_filters(CFG))
+    sim_bus = can.Bus(interface="virtual", channel=channel, can_filters=sim_can_filters(TRUTH.node_ids))
     master = can.Bus(interface="virtual", channel=channel)
     try:
-        net = SimNetwork(CFG, sim_bus)
+        net = SimNetwork(TRUTH, sim_bus)
         net.power_on(0.0)
         while master.recv(0.0) is not None:
             pass

@@ -1,7 +1,11 @@
 """Process entry of the simulated drives: ``cdps-drive-sim`` (or ``python -m drivers.sim``).
 
-    cdps-drive-sim --channel vcan0 [--config config/joint.yaml] [--interface socketcan]
+    cdps-drive-sim --channel vcan0 [--config config/joint.yaml] [--truth FILE] [--interface socketcan]
                    [--fault "snap 2"]... [--log-level WARNING]
+
+The joint the drives move is the configuration's (its keys the plant uses, read by the plant's
+own loader :mod:`drivers.sim.truth`), overlaid by ``--truth FILE`` (a partial YAML with the
+configuration's keys and units: only what differs from what the controller believes).
 
 ``--interface pair --channel FD`` uses an inherited Unix socket pair (drivers.pairbus) instead
 of a CAN interface: the benchmark runs the drives in their own process that way.
@@ -24,7 +28,10 @@ import signal
 import sys
 import threading
 
-__all__ = ["main"]
+__all__ = ["main", "DEFAULT_CONFIG"]
+
+DEFAULT_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
+                              "config", "joint.yaml")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -32,6 +39,9 @@ def _parser() -> argparse.ArgumentParser:
                                 description="Simulated CiA 402 cable drives with the joint as their load.")
     p.add_argument("--channel", required=True, help="CAN channel, e.g. vcan0 (virtual: any name)")
     p.add_argument("--config", default=None, help="joint configuration (default config/joint.yaml)")
+    p.add_argument("--truth", default=None, metavar="FILE",
+                   help="the simulated joint's truth: a partial YAML with the configuration's keys "
+                        "and units, overriding it (default: truth = configuration)")
     p.add_argument("--interface", default="socketcan", choices=("socketcan", "virtual", "pair"),
                    help="python-can interface (default socketcan; pair: the channel is an inherited "
                         "socket-pair file descriptor)")
@@ -51,17 +61,22 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level, stream=sys.stderr, format="sim %(levelname)s %(name)s: %(message)s")
     import can
 
-    from controller.config import ConfigError, load_config
-
     from .faults import CommandError, FaultSwitches
     from .network import SimNetwork, sim_can_filters
+    from .truth import TruthError, load_truth, overlay_file
 
     try:
-        cfg = load_config(args.config)
-    except (ConfigError, OSError) as exc:
+        truth = load_truth(args.config or DEFAULT_CONFIG)
+    except TruthError as exc:
         _say(f"ERROR config: {exc}")
         return 2
-    node_ids = tuple(d.node_id for d in cfg.drives.nodes)
+    if args.truth is not None:
+        try:
+            truth = overlay_file(truth, args.truth)
+        except TruthError as exc:
+            _say(f"ERROR truth: {exc}")
+            return 2
+    node_ids = truth.node_ids
     faults = FaultSwitches(node_ids)
     for spec in args.fault:
         try:
@@ -72,16 +87,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.interface == "pair":
             from drivers.pairbus import PairBus
-            bus = PairBus(channel=args.channel, can_filters=sim_can_filters(cfg))
+            bus = PairBus(channel=args.channel, can_filters=sim_can_filters(node_ids))
         else:
             bus = can.Bus(interface=args.interface, channel=args.channel,
-                          can_filters=sim_can_filters(cfg) if args.interface == "socketcan" else None)
+                          can_filters=sim_can_filters(node_ids) if args.interface == "socketcan" else None)
     except (OSError, can.CanError, ValueError) as exc:
         hint = (f"; create it with: ip link add dev {args.channel} type vcan && ip link set up {args.channel}"
                 if args.interface == "socketcan" else "")
         _say(f"ERROR cannot open {args.interface} channel {args.channel!r}: {exc}{hint}")
         return 3
-    net = SimNetwork(cfg, bus, faults=faults)
+    net = SimNetwork(truth, bus, faults=faults)
     stop = threading.Event()
 
     def on_signal(signum, frame):  # noqa: ARG001

@@ -23,7 +23,8 @@ from typing import Callable
 import can
 
 from .faults import FaultSwitches
-from .plant import Plant, PlantConfig, plant_from_config
+from .truth import Truth
+from .plant import Plant
 from .slave import SimSlave
 
 __all__ = ["SimNetwork", "sim_can_filters"]
@@ -35,34 +36,34 @@ MAX_WAIT_S = 0.05           # thread mode: longest blocking receive
 _MAX_FRAMES_PER_POLL = 5000  # stepped mode: bound of one poll (the rest waits for the next)
 
 
-def sim_can_filters(cfg) -> list[dict]:
-    """Receive filters for the sim's bus: NMT, SYNC, each drive's RPDO1 and SDO request, and
-    every heartbeat (the master's feeds the consumer heartbeat)."""
+def sim_can_filters(node_ids) -> list[dict]:
+    """Receive filters for the sim's bus: NMT, SYNC, each drive's (``node_ids``) RPDO1 and SDO
+    request, and every heartbeat (the master's feeds the consumer heartbeat)."""
     f = [{"can_id": 0x000, "can_mask": 0x7FF, "extended": False},
          {"can_id": 0x080, "can_mask": 0x7FF, "extended": False},
          {"can_id": 0x700, "can_mask": 0x780, "extended": False}]
-    for d in cfg.drives.nodes:
-        f.append({"can_id": 0x200 + d.node_id, "can_mask": 0x7FF, "extended": False})
-        f.append({"can_id": 0x600 + d.node_id, "can_mask": 0x7FF, "extended": False})
+    for n in node_ids:
+        f.append({"can_id": 0x200 + n, "can_mask": 0x7FF, "extended": False})
+        f.append({"can_id": 0x600 + n, "can_mask": 0x7FF, "extended": False})
     return f
 
 
 class SimNetwork:
-    """Four :class:`SimSlave` drives of ``cfg.drives`` and one :class:`Plant` on ``bus``."""
+    """Four :class:`SimSlave` drives of ``truth.drives`` and one :class:`Plant` on ``bus``."""
 
-    def __init__(self, cfg, bus: can.BusABC, *, plant: Plant | None = None,
-                 plant_config: PlantConfig = PlantConfig(), faults: FaultSwitches | None = None,
+    def __init__(self, truth: Truth, bus: can.BusABC, *, plant: Plant | None = None,
+                 faults: FaultSwitches | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        self.cfg = cfg
+        self.truth = truth
         self.bus = bus
         self.clock = clock
-        self.plant = plant if plant is not None else plant_from_config(cfg, plant_config)
-        self.node_ids = tuple(d.node_id for d in cfg.drives.nodes)
+        self.plant = plant if plant is not None else Plant(truth)
+        self.node_ids = truth.node_ids
         self.faults = faults if faults is not None else FaultSwitches(self.node_ids)
         self.slaves = [
             SimSlave(d, i, self.plant, self._send, self.faults.drive(d.node_id),
                      take_emcy=(lambda n=d.node_id: self.faults.take_emcy(n)))
-            for i, d in enumerate(cfg.drives.nodes)
+            for i, d in enumerate(truth.drives)
         ]
         self._by_rpdo = {s.cob_rpdo: s for s in self.slaves}
         self._by_sdo = {s.cob_sdo_rx: s for s in self.slaves}

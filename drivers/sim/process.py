@@ -33,7 +33,7 @@ class SimProcess:
         self.ready_line = ready_line
 
     @classmethod
-    def start(cls, config_path: str | None = None, *, cpus: set[int] | None = None,
+    def start(cls, config_path: str | None = None, *, truth_path: str | None = None, cpus: set[int] | None = None,
               sched_fifo_priority: int = 0, timeout_s: float = 60.0,
               log_level: str = "WARNING") -> "SimProcess":
         """Start the child; ``cpus``: its CPU affinity (None: inherited); ``sched_fifo_priority``
@@ -45,6 +45,8 @@ class SimProcess:
                "--log-level", log_level]
         if config_path:
             cmd += ["--config", str(config_path)]
+        if truth_path:
+            cmd += ["--truth", str(truth_path)]
         proc = subprocess.Popen(cmd, pass_fds=(fd,), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                 text=True, bufsize=1)
         theirs.close()

@@ -2,8 +2,9 @@
 
 The drive owns no bus and no clock: :class:`SimNetwork` feeds it frames with
 ``on_frame``-style methods and calls :meth:`SimSlave.tick` with the current time (s); it
-sends through a ``send(can_id, data)`` callable. Its motor is motor ``index`` of a shared
-:class:`~drivers.sim.plant.Plant`.
+sends through a ``send(can_id, data)`` callable. Its servo and motor are drive ``index`` of a
+shared :class:`~drivers.sim.plant.Plant`; ``drive`` is that drive's
+:class:`~drivers.sim.truth.DriveTruth` (node id, EDS).
 
 - NMT slave: Initialising -> boot-up message (0x700+id, [0x00]) -> Pre-operational; start
   (0x01), stop (0x02), pre-operational (0x80), reset node (0x81: every object back to its EDS
@@ -23,9 +24,11 @@ sends through a ``send(can_id, data)`` callable. Its motor is motor ``index`` of
   Switched on -> Switch on disabled). When the heartbeat returns it sends EMCY 0x0000; the
   drive stays stopped until the master re-enables it.
 - CiA 402 power state machine driven by controlword (from RPDO or SDO); in CSP (0x6060 = 8)
-  and Operation enabled the motor follows 0x607A, the setpoint interpolated linearly over
-  the interpolation period 0x60C2. In every other state the motor holds the position it had
-  when it left Operation enabled (a holding brake / position hold). Quick stop active is left
+  and Operation enabled the servo follows 0x607A, the setpoint interpolated linearly over
+  the interpolation period 0x60C2, with the torque offset 0x60B2 added as torque feed-forward
+  (motor torque, + toward increasing counts, per mille of 0x6076), limited by 0x6072; 0x6077
+  reports the motor torque in the same sign. In every other state the servo holds the
+  position it had when it left Operation enabled (a position hold, no feed-forward). Quick stop active is left
   only by disable voltage (transition 12), never back to Operation enabled directly.
 - Following error |demand - actual| > 0x6065 (counts; 0xFFFFFFFF = off) in Operation
   enabled: EMCY 0x8611, Fault reaction active, then Fault. Fault reset (rising edge of
@@ -47,7 +50,7 @@ import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
 from .faults import DriveFaults
-from .plant import Plant, counts_from_theta, theta_from_counts
+from .plant import Plant
 
 __all__ = ["SimSlave", "STATUSWORD", "NOT_READY", "SWITCH_ON_DISABLED", "READY_TO_SWITCH_ON",
            "SWITCHED_ON", "OPERATION_ENABLED", "QUICK_STOP_ACTIVE", "FAULT_REACTION_ACTIVE",
@@ -122,7 +125,7 @@ class SimSlave:
                  faults: DriveFaults | None = None,
                  take_emcy: Callable[[], int | None] | None = None,
                  eds_path: str | None = None) -> None:
-        self.drive = drive                  # controller.config.DriveConfig
+        self.drive = drive                  # drivers.sim.truth.DriveTruth
         self.node_id = drive.node_id
         self.index = index
         self.plant = plant
@@ -193,16 +196,13 @@ class SimSlave:
         return sw
 
     def position_counts(self) -> int:
-        return _clamp32(counts_from_theta(self.plant.theta_rad[self.index], self.drive.counts_per_rev,
-                                          self.drive.direction))
+        return _clamp32(self.plant.counts(self.index))
 
     def torque_permille(self) -> int:
-        return _clamp16(self.plant.reported_torque_nm(self.index) * 1000.0 / self.rated_torque_nm)
+        return _clamp16(self.plant.torque_actual_nm(self.index) * 1000.0 / self.rated_torque_nm)
 
     def following_error_counts(self) -> int:
-        p = self.plant
-        i = self.index
-        return abs(round((p.setpoint_rad[i] - p.theta_rad[i]) * self.drive.counts_per_rev / 6.283185307179586))
+        return self.plant.following_error_counts(self.index)
 
     # ------------------------------------------------------------------ resets
     def _reset_application(self) -> None:
@@ -298,9 +298,8 @@ class SimSlave:
             self.torque_offset_permille = offset
             self._controlword(now_s, cw)
             if self.state == OPERATION_ENABLED and self.mode == 8:
-                d = self.drive
-                self.plant.set_setpoint(self.index, theta_from_counts(target, d.counts_per_rev, d.direction),
-                                        self.interpolation_s)
+                self.plant.set_target_counts(self.index, target, self.interpolation_s)
+                self.plant.set_torque_offset(self.index, offset * self.rated_torque_nm / 1000.0)
         if self.tpdo_valid and not self.faults.tpdo_stop:
             self._send(self.cob_tpdo, TPDO_STRUCT.pack(self.statusword(), self.position_counts(),
                                                        self.torque_permille()))
@@ -407,6 +406,7 @@ class SimSlave:
         log.info("node %d: %s -> %s", self.node_id, self.state, state)
         if self.state == OPERATION_ENABLED or state in (QUICK_STOP_ACTIVE, FAULT_REACTION_ACTIVE):
             self.plant.hold(self.index)  # stop following; hold (decelerate to) this position
+            self.plant.set_torque_offset(self.index, 0.0)
         if state == OPERATION_ENABLED:
             # CSP: the demand starts at the actual position until the first setpoint
             self.plant.hold(self.index)
