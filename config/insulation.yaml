@@ -1,12 +1,12 @@
 # Insulation design check of the CDPS joint (issue 6): axisymmetric model at the home pose.
 # Every length/voltage/field carries its unit; `cdps-insulation` parses them to SI.
-# Frames as in MODEL.md: z along the shafts, origin at the universal joint, lower platform's
+# Frames as in docs/model.md: z along the shafts, origin at the universal joint, lower platform's
 # inner face at z = -separation/2 (= -d1), upper platform's inner face at +separation/2 (= +d2).
 
 geometry:
   platform_radius: 74 mm          # paper, section 5.1 (steel platforms)
   platform_thickness: 5 mm        # ASSUMED: the paper neglects it (sections 2.1-2.2)
-  platform_separation: 100 mm     # inner faces: d1 + d2 = 50 mm + 50 mm at home (MODEL.md)
+  platform_separation: 100 mm     # inner faces: d1 + d2 = 50 mm + 50 mm at home (docs/model.md)
   plate_radius: 74 mm             # ASSUMED: plates cover the platform faces exactly
   plate_thickness: 15 mm          # the prototype's plates (paper, Fig. 10); `sweep` overrides
   spring_mean_radius: 20 mm       # ASSUMED (not given): spring outer diameter 44 mm

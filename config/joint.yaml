@@ -1,9 +1,9 @@
-# cdps-joint: the prototype wrist of ../shared/reference/MODEL.md (He, Xu, Gao, Appl. Sci. 2020).
+# cdps-joint: the prototype wrist of docs/model.md (He, Xu, Gao, Appl. Sci. 2020).
 # Every quantity carries its unit; the loader converts to SI once and validates every key.
 # Unknown keys, missing keys, wrong units and inconsistent values are refused at load.
 
 joint:
-  # Hole radii and the lower shaft (MODEL.md "Prototype parameters", from the paper).
+  # Hole radii and the lower shaft (docs/model.md "Prototype parameters", from the paper).
   base_hole_radius: 74 mm          # p: P1 = (0, -p, -d1), P2 = (0, +p, -d1)
   platform_hole_radius: 74 mm      # q: Q1 = (-q, 0, 0), Q2 = (+q, 0, 0) in the platform frame
   lower_shaft: 50 mm               # d1: O1 = (0, 0, -d1)
@@ -20,7 +20,7 @@ joint:
   gravity: [0 m/s^2, 0 m/s^2, -9.81 m/s^2]   # global frame, Z up along the lower shaft
 
 cables:
-  # Topology of MODEL.md: every base hole paired with every platform hole.
+  # Topology of docs/model.md: every base hole paired with every platform hole.
   # drum_radius 10 mm and 2.12 N*m give 212 N per cable at full motor torque.
   # axial_rigidity E*A: polypropylene braided cord, 2 mm diameter, E ~ 1.5 GPa (typical
   # isotactic-PP fibre modulus, 1.3-1.8 GPa) -> E*A ~ 4.7 kN. ASSUMPTION: no datasheet for
@@ -32,7 +32,7 @@ cables:
   - {name: "4", base_hole: P2, platform_hole: Q1, drum_radius: 10 mm, motor_torque: 2.12 N*m, rated_tension: 300 N, axial_rigidity: 4700 N}
 
 limits:
-  tension_floor: 5 N               # below this a cable is slack (MODEL.md)
+  tension_floor: 5 N               # below this a cable is slack (docs/model.md)
   tension_ceiling: 150 N           # below both 212 N (motor) and 300 N (rated)
   max_tilt: 18 deg                 # hypot(roll, pitch); the paper sweeps tilt to pi/10
   yaw: [-45 deg, 45 deg]           # statics degenerate as |yaw| -> 90 deg
@@ -64,7 +64,7 @@ drives:
     gear_ratio: 1                  # motor revolutions per drum revolution
     rated_torque: 2.12 N*m         # 0x6076; torque offset/actual are per mille of this (at the motor)
     zero_length: home              # cable length at count 0: "home" (the home pose's length) or e.g. "144.7 mm"
-  nodes:                           # cable order of MODEL.md
+  nodes:                           # cable order of docs/model.md
     - {cable: "1", node_id: 1, direction: 1}
     - {cable: "2", node_id: 2, direction: -1}
     - {cable: "3", node_id: 3, direction: 1}
@@ -95,7 +95,7 @@ control:
                                    # up to 19 ms late (10 misses/10k at 500 Hz), polling: 0.
 
 trajectory:
-  # ruckig limits in the (roll, pitch, yaw, lift) chart of MODEL.md.
+  # ruckig limits in the (roll, pitch, yaw, lift) chart of docs/model.md.
   roll:  {velocity: 30 deg/s, acceleration: 120 deg/s^2, jerk: 1000 deg/s^3}
   pitch: {velocity: 30 deg/s, acceleration: 120 deg/s^2, jerk: 1000 deg/s^3}
   yaw:   {velocity: 30 deg/s, acceleration: 120 deg/s^2, jerk: 1000 deg/s^3}

@@ -49,7 +49,7 @@ class Payload:
 
 @dataclass(frozen=True, slots=True)
 class CableConfig:
-    """One cable: its holes (MODEL.md topology) and its drum/motor/cord ratings (SI)."""
+    """One cable: its holes (docs/model.md topology) and its drum/motor/cord ratings (SI)."""
 
     name: str
     base_hole: str          # "P1" | "P2"
@@ -77,7 +77,7 @@ class LimitsConfig:
 
 @dataclass(frozen=True, slots=True)
 class JointConfig:
-    """The mechanism (MODEL.md), SI units, global frame Z up."""
+    """The mechanism (docs/model.md), SI units, global frame Z up."""
 
     p_m: float
     q_m: float
@@ -106,7 +106,7 @@ class BusConfig:
 
 @dataclass(frozen=True, slots=True)
 class DriveConfig:
-    """One CiA 402 drive (cable order of MODEL.md)."""
+    """One CiA 402 drive (cable order of docs/model.md)."""
 
     cable: str
     node_id: int              # 1..127

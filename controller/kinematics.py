@@ -1,4 +1,4 @@
-"""Kinematics of the CDPS wrist (MODEL.md): pose chart, transform, holes, cable lengths,
+"""Kinematics of the CDPS wrist (docs/model.md): pose chart, transform, holes, cable lengths,
 analytic Jacobian and forward kinematics.
 
 Frames: global O at the universal joint centre, Z up along the lower shaft. A pose is
@@ -45,7 +45,7 @@ HOME = Pose(0.0, 0.0, 0.0, 0.05)
 
 @dataclass(frozen=True, slots=True)
 class Geometry:
-    """Hole positions per cable (cable order of MODEL.md).
+    """Hole positions per cable (cable order of docs/model.md).
 
     base: P_i in the global frame (m); plat: q_i in the platform frame (m).
     """

@@ -15,7 +15,7 @@ the loop thread, in short steps after each cycle's output (until the cycle's com
 WORK_FRACTION of the period): no other thread competes with the cycle for
 the GIL. The first calls of numpy/ruckig are made before the first cycle (``_warm_up``). Files are written by the
 "cdps-writer" thread, which defers to the cycle. The public API is
-/work/notes/CONTROLLER_CONTRACT.md: ``Controller(cfg, drives, sim)``, ``start``, ``submit``,
+``Controller(cfg, drives, sim)`` and its ``start``, ``submit``,
 ``status``, ``shutdown``, ``run_cycles`` (tests, no real time).
 """
 
@@ -152,7 +152,7 @@ class _Pretension:
 
 
 class Controller:
-    """The control loop of one joint. See the module docstring and CONTROLLER_CONTRACT.md."""
+    """The control loop of one joint. See the module docstring."""
 
     def __init__(self, cfg: Config, drives, sim=None, *, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, realtime: bool = True,

@@ -1,6 +1,6 @@
 """The joint model as plain data: geometry, spring, load and cables, built once from config.
 
-Everything is SI and in the global frame of MODEL.md. Functions of kinematics/statics take a
+Everything is SI and in the global frame of docs/model.md. Functions of kinematics/statics take a
 JointModel; it carries no state and no I/O.
 """
 

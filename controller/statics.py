@@ -1,4 +1,4 @@
-"""Statics of the CDPS wrist (MODEL.md): the four equilibrium equations, tensions, auto-lift,
+"""Statics of the CDPS wrist (docs/model.md): the four equilibrium equations, tensions, auto-lift,
 the spring free length, potential energy, elastic-cable stiffness and equilibrium.
 
 Equilibrium (global frame, SI):

@@ -6,7 +6,7 @@ array slices; safe from another thread as long as the rows are not overwritten d
 which the seconds <= 90 % of the ring bound guarantees). ``write_csv`` writes a snapshot as
 CSV with a commented header giving every column's unit; ``read_csv`` reads it back.
 
-Units: SI (s, rad, m, N, N*m). Cable columns are in the cable order of MODEL.md.
+Units: SI (s, rad, m, N, N*m). Cable columns are in the cable order of docs/model.md.
 """
 
 from __future__ import annotations

@@ -50,7 +50,7 @@ def _msg(cob_id: int, data: bytes) -> can.Message:
 
 
 class Cia402Master(DriveSet):
-    """The CiA 402 master of DRIVES_CONTRACT.md for `drives_cfg.nodes` on `bus_cfg`.
+    """The CiA 402 master of docs/drives.md for `drives_cfg.nodes` on `bus_cfg`.
 
     cycle_period_s: the SYNC period the controller will run (checked against the bus-load
     ceiling here, written to 0x60C2). bus: an already open python-can bus (tests, tools);

@@ -1,4 +1,4 @@
-"""Configuration: the default file is MODEL.md's prototype; every bad value is named."""
+"""Configuration: the default file is docs/model.md's prototype; every bad value is named."""
 
 from __future__ import annotations
 

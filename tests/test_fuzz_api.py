@@ -481,7 +481,7 @@ def test_zz_daemon_survived_and_the_bus_trace_carries_no_out_of_limit_setpoint(d
             i, sc = scales[cid]
             if not tpdo_seen[i]:
                 # before the drive's first TPDO the master holds an unknown position (counts 0,
-                # controlword disable voltage: not followed); see notes/requests-fuzz.md item 2
+                # controlword disable voltage: not followed)
                 cw0 = api_struct.unpack(bytes(msg.data))[0]
                 assert cw0 != 0x0F, f"cable {i + 1}: enable-operation RPDO before any TPDO of the drive"
                 unknown_hold += 1

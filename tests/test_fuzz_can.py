@@ -5,7 +5,7 @@ Properties: no exception escapes poll(); every frame is counted (frames_rx; fram
 devices and extended ids in frames_ignored; remote/error/wrong-length/undecodable frames on a
 drive's COB-IDs in that drive's garbage_frames); a frame that is not a valid TPDO/heartbeat/EMCY
 changes none of the decoded state; a valid one updates exactly what it carries. The oracle below
-is written from DRIVES_CONTRACT.md (frame layouts), independently of the master's code.
+is written from docs/drives.md (frame layouts), independently of the master's code.
 """
 
 from __future__ import annotations
@@ -116,7 +116,7 @@ def snapshot(master):
 
 
 def expected_after(before, msgs, now):
-    """The oracle: the master's feedback after reading ``msgs`` (DRIVES_CONTRACT.md layouts)."""
+    """The oracle: the master's feedback after reading ``msgs`` (docs/drives.md layouts)."""
     exp = [dict(b) for b in before]
     ignored = 0
     for m in msgs:

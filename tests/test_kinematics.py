@@ -31,7 +31,7 @@ def test_chart_round_trip_and_paper_convention():
         tm2, tb2, tr2, d22 = paper_from_pose(p)
         assert tb2 == pytest.approx(tb, abs=1e-12)
         assert math.remainder(tm2 - tm, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
-        # n = (sin tb cos tm, sin tb sin tm, cos tb) (MODEL.md)
+        # n = (sin tb cos tm, sin tb sin tm, cos tb) (docs/model.md)
         R = rotation_h(p.roll_rad, p.pitch_rad)
         n = (R[0][2], R[1][2], R[2][2])
         assert n == pytest.approx((math.sin(tb) * math.cos(tm), math.sin(tb) * math.sin(tm), math.cos(tb)), abs=1e-12)
@@ -54,7 +54,7 @@ def test_rotation_matches_rodrigues_of_the_paper():
 
 
 def test_paper_s11_erratum(model):
-    """MODEL.md erratum: s11 = cos tr (cos tb cos^2 tm + sin^2 tm) + cos tm sin tm sin tr (cos tb - 1)."""
+    """docs/model.md erratum: s11 = cos tr (cos tb cos^2 tm + sin^2 tm) + cos tm sin tm sin tr (cos tb - 1)."""
     tm, tb, tr = 0.7, 0.3, 0.4
     T = transform(pose_from_paper(tm, tb, tr, 0.05))
     s11 = math.cos(tr) * (math.cos(tb) * math.cos(tm) ** 2 + math.sin(tm) ** 2) + \

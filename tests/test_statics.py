@@ -26,7 +26,7 @@ def _feasible_poses(model, rng, n):
 
 @pytest.mark.parametrize("variant", ["plain", "payload", "offset_com", "tilted_gravity", "all"])
 def test_virtual_work(model, variant):
-    """J^T T = -grad V to <= 1e-6 N over random feasible poses (MODEL.md's sign check)."""
+    """J^T T = -grad V to <= 1e-6 N over random feasible poses (docs/model.md's sign check)."""
     m = model
     if variant in ("payload", "all"):
         m = m.with_payload(0.8, 0.0)
@@ -164,7 +164,7 @@ def test_stability_at_home_and_stiffness_symmetry(model):
 
 
 def test_rigid_cables_tilt_negative_geometric_stiffness(model):
-    """MODEL.md: with equal tensions tilt has negative geometric stiffness; the elastic cables
+    """docs/model.md: with equal tensions tilt has negative geometric stiffness; the elastic cables
     are what make it stable. With nearly inextensible cords stiffness is dominated by E*A."""
     from dataclasses import replace
     soft = replace(model, axial_rigidity_n=(1e-3,) * 4)

@@ -2,7 +2,7 @@
 
 Fig. 5: theta_b = pi/30, theta_m 0 -> 2 pi;  Fig. 6: theta_m = 0, theta_b 0 -> pi/10;
 Fig. 7: theta_b = 0, theta_r 0 -> pi/4. One PNG per figure, two panels (fixed lift, auto-lift),
-tensions per cable (MODEL.md numbering) with the pretension, floor and ceiling drawn.
+tensions per cable (docs/model.md numbering) with the pretension, floor and ceiling drawn.
 """
 
 from __future__ import annotations
