@@ -142,9 +142,9 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
     inside each cycle on a virtual bus, as ``cdpsd --sim`` does)."""
     import can
 
-    from . import commands as C
-    from .config import load_config
-    from .loop import Controller
+    from controller.control import commands as C
+    from controller.config import load_config
+    from controller.runtime.loop import Controller
     from drivers.base import DriveError
     from drivers.busload import BusLoadError, check_cycle_rate
     from drivers.cia402 import Cia402Master
@@ -277,7 +277,7 @@ def host_floor(rate_hz: float, seconds: float, work_s: float, rt_cfg, busy_wait_
     shows up here as it does in the loop; nothing of the controller runs."""
     import threading
 
-    from .rt import apply_realtime
+    from controller.runtime.rt import apply_realtime
 
     out: dict = {}
 
@@ -370,7 +370,7 @@ def main(argv: list[str] | None = None) -> int:
     floor_s = a.seconds if a.floor_seconds is None else a.floor_seconds
     busy = None
     if a.busy_wait is not None:
-        from .units import UnitError, parse_quantity
+        from controller.units import UnitError, parse_quantity
         try:
             busy = parse_quantity(a.busy_wait, "time")
         except UnitError as e:

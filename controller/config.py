@@ -15,7 +15,7 @@ from typing import Any, Iterable
 
 import yaml
 
-from .units import UnitError, accepted_units, parse_quantity
+from controller.units import UnitError, accepted_units, parse_quantity
 
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
@@ -590,7 +590,7 @@ def _telemetry(sec: _Section) -> TelemetryConfig:
 def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent,
                  source: str = "<memory>") -> Config:
     """Validate a parsed YAML tree into a Config. Raises ConfigError naming the key."""
-    from . import statics  # the model validates consistency (l0, reachable pretension)
+    from controller.model import statics  # the model validates consistency (l0, reachable pretension)
 
     root = _Section("", data)
     cables = _cables("cables", root.raw("cables"))

@@ -5,7 +5,7 @@ hardware); ``cdpsd --config F`` drives the real SocketCAN bus of F. The daemon a
 DISABLED (drives powered off, nothing moves until enable/pretension). SIGTERM/SIGINT: stop any
 motion, disable the drives, close the bus, remove the socket, exit 0.
 
-Threads: the loop ("cdps-loop", controller.loop), the API server ("cdps-api", one thread for
+Threads: the loop ("cdps-loop", controller.runtime.loop), the API server ("cdps-api", one thread for
 every client), and the main thread, which only waits for signals.
 """
 
@@ -22,9 +22,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from . import api
-from .config import Config, ConfigError, load_config
-from .server import ApiServer, ServerError
+from controller.service import api
+from controller.config import Config, ConfigError, load_config
+from controller.service.server import ApiServer, ServerError
 
 __all__ = ["main", "run", "ControllerDispatcher", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
 
@@ -71,7 +71,7 @@ class ControllerDispatcher:
 
     def __init__(self, ctl: Any, cfg: Config, *, sim_mode: bool, sim_faults: tuple[str, ...] = (),
                  spool_dir: str | os.PathLike | None = None, clock=time.monotonic):
-        from . import commands as C  # the core's command dataclasses
+        from controller.control import commands as C  # the core's command dataclasses
         self._C = C
         self.ctl, self.cfg, self.sim_mode = ctl, cfg, sim_mode
         self.schema = api.build_schema(cfg.limits, sim_faults=sim_faults,
@@ -331,7 +331,7 @@ def run(argv: list[str] | None = None) -> int:
     sim = None
     sim_faults: tuple[str, ...] = ()
     try:
-        from .loop import Controller
+        from controller.runtime.loop import Controller
         from drivers.base import DriveError
         from drivers.cia402 import Cia402Master
     except ImportError as e:  # pragma: no cover - incomplete installation

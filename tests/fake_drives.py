@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from controller.statics import elastic_equilibrium, solve_statics
+from controller.model.statics import elastic_equilibrium, solve_statics
 from drivers.base import DriveEvent, DriveFeedback, DriveSet, EmcyInfo, PowerStatus
 
 

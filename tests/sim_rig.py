@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import can
 
-from controller.loop import Controller
+from controller.runtime.loop import Controller
 
 _chan = itertools.count()
 

@@ -1,4 +1,4 @@
-"""The socket protocol (controller.api) and the server (controller.server) without a loop:
+"""The socket protocol (controller.service.api) and the server (controller.service.server) without a loop:
 schema validation of every field, envelope errors, and the server's bounds against bad clients."""
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from controller import api
-from controller.client import Client, CommandFailed, DaemonNotRunning
+from controller.service import api
+from controller.service.client import Client, CommandFailed, DaemonNotRunning
 from controller.config import load_config
-from controller.server import ApiServer, ServerError
+from controller.service.server import ApiServer, ServerError
 
 LIMITS = load_config().limits
 SCHEMA = api.build_schema(LIMITS, sim_faults=("heartbeat_stop", "emcy", "spike"))

@@ -1,4 +1,4 @@
-"""cdpsctl's online commands (controller.cli_daemon) against the real socket server and the
+"""cdpsctl's online commands (controller.cli.online) against the real socket server and the
 real dispatcher (controller.daemon.ControllerDispatcher) wired to a scripted fake controller:
 output, --json, exit codes, refusals, unit parsing, plot."""
 
@@ -15,11 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from controller import cli, commands as C
+from controller.cli import offline as cli
+
+from controller.control import commands as C
 from controller.config import load_config
 from controller.daemon import ControllerDispatcher
-from controller.server import ApiServer
-from controller.telemetry import COLUMNS, STATE_CODES
+from controller.service.server import ApiServer
+from controller.runtime.telemetry import COLUMNS, STATE_CODES
 
 CFG = load_config()
 ROOT = Path(__file__).resolve().parent.parent
@@ -214,7 +216,7 @@ def test_daemon_not_running_says_how_to_start_it(tmp_path, capsys):
 
 def test_daemon_not_running_through_the_entry_point(tmp_path):
     env = dict(os.environ, CDPS_SOCKET=str(tmp_path / "none.sock"))
-    p = subprocess.run([sys.executable, "-m", "controller.cli", "status"], capture_output=True, text=True,
+    p = subprocess.run([sys.executable, "-m", "controller.cli.offline", "status"], capture_output=True, text=True,
                        env=env, cwd=ROOT, timeout=60)
     assert p.returncode == 3 and "cdpsd --sim" in p.stderr
 
@@ -308,7 +310,7 @@ def test_move_stopped_while_waiting_exits_1(sim, capsys):
     run(capsys, "pretension", "--socket", sock)
     ctl.MOVE_S = 5.0
     import threading
-    from controller.client import Client
+    from controller.service.client import Client
     threading.Timer(0.3, lambda: Client(sock).call("stop")).start()
     rc, out, err = run(capsys, "move", "--roll", "5deg", "--wait", "--socket", sock)
     assert rc == 1 and "stopped" in out and "not arrived" in err

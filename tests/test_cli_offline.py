@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from controller.cli import main
+from controller.cli.offline import main
 
 
 def run(capsys, *argv):

@@ -150,7 +150,7 @@ def test_cli_bad_config_exits_nonzero(tmp_path, raw_config):
     p = tmp_path / "bad.yaml"
     p.write_text(yaml.safe_dump(raw_config))
     # the EDS path is relative to the config file: point it back at the shipped one
-    r = subprocess.run([sys.executable, "-m", "controller.cli", "ik", "--config", str(p)],
+    r = subprocess.run([sys.executable, "-m", "controller.cli.offline", "ik", "--config", str(p)],
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert "joint.base_hole_radius" in r.stderr and "Traceback" not in r.stderr

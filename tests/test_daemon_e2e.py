@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from controller.client import Client, CommandFailed, DaemonNotRunning
+from controller.service.client import Client, CommandFailed, DaemonNotRunning
 from controller.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -267,12 +267,12 @@ def test_cdpsctl_record_and_plot_through_the_daemon(daemon, tmp_path):
     env = dict(os.environ)
     env.pop("CDPS_SOCKET", None)
     csv, png = tmp_path / "rec.csv", tmp_path / "rec.png"
-    p = subprocess.run([sys.executable, "-m", "controller.cli", "record", "--seconds", "2", str(csv),
+    p = subprocess.run([sys.executable, "-m", "controller.cli.offline", "record", "--seconds", "2", str(csv),
                         "--socket", str(daemon["sock"])], capture_output=True, text=True, cwd=ROOT, env=env,
                        timeout=60)
     assert p.returncode == 0, p.stderr
     assert "recorded 1000 cycles" in p.stdout and csv.exists()
-    p = subprocess.run([sys.executable, "-m", "controller.cli", "plot", str(csv), "--out", str(png)],
+    p = subprocess.run([sys.executable, "-m", "controller.cli.offline", "plot", str(csv), "--out", str(png)],
                        capture_output=True, text=True, cwd=ROOT, env=env, timeout=120)
     assert p.returncode == 0, p.stderr
     assert png.read_bytes()[:4] == b"\x89PNG"

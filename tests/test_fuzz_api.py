@@ -31,11 +31,11 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from controller import api
-from controller.client import Client, ClientError
+from controller.service import api
+from controller.service.client import Client, ClientError
 from controller.config import load_config
-from controller.interlocks import output_bounds
-from controller.model import model_from_joint
+from controller.control.interlocks import output_bounds
+from controller.model.joint import model_from_joint
 from drivers.pdo import DriveScale
 
 ROOT = Path(__file__).resolve().parent.parent

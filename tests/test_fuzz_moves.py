@@ -22,9 +22,9 @@ import pytest
 from sim_rig import sim_controller, wait
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from controller import commands as C
+from controller.control import commands as C
 from controller.config import load_config
-from controller.kinematics import Pose, cable_lengths
+from controller.model.kinematics import Pose, cable_lengths
 
 D = math.radians
 CFG0 = load_config()

@@ -6,14 +6,14 @@ from dataclasses import replace
 import pytest
 
 from controller.config import load_config
-from controller.interlocks import (MeasuredInput, auto_lift_target, check_measured, check_output,
+from controller.control.interlocks import (MeasuredInput, auto_lift_target, check_measured, check_output,
                                    check_planned_move, estimate_pose, geometric_lengths,
                                    output_bounds, pretension_step, rest_length_compliance, rest_lengths,
                                    workspace_violation)
-from controller.kinematics import Pose, cable_lengths, jacobian
-from controller.model import model_from_joint
-from controller.statics import solve_statics
-from controller.trajectory import MotionState, plan_offline, sample_poses
+from controller.model.kinematics import Pose, cable_lengths, jacobian
+from controller.model.joint import model_from_joint
+from controller.model.statics import solve_statics
+from controller.control.trajectory import MotionState, plan_offline, sample_poses
 
 CFG = load_config()
 LIM = CFG.limits
@@ -79,8 +79,8 @@ def test_planned_move_condition_and_lift():
 
 
 def test_planned_move_stability(monkeypatch):
-    import controller.interlocks as il
-    from controller.statics import Stability
+    import controller.control.interlocks as il
+    from controller.model.statics import Stability
     _, s = samples(Pose(D(5), 0, 0, 0.05))
     calls = []
 
@@ -213,7 +213,7 @@ def pstep(t, trims=(0.0,) * 4, lift=0.05, elapsed=0.0, **kw):
 
 
 def test_compliance_inverts_the_elastic_response():
-    from controller.statics import elastic_equilibrium
+    from controller.model.statics import elastic_equilibrium
     res = solve_statics(M, HOME)
     L0 = [res.lengths_m[i] / (1 + res.tensions_n[i] / M.axial_rigidity_n[i]) for i in range(4)]
     want = [0.5, -0.3, 0.2, 0.1]                    # N
@@ -237,7 +237,7 @@ def test_pretension_common_mode_goes_to_lift():
 
 
 def test_pretension_converges_on_the_elastic_plant():
-    from controller.statics import elastic_equilibrium
+    from controller.model.statics import elastic_equilibrium
     res = solve_statics(M, HOME)
     L0 = [res.lengths_m[i] / (1 + res.tensions_n[i] / M.axial_rigidity_n[i]) for i in range(4)]
     off = [0.0, 0.0015, -0.0005, 0.0]              # unknown zero errors of the cables (m)
@@ -264,7 +264,7 @@ def test_pretension_failures_name_the_cable():
 
 
 def test_resetting_defers_drive_health_and_reset_blockers_name_the_cause():
-    from controller.interlocks import MeasuredInput, check_measured, reset_blockers
+    from controller.control.interlocks import MeasuredInput, check_measured, reset_blockers
     m = MeasuredInput(tensions_n=[23.5] * 4, rest_m=[0.144] * 4, commanded_rest_m=[0.144] * 4,
                       drive_fault=[False, True, False, False], emcy=[None, "EMCY 0x2310", None, None],
                       heartbeat_ok=[True, True, False, True], missed_tpdo=[0, 0, 0, 12],

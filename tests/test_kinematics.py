@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from controller.kinematics import (FKError, Pose, cable_lengths, forward_kinematics, jacobian,
+from controller.model.kinematics import (FKError, Pose, cable_lengths, forward_kinematics, jacobian,
                                    paper_from_pose, platform_points, pose_from_paper, rotation_h,
                                    transform)
 

@@ -7,12 +7,12 @@ from dataclasses import replace
 
 import pytest
 
-from controller import commands as C
+from controller.control import commands as C
 from controller.config import load_config
-from controller.kinematics import forward_kinematics
-from controller.loop import Controller
-from controller.model import model_from_joint
-from controller.telemetry import read_csv
+from controller.model.kinematics import forward_kinematics
+from controller.runtime.loop import Controller
+from controller.model.joint import model_from_joint
+from controller.runtime.telemetry import read_csv
 
 from fake_drives import FakeDrives
 from sim_rig import sim_controller
@@ -418,7 +418,7 @@ def test_connect_failure_stays_fault(cfg):
 def test_realtime_settings_never_crash():
     import gc
     from controller.config import RealtimeConfig
-    from controller.rt import apply_realtime, gc_frozen
+    from controller.runtime.rt import apply_realtime, gc_frozen
     rs = apply_realtime(RealtimeConfig(sched_fifo_priority=0, lock_memory=False, cpus=(999,),
                                        cpu_wakeup_latency_s=None))
     assert "not permitted" in rs.text and "cpus [999]" in rs.text and "wake-up" not in rs.text
@@ -436,7 +436,7 @@ def test_cpu_latency_request_held_and_released(tmp_path):
     import os
     import struct
     from controller.config import RealtimeConfig
-    from controller.rt import apply_realtime, request_cpu_latency
+    from controller.runtime.rt import apply_realtime, request_cpu_latency
     dev = tmp_path / "cpu_dma_latency"
     dev.write_bytes(b"")
     fd, err = request_cpu_latency(25e-6, str(dev))
@@ -456,8 +456,8 @@ def test_cpu_latency_request_held_and_released(tmp_path):
 def test_unstable_move_refused_by_the_budgeted_stability_check(cfg, monkeypatch):
     """The in-loop validation runs the stability check in steps (statics.stability_steps): an
     unstable sample refuses the move naming the eigenvalue and the time along the move."""
-    import controller.loop as L
-    from controller.statics import Stability
+    import controller.runtime.loop as L
+    from controller.model.statics import Stability
 
     def unstable(model, pose, tensions_n=None):
         yield
@@ -477,7 +477,7 @@ def test_unstable_move_refused_by_the_budgeted_stability_check(cfg, monkeypatch)
 def test_warm_up_makes_the_first_calls_before_the_loop(cfg, caplog):
     import logging
     ctl, _ = make(cfg)
-    with caplog.at_level(logging.INFO, logger="controller.loop"):
+    with caplog.at_level(logging.INFO, logger="controller.runtime.loop"):
         ctl._warm_up()
     assert any("warm-up" in r.message and r.levelno == logging.INFO for r in caplog.records)
     assert not any(r.levelno >= logging.WARNING for r in caplog.records), caplog.text

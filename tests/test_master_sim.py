@@ -14,8 +14,8 @@ import can
 import pytest
 
 from controller.config import load_config
-from controller.model import model_from_joint
-from controller.statics import elastic_equilibrium
+from controller.model.joint import model_from_joint
+from controller.model.statics import elastic_equilibrium
 from drivers import power as P
 from drivers.cia402 import Cia402Master
 from drivers.sim.network import SimNetwork

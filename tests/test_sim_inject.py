@@ -11,12 +11,12 @@ from dataclasses import replace
 import pytest
 from sim_rig import sim_controller
 
-from controller import api
-from controller import commands as C
-from controller.cli import build_parser
+from controller.service import api
+from controller.control import commands as C
+from controller.cli.offline import build_parser
 from controller.config import load_config
 from controller.daemon import ControllerDispatcher, build_sim, sim_config
-from controller.loop import Controller
+from controller.runtime.loop import Controller
 from drivers.cia402 import Cia402Master
 from drivers.sim.faults import BUS_FAULTS, DRIVE_FAULTS, FAULT_NAMES
 from drivers.sim.network import SimNetwork
@@ -171,7 +171,7 @@ def test_sim_clear_of_one_drive(rig):
 def test_garbage_frames_are_counted_in_the_status(rig):
     """Undecodable frames on a drive's COB-IDs are counted per drive in the status (the API's
     `drives` list and the CLI's status lines), not only logged."""
-    from controller.cli_daemon import format_status
+    from controller.cli.online import format_status
     cfg, ctl, sim = rig
     disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
     before = {d["node_id"]: d["garbage_frames"] for d in ctl.status().drives}

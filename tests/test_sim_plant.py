@@ -6,8 +6,8 @@ import math
 import pytest
 
 from controller.config import load_config
-from controller.kinematics import Pose, cable_lengths
-from controller.statics import solve_statics
+from controller.model.kinematics import Pose, cable_lengths
+from controller.model.statics import solve_statics
 from drivers.sim.plant import (
     Plant,
     PlantConfig,

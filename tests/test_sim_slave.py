@@ -13,7 +13,7 @@ import canopen
 import pytest
 
 from controller.config import load_config
-from controller.statics import solve_statics
+from controller.model.statics import solve_statics
 from drivers.sim.faults import CommandError, FaultSwitches, parse_command
 from drivers.sim.network import SimNetwork
 from drivers.sim.plant import counts_from_rest_length, home_rest_lengths

@@ -2,7 +2,7 @@
 
 import pytest
 
-from controller.states import (EVENTS, FAULT_CLASSES, FaultClass, FaultHistory, FaultRecord, State,
+from controller.control.states import (EVENTS, FAULT_CLASSES, FaultClass, FaultHistory, FaultRecord, State,
                                escalate, fault_class, reaction, transition)
 
 S = State

@@ -7,8 +7,8 @@ import random
 
 import pytest
 
-from controller.kinematics import Pose, cable_lengths, jacobian, pose_from_paper
-from controller.statics import (PretensionError, auto_lift, check_tensions, elastic_equilibrium,
+from controller.model.kinematics import Pose, cable_lengths, jacobian, pose_from_paper
+from controller.model.statics import (PretensionError, auto_lift, check_tensions, elastic_equilibrium,
                                 potential, potential_gradient, solve_free_length, solve_statics,
                                 stability, stiffness_matrix)
 
@@ -184,7 +184,7 @@ def test_elastic_equilibrium_recovers_pose(model):
 def test_stability_steps_is_stability_in_short_steps(model):
     """The loop's budgeted form gives exactly stability's verdict, eigenvalues and stiffness,
     in six steps (five yields)."""
-    from controller.statics import stability_steps
+    from controller.model.statics import stability_steps
     from dataclasses import replace
     for mdl, pose in ((model, model.home), (model, Pose(0.1, 0.05, 0.2, 0.05)),
                       (replace(model, axial_rigidity_n=(1e-3,) * 4), model.home)):

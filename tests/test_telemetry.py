@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from controller.telemetry import COLUMNS, Ring, postmortem_path, read_csv, write_csv
+from controller.runtime.telemetry import COLUMNS, Ring, postmortem_path, read_csv, write_csv
 
 
 def fill(r, n, t0=0):

@@ -5,8 +5,8 @@ import math
 import pytest
 
 from controller.config import load_config
-from controller.kinematics import Pose
-from controller.trajectory import (MotionState, Planner, PlanError, plan_offline, sample_poses,
+from controller.model.kinematics import Pose
+from controller.control.trajectory import (MotionState, Planner, PlanError, plan_offline, sample_poses,
                                    scaled_limits)
 
 CFG = load_config()

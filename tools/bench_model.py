@@ -22,9 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 
 from controller.config import load_config  # noqa: E402
-from controller.kinematics import Pose, cable_lengths, forward_kinematics  # noqa: E402
-from controller.model import model_from_joint  # noqa: E402
-from controller.statics import auto_lift, solve_statics  # noqa: E402
+from controller.model.kinematics import Pose, cable_lengths, forward_kinematics  # noqa: E402
+from controller.model.joint import model_from_joint  # noqa: E402
+from controller.model.statics import auto_lift, solve_statics  # noqa: E402
 
 
 def numpy_ik_statics(model, pose, P, q):

@@ -16,9 +16,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controller.config import load_config  # noqa: E402
-from controller.kinematics import pose_from_paper  # noqa: E402
-from controller.model import model_from_joint  # noqa: E402
-from controller.statics import auto_lift, solve_statics  # noqa: E402
+from controller.model.kinematics import pose_from_paper  # noqa: E402
+from controller.model.joint import model_from_joint  # noqa: E402
+from controller.model.statics import auto_lift, solve_statics  # noqa: E402
 
 SWEEPS = {
     "fig5": ("theta_m", "Fig. 5: theta_b = pi/30, theta_m 0 -> 2 pi", 0.0, 2 * math.pi,

@@ -47,7 +47,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from controller.client import Client, ClientError, CommandFailed  # noqa: E402
+from controller.service.client import Client, ClientError, CommandFailed  # noqa: E402
 
 DEFAULT_MAX_RSS_GROWTH_MB = 16.0
 SETTLE_S = 1.5                 # at home before the drift is measured

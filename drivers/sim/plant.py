@@ -8,7 +8,7 @@ No I/O, no clock: the owner calls :meth:`Plant.step` with the elapsed time. Fram
 - The motor angle sets the cable's paid-out, unstretched (rest) length
   ``L0 = zero_length_m + theta_rad * drum_radius_m / gear_ratio``.
 - The joint's pose is the elastic equilibrium of those four rest lengths
-  (:func:`controller.statics.elastic_equilibrium`, warm-started from the last pose), which
+  (:func:`controller.model.statics.elastic_equilibrium`, warm-started from the last pose), which
   gives the cable tensions (N).
 - Motor torque (N*m at the motor, positive = pulling the cable in, i.e. holding tension):
   the cable's load torque ``T * r / gear`` minus friction (Coulomb, opposing motion, growing
@@ -39,9 +39,9 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-from controller.kinematics import Pose, cable_vectors
-from controller.model import JointModel
-from controller.statics import elastic_equilibrium, solve_statics
+from controller.model.kinematics import Pose, cable_vectors
+from controller.model.joint import JointModel
+from controller.model.statics import elastic_equilibrium, solve_statics
 
 __all__ = [
     "PlantConfig", "MotorParams", "Plant", "counts_from_rest_length", "rest_length_from_counts",
@@ -393,6 +393,6 @@ def motors_from_config(cfg) -> tuple[MotorParams, MotorParams, MotorParams, Moto
 def plant_from_config(cfg, config: PlantConfig = PlantConfig(),
                       initial_rest_lengths_m: Sequence[float] | None = None) -> Plant:
     """A plant for the joint and drives of a loaded config, starting at the home rest lengths."""
-    from controller.model import model_from_joint
+    from controller.model.joint import model_from_joint
 
     return Plant(model_from_joint(cfg.joint), motors_from_config(cfg), config, initial_rest_lengths_m)

@@ -6,7 +6,7 @@ tests/hil/test_drives_hil.py (the sim only).
 Process cost in the emulated guest: ~15 s of imports per Python process, so a test module
 starts ONE sim and ONE daemon (module-scoped fixture), started concurrently (the master's
 boot-up wait, drives.boot_timeout scaled by TIME_SCALE, covers a sim that comes up later), and
-talks JSON to the daemon's Unix socket through ``controller.client.Client``.
+talks JSON to the daemon's Unix socket through ``controller.service.client.Client``.
 
 Everything here is plain functions/classes; no pytest fixtures (the modules own their scope).
 """
@@ -26,7 +26,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import yaml
 
-from controller.client import Client
+from controller.service.client import Client
 from controller.config import Config, load_config
 
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, REPO_ROOT, TIME_SCALE, HilProcess
@@ -208,7 +208,7 @@ class Daemon:
             time.sleep(every_s)
 
     def call(self, cmd: str, args: dict | None = None, timeout_s: float | None = None) -> Any:
-        """``Client.call`` (result, or raises controller.client.CommandFailed)."""
+        """``Client.call`` (result, or raises controller.service.client.CommandFailed)."""
         return self.client.call(cmd, args or {}, timeout_s=timeout_s or self.cmd_timeout_s)
 
     def request(self, cmd: str, args: dict | None = None, timeout_s: float | None = None) -> dict:

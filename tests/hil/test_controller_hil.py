@@ -1,6 +1,6 @@
 """HIL tests of the controller (issue 4): the daemon ``cdpsd --config`` on the real kernel's vcan
 against the simulated drives in their own process (``python -m drivers.sim``), the test talking
-JSON to the daemon's socket (``controller.client.Client``; no cdpsctl processes).
+JSON to the daemon's socket (``controller.service.client.Client``; no cdpsctl processes).
 
 One sim and one daemon for the whole module (started concurrently: ~15 s of imports each in the
 emulated guest); the tests run in file order on that one joint:
@@ -29,10 +29,10 @@ from pathlib import Path
 
 import pytest
 
-from controller.client import CommandFailed
+from controller.service.client import CommandFailed
 from controller.config import load_config
-from controller.kinematics import forward_kinematics
-from controller.model import model_from_joint
+from controller.model.kinematics import forward_kinematics
+from controller.model.joint import model_from_joint
 from drivers.pdo import DriveScale
 
 from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE

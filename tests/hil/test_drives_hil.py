@@ -20,9 +20,9 @@ import can
 import pytest
 
 from controller.config import load_config
-from controller.model import model_from_joint
-from controller.statics import elastic_equilibrium, solve_statics
-from controller.kinematics import Pose
+from controller.model.joint import model_from_joint
+from controller.model.statics import elastic_equilibrium, solve_statics
+from controller.model.kinematics import Pose
 from drivers import power as pw
 from drivers.cia402 import Cia402Master
 

@@ -8,7 +8,7 @@ one sim process and one daemon for the whole module (the daemon is restarted onl
 SIGKILL scenarios), a raw-socket bus recorder thread in this pytest process (it keeps recording
 when the daemon is killed; kernel filters keep the flooder's ids out), and short-lived
 import-free helper processes (flooder, CPU hogs). The test talks JSON to the daemon's Unix
-socket through ``controller.client.Client`` (no cdpsctl processes). The sim, daemon, recorder,
+socket through ``controller.service.client.Client`` (no cdpsctl processes). The sim, daemon, recorder,
 configuration writer and frame decoding are tests/hil/rig.py's.
 
 For each scenario, with T = 1/control.rate (the cycle) and S = the scheduling allowance
@@ -62,12 +62,12 @@ from pathlib import Path
 import pytest
 
 from controller.config import load_config
-from controller.interlocks import output_bounds
-from controller.kinematics import Pose
-from controller.model import model_from_joint
-from controller.statics import solve_statics
-from controller.telemetry import read_csv
-from controller.trajectory import MotionState, plan_offline
+from controller.control.interlocks import output_bounds
+from controller.model.kinematics import Pose
+from controller.model.joint import model_from_joint
+from controller.model.statics import solve_statics
+from controller.runtime.telemetry import read_csv
+from controller.control.trajectory import MotionState, plan_offline
 from drivers.pdo import DriveScale
 from drivers.sim.faults import FAULT_NAMES
 

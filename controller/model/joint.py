@@ -10,10 +10,10 @@ import math
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-from .kinematics import Geometry, Pose
+from controller.model.kinematics import Geometry, Pose
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .config import JointConfig, Payload
+    from controller.config import JointConfig, Payload
 
 __all__ = ["JointModel", "model_from_joint"]
 

@@ -10,7 +10,7 @@ Each cycle (period = 1 / control.rate):
 
 Timing: absolute deadlines on the monotonic clock (next += period), sleep until
 control.busy_wait before the deadline, then spin. gc is frozen and disabled in the loop;
-SCHED_FIFO / mlockall / affinity when permitted (controller.rt). Moves are validated inside
+SCHED_FIFO / mlockall / affinity when permitted (controller.runtime.rt). Moves are validated inside
 the loop thread, in short steps after each cycle's output (until the cycle's compute reaches
 WORK_FRACTION of the period): no other thread competes with the cycle for
 the GIL. The first calls of numpy/ruckig are made before the first cycle (``_warm_up``). Files are written by the
@@ -31,19 +31,19 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-from . import commands as C
-from .config import Config
-from .interlocks import (MeasuredInput, Violation, at_move_time, auto_lift_target, check_measured,
+from controller.control import commands as C
+from controller.config import Config
+from controller.control.interlocks import (MeasuredInput, Violation, at_move_time, auto_lift_target, check_measured,
                          check_output, check_sample, output_bounds, pretension_step,
                          reset_blockers, rest_length_compliance, stability_violation,
                          workspace_violation)
-from .kinematics import FKError, Pose, forward_kinematics, jacobian
-from .model import model_from_joint
-from .rt import apply_realtime, gc_frozen, set_switch_interval
-from .states import FaultClass, FaultHistory, FaultRecord, State, fault_class, transition
-from .statics import solve_statics, stability, stability_steps
-from .telemetry import STATE_CODES, Ring, postmortem_path, write_csv
-from .trajectory import MotionState, PlanError, Planner, plan_offline
+from controller.model.kinematics import FKError, Pose, forward_kinematics, jacobian
+from controller.model.joint import model_from_joint
+from controller.runtime.rt import apply_realtime, gc_frozen, set_switch_interval
+from controller.control.states import FaultClass, FaultHistory, FaultRecord, State, fault_class, transition
+from controller.model.statics import solve_statics, stability, stability_steps
+from controller.runtime.telemetry import STATE_CODES, Ring, postmortem_path, write_csv
+from controller.control.trajectory import MotionState, PlanError, Planner, plan_offline
 
 __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
 

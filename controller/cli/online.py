@@ -1,7 +1,7 @@
-"""cdpsctl's online commands: they talk to cdpsd over its socket API (controller.client).
+"""cdpsctl's online commands: they talk to cdpsd over its socket API (controller.service.client).
 
 ``register(subparsers)`` adds status, enable, disable, pretension, move, stop, reset, faults,
-watch, record, plot and sim (inject/clear) to the lead's parser (controller.cli). Units are
+watch, record, plot and sim (inject/clear) to the lead's parser (controller.cli.offline). Units are
 parsed here ("5deg", "3mm") and sent in SI; replies are printed human-readable or, with
 ``--json``, as one JSON object per result (``watch``: one per line).
 
@@ -19,9 +19,9 @@ import sys
 import time
 from typing import Any, Callable
 
-from . import api
-from .client import Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
-from .units import UnitError, parse_quantity, quantity_type
+from controller.service import api
+from controller.service.client import Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
+from controller.units import UnitError, parse_quantity, quantity_type
 
 __all__ = ["register", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_NOT_RUNNING",
            "format_status", "socket_path_for"]
@@ -86,7 +86,7 @@ def socket_path_for(args: argparse.Namespace):
     """--socket, else the configuration's daemon.socket (with --config), else the default."""
     configured = None
     if getattr(args, "config", None):
-        from .config import ConfigError, load_config
+        from controller.config import ConfigError, load_config
         try:
             configured = load_config(args.config).daemon.socket_path
         except ConfigError as e:
@@ -428,11 +428,11 @@ class PlotError(ValueError):
 
 
 def plot_recording(path: str, out: str, config_path: str | None = None) -> dict:
-    """Plot a telemetry CSV (controller.telemetry format): pose (deg), lift (mm), cable lengths
+    """Plot a telemetry CSV (controller.runtime.telemetry format): pose (deg), lift (mm), cable lengths
     (mm) and planned vs measured tensions (N) against time, with the configured limits drawn.
     Returns {out, rows, duration_s}. Raises PlotError naming what is wrong."""
-    from .config import ConfigError, load_config
-    from .telemetry import STATE_CODES, read_csv
+    from controller.config import ConfigError, load_config
+    from controller.runtime.telemetry import STATE_CODES, read_csv
     try:
         cfg = load_config(config_path)
     except ConfigError as e:

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
 
-from .linalg4 import solve4
+from controller.model.linalg4 import solve4
 
 __all__ = [
     "Pose", "Geometry", "FKError", "FKResult", "HOME",

@@ -18,10 +18,10 @@ import math
 from dataclasses import dataclass
 from typing import Callable, NamedTuple, Sequence
 
-from .config import Config, LimitsConfig
-from .kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
-from .model import JointModel
-from .statics import PretensionError, Stability, auto_lift, elastic_equilibrium, solve_statics, stability
+from controller.config import Config, LimitsConfig
+from controller.model.kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
+from controller.model.joint import JointModel
+from controller.model.statics import PretensionError, Stability, auto_lift, elastic_equilibrium, solve_statics, stability
 
 __all__ = ["Violation", "workspace_violation", "check_sample", "check_planned_move", "auto_lift_target",
            "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",

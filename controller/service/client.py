@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any, Mapping
 
-from . import api
+from controller.service import api
 
 __all__ = ["Client", "ClientError", "DaemonNotRunning", "CommandFailed", "ProtocolError",
            "MAX_REPLY_BYTES"]

@@ -9,7 +9,7 @@ interface (target velocity 0). ``plan_offline`` computes the same trajectory as 
 
 A speed scale 0 < s <= 1 stretches time: velocity limits x s, acceleration x s^2, jerk x s^3,
 so a scaled move has the same path and 1/s of the speed. ruckig's community edition has no
-position limits: moves are validated (controller.interlocks) before they start.
+position limits: moves are validated (controller.control.interlocks) before they start.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from typing import NamedTuple, Sequence
 
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
 
-from .config import TrajectoryConfig
-from .kinematics import Pose
+from controller.config import TrajectoryConfig
+from controller.model.kinematics import Pose
 
 __all__ = ["PlanError", "MotionState", "Planner", "OfflinePlan", "plan_offline", "sample_poses",
            "scaled_limits", "check_speed"]

@@ -1,5 +1,5 @@
 """cdpsctl: the command line. Offline model commands (ik, fk, workspace) live here; the
-daemon commands (status, move, ...) are registered from controller.cli_daemon.
+daemon commands (status, move, ...) are registered from controller.cli.online.
 
 Units are parsed here (``5deg``, ``50mm``, ``0.5kg``) and printed here; everything passed
 inward is SI. Exit codes: 0 success, 1 computed but refused/infeasible, 2 bad input.
@@ -15,11 +15,11 @@ import re
 import sys
 from typing import Sequence
 
-from .config import Config, ConfigError, Payload, load_config
-from .kinematics import FKError, Pose, forward_kinematics, paper_from_pose
-from .model import model_from_joint
-from .statics import PretensionError, auto_lift, check_tensions, solve_statics, stability
-from .units import UnitError, parse_quantity, quantity_type
+from controller.config import Config, ConfigError, Payload, load_config
+from controller.model.kinematics import FKError, Pose, forward_kinematics, paper_from_pose
+from controller.model.joint import model_from_joint
+from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics, stability
+from controller.units import UnitError, parse_quantity, quantity_type
 
 __all__ = ["main", "build_parser", "CliError"]
 
@@ -180,7 +180,7 @@ def _fk(args) -> int:
 
 # ----------------------------------------------------------------------------- workspace
 def _workspace(args) -> int:
-    from .workspace import REASONS, feasibility_map
+    from controller.control.workspace import REASONS, feasibility_map
 
     cfg = _load(args)
     model = model_from_joint(cfg.joint)
@@ -218,7 +218,7 @@ def _plot_workspace(wm, cfg: Config, path: str) -> None:
     import numpy as np
     from matplotlib.colors import ListedColormap
 
-    from .workspace import REASONS
+    from controller.control.workspace import REASONS
 
     code = np.array(wm.code)
     deg = np.degrees(np.array(wm.roll_rad))
@@ -303,9 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.set_defaults(func=_workspace)
 
-    # --- daemon commands hook: controller.cli_daemon.register(sub) adds status/move/... ---
+    # --- daemon commands hook: controller.cli.online.register(sub) adds status/move/... ---
     try:
-        from . import cli_daemon
+        from controller.cli import online as cli_daemon
     except ImportError:  # pragma: no cover - during bring-up only
         cli_daemon = None
     if cli_daemon is not None and hasattr(cli_daemon, "register"):

@@ -10,10 +10,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .config import LimitsConfig
-from .kinematics import Pose
-from .model import JointModel
-from .statics import PretensionError, auto_lift, check_tensions, solve_statics
+from controller.config import LimitsConfig
+from controller.model.kinematics import Pose
+from controller.model.joint import JointModel
+from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics
 
 __all__ = ["WorkspaceMap", "pose_verdict", "feasibility_map"]
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
-from . import api
+from controller.service import api
 
 __all__ = ["ApiServer", "Dispatcher", "Pending", "ServerError", "prepare_socket_path"]
 

@@ -14,11 +14,11 @@ import math
 from dataclasses import replace
 from typing import NamedTuple, Sequence
 
-from .kinematics import CableState, Pose, cable_vectors, jacobian_from_state, rotation_rates
-from .linalg4 import lu4 as _lu4
-from .linalg4 import lu_solve as _lu_solve
-from .linalg4 import solve4
-from .model import JointModel, model_from_joint
+from controller.model.kinematics import CableState, Pose, cable_vectors, jacobian_from_state, rotation_rates
+from controller.model.linalg4 import lu4 as _lu4
+from controller.model.linalg4 import lu_solve as _lu_solve
+from controller.model.linalg4 import solve4
+from controller.model.joint import JointModel, model_from_joint
 
 __all__ = [
     "StaticsResult", "Verdict", "PretensionError", "solve_statics", "check_tensions",
@@ -333,7 +333,7 @@ def elastic_equilibrium(model: JointModel, rest_lengths_m: Sequence[float], gues
 def complete_joint_config(joint, limits):
     """Solve l0 from the home pretension (or check a given l0 reaches it inside the lift
     range), and check the home statics are well conditioned. Returns the completed JointConfig."""
-    from .config import ConfigError, Payload
+    from controller.config import ConfigError, Payload
 
     model = model_from_joint(replace(joint, free_length_m=1.0), Payload())
     home = Pose(0.0, 0.0, 0.0, joint.home_lift_m)
@@ -370,7 +370,7 @@ def complete_joint_config(joint, limits):
 
 def home_lengths(joint) -> tuple[float, ...]:
     """Cable lengths (m) at the home pose."""
-    from .config import Payload
+    from controller.config import Payload
 
     model = model_from_joint(joint, Payload())
     return cable_vectors(model.geo, model.home).lengths

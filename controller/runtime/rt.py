@@ -19,7 +19,7 @@ import sys
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-from .config import RealtimeConfig
+from controller.config import RealtimeConfig
 
 __all__ = ["RealtimeSettings", "apply_realtime", "gc_frozen", "request_cpu_latency", "set_switch_interval"]
 
