@@ -150,3 +150,11 @@ def test_half_turn_under_pure_yaw(model):
         a = cable_lengths(model.geo, Pose(0.0, 0.0, yaw, 0.05))
         b = cable_lengths(model.geo, Pose(0.0, 0.0, yaw + math.pi, 0.05))
         assert b == pytest.approx((a[1], a[0], a[3], a[2]), abs=1e-14)
+
+
+def test_rest_length_rule_and_its_inverse():
+    from controller.model.joint import rest_length_m, stretched_length_m
+    # a 0.1 m cord of EA 4.7 kN under 47 N stretches by 1 % (Hooke, independent of the rule's form)
+    assert abs(stretched_length_m(0.1, 47.0, 4700.0) - 0.101) < 1e-15
+    assert abs(rest_length_m(0.101, 47.0, 4700.0) - 0.1) < 1e-15
+    assert rest_length_m(0.1, -3.0, 4700.0) == 0.1      # slack: no stretch

@@ -15,7 +15,7 @@ from controller.model.kinematics import Geometry, Pose
 if TYPE_CHECKING:  # pragma: no cover
     from controller.config import JointConfig, Payload
 
-__all__ = ["JointModel", "model_from_joint"]
+__all__ = ["JointModel", "model_from_joint", "rest_length_m", "stretched_length_m"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,6 +45,18 @@ class JointModel:
 
     def with_gravity(self, g: tuple[float, float, float]) -> "JointModel":
         return replace(self, gravity_m_s2=g)
+
+
+def rest_length_m(length_m: float, tension_n: float, axial_rigidity_n: float) -> float:
+    """The one rule from stretched to rest (unstretched) cable length: L0 = L / (1 + T/EA) (m).
+
+    A slack cable (T <= 0) is at its rest length."""
+    return length_m / (1.0 + max(tension_n, 0.0) / axial_rigidity_n)
+
+
+def stretched_length_m(rest_m: float, tension_n: float, axial_rigidity_n: float) -> float:
+    """The inverse rule: L = L0 (1 + T/EA) (m); a slack cable (T <= 0) is at its rest length."""
+    return rest_m * (1.0 + max(tension_n, 0.0) / axial_rigidity_n)
 
 
 def model_from_joint(joint: "JointConfig", payload: "Payload | None" = None) -> JointModel:
