@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from controller.config import load_config
-from controller.kinematics import Pose, cable_vectors
-from controller.model import model_from_joint
+from controller.model.kinematics import Pose, cable_vectors
+from controller.model.joint import model_from_joint
 from controller.sim_truth import truth_from_config
-from controller.statics import elastic_equilibrium, solve_statics, stiffness_matrix
+from controller.model.statics import elastic_equilibrium, solve_statics, stiffness_matrix
 from drivers.sim.dynamics import Dynamics, rotation_of_pose
 from drivers.sim.plant import Plant
 from drivers.sim.truth import TruthError, apply_overlay, load_truth
@@ -123,7 +123,7 @@ def test_energy_is_conserved_without_damping_and_friction():
 
 def test_small_oscillation_frequencies_match_the_statics_stiffness():
     """Free vibration about home (drums locked, no damping): the frequencies in the motion
-    equal sqrt(eig(M^-1 K)) with K from controller.statics.stiffness_matrix and the rigid
+    equal sqrt(eig(M^-1 K)) with K from controller.model.statics.stiffness_matrix and the rigid
     body's mass matrix at home, diag(Ixx + m d^2, Ixx + m d^2, Izz, m)."""
     j = TRUTH.joint
     d = j.home_lift_m

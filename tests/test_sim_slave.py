@@ -13,10 +13,10 @@ import canopen
 import pytest
 
 from controller.config import load_config
-from controller.statics import solve_statics
+from controller.model.statics import solve_statics
 from drivers.sim.faults import CommandError, FaultSwitches, parse_command
 from drivers.sim.network import SimNetwork
-from controller.model import model_from_joint
+from controller.model.joint import model_from_joint
 from controller.sim_truth import truth_from_config
 from drivers.sim.slave import (
     FAULT,
