@@ -291,6 +291,10 @@ def test_enable_stream_and_follow(rig):
     cycle(m, fakes)
     cycle(m, fakes)
     assert all(fakes.nodes[n].target == 1234 for n in fakes.nodes)
+    # CiA 402: torque actual is motor torque, + toward increasing counts; a taut cable pulls
+    # toward paying out, i.e. toward -direction (independent of the master's DriveScale)
+    for d in cfg.drives.nodes:
+        fakes.nodes[d.node_id].torque = -d.direction * 111
     enable(m, fakes)
     assert m.power_state().states == (P.OPERATION_ENABLED,) * 4
     sc = [m._scales[i] for i in range(4)]

@@ -692,9 +692,9 @@ class Controller:
             cmd = [x for x in self._meas.rest_m]
             if any(x != x for x in cmd):
                 cmd = self._last_safe or [x if x == x else 0.0 for x in cmd]
-            t = self._meas.tensions_n
-            tq = [min(max(t[i], 0.0), self.cfg.limits.tension_ceiling_n) * self.r_over_gear[i]
-                  if t[i] == t[i] else 0.0 for i in range(4)]
+            # the feed-forward is never taken from the measured torque: on a real servo that
+            # closes a positive torque loop (the drive's own integrator is inside the reading)
+            tq = self._cmd_tq
             self._last_safe = cmd
         self._cmd_rest, self._cmd_tq = cmd, tq
         self.drives.send(now, cmd, tq)
