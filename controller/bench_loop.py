@@ -191,8 +191,11 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
         if sim_bus is not None:
             sim_bus.shutdown()
         return {"rate_hz": rate_hz, "error": str(e)}
-    ctl = Controller(cfg, master, sim=sim, realtime=realtime, acct_cycles=n,
-                     sim_stepping="cycle" if sim is None else sim_stepping)
+    drives = master
+    if sim is not None:
+        from drivers.sim.stepped import SteppedDrives
+        drives = SteppedDrives(master, sim, stepping=sim_stepping)
+    ctl = Controller(cfg, drives, realtime=realtime, acct_cycles=n)
     if sim is not None:
         sim.ctl = ctl
     witness = None

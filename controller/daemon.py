@@ -20,223 +20,16 @@ import threading
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
-from controller.service import api
 from controller.config import Config, ConfigError, load_config
+from controller.service import api
+from controller.service.codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from controller.service.dispatcher import ControllerDispatcher
 from controller.service.server import ApiServer, ServerError
 
-__all__ = ["main", "run", "ControllerDispatcher", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
+__all__ = ["main", "run", "build_parser", "build_sim", "sim_config"]
 
 log = logging.getLogger("cdpsd")
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
-
-
-# ----------------------------------------------------------------------------- dispatch
-class _LoopPending:
-    """A command submitted to the loop's queue; the API thread polls it (never blocks)."""
-
-    __slots__ = ("reply", "rid", "deadline_s", "cmd", "on_ok")
-
-    def __init__(self, reply: Any, rid: Any, deadline_s: float, cmd: str, on_ok=None):
-        self.reply, self.rid, self.deadline_s, self.cmd = reply, rid, deadline_s, cmd
-        self.on_ok = on_ok  # data dict -> result dict (e.g. record: path -> token)
-
-    def abandon(self) -> bool:
-        """The API's deadline passed: answer the loop's reply ourselves so that a move not yet
-        started is dropped by the loop, never started after the client was told 'timeout'."""
-        return self.reply.abandon(f"{self.cmd} abandoned: the controller did not answer in time")
-
-    def poll(self) -> dict | None:
-        if not self.reply.done():
-            return None
-        res = self.reply.wait(0)
-        if res is None:
-            return None
-        if res.ok:
-            data = dict(res.data or {})
-            return api.ok_reply(self.rid, self.on_ok(data) if self.on_ok else data)
-        text = str(res.error or f"{self.cmd} refused")
-        code = "busy" if "queue full" in text else "refused"
-        return api.error_reply(self.rid, code, text, None, data=dict(res.data or {}))
-
-
-class ControllerDispatcher:
-    """Validated API requests -> the Controller: status/faults/info read the published
-    snapshot (lock-free); everything else goes through the loop's bounded command queue."""
-
-    SPOOL_KEEP = 4            # recordings kept in the spool at most
-    SPOOL_MAX_AGE_S = 600.0   # an unfetched recording is removed after this long
-
-    def __init__(self, ctl: Any, cfg: Config, *, sim_mode: bool, sim_faults: tuple[str, ...] = (),
-                 spool_dir: str | os.PathLike | None = None, clock=time.monotonic):
-        from controller.control import commands as C  # the core's command dataclasses
-        self._C = C
-        self.ctl, self.cfg, self.sim_mode = ctl, cfg, sim_mode
-        self.schema = api.build_schema(cfg.limits, sim_faults=sim_faults,
-                                       telemetry_max_s=cfg.telemetry.ring_s)
-        self._clock = clock
-        self.spool_dir = Path(spool_dir) if spool_dir is not None else None
-        self._record_seq = 0
-        self.shutting_down = False
-        self._status_snap: Any = None
-        self._status_json = b""
-        self._prefix_null = api.encode_reply(api.ok_reply(None, None))[:-len(b"null}\n")]
-        ist = cfg.interlocks
-        power_s = 4 * cfg.drives.state_timeout_s + 5.0
-        self._deadline_s = {"enable": power_s, "disable": power_s, "reset": power_s,
-                            "pretension": ist.pretension_timeout_s + power_s + 5.0,
-                            "move": 10.0, "stop": 5.0, "record": 30.0,
-                            "sim_inject": 5.0, "sim_clear": 5.0}
-
-    def _info(self) -> dict:
-        cfg = self.cfg
-        lim = cfg.limits
-        return {
-            "protocol": api.PROTOCOL_VERSION, "daemon": "cdpsd", "pid": os.getpid(),
-            "mode": "sim" if self.sim_mode else "real", "config": cfg.source,
-            "rate_hz": cfg.control.rate_hz,
-            "bus": {"interface": cfg.bus.interface, "channel": cfg.bus.channel},
-            "cables": [c.name for c in cfg.joint.cables],
-            "nodes": [d.node_id for d in cfg.drives.nodes],
-            "pretension_n": cfg.joint.pretension_n,
-            "limits": {"tension_floor_n": lim.tension_floor_n, "tension_ceiling_n": lim.tension_ceiling_n,
-                       "max_tilt_rad": lim.max_tilt_rad, "yaw_rad": [lim.yaw_min_rad, lim.yaw_max_rad],
-                       "lift_m": [lim.lift_min_m, lim.lift_max_m]},
-            "commands": sorted(self.schema),
-        }
-
-    def _status(self) -> dict:
-        d = self.ctl.status().to_dict()
-        d["mode"] = "sim" if self.sim_mode else "real"
-        return d
-
-    def _status_line(self, rid: Any) -> bytes:
-        """The status reply, its result encoded once per published snapshot (the loop
-        publishes at control.status_rate; a poll storm costs only the envelope)."""
-        snap = self.ctl.status()
-        if snap is not self._status_snap:
-            d = snap.to_dict()
-            d["mode"] = "sim" if self.sim_mode else "real"
-            self._status_json = api.encode_reply(api.ok_reply(None, d))[len(self._prefix_null):]
-            self._status_snap = snap
-        head = api.encode_reply(api.ok_reply(rid, None))
-        # '{"v":1,"id":<rid>,"ok":true,"result":' + cached result + '}\n'
-        return head[:-len(b"null}\n")] + self._status_json
-
-    def handle(self, r: api.Request) -> dict | _LoopPending:
-        cmd, a = r.cmd, r.args
-        if cmd == "info":
-            return api.ok_reply(r.id, self._info())
-        if cmd == "status":
-            return self._status_line(r.id)
-        if cmd == "faults":
-            faults = list(self.ctl.faults())[-a["limit"]:]
-            return api.ok_reply(r.id, {"faults": [f if isinstance(f, dict) else _as_dict(f) for f in faults]})
-        if cmd == "fetch":
-            return self._fetch(r)
-        if self.shutting_down:
-            return api.error_reply(r.id, "shutting_down", "cdpsd is shutting down (SIGTERM); no new commands")
-        if self._deadline_s.get(cmd) is None:
-            return api.error_reply(r.id, "invalid", f"cmd: {cmd} is not served by this daemon", "cmd")
-        if cmd.startswith("sim_") and not self.sim_mode:
-            return api.error_reply(r.id, "unavailable",
-                                   "sim commands need cdpsd --sim; this daemon drives real hardware")
-        C = self._C
-        if cmd == "enable":
-            c = C.Enable()
-        elif cmd == "disable":
-            c = C.Disable()
-        elif cmd == "pretension":
-            c = C.Pretension()
-        elif cmd == "stop":
-            c = C.Stop()
-        elif cmd == "reset":
-            c = C.Reset()
-        elif cmd == "move":
-            c = C.Move(roll_rad=a.get("roll_rad"), pitch_rad=a.get("pitch_rad"), yaw_rad=a.get("yaw_rad"),
-                       lift_m=a.get("lift_m"), relative=a["relative"], speed=a["speed"])
-        elif cmd == "record":
-            if self.spool_dir is None:
-                return api.error_reply(r.id, "unavailable", "this daemon has no spool directory for recordings")
-            self._spool_cleanup()
-            self._record_seq += 1
-            token = f"record-{os.getpid()}-{self._record_seq}.csv"
-            c = C.Record(seconds=a["seconds"], path=str(self.spool_dir / token))
-            on_ok = lambda data, _t=token: self._recorded(_t, data)  # noqa: E731
-            return _LoopPending(self.ctl.submit(c), r.id, self._clock() + self._deadline_s[cmd], cmd, on_ok)
-        elif cmd == "sim_inject":
-            c = C.SimInject(fault=a["fault"], drive=a.get("drive"), value=a.get("value"))
-        elif cmd == "sim_clear":
-            c = C.SimClear(fault=a.get("fault"), drive=a.get("drive"))
-        else:  # pragma: no cover - schema and this table are kept in step
-            return api.error_reply(r.id, "invalid", f"cmd: {cmd} not implemented", "cmd")
-        reply = self.ctl.submit(c)
-        return _LoopPending(reply, r.id, self._clock() + self._deadline_s[cmd], cmd)
-
-
-    # ------------------------------------------------------------------ recordings
-    def _recorded(self, token: str, data: dict) -> dict:
-        path = self.spool_dir / token  # type: ignore[operator]
-        try:
-            size = path.stat().st_size
-        except OSError:
-            size = None
-        return {"token": token, "rows": data.get("rows"), "bytes": size}
-
-    def _spool_cleanup(self) -> None:
-        assert self.spool_dir is not None
-        try:
-            files = sorted((p for p in self.spool_dir.iterdir() if api.TOKEN_RE.match(p.name)),
-                           key=lambda p: p.stat().st_mtime)
-        except OSError:
-            return
-        now = time.time()
-        for i, p in enumerate(files):
-            try:
-                if i < len(files) - (self.SPOOL_KEEP - 1) or now - p.stat().st_mtime > self.SPOOL_MAX_AGE_S:
-                    p.unlink()
-            except OSError:
-                pass
-
-    def _fetch(self, r: api.Request) -> dict:
-        """One chunk of a spooled recording, read on the API thread (small, bounded reads).
-        Bytes travel as a latin-1 string so that any byte round-trips exactly."""
-        a = r.args
-        if self.spool_dir is None:
-            return api.error_reply(r.id, "unavailable", "this daemon has no spool directory for recordings")
-        path = self.spool_dir / a["token"]
-        try:
-            with open(path, "rb") as f:
-                size = os.fstat(f.fileno()).st_size
-                f.seek(a["offset"])
-                chunk = f.read(a["length"])
-        except FileNotFoundError:
-            return api.error_reply(r.id, "refused", f"args.token: no recording {a['token']!r} (fetched "
-                                   f"completely already, or expired after {self.SPOOL_MAX_AGE_S:g} s)", "args.token")
-        except OSError as e:
-            return api.error_reply(r.id, "refused", f"recording {a['token']}: {e.strerror}")
-        nxt = a["offset"] + len(chunk)
-        eof = nxt >= size
-        if eof:
-            try:
-                path.unlink()
-            except OSError:
-                pass
-        return api.ok_reply(r.id, {"data": chunk.decode("latin-1"), "offset": a["offset"], "next_offset": nxt,
-                                   "size": size, "eof": eof})
-
-
-def _as_dict(x: Any) -> dict:
-    if hasattr(x, "to_dict"):
-        return x.to_dict()
-    if hasattr(x, "_asdict"):
-        return x._asdict()
-    from dataclasses import asdict, is_dataclass
-    if is_dataclass(x):
-        return asdict(x)
-    return {"cause": str(x)}
 
 
 # ----------------------------------------------------------------------------- wiring
@@ -247,7 +40,8 @@ def sim_config(cfg: Config, channel: str | None = None) -> Config:
 
 
 class _SimHandle:
-    """The embedded simulator: a SimNetwork on its own virtual-bus endpoint (stepped by the loop)."""
+    """The embedded simulator: a SimNetwork on its own virtual-bus endpoint (stepped by the
+    drive set, drivers.sim.stepped)."""
 
     def __init__(self, cfg: Config):
         import can
@@ -359,10 +153,13 @@ def run(argv: list[str] | None = None) -> int:
         if args.sim:
             sim, sim_faults = build_sim(cfg)
         drives = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
+        if sim is not None:  # the loop steps the simulated drives through the DriveSet port
+            from drivers.sim.stepped import SteppedDrives
+            drives = SteppedDrives(drives, sim.network)
         # 3. the loop, then the API
-        ctl = Controller(cfg, drives, sim=sim.network if sim is not None else None)
-        server.dispatcher = ControllerDispatcher(ctl, cfg, sim_mode=args.sim, sim_faults=sim_faults,
-                                                 spool_dir=_spool_dir(sock_path))
+        ctl = Controller(cfg, drives)
+        server.dispatcher = ControllerDispatcher(ctl, cfg, sim=sim.network.faults if sim is not None else None,
+                                                 sim_faults=sim_faults, spool_dir=_spool_dir(sock_path))
         ctl.start()
         server.start()
         log.info("cdpsd %s: API on %s (mode 0660%s), %g Hz", "--sim" if args.sim else "real",
@@ -377,9 +174,8 @@ def run(argv: list[str] | None = None) -> int:
         elif state == "DISABLED":
             log.info("state DISABLED: drives connected, powered off; `cdpsctl pretension` to start")
         # 4. wait for a signal (or the loop thread dying)
-        loop_thread = getattr(ctl, "_thread", None)
         while not stop.event.wait(0.5):
-            if loop_thread is not None and not loop_thread.is_alive():
+            if not ctl.alive():
                 log.error("the control loop thread ended unexpectedly; shutting down")
                 loop_died = True
                 break

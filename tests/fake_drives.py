@@ -35,6 +35,16 @@ class FakeDrives(DriveSet):
         self.pose, self.tens, _ = elastic_equilibrium(self.model, true, self.pose)
 
     def start(self):
+        # the master's bus-budget guard (drivers.busload), as Cia402Master applies it
+        from drivers.base import DriveError
+        from drivers.busload import BusLoadError, check_cycle_rate
+        c = self.cfg
+        try:
+            check_cycle_rate(c.control.rate_hz, c.bus.bitrate_bps, 4, c.bus.load_ceiling,
+                             drive_heartbeat_period_s=c.drives.drive_heartbeat_period_s,
+                             master_heartbeat_period_s=c.drives.master_heartbeat_period_s)
+        except BusLoadError as e:
+            raise DriveError(str(e), step="bus load") from None
         self.started = True
         for f in self.feedback:
             f.heartbeat_ok = True

@@ -19,12 +19,13 @@ def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0):
     """Yield (ctl, sim, master, cfg) connected and DISABLED, on a fresh virtual channel."""
     from drivers.cia402 import Cia402Master
     from drivers.sim.network import SimNetwork
+    from drivers.sim.stepped import SteppedDrives
     c = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=f"{prefix}{next(_chan)}"),
                 drives=replace(cfg.drives, boot_timeout_s=boot_timeout_s))
     sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
     sim = SimNetwork(c, sim_bus)
     master = Cia402Master(c.drives, c.bus, 1.0 / c.control.rate_hz)
-    ctl = Controller(c, master, sim=sim, realtime=False)
+    ctl = Controller(c, SteppedDrives(master, sim), realtime=False)
     try:
         assert ctl.connect(), ctl.history.active
         ctl.run_cycles(5)

@@ -1,5 +1,5 @@
 """cdpsctl's online commands (controller.cli.online) against the real socket server and the
-real dispatcher (controller.daemon.ControllerDispatcher) wired to a scripted fake controller:
+real dispatcher (controller.service.dispatcher.ControllerDispatcher) wired to a scripted fake controller:
 output, --json, exit codes, refusals, unit parsing, plot."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from controller.cli import offline as cli
 
 from controller.control import commands as C
 from controller.config import load_config
-from controller.daemon import ControllerDispatcher
+from controller.service.dispatcher import ControllerDispatcher
 from controller.service.server import ApiServer
 from controller.runtime.telemetry import COLUMNS, STATE_CODES
 
@@ -115,16 +115,6 @@ class FakeController:
         if isinstance(cmd, C.Record):
             write_recording(cmd.path, rows=int(cmd.seconds * 500))
             return ok({"path": cmd.path, "rows": int(cmd.seconds * 500)})
-        if isinstance(cmd, (C.SimInject, C.SimClear)):
-            if not self.sim:
-                return no("sim commands need cdpsd --sim")
-            if isinstance(cmd, C.SimInject):
-                f = {"time_s": 2.0, "wall_time": time.time(), "class": "hard", "code": "emcy",
-                     "cause": "EMCY 0x2310", "cable": "2", "drive": cmd.drive, "state": "READY",
-                     "postmortem": "/tmp/pm.csv"}
-                self.d["faults"].append(f)
-                self.d.update(state="FAULT", active_fault=f)
-            return ok({"sim": "done"})
         if isinstance(cmd, (C.Disable, C.Reset)):
             self.d.update(state="DISABLED", pretensioned=False, active_fault=None)
             return ok()
@@ -160,11 +150,34 @@ def write_recording(path, rows=500):
             f.write(",".join(row) + "\n")
 
 
+class FakeSimFaults:
+    """The simulator's fault switches as the dispatcher sees them: an injected EMCY faults the
+    fake controller."""
+
+    def __init__(self, ctl):
+        self.ctl = ctl
+        self.calls = []
+
+    def inject(self, fault, drive=None, value=None):
+        self.calls.append(("inject", fault, drive, value))
+        f = {"time_s": 2.0, "wall_time": time.time(), "class": "hard", "code": "emcy",
+             "cause": "EMCY 0x2310", "cable": "2", "drive": drive, "state": "READY",
+             "postmortem": "/tmp/pm.csv"}
+        self.ctl.d["faults"].append(f)
+        self.ctl.d.update(state="FAULT", active_fault=f)
+        return "done"
+
+    def clear(self, fault=None, drive=None):
+        self.calls.append(("clear", fault, drive))
+        return "done"
+
+
 def _serve(tmp_path, sim):
     ctl = FakeController(sim=sim)
     spool = tmp_path / f"spool-{sim}"
     spool.mkdir()
-    d = ControllerDispatcher(ctl, CFG, sim_mode=sim, sim_faults=("emcy", "snap"), spool_dir=spool)
+    ctl.sim_faults = FakeSimFaults(ctl) if sim else None
+    d = ControllerDispatcher(ctl, CFG, sim=ctl.sim_faults, sim_faults=("emcy", "snap"), spool_dir=spool)
     srv = ApiServer(tmp_path / f"{'sim' if sim else 'real'}.sock", d)
     srv.start()
     return ctl, srv
@@ -339,10 +352,10 @@ def test_faults_and_sim_inject(sim, capsys):
     assert "ACTIVE FAULT" in out and "cdpsctl reset" in out
     ctl = sim[0]
     rc, out, _ = run(capsys, "sim", "inject", "snap", "--drive", "3", "--value", "80", "--socket", sock)
-    inj = [c for c in ctl.submitted if isinstance(c, C.SimInject)][-1]
-    assert rc == 0 and (inj.fault, inj.drive, inj.value) == ("snap", 3, 80.0)
+    calls = ctl.sim_faults.calls
+    assert rc == 0 and calls[-1] == ("inject", "snap", 3, 80.0)
     rc, out, _ = run(capsys, "sim", "clear", "--socket", sock)
-    assert rc == 0 and isinstance(ctl.submitted[-1], C.SimClear)
+    assert rc == 0 and calls[-1] == ("clear", None, None)
     rc, out, err = run(capsys, "sim", "inject", "meteor", "--socket", sock)
     assert rc == 2 and "FAULT" in err and "snap" in err
 

@@ -84,10 +84,11 @@ def test_planned_move_stability(monkeypatch):
     _, s = samples(Pose(D(5), 0, 0, 0.05))
     calls = []
 
-    def fake(model, pose, t):
+    def fake(model, pose, t=None):   # statics.stability_steps: a generator returning the verdict
         calls.append(pose)
+        yield
         return Stability(pose[0] < D(3), (-1.0 if pose[0] >= D(3) else 1.0,), [])
-    monkeypatch.setattr(il, "stability", fake)
+    monkeypatch.setattr(il, "stability_steps", fake)
     v = check_planned_move(M, s, LIM, NAMES, stability_every_s=0.1)
     assert v.code == "unstable" and "unstable" in v.message and v.time_s > 0
     assert len(calls) < len(s) / 5     # sampled more sparsely than the statics

@@ -246,7 +246,7 @@ def test_record_and_queue_bounds(cfg, tmp_path):
     replies = [ctl.submit(C.Stop()) for _ in range(cfg.control.command_queue + 3)]
     full = [r for r in replies if r.done()]
     assert len(full) == 3 and "queue full" in full[0].wait(0).error
-    assert not wait(ctl, ctl.submit(C.SimInject("snap", 1))).ok
+    assert full[0].wait(0).code == "busy" and bad.wait(0).code == "bad_request"
 
 
 def test_rate_refused_by_bus_budget(cfg):
@@ -306,8 +306,7 @@ def test_sim_stop_mid_move_refusal_and_snap_fault(sim_rig):
     pitch = ctl.status().pose_planned[1]
     assert D(1) < pitch < D(12) and ctl.status().move["result"] == "stopped"
     # a cable snaps: slack-floor interlock, hard fault (quick stop), cable named
-    res = wait(ctl, ctl.submit(C.SimInject("snap", master.feedback[2].node_id)))
-    assert res.ok, res.error
+    assert "snap" in sim.faults.inject("snap", master.feedback[2].node_id)
     run_until(ctl, lambda: ctl.state.value == "FAULT", 500)
     f = ctl.history.active
     assert f.code == "tension_low" and f.cable == "3" and f.cls.value == "hard"
@@ -322,7 +321,7 @@ def test_sim_emcy_fault_reset_waits_for_drives_then_pretension_recovers(sim_rig)
     ctl, sim, master = sim_rig
     pretension(ctl)
     node = master.feedback[1].node_id
-    assert wait(ctl, ctl.submit(C.SimInject("emcy", node))).ok
+    assert "emcy" in sim.faults.inject("emcy", node)
     run_until(ctl, lambda: ctl.state.value == "FAULT", 500)
     assert ctl.history.active.drive == node
     r = ctl.submit(C.Reset())
@@ -343,12 +342,12 @@ def test_sim_reset_waits_for_a_lost_heartbeat_and_names_it(sim_rig):
     ctl, sim, master = sim_rig
     pretension(ctl)
     node = master.feedback[1].node_id
-    assert wait(ctl, ctl.submit(C.SimInject("heartbeat_stop", node))).ok
+    assert "heartbeat_stop" in sim.faults.inject("heartbeat_stop", node)
     run_until(ctl, lambda: ctl.state.value == "FAULT", 2000)
     assert ctl.history.active.code == "heartbeat_lost"
     res = wait(ctl, ctl.submit(C.Reset()), 5000)
     assert not res.ok and f"drive {node} (cable 2) heartbeat lost" in res.error and ctl.state.value == "FAULT"
-    assert wait(ctl, ctl.submit(C.SimClear())).ok
+    assert "cleared" in sim.faults.clear()
     res = wait(ctl, ctl.submit(C.Reset()), 5000)
     assert res.ok, res.error
     ctl.run_cycles(200)
@@ -456,7 +455,7 @@ def test_cpu_latency_request_held_and_released(tmp_path):
 def test_unstable_move_refused_by_the_budgeted_stability_check(cfg, monkeypatch):
     """The in-loop validation runs the stability check in steps (statics.stability_steps): an
     unstable sample refuses the move naming the eigenvalue and the time along the move."""
-    import controller.runtime.loop as L
+    import controller.control.interlocks as L
     from controller.model.statics import Stability
 
     def unstable(model, pose, tensions_n=None):

@@ -15,7 +15,8 @@ from controller.service import api
 from controller.control import commands as C
 from controller.cli.offline import build_parser
 from controller.config import load_config
-from controller.daemon import ControllerDispatcher, build_sim, sim_config
+from controller.daemon import build_sim, sim_config
+from controller.service.dispatcher import ControllerDispatcher
 from controller.runtime.loop import Controller
 from drivers.cia402 import Cia402Master
 from drivers.sim.faults import BUS_FAULTS, DRIVE_FAULTS, FAULT_NAMES
@@ -72,7 +73,7 @@ def test_every_simulator_fault_is_accepted_by_the_daemon_schema():
 @pytest.mark.parametrize("fault", DRIVE_FAULTS + BUS_FAULTS)
 def test_sim_inject_reaches_the_simulated_drives_and_clear_undoes_it(rig, fault):
     cfg, ctl, sim = rig
-    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    disp = ControllerDispatcher(ctl, cfg, sim=sim.faults, sim_faults=FAULT_NAMES)
     before = {n: switches(sim, n) for n in (1, 2, 3, 4)}
     args: dict = {"fault": fault}
     if fault in DRIVE_FAULTS:
@@ -106,7 +107,7 @@ def test_sim_inject_reaches_the_simulated_drives_and_clear_undoes_it(rig, fault)
 
 def test_sim_clear_of_one_fault_on_one_drive(rig):
     cfg, ctl, sim = rig
-    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    disp = ControllerDispatcher(ctl, cfg, sim=sim.faults, sim_faults=FAULT_NAMES)
     for n in (2, 3):
         assert dispatch(disp, ctl, "sim_inject", {"fault": "garbage", "drive": n})["ok"]
     assert dispatch(disp, ctl, "sim_inject", {"fault": "stall", "drive": 2})["ok"]
@@ -118,7 +119,7 @@ def test_sim_clear_of_one_fault_on_one_drive(rig):
 
 def test_sim_inject_bad_input_is_refused_with_the_field(rig):
     cfg, ctl, sim = rig
-    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    disp = ControllerDispatcher(ctl, cfg, sim=sim.faults, sim_faults=FAULT_NAMES)
     rep = dispatch(disp, ctl, "sim_inject", {"fault": "meteor", "drive": 2})
     assert not rep["ok"] and rep["error"]["field"] == "args.fault" and "heartbeat_stop" in rep["error"]["message"]
     rep = dispatch(disp, ctl, "sim_inject", {"fault": "snap", "drive": 9})
@@ -130,18 +131,18 @@ def test_sim_inject_bad_input_is_refused_with_the_field(rig):
 
 def test_real_mode_refuses_sim_commands_and_changes_nothing(rig):
     cfg, ctl, sim = rig
-    disp = ControllerDispatcher(ctl, cfg, sim_mode=False)
+    disp = ControllerDispatcher(ctl, cfg)
     for cmd, args in (("sim_inject", {"fault": "snap", "drive": 2}), ("sim_clear", {})):
         rep = dispatch(disp, ctl, cmd, args)
         assert not rep["ok"] and rep["error"]["code"] == "unavailable", rep
         assert "cdpsd --sim" in rep["error"]["message"]
     assert not switches(sim, 2)["snap"]
-    # and the controller itself refuses without a simulator
+    # and the controller has no simulator commands: the simulator is not its business
+    assert not {"sim_inject", "sim_clear"} & set(C.COMMANDS)
     ctl2 = Controller(cfg, Cia402Master(cfg.drives, replace(cfg.bus, channel="nosim"), 1 / cfg.control.rate_hz),
-                      sim=None, realtime=False)
-    rep = ctl2.submit(C.SimInject("snap", 2))
-    ctl2._handle_commands(0.0)
-    assert not rep.wait(0).ok and "cdpsd --sim" in rep.wait(0).error
+                      realtime=False)
+    rep = ctl2.submit(("sim_inject", "snap", 2))
+    assert rep.done() and not rep.wait(0).ok and rep.wait(0).code == "bad_request", rep.wait(0)
     ctl2.drives.close()
 
 
@@ -152,7 +153,7 @@ def test_sim_config_forces_the_virtual_bus():
 
 def test_sim_inject_without_drive_means_every_drive(rig):
     cfg, ctl, sim = rig
-    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    disp = ControllerDispatcher(ctl, cfg, sim=sim.faults, sim_faults=FAULT_NAMES)
     rep = dispatch(disp, ctl, "sim_inject", {"fault": "garbage"})
     assert rep["ok"], rep
     assert all(switches(sim, n)["garbage"] for n in (1, 2, 3, 4))
@@ -160,7 +161,7 @@ def test_sim_inject_without_drive_means_every_drive(rig):
 
 def test_sim_clear_of_one_drive(rig):
     cfg, ctl, sim = rig
-    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    disp = ControllerDispatcher(ctl, cfg, sim=sim.faults, sim_faults=FAULT_NAMES)
     for n in (2, 3):
         assert dispatch(disp, ctl, "sim_inject", {"fault": "garbage", "drive": n})["ok"]
     rep = dispatch(disp, ctl, "sim_clear", {"drive": 2})
@@ -173,7 +174,7 @@ def test_garbage_frames_are_counted_in_the_status(rig):
     `drives` list and the CLI's status lines), not only logged."""
     from controller.cli.online import format_status
     cfg, ctl, sim = rig
-    disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
+    disp = ControllerDispatcher(ctl, cfg, sim=sim.faults, sim_faults=FAULT_NAMES)
     before = {d["node_id"]: d["garbage_frames"] for d in ctl.status().drives}
     assert before == {1: 0, 2: 0, 3: 0, 4: 0}
     assert dispatch(disp, ctl, "sim_inject", {"fault": "garbage", "drive": 3})["ok"]

@@ -2,7 +2,8 @@
 
 The API thread builds a command, ``Controller.submit`` puts it on a bounded queue and returns
 a ``Reply``; the loop thread resolves the reply with a ``Result`` (ok, error text naming the
-limit, data). Nothing here blocks the loop: resolving sets a ``threading.Event``.
+limit, data, and a machine code: refused | busy | bad_request | internal; the text is for
+people, the code for programs). Nothing here blocks the loop: resolving sets a ``threading.Event``.
 SI units: rad, m, s.
 """
 
@@ -10,17 +11,36 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 __all__ = ["Result", "Reply", "Enable", "Disable", "Pretension", "Move", "Stop", "Reset",
-           "Record", "SimInject", "SimClear", "Command", "validate"]
+           "Record", "Command", "COMMANDS", "CODES", "validate", "refused", "busy", "bad_request"]
+
+# machine codes of a failed Result
+CODES = ("refused", "busy", "bad_request", "timeout", "internal")
 
 
 class Result(NamedTuple):
     ok: bool
     error: str = ""
     data: dict = {}
+    code: str = ""          # "" when ok; one of CODES when not (a bare failure means "refused")
+
+
+def refused(text: str, data: dict | None = None) -> Result:
+    """The joint's state or an interlock refuses: ``text`` names why."""
+    return Result(False, text, data or {}, "refused")
+
+
+def busy(text: str) -> Result:
+    """A bounded queue is full: retry later."""
+    return Result(False, text, {}, "busy")
+
+
+def bad_request(text: str) -> Result:
+    """The command itself is malformed (type or range)."""
+    return Result(False, text, {}, "bad_request")
 
 
 _RESOLVE_LOCK = threading.Lock()  # resolve vs abandon race between the loop and the API thread
@@ -56,7 +76,7 @@ class Reply:
         """The requester gives up (e.g. the API's deadline passed): the reply is answered with
         ``text`` as a failure, so the loop's later resolve() returns False and the command
         (a move not yet started) is dropped instead of acted on. True if it was still open."""
-        return self.resolve(Result(False, text, {}))
+        return self.resolve(Result(False, text, {}, "timeout"))
 
     def done(self) -> bool:
         return self._event.is_set()
@@ -118,22 +138,11 @@ class Record:
     path: str
 
 
-@dataclass(frozen=True, slots=True)
-class SimInject:
-    """Forwarded to the in-process simulator (``--sim`` only)."""
+Command = Enable | Disable | Pretension | Move | Stop | Reset | Record
 
-    fault: str
-    drive: int | None = None
-    value: float | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class SimClear:
-    fault: str | None = None
-    drive: int | None = None
-
-
-Command = Enable | Disable | Pretension | Move | Stop | Reset | Record | SimInject | SimClear
+# the loop's command set: API name -> command class (fields = the API's arguments)
+COMMANDS: dict[str, type] = {"enable": Enable, "disable": Disable, "pretension": Pretension,
+                             "move": Move, "stop": Stop, "reset": Reset, "record": Record}
 
 
 def _num(x: Any) -> bool:
@@ -159,10 +168,6 @@ def validate(cmd: Any) -> str | None:
         if not isinstance(cmd.path, str) or not cmd.path:
             return "record path must be a non-empty string"
         return None
-    if isinstance(cmd, SimInject):
-        if not isinstance(cmd.fault, str) or not cmd.fault:
-            return "sim inject needs a fault name"
-        return None
-    if isinstance(cmd, (Enable, Disable, Pretension, Stop, Reset, SimClear)):
+    if isinstance(cmd, (Enable, Disable, Pretension, Stop, Reset)):
         return None
     return f"unknown command {type(cmd).__name__}"

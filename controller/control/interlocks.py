@@ -1,9 +1,10 @@
 """Safety interlocks: pure decisions on plain data (no I/O, no clocks).
 
 - ``workspace_violation``: a pose against the workspace box (tilt, yaw, lift).
-- ``check_planned_move``: a whole sampled trajectory against workspace, tension window,
-  condition number and (sparser) elastic stability; the refusal names the axis or cable, the
-  value, the limit and the time along the move.
+- ``check_move``: the one planned-move check, a generator over the samples of a move
+  (workspace, tension window, condition number, sparser elastic stability in short steps);
+  the refusal names the axis or cable, the value, the limit and the time along the move.
+  ``check_planned_move`` runs it to its end over a list of samples.
 - ``check_measured``: the per-cycle checks of measurements (tensions, following error, drive
   fault / EMCY / heartbeat / TPDO timeout, consecutive deadline misses, FK failure).
 - ``OutputBounds`` / ``check_output``: the last line of defence on every setpoint.
@@ -16,14 +17,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, NamedTuple, Sequence
+from typing import Callable, Iterable, NamedTuple, Sequence
 
 from controller.config import Config, LimitsConfig
 from controller.model.kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
 from controller.model.joint import JointModel
-from controller.model.statics import PretensionError, Stability, auto_lift, elastic_equilibrium, solve_statics, stability
+from controller.model.statics import (PretensionError, Stability, auto_lift, elastic_equilibrium, solve_statics,
+                                      stability, stability_steps)
 
-__all__ = ["Violation", "workspace_violation", "check_sample", "check_planned_move", "auto_lift_target",
+__all__ = ["Violation", "workspace_violation", "check_sample", "check_move", "check_planned_move", "auto_lift_target",
            "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",
            "PretensionDecision", "pretension_step", "rest_length_compliance", "geometric_lengths", "rest_lengths",
            "estimate_pose", "stability_violation", "at_move_time"]
@@ -138,25 +140,45 @@ def at_move_time(v: Violation | None, t_s: float) -> Violation | None:
     return None
 
 
+def check_move(model: JointModel, samples: Iterable[tuple[float, Pose]], end_s: float,
+               limits: LimitsConfig, names: Sequence[str], stability_every_s: float | None):
+    """Generator over the (t, pose) samples of a move ending at ``end_s`` (s); returns the
+    first Violation (its message ends with the time along the move) or None."""
+    next_stab = 0.0
+    for t, pose in samples:
+        last = t >= end_s
+        stab = stability_every_s is not None and (t >= next_stab or last)
+        if stab:
+            next_stab = t + stability_every_s
+        v = check_sample(model, t, pose, limits, names)
+        if v is None and stab:
+            yield
+            st = yield from stability_steps(model, pose)
+            v = at_move_time(stability_violation(st), t)
+        if v is not None:
+            return v
+        if last:
+            return None
+        yield
+    return None
+
+
 def check_planned_move(model: JointModel, samples: Sequence[tuple[float, Pose]],
                        limits: LimitsConfig, names: Sequence[str], *,
                        stability_every_s: float | None = None,
                        pause: Callable[[], None] | None = None) -> Violation | None:
-    """Check every sample (t, pose) of a planned move (``check_sample``), the stability every
-    ``stability_every_s`` (None: never) and at the end. Returns the first violation, or None.
-    ``pause`` (if given) is called before every sample (a worker yields there)."""
-    next_stab = 0.0
-    last = len(samples) - 1
-    for k, (t, pose) in enumerate(samples):
+    """``check_move`` over a list of samples (t, pose), run to its end. Returns the first
+    violation, or None. ``pause`` (if given) is called between the steps."""
+    if not samples:
+        return None
+    gen = check_move(model, samples, samples[-1][0], limits, names, stability_every_s)
+    while True:
+        try:
+            next(gen)
+        except StopIteration as e:
+            return e.value
         if pause is not None:
             pause()
-        stab = stability_every_s is not None and (t >= next_stab or k == last)
-        if stab:
-            next_stab = t + stability_every_s
-        v = check_sample(model, t, pose, limits, names, check_stability=stab)
-        if v is not None:
-            return v
-    return None
 
 
 # ----------------------------------------------------------------------------- elastic cords

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, NamedTuple
 
-__all__ = ["State", "FaultClass", "Transition", "transition", "FAULT_CLASSES", "fault_class",
-           "reaction", "escalate", "FaultRecord", "FaultHistory", "EVENTS"]
+__all__ = ["State", "FaultClass", "Transition", "transition", "admit", "FAULT_CLASSES", "fault_class",
+           "Reaction", "reaction", "escalate", "FaultRecord", "FaultHistory", "EVENTS"]
 
 
 class State(str, Enum):
@@ -97,6 +97,16 @@ class Transition(NamedTuple):
     reason: str           # why it happened, or why it was refused
 
 
+def _refusal(state: State, event: str, name: str) -> str:
+    """Why ``event`` (called ``name`` in the text) is not allowed in ``state``."""
+    if state is S.FAULT:
+        return f"{name} refused in FAULT: run `cdpsctl reset` first"
+    why = _WHY_NOT.get(event, "not allowed")
+    if event == "move_start" and state in (S.OFF, S.CONNECTING):
+        why = f"not connected (state {state.value})"
+    return f"{name} refused in {state.value}: {why}"
+
+
 def transition(state: State, event: str, reason: str = "") -> Transition:
     """Pure transition function. ``fault`` from any state but OFF goes to FAULT; ``shutdown``
     from any state goes to OFF. Refusals carry an explanation."""
@@ -110,13 +120,27 @@ def transition(state: State, event: str, reason: str = "") -> Transition:
         return Transition(True, S.FAULT, reason or "fault")
     nxt = _TABLE.get((state, event))
     if nxt is None:
-        if state is S.FAULT:
-            return Transition(False, state, f"{event} refused in FAULT: run `cdpsctl reset` first")
-        why = _WHY_NOT.get(event, "not allowed")
-        if event == "move_start" and state in (S.OFF, S.CONNECTING):
-            why = f"not connected (state {state.value})"
-        return Transition(False, state, f"{event} refused in {state.value}: {why}")
+        return Transition(False, state, _refusal(state, event, event))
     return Transition(True, nxt, reason or event)
+
+
+# operator command -> the event it starts (its admission is that event's transition), or the
+# states it is admitted in; commands not listed (stop, disable, record) are admitted in every state
+_COMMAND_EVENTS = {"pretension": "pretension_start", "move": "move_start", "reset": "reset"}
+_COMMAND_STATES = {"enable": ((S.DISABLED, S.PRETENSIONING, S.READY, S.MOVING), "drives not connected")}
+
+
+def admit(state: State, command: str) -> str | None:
+    """None when the operator command may run in ``state``; else the refusal text."""
+    event = _COMMAND_EVENTS.get(command)
+    if event is not None:
+        return None if (state, event) in _TABLE else _refusal(state, event, command)
+    allowed = _COMMAND_STATES.get(command)
+    if allowed is None or state in allowed[0]:
+        return None
+    if state is S.FAULT:
+        return _refusal(state, "", command)
+    return f"{command} refused in {state.value}: {allowed[1]}"
 
 
 def fault_class(code: str) -> FaultClass:
@@ -124,10 +148,21 @@ def fault_class(code: str) -> FaultClass:
     return FAULT_CLASSES.get(code, FaultClass.HARD)
 
 
-def reaction(cls: FaultClass) -> str:
-    """'hold' | 'quick_stop' | 'disable'."""
-    return {FaultClass.SOFT: "hold", FaultClass.HARD: "quick_stop",
-            FaultClass.DISABLE: "disable"}[cls]
+class Reaction(str, Enum):
+    """What the controller does on a fault of a class."""
+
+    HOLD = "hold"                # jerk-limited stop, drives enabled, tension kept
+    QUICK_STOP = "quick_stop"    # CiA 402 quick stop, the last safe setpoint held
+    DISABLE = "disable"          # drives powered off
+
+
+_REACTIONS = {FaultClass.SOFT: Reaction.HOLD, FaultClass.HARD: Reaction.QUICK_STOP,
+              FaultClass.DISABLE: Reaction.DISABLE}
+
+
+def reaction(cls: FaultClass) -> Reaction:
+    """The one fault-class -> reaction table (the loop applies it)."""
+    return _REACTIONS[cls]
 
 
 def escalate(current: FaultClass | None, new: FaultClass) -> FaultClass:

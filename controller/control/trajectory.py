@@ -22,7 +22,7 @@ from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ru
 from controller.config import TrajectoryConfig
 from controller.model.kinematics import Pose
 
-__all__ = ["PlanError", "MotionState", "Planner", "OfflinePlan", "plan_offline", "sample_poses",
+__all__ = ["PlanError", "MotionState", "Planner", "OfflinePlan", "plan_offline", "sample_poses", "sample_times", "iter_poses",
            "scaled_limits", "check_speed"]
 
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
@@ -148,19 +148,28 @@ def plan_offline(cfg: TrajectoryConfig, start: MotionState, target: Sequence[flo
     return OfflinePlan(traj)
 
 
-def sample_poses(traj: OfflinePlan, step_s: float, t0_s: float = 0.0):
-    """[(t, Pose)] every ``step_s`` from t0 to the end of ``traj``, the end included (s)."""
+def sample_times(duration_s: float, step_s: float, t0_s: float = 0.0):
+    """The one sampling of a planned move: t0, t0 + step, ... up to ``duration_s``, the end
+    included (s). A generator."""
     if not step_s > 0.0:
         raise ValueError("step_s must be > 0")
-    dur = traj.duration
-    out = []
-    n = max(1, int(math.ceil((dur - t0_s) / step_s - 1e-9)))
+    n = max(1, int(math.ceil((duration_s - t0_s) / step_s - 1e-9)))
     for k in range(n + 1):
-        t = min(t0_s + k * step_s, dur)
-        out.append((t, Pose(*traj.at_time(t)[0])))
-        if t >= dur:
-            break
-    return out
+        t = min(t0_s + k * step_s, duration_s)
+        yield t
+        if t >= duration_s:
+            return
+
+
+def iter_poses(traj: OfflinePlan, step_s: float, t0_s: float = 0.0):
+    """(t, Pose) at ``sample_times`` of ``traj``, computed as they are drawn."""
+    for t in sample_times(traj.duration, step_s, t0_s):
+        yield t, Pose(*traj.at_time(t)[0])
+
+
+def sample_poses(traj: OfflinePlan, step_s: float, t0_s: float = 0.0):
+    """[(t, Pose)] every ``step_s`` from t0 to the end of ``traj``, the end included (s)."""
+    return list(iter_poses(traj, step_s, t0_s))
 
 
 class Planner:

@@ -49,6 +49,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from controller.control import commands as C
+
 __all__ = [
     "PROTOCOL_VERSION", "MAX_MESSAGE_BYTES", "MAX_ID_LENGTH", "RequestError", "Request",
     "FieldSpec", "CommandSpec", "build_schema", "parse_request", "validate_request",
@@ -70,6 +72,7 @@ ERROR_CODES = (
     "bad_version",   # "v" missing or not this protocol's version
     "invalid",       # schema: unknown command/field, wrong type, out of range
     "refused",       # valid request refused by the joint's state or an interlock
+    "bad_request",   # the controller found the command malformed (the schema let it through)
     "busy",          # the loop's command queue is full; retry
     "timeout",       # the loop did not answer in time
     "unavailable",   # e.g. a simulator command in real-hardware mode
@@ -176,7 +179,7 @@ def build_schema(limits: Any = None, *, sim_faults: tuple[str, ...] = (),
         "speed": FieldSpec("number", lo=0.0, hi=1.0, lo_open=True, default=1.0,
                            doc="fraction of the configured velocity/acceleration/jerk limits"),
     }
-    return {
+    schema = {
         "info": CommandSpec(none, "protocol version, mode (sim/real), cables, limits"),
         "status": CommandSpec(none, "state, planned and measured pose and tensions, faults"),
         "enable": CommandSpec(none, "enable the drives, holding position"),
@@ -212,6 +215,10 @@ def build_schema(limits: Any = None, *, sim_faults: tuple[str, ...] = (),
             "drive": FieldSpec("integer", lo=1, hi=127, doc="node id; none: every drive"),
         }, "clear injected simulator faults (none given: every fault)", sim_only=True),
     }
+    missing = set(C.COMMANDS) - set(schema)
+    if missing:  # pragma: no cover - the loop's command table and the schema are kept in step
+        raise RuntimeError(f"commands.COMMANDS without a schema: {sorted(missing)}")
+    return schema
 
 
 # --------------------------------------------------------------------------- parsing

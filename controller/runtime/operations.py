@@ -1,0 +1,216 @@
+"""The operator's commands (dispatched by a table, refused by ``states.admit``) and the
+multi-cycle procedures they start (fault reset, pretension), applied to the Controller
+(part of runtime.loop.Controller). The procedures decide (control.reset, control.pretension);
+this module applies their intents.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from controller.control import commands as C
+from controller.control.interlocks import reset_blockers, workspace_violation
+from controller.control.pretension import Failed, Finished, PlanApproach, PretensionProcedure, Retarget
+from controller.control.reset import FaultReset, ResetDone, ResetFailed, reset_deadline_s
+from controller.control.states import State, admit
+from controller.runtime.validator import MoveJob
+
+__all__ = ["Operations"]
+
+log = logging.getLogger("controller.runtime.loop")
+
+_NAMES = {cls: name for name, cls in C.COMMANDS.items()}
+
+
+class Operations:
+    """The command and procedure side of the Controller (mixin: uses the Controller's state)."""
+
+    # ================================================================== commands
+    def _commands(self, now: float) -> None:
+        for _ in range(4):
+            with self._cmd_lock:
+                if not self._cmds:
+                    return
+                cmd, reply = self._cmds.popleft()
+            handler = self._handlers.get(type(cmd))
+            if handler is None:
+                reply.resolve(C.bad_request(f"unknown command {type(cmd).__name__}"))
+                continue
+            try:
+                handler(cmd, reply, now)
+            except Exception as e:  # never let a command kill the cycle
+                log.exception("command %r", cmd)
+                reply.resolve(C.Result(False, f"internal error handling {type(cmd).__name__}: {e!r}", {},
+                                       "internal"))
+
+    def _refused(self, cmd) -> str | None:
+        return admit(self.state, _NAMES[type(cmd)])
+
+    def _cmd_stop(self, cmd: C.Stop, reply: C.Reply, now: float) -> None:
+        self._cancel_pending("cancelled by stop")
+        if self._pt is not None:
+            self._pretension_fail("stopped by the operator")
+        if self.planner.mode != "idle":
+            self.planner.stop()
+            self._move["result"] = "stopped"
+        reply.resolve(C.Result(True, "", {"state": self.state.value}))
+
+    def _cmd_disable(self, cmd: C.Disable, reply: C.Reply, now: float) -> None:
+        self._cancel_pending("cancelled by disable")
+        if self._pt is not None:
+            self._pretension_fail("disabled by the operator")
+        if self.planner.mode != "idle" and self._follow and self._hold is None:
+            self.planner.stop()
+            self._move["result"] = "stopped"
+            self._disable_after_stop = True
+            self.power.wait_for("disabled", reply)
+        else:
+            self._do_disable("operator disable", reply)
+
+    def _cmd_enable(self, cmd: C.Enable, reply: C.Reply, now: float) -> None:
+        why = self._refused(cmd)
+        if why:
+            return reply.resolve(C.refused(why))
+        if self._follow:
+            return reply.resolve(C.Result(True, "", {"already": True}))
+        self._request_power("enabled")
+        self.power.wait_for("enabled", reply)
+
+    def _cmd_pretension(self, cmd: C.Pretension, reply: C.Reply, now: float) -> None:
+        why = None
+        if self._pt is not None and self.state is not State.FAULT:
+            why = "pretension already running"
+        why = why or self._refused(cmd) or (
+            "the joint is moving: stop first" if self.planner.mode != "idle" else None)
+        if why:
+            return reply.resolve(C.refused(why))
+        self._event("pretension_start", "operator pretension")
+        self.pretensioned = False
+        self._pt = PretensionProcedure(self._pt_params, now, self.cfg.joint.home_lift_m, self.trims, reply)
+        if not self._follow:
+            self._request_power("enabled")
+
+    def _cmd_reset(self, cmd: C.Reset, reply: C.Reply, now: float) -> None:
+        why = self._refused(cmd) or ("reset already in progress" if self._reset is not None else None)
+        if why:
+            return reply.resolve(C.refused(why))
+        # The fault episode closes only once every drive has really left CiA 402 Fault
+        # (bit-7 edge, then "disabled" reached); until then the state stays FAULT and the
+        # drive-fault/EMCY interlocks are not re-armed.
+        self.drives.fault_reset()
+        self._request_power("disabled")
+        self._hold = None
+        self._last_safe = None
+        self.pretensioned = False
+        self.trims = [0.0] * 4
+        self._reset = FaultReset(reply, now + reset_deadline_s(self.cfg.drives.state_timeout_s))
+
+    def _cmd_record(self, cmd: C.Record, reply: C.Reply, now: float) -> None:
+        rate = self.cfg.control.rate_hz
+        rows = int(cmd.seconds * rate)
+        if rows > self.ring.max_rows():
+            return reply.resolve(C.refused(f"record {cmd.seconds:g} s exceeds the telemetry ring "
+                                           f"({self.ring.max_rows() / rate:g} s, telemetry.ring)"))
+        if not self.recorder.record(cmd.path, rows, reply):
+            reply.resolve(C.busy("telemetry writer busy"))
+
+    def _cmd_move(self, cmd: C.Move, reply: C.Reply, now: float) -> None:
+        why = self._refused(cmd) or (
+            "move refused: the joint is being disabled" if self._disable_after_stop else None)
+        if why:
+            return reply.resolve(C.refused(why))
+        pl = self.planner
+        base = pl.target if (pl.mode == "move" and pl.target) else pl.state.pose
+        vals = (cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.lift_m)
+        if cmd.relative:
+            tgt = [base[k] + (vals[k] or 0.0) for k in range(4)]
+        else:
+            tgt = [base[k] if vals[k] is None else vals[k] for k in range(4)]
+        if cmd.lift_m is None and self.cfg.trajectory.auto_lift:
+            tgt[3] = None  # the validation solves the auto-lift
+        lifted = [x if x is not None else base[3] for x in tgt]
+        v = workspace_violation(lifted, self.cfg.limits)
+        if v is not None:
+            return reply.resolve(C.refused(f"move refused: target {v.message}"))
+        if pl.mode == "idle":
+            start, switch = pl.state, None
+        else:
+            given = [x if x is not None else pl.state.pose[3] for x in tgt]
+            lead = self.validator.retarget_lead(pl.predicted, given, cmd.speed)
+            start, switch = pl.predicted(lead * self.period_s), self.cycle_count + lead
+        self._cancel_pending("superseded by a newer move")
+        self._job_seq += 1
+        job = MoveJob(self._job_seq, start, tuple(tgt), cmd.speed, switch, reply)
+        if switch is not None:
+            job.lead_s = (switch - self.cycle_count) * self.period_s
+        self._pending = job
+        self._enqueue(job)
+
+    def _enqueue(self, job: MoveJob) -> None:
+        old = self.validator.submit(job)
+        if old is not None and old.reply is not None:
+            old.reply.resolve(C.busy("move refused: planner busy"))
+
+    def _cancel_pending(self, why: str) -> None:
+        if self._pending is not None and self._pending.reply is not None:
+            self._pending.reply.resolve(C.refused(f"move {why}"))
+        self._pending = None
+
+    # ---------------------------------------------------------------- fault reset
+    def _reset_step(self, now: float) -> None:
+        rs = self._reset
+        blockers = reset_blockers(self._meas, self.cfg.interlocks.tpdo_timeout_cycles, self.names)
+        v = rs.step(now, power_pending=self.power.pending, power_error=self.power.error(),
+                    blockers=blockers, in_fault=self.state is State.FAULT)
+        if isinstance(v, ResetFailed):
+            self._reset = None
+            rs.reply.resolve(C.refused(v.message))
+        elif isinstance(v, ResetDone):
+            self._reset = None
+            self.planner.reset(self.pose_measured or self.planner.state.pose)
+            self.history.reset()
+            self.acct.consecutive_misses = 0
+            self._event("reset", "operator reset")
+            rs.reply.resolve(C.Result(True, "", {"state": self.state.value}))
+
+    # ---------------------------------------------------------------- pretension
+    def _pretension_step(self, now: float) -> None:
+        pt = self._pt
+        self._apply_pretension(pt.step(now, faulted=self.state is State.FAULT, following=self._follow,
+                                       planner_idle=self.planner.mode == "idle", trims_m=self.trims,
+                                       tensions_n=self._meas.tensions_n))
+
+    def _apply_pretension(self, intent) -> None:
+        pt = self._pt
+        if intent is None or pt is None:
+            return
+        if isinstance(intent, PlanApproach):
+            self._job_seq += 1
+            self._enqueue(MoveJob(self._job_seq, self.planner.state, tuple(intent.target), 1.0, None, None,
+                                  "pretension"))
+        elif isinstance(intent, Retarget):
+            self._begin_motion(intent.target, 1.0)
+        elif isinstance(intent, Finished):
+            self.pretensioned = True
+            self._pt = None
+            self._event("pretension_done", intent.reason)
+            if pt.reply is not None:
+                pt.reply.resolve(C.Result(True, "", intent.data))
+        elif isinstance(intent, Failed):
+            self._pretension_fail(intent.why, intent.to_disabled)
+
+    def _pretension_fail(self, why: str, to_disabled: bool = True) -> None:
+        pt = self._pt
+        self._pt = None
+        if pt is None:
+            return
+        if pt.reply is not None:
+            pt.reply.resolve(C.refused(why if why.startswith("pretension") else f"pretension failed: {why}"))
+        if to_disabled and self.state is State.PRETENSIONING:
+            if self.planner.mode != "idle":
+                self.planner.stop()
+                self._disable_after_stop = True
+            self._event("pretension_failed", why)
+            if not self._disable_after_stop:
+                self._do_disable("pretension failed")
+

@@ -1,0 +1,8 @@
+"""Exit codes of cdpsd and cdpsctl (one table for both)."""
+
+EXIT_OK = 0          # success
+EXIT_FAILED = 1      # refused or failed: the message names the limit or the cause
+EXIT_USAGE = 2       # bad input or configuration: the message names the option and the allowed values
+EXIT_NO_DAEMON = 3   # cdpsctl: the daemon is not running (the message says how to start it)
+
+__all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_NO_DAEMON"]
