@@ -23,7 +23,8 @@ from controller.units import UnitError, parse_quantity, quantity_type
 
 __all__ = ["main", "build_parser", "CliError"]
 
-EXIT_OK, EXIT_REFUSED, EXIT_USAGE = 0, 1, 2
+from controller.service.codes import EXIT_OK, EXIT_USAGE  # noqa: E402
+from controller.service.codes import EXIT_FAILED as EXIT_REFUSED  # noqa: E402
 
 
 class CliError(Exception):

@@ -26,7 +26,8 @@ from controller.units import UnitError, parse_quantity, quantity_type
 __all__ = ["register", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_NOT_RUNNING",
            "format_status", "socket_path_for"]
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_NOT_RUNNING = 0, 1, 2, 3
+from controller.service.codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE  # noqa: E402
+from controller.service.codes import EXIT_NO_DAEMON as EXIT_NOT_RUNNING  # noqa: E402
 
 # API argument -> the CLI option that sets it (error messages name what the user typed)
 _OPTION = {"args.roll_rad": "--roll", "args.pitch_rad": "--pitch", "args.yaw_rad": "--yaw",

@@ -21,7 +21,7 @@ from typing import Callable, Iterable, NamedTuple, Sequence
 
 from controller.config import Config, LimitsConfig
 from controller.model.kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
-from controller.model.joint import JointModel
+from controller.model.joint import JointModel, rest_length_m, stretched_length_m
 from controller.model.statics import (PretensionError, Stability, auto_lift, elastic_equilibrium, solve_statics,
                                       stability, stability_steps)
 
@@ -45,6 +45,7 @@ class Violation(NamedTuple):
     value: float = math.nan
     limit: float = math.nan
     time_s: float = math.nan
+    axis: str = ""              # a workspace violation: "tilt" | "yaw" | "lift" ("" not finite)
 
 
 def _deg(x: float) -> str:
@@ -60,19 +61,19 @@ def workspace_violation(pose: Sequence[float], limits: LimitsConfig) -> Violatio
     tilt = math.hypot(roll, pitch)
     if tilt > limits.max_tilt_rad + 1e-12:
         return Violation("workspace", f"tilt {_deg(tilt)} exceeds limits.max_tilt {_deg(limits.max_tilt_rad)}",
-                         value=tilt, limit=limits.max_tilt_rad)
+                         value=tilt, limit=limits.max_tilt_rad, axis="tilt")
     if yaw < limits.yaw_min_rad - 1e-12:
         return Violation("workspace", f"yaw {_deg(yaw)} below limits.yaw min {_deg(limits.yaw_min_rad)}",
-                         value=yaw, limit=limits.yaw_min_rad)
+                         value=yaw, limit=limits.yaw_min_rad, axis="yaw")
     if yaw > limits.yaw_max_rad + 1e-12:
         return Violation("workspace", f"yaw {_deg(yaw)} above limits.yaw max {_deg(limits.yaw_max_rad)}",
-                         value=yaw, limit=limits.yaw_max_rad)
+                         value=yaw, limit=limits.yaw_max_rad, axis="yaw")
     if lift < limits.lift_min_m - 1e-12:
         return Violation("workspace", f"lift {lift * 1e3:.2f} mm below limits.lift min {limits.lift_min_m * 1e3:.2f} mm",
-                         value=lift, limit=limits.lift_min_m)
+                         value=lift, limit=limits.lift_min_m, axis="lift")
     if lift > limits.lift_max_m + 1e-12:
         return Violation("workspace", f"lift {lift * 1e3:.2f} mm above limits.lift max {limits.lift_max_m * 1e3:.2f} mm",
-                         value=lift, limit=limits.lift_max_m)
+                         value=lift, limit=limits.lift_max_m, axis="lift")
     return None
 
 
@@ -185,13 +186,13 @@ def check_planned_move(model: JointModel, samples: Sequence[tuple[float, Pose]],
 def geometric_lengths(rest_m: Sequence[float], tension_n: Sequence[float],
                       ea_n: Sequence[float]) -> tuple[float, float, float, float]:
     """L = L0 (1 + T/EA) per cable (m); negative tensions count as 0."""
-    return tuple(rest_m[i] * (1.0 + max(tension_n[i], 0.0) / ea_n[i]) for i in range(4))  # type: ignore[return-value]
+    return tuple(stretched_length_m(rest_m[i], tension_n[i], ea_n[i]) for i in range(4))  # type: ignore[return-value]
 
 
 def rest_lengths(length_m: Sequence[float], tension_n: Sequence[float],
                  ea_n: Sequence[float]) -> tuple[float, float, float, float]:
     """L0 = L / (1 + T/EA) per cable (m)."""
-    return tuple(length_m[i] / (1.0 + max(tension_n[i], 0.0) / ea_n[i]) for i in range(4))  # type: ignore[return-value]
+    return tuple(rest_length_m(length_m[i], tension_n[i], ea_n[i]) for i in range(4))  # type: ignore[return-value]
 
 
 def estimate_pose(model: JointModel, lengths_m: Sequence[float], guess: Pose | None):
@@ -338,8 +339,8 @@ def output_bounds(cfg: Config, model: JointModel, period_s: float, *, grid: int 
                         sp[i] = max(sp[i], sum(abs(J[i][k]) * vmax[k] for k in range(4)))
     ea = model.axial_rigidity_n
     margin = 1e-3  # the box is sampled; tilt between grid points can reach slightly further
-    rmin = tuple(lo[i] / (1 + lim.tension_ceiling_n / ea[i]) - trim - margin for i in range(4))
-    rmax = tuple(hi[i] / (1 + lim.tension_floor_n / ea[i]) + trim + margin for i in range(4))
+    rmin = tuple(rest_length_m(lo[i], lim.tension_ceiling_n, ea[i]) - trim - margin for i in range(4))
+    rmax = tuple(rest_length_m(hi[i], lim.tension_floor_n, ea[i]) + trim + margin for i in range(4))
     elastic = [hi[i] * (lim.tension_ceiling_n - lim.tension_floor_n) / ea[i] * period_s / 0.1
                for i in range(4)]
     step = tuple(1.5 * sp[i] * period_s + elastic[i] + 1e-6 for i in range(4))
@@ -391,7 +392,7 @@ def rest_length_compliance(model: JointModel, pose: Pose, *, h_m: float = 1e-6):
 
     res = solve_statics(model, pose)
     ea = model.axial_rigidity_n
-    L0 = [res.lengths_m[i] / (1.0 + res.tensions_n[i] / ea[i]) for i in range(4)]
+    L0 = [rest_length_m(res.lengths_m[i], res.tensions_n[i], ea[i]) for i in range(4)]
     S = np.zeros((4, 4))
     for j in range(4):
         a, b = list(L0), list(L0)

@@ -11,11 +11,14 @@ import math
 from dataclasses import dataclass
 
 from controller.config import LimitsConfig
+from controller.control.interlocks import workspace_violation
 from controller.model.kinematics import Pose
 from controller.model.joint import JointModel
 from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics
 
 __all__ = ["WorkspaceMap", "pose_verdict", "feasibility_map"]
+
+_BOX_CODES = {"tilt": 1, "yaw": 2, "lift": 3}
 
 # reason codes of the map (index into REASONS)
 REASONS = ("feasible", "tilt limit", "yaw limit", "lift limit", "pretension unreachable",
@@ -44,12 +47,9 @@ class WorkspaceMap:
 
 def pose_verdict(model: JointModel, limits: LimitsConfig, pose: Pose):
     """(code, statics result or None) for one pose against the limits."""
-    if pose.tilt_rad > limits.max_tilt_rad + 1e-12:
-        return 1, None
-    if not limits.yaw_min_rad <= pose.yaw_rad <= limits.yaw_max_rad:
-        return 2, None
-    if not limits.lift_min_m - 1e-12 <= pose.lift_m <= limits.lift_max_m + 1e-12:
-        return 3, None
+    box = workspace_violation(pose, limits)      # the one workspace-box check
+    if box is not None:
+        return _BOX_CODES.get(box.axis, 1), None
     res = solve_statics(model, pose)
     v = check_tensions(res, limits.tension_floor_n, limits.tension_ceiling_n, limits.max_condition)
     if v.ok:

@@ -29,18 +29,18 @@ from typing import Any, Callable
 
 from controller.config import Config
 from controller.control import commands as C
-from controller.control.interlocks import (MeasuredInput, Violation, check_measured, check_output,
+from controller.control.interlocks import (check_measured, check_output,
                                            output_bounds, rest_length_compliance)
 from controller.control.pretension import PretensionParams, PretensionProcedure
 from controller.control.reset import FaultReset
-from controller.control.states import (FaultClass, FaultHistory, FaultRecord, Reaction, State, fault_class,
-                                       reaction, transition)
+from controller.control.states import (FaultHistory, State, transition)
 from controller.control.trajectory import PlanError, Planner
-from controller.model.joint import model_from_joint, rest_length_m, stretched_length_m
-from controller.model.kinematics import FKError, Pose, forward_kinematics, jacobian
+from controller.model.joint import model_from_joint, rest_length_m
+from controller.model.kinematics import Pose, jacobian
 from controller.model.statics import solve_statics
 from controller.runtime.accounting import ACCT_LEN, Accounting
 from controller.runtime.power import Power, PowerFailed, PowerReached
+from controller.runtime.estimate import Estimator
 from controller.runtime.operations import Operations
 from controller.runtime.recorder import Recorder
 from controller.runtime.shell import LoopShell
@@ -109,15 +109,9 @@ class Controller(LoopShell, Operations):
         self._cmd_lock = threading.Lock()
         self._cmd_cap = cfg.control.command_queue
         # measurements (preallocated, updated in place)
-        self._meas = MeasuredInput(tensions_n=[math.nan] * 4, rest_m=[math.nan] * 4,
-                                   commanded_rest_m=[math.nan] * 4, drive_fault=[False] * 4,
-                                   emcy=[None] * 4, heartbeat_ok=[True] * 4, missed_tpdo=[0] * 4,
-                                   node_ids=list(self.node_ids))
-        self._lengths_meas = [math.nan] * 4
-        self._torque_meas = [0.0] * 4
-        self._emcy_seen = [0] * 4
+        self.estimator = Estimator(self.model, self.node_ids)
+        self._meas = self.estimator.meas
         self.pose_measured: Pose | None = None
-        self._fk_guess: Pose = home
         # outputs
         self.trims = [0.0] * 4
         self._cmd_rest = [math.nan] * 4
@@ -302,44 +296,9 @@ class Controller(LoopShell, Operations):
         return fb
 
     def _estimate(self, now: float, fb) -> None:
-        """Measured input from the feedback, then the pose by FK (warm start)."""
+        """Measured input from the feedback, the pose by FK, and the controller's side of it."""
+        self.pose_measured = self.estimator.update(fb, now < self._heartbeat_grace_until)
         m = self._meas
-        ok_lengths = True
-        for i in range(4):
-            f = fb[i]
-            t = f.tension_n
-            m.tensions_n[i] = t
-            m.rest_m[i] = f.rest_length_m
-            self._torque_meas[i] = f.torque_nm
-            L = stretched_length_m(f.rest_length_m, t if t > 0.0 else 0.0, self.ea[i])
-            self._lengths_meas[i] = L
-            if not L > 0.0:
-                ok_lengths = False
-            m.drive_fault[i] = f.fault
-            if f.emcy_count != self._emcy_seen[i]:
-                self._emcy_seen[i] = f.emcy_count
-                e = f.last_emcy
-                # EMCY 0x0000 is "error reset / no error": the end of an error, not a new one
-                m.emcy[i] = None if (e is not None and e.error_code == 0) else (
-                    e.text() if e is not None else "EMCY")
-            else:
-                m.emcy[i] = None
-            m.heartbeat_ok[i] = f.heartbeat_ok or now < self._heartbeat_grace_until
-            m.missed_tpdo[i] = f.missed_consecutive
-        if ok_lengths:
-            try:
-                r = forward_kinematics(self.model.geo, self._lengths_meas, self._fk_guess,
-                                       tol_m=1e-10, max_iter=12)
-                self.pose_measured = r.pose
-                self._fk_guess = r.pose
-                m.fk_error = None
-                m.fk_residual_m = r.residual_m
-            except FKError as e:
-                self.pose_measured = None
-                m.fk_error = str(e)
-        else:
-            self.pose_measured = None
-            m.fk_error = "no valid position/tension from the drives yet"
         m.consecutive_misses = self.acct.consecutive_misses
         m.resetting = self._reset is not None
         m.enabled = self._follow
@@ -426,7 +385,7 @@ class Controller(LoopShell, Operations):
         m = self._meas
         self.ring.put(now, late, 0.0, STATE_CODES[self.state.value], False, self.planner.state.pose,
                       self.pose_measured, self._lengths_planned, self._cmd_rest, m.rest_m,
-                      self._tensions_planned, m.tensions_n, self._cmd_tq, self._torque_meas)
+                      self._tensions_planned, m.tensions_n, self._cmd_tq, self.estimator.torque_nm)
         self.recorder.step(now, self.history.entries, self._stop_evt.is_set())
 
     def _validate(self) -> None:
@@ -583,55 +542,6 @@ class Controller(LoopShell, Operations):
         if t.ok:
             self._set_state(t.state, t.reason)
         return t.ok
-
-    def _fault_v(self, v: Violation) -> None:
-        cable = self.names[v.cable] if 0 <= v.cable < 4 else None
-        drive = v.drive if v.drive >= 0 else None
-        self._fault(v.code, v.message, cable=cable, drive=drive)
-
-    def _fault_now(self, code: str, cause: str, drive=None) -> None:
-        self._fault(code, cause, drive=drive)
-        self._publish()
-
-    def _fault(self, code: str, cause: str, *, cable: str | None = None, drive: int | None = None) -> None:
-        cls = fault_class(code)
-        rec = FaultRecord(self._now or self.clock(), time.time(), cls, code, cause, cable, drive,
-                          self.state.value, tuple(self.planner.state.pose),
-                          None if self.pose_measured is None else tuple(self.pose_measured),
-                          tuple(self._meas.tensions_n))
-        if not self.history.add(rec):
-            return
-        log.error("FAULT (%s, %s): %s", cls.value, code, cause)
-        if self.state is not State.FAULT:
-            self._event("fault", cause)
-        self._cancel_pending("cancelled by a fault")
-        if self._move["active"]:
-            self._move["result"] = "fault"
-        self._disable_after_stop = False
-        r = reaction(self.history.active_class)
-        self._react(r)
-        if self._move["active"]:
-            self._move["active"] = r is Reaction.HOLD and self.planner.mode != "idle"
-        self.pretensioned = self.pretensioned and self.history.active_class is FaultClass.SOFT
-        self.recorder.fault(rec, self._now)
-        self._publish()
-
-    def _react(self, r: Reaction) -> None:
-        """Apply the reaction of the episode's class (states.reaction)."""
-        if r is Reaction.HOLD:
-            if self.planner.mode != "idle":
-                self.planner.stop()
-        elif r is Reaction.QUICK_STOP:
-            if self._hold is None:
-                self._hold = list(self._last_safe) if self._last_safe is not None else None
-            if self._follow or self.power.target == "enabled":
-                self._request_power("quick_stop")
-            self._follow = False
-            self.planner.reset(self.planner.state.pose)
-        else:
-            self._request_power("disabled")
-            self._hold = None
-            self.planner.reset(self.planner.state.pose)
 
     # ================================================================== status
     def _make_status(self) -> Status:

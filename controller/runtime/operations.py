@@ -1,18 +1,20 @@
-"""The operator's commands (dispatched by a table, refused by ``states.admit``) and the
-multi-cycle procedures they start (fault reset, pretension), applied to the Controller
-(part of runtime.loop.Controller). The procedures decide (control.reset, control.pretension);
+"""The operator's commands (dispatched by a table, refused by ``states.admit``), the
+multi-cycle procedures they start (fault reset, pretension) and the fault reaction
+(``states.reaction``), applied to the Controller (part of runtime.loop.Controller). The procedures decide (control.reset, control.pretension);
 this module applies their intents.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 
 from controller.control import commands as C
 from controller.control.interlocks import reset_blockers, workspace_violation
 from controller.control.pretension import Failed, Finished, PlanApproach, PretensionProcedure, Retarget
 from controller.control.reset import FaultReset, ResetDone, ResetFailed, reset_deadline_s
-from controller.control.states import State, admit
+from controller.control.interlocks import Violation
+from controller.control.states import FaultClass, FaultRecord, Reaction, State, admit, fault_class, reaction
 from controller.runtime.validator import MoveJob
 
 __all__ = ["Operations"]
@@ -214,3 +216,52 @@ class Operations:
             if not self._disable_after_stop:
                 self._do_disable("pretension failed")
 
+    # ================================================================== faults
+    def _fault_v(self, v: Violation) -> None:
+        cable = self.names[v.cable] if 0 <= v.cable < 4 else None
+        drive = v.drive if v.drive >= 0 else None
+        self._fault(v.code, v.message, cable=cable, drive=drive)
+
+    def _fault_now(self, code: str, cause: str, drive=None) -> None:
+        self._fault(code, cause, drive=drive)
+        self._publish()
+
+    def _fault(self, code: str, cause: str, *, cable: str | None = None, drive: int | None = None) -> None:
+        cls = fault_class(code)
+        rec = FaultRecord(self._now or self.clock(), time.time(), cls, code, cause, cable, drive,
+                          self.state.value, tuple(self.planner.state.pose),
+                          None if self.pose_measured is None else tuple(self.pose_measured),
+                          tuple(self._meas.tensions_n))
+        if not self.history.add(rec):
+            return
+        log.error("FAULT (%s, %s): %s", cls.value, code, cause)
+        if self.state is not State.FAULT:
+            self._event("fault", cause)
+        self._cancel_pending("cancelled by a fault")
+        if self._move["active"]:
+            self._move["result"] = "fault"
+        self._disable_after_stop = False
+        r = reaction(self.history.active_class)
+        self._react(r)
+        if self._move["active"]:
+            self._move["active"] = r is Reaction.HOLD and self.planner.mode != "idle"
+        self.pretensioned = self.pretensioned and self.history.active_class is FaultClass.SOFT
+        self.recorder.fault(rec, self._now)
+        self._publish()
+
+    def _react(self, r: Reaction) -> None:
+        """Apply the reaction of the episode's class (states.reaction)."""
+        if r is Reaction.HOLD:
+            if self.planner.mode != "idle":
+                self.planner.stop()
+        elif r is Reaction.QUICK_STOP:
+            if self._hold is None:
+                self._hold = list(self._last_safe) if self._last_safe is not None else None
+            if self._follow or self.power.target == "enabled":
+                self._request_power("quick_stop")
+            self._follow = False
+            self.planner.reset(self.planner.state.pose)
+        else:
+            self._request_power("disabled")
+            self._hold = None
+            self.planner.reset(self.planner.state.pose)
