@@ -1,4 +1,5 @@
-"""YAML configuration -> frozen, validated dataclasses in SI units.
+"""YAML configuration -> frozen, validated dataclasses in SI units (controller.config_types),
+and the builders from a configuration to the joint model and to the drivers' settings.
 
 The file carries units (``radius: 74 mm``); this module parses them once, validates every key
 (unknown, missing, wrong unit, out of range, inconsistent) and raises ``ConfigError`` naming
@@ -9,237 +10,33 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Iterable
 
 import yaml
 
+from controller.config_types import (AxisLimits, BusConfig, CableConfig, Config, ConfigError, ControlConfig,
+                                     DaemonConfig, DriveConfig, DrivesConfig, InterlocksConfig, JointConfig,
+                                     LimitsConfig, Payload, RealtimeConfig, TelemetryConfig, TrajectoryConfig)
+from controller.model.joint import JointModel
+from controller.model.kinematics import Geometry, Pose, cable_vectors
+from controller.model.statics import PretensionError, auto_lift, solve_free_length, solve_statics
 from controller.units import UnitError, accepted_units, parse_quantity
+from drivers.pdo import DriveScale
+from drivers.settings import BusSettings, DriveNode, MasterSettings
 
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
     "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
-    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "Config", "load_config", "parse_config", "DEFAULT_CONFIG_PATH",
+    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "Config", "load_config", "parse_config",
+    "DEFAULT_CONFIG_PATH", "with_payload", "model_from_joint", "drive_scales", "master_settings",
 ]
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "joint.yaml"
 
 BASE_HOLES = ("P1", "P2")
 PLATFORM_HOLES = ("Q1", "Q2")
-
-
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown, of the wrong unit, or inconsistent."""
-
-    def __init__(self, key: str, value: Any, expected: str):
-        self.key, self.value, self.expected = key, value, expected
-        super().__init__(f"config key '{key}': got {value!r}; expected {expected}")
-
-
-# --------------------------------------------------------------------------- dataclasses
-@dataclass(frozen=True, slots=True)
-class Payload:
-    """A load carried by the upper platform: mass (kg) and its centre of mass above o along
-    the upper shaft (m, platform frame +z)."""
-
-    mass_kg: float = 0.0
-    com_along_shaft_m: float = 0.0
-
-
-@dataclass(frozen=True, slots=True)
-class CableConfig:
-    """One cable: its holes (MODEL.md topology) and its drum/motor/cord ratings (SI)."""
-
-    name: str
-    base_hole: str          # "P1" | "P2"
-    platform_hole: str      # "Q1" | "Q2"
-    drum_radius_m: float
-    motor_torque_nm: float  # torque limit at the drum
-    rated_tension_n: float
-    axial_rigidity_n: float  # E*A of the cord
-
-
-@dataclass(frozen=True, slots=True)
-class LimitsConfig:
-    """Tension and workspace limits (SI)."""
-
-    tension_floor_n: float
-    tension_ceiling_n: float
-    max_tilt_rad: float
-    yaw_min_rad: float
-    yaw_max_rad: float
-    lift_min_m: float
-    lift_max_m: float
-    max_condition: float
-    planning_margin_n: float  # planned tensions keep this far inside [floor, ceiling]
-
-
-@dataclass(frozen=True, slots=True)
-class JointConfig:
-    """The mechanism (MODEL.md), SI units, global frame Z up."""
-
-    p_m: float
-    q_m: float
-    d1_m: float
-    home_lift_m: float
-    pretension_n: float
-    spring_rate_n_per_m: float
-    free_length_m: float          # solved from the home pretension unless given
-    free_length_solved: bool
-    platform_mass_kg: float
-    payload: Payload
-    gravity_m_s2: tuple[float, float, float]
-    cables: tuple[CableConfig, CableConfig, CableConfig, CableConfig]
-
-
-@dataclass(frozen=True, slots=True)
-class BusConfig:
-    """The CAN bus: python-can interface and channel, bitrate, bus-load ceiling, trace dir."""
-
-    interface: str            # "socketcan" | "virtual"
-    channel: str
-    bitrate_bps: int
-    load_ceiling: float       # fraction, e.g. 0.70
-    trace_dir: str | None     # None: no trace recorded
-
-
-@dataclass(frozen=True, slots=True)
-class DriveConfig:
-    """One CiA 402 drive (cable order of MODEL.md)."""
-
-    cable: str
-    node_id: int              # 1..127
-    eds_path: str             # absolute path of the device description
-    counts_per_rev: int       # encoder counts per motor revolution
-    gear_ratio: float         # motor revolutions per drum revolution
-    direction: int            # +1 | -1: sign of counts for increasing cable length
-    rated_torque_nm: float    # 0x6076 at the motor; torque objects are per mille of it
-    zero_length_m: float      # cable length at which the drive reads 0 counts
-    drum_radius_m: float      # copied from the cable
-
-
-@dataclass(frozen=True, slots=True)
-class DrivesConfig:
-    """The four drives and the CANopen timing shared by them (SI seconds)."""
-
-    nodes: tuple[DriveConfig, DriveConfig, DriveConfig, DriveConfig]
-    master_node_id: int
-    master_heartbeat_period_s: float
-    drive_consumer_timeout_s: float
-    drive_heartbeat_period_s: float
-    drive_heartbeat_timeout_s: float
-    boot_timeout_s: float
-    sdo_timeout_s: float
-    state_timeout_s: float
-
-
-@dataclass(frozen=True, slots=True)
-class DaemonConfig:
-    """cdpsd's local API: Unix socket path (None: the default path shared with cdpsctl),
-    owner group (None: the daemon's own), client count and request size bounds (bytes)."""
-
-    socket_path: str | None = None
-    group: str | None = None
-    max_clients: int = 8
-    max_message_bytes: int = 65536
-
-
-@dataclass(frozen=True, slots=True)
-class RealtimeConfig:
-    """Real-time settings of the loop thread, each applied only when permitted (logged if not):
-    SCHED_FIFO priority (0: off), mlockall, CPU affinity (empty: no pinning), and the CPU
-    wake-up latency requested through PM QoS (/dev/cpu_dma_latency, s; None: no request) while
-    the loop runs: 0 keeps idle CPUs polling instead of halting, so a sleeping loop wakes on
-    time (cyclictest does the same)."""
-
-    sched_fifo_priority: int = 80
-    lock_memory: bool = True
-    cpus: tuple[int, ...] = (1,)
-    cpu_wakeup_latency_s: float | None = 0.0
-
-
-@dataclass(frozen=True, slots=True)
-class ControlConfig:
-    """The fixed-rate cycle: rate (Hz), consecutive deadline misses that fault, command queue
-    capacity, the busy-wait before each deadline (s) and the status publication rate (Hz)."""
-
-    rate_hz: float = 500.0
-    deadline_miss_limit: int = 5
-    command_queue: int = 32
-    busy_wait_s: float = 200e-6
-    status_rate_hz: float = 50.0
-    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
-
-
-@dataclass(frozen=True, slots=True)
-class AxisLimits:
-    """Kinematic limits of one trajectory axis: rad/s, rad/s^2, rad/s^3 (angles) or m/s,
-    m/s^2, m/s^3 (lift)."""
-
-    velocity: float
-    acceleration: float
-    jerk: float
-
-
-@dataclass(frozen=True, slots=True)
-class TrajectoryConfig:
-    """ruckig limits per axis (roll, pitch, yaw, lift); auto-lift of moves whose lift is not
-    given; sample periods (s) of the planned-move check and of its stability check."""
-
-    roll: AxisLimits = AxisLimits(math.radians(30), math.radians(120), math.radians(1000))
-    pitch: AxisLimits = AxisLimits(math.radians(30), math.radians(120), math.radians(1000))
-    yaw: AxisLimits = AxisLimits(math.radians(30), math.radians(120), math.radians(1000))
-    lift: AxisLimits = AxisLimits(0.020, 0.100, 1.0)
-    auto_lift: bool = True
-    check_step_s: float = 0.010
-    stability_step_s: float = 0.100
-
-    @property
-    def axes(self) -> tuple[AxisLimits, AxisLimits, AxisLimits, AxisLimits]:
-        return (self.roll, self.pitch, self.yaw, self.lift)
-
-
-@dataclass(frozen=True, slots=True)
-class InterlocksConfig:
-    """Interlock thresholds (SI): pretension tolerance (N), time limit (s), largest per-cable
-    trim (m) and settle time (s); following error (m of cable); TPDO timeout (cycles); FK
-    residual (m); stability check of planned moves on/off."""
-
-    pretension_tolerance_n: float = 1.0
-    pretension_timeout_s: float = 10.0
-    pretension_max_trim_m: float = 0.003
-    pretension_settle_s: float = 0.1
-    following_error_m: float = 0.001
-    tpdo_timeout_cycles: int = 3
-    fk_residual_m: float = 1e-4
-    stability_check: bool = True
-
-
-@dataclass(frozen=True, slots=True)
-class TelemetryConfig:
-    """Telemetry ring length (s of cycles), post-mortem length (s) and directory."""
-
-    ring_s: float = 60.0
-    postmortem_s: float = 10.0
-    postmortem_dir: str = "out/postmortem"
-
-
-@dataclass(frozen=True, slots=True)
-class Config:
-    """The whole validated configuration. Sections of later subsystems are added here."""
-
-    joint: JointConfig
-    limits: LimitsConfig
-    bus: BusConfig
-    drives: DrivesConfig
-    source: str = "<memory>"
-    extra: dict = field(default_factory=dict, compare=False)
-    daemon: DaemonConfig = field(default_factory=DaemonConfig)
-    control: ControlConfig = field(default_factory=ControlConfig)
-    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
-    interlocks: InterlocksConfig = field(default_factory=InterlocksConfig)
-    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
 
 
 # --------------------------------------------------------------------------- reader
@@ -590,8 +387,6 @@ def _telemetry(sec: _Section) -> TelemetryConfig:
 def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent,
                  source: str = "<memory>") -> Config:
     """Validate a parsed YAML tree into a Config. Raises ConfigError naming the key."""
-    from controller.model import statics  # the model validates consistency (l0, reachable pretension)
-
     root = _Section("", data)
     cables = _cables("cables", root.raw("cables"))
     joint = _joint(root.sub("joint"), cables)
@@ -611,8 +406,8 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
             raise ConfigError(f"limits.tension_ceiling", root.data["limits"]["tension_ceiling"],
                               f"a ceiling the motor can pull: cables[{i}].motor_torque / drum_radius = "
                               f"{c.motor_torque_nm / c.drum_radius_m:g} N")
-    joint = statics.complete_joint_config(joint, limits)  # solves l0, checks reachability
-    home_lengths = statics.home_lengths(joint)
+    joint = _complete_joint(joint, limits)  # solves l0, checks reachability
+    home_lengths = cable_vectors(model_from_joint(joint, Payload()).geo, _home_pose(joint)).lengths
     bus = _bus(root.sub("bus"))
     drives = _drives(root.sub("drives"), cables, Path(base_dir), home_lengths)
     daemon = _daemon(root.sub("daemon")) if root.has("daemon") else DaemonConfig()
@@ -645,3 +440,84 @@ def load_config(path: str | os.PathLike | None = None) -> Config:
 def with_payload(cfg: Config, payload: Payload) -> Config:
     """A copy of ``cfg`` whose default payload is ``payload`` (l0 is not re-solved)."""
     return replace(cfg, joint=replace(cfg.joint, payload=payload))
+
+
+# --------------------------------------------------------------------------- builders
+def _home_pose(joint: JointConfig) -> Pose:
+    return Pose(0.0, 0.0, 0.0, joint.home_lift_m)
+
+
+def model_from_joint(joint: JointConfig, payload: Payload | None = None) -> JointModel:
+    """The joint model of a validated JointConfig (payload defaults to the configured one)."""
+    geo = Geometry.from_holes(joint.p_m, joint.q_m, joint.d1_m,
+                              [(c.base_hole, c.platform_hole) for c in joint.cables])
+    pl = payload if payload is not None else joint.payload
+    base = JointModel(
+        geo=geo, d1_m=joint.d1_m, spring_rate_n_per_m=joint.spring_rate_n_per_m,
+        free_length_m=joint.free_length_m, mass_kg=joint.platform_mass_kg,
+        com_along_shaft_m=0.0, gravity_m_s2=tuple(joint.gravity_m_s2),  # type: ignore[arg-type]
+        axial_rigidity_n=tuple(c.axial_rigidity_n for c in joint.cables),  # type: ignore[arg-type]
+        home=_home_pose(joint), platform_mass_kg=joint.platform_mass_kg)
+    if pl.mass_kg > 0.0:
+        base = base.with_payload(pl.mass_kg, pl.com_along_shaft_m)
+    return base
+
+
+def _complete_joint(joint: JointConfig, limits: LimitsConfig) -> JointConfig:
+    """Solve l0 from the home pretension (or check a given l0 reaches it inside the lift
+    range), and check the home statics are well conditioned. Returns the completed JointConfig."""
+    model = model_from_joint(replace(joint, free_length_m=1.0), Payload())
+    home = _home_pose(joint)
+    if joint.free_length_solved:
+        try:
+            l0 = solve_free_length(model, home, joint.pretension_n)
+        except PretensionError as e:
+            raise ConfigError("joint.pretension", joint.pretension_n, str(e)) from None
+        joint = replace(joint, free_length_m=l0)
+    else:
+        m = model.with_free_length(joint.free_length_m)
+        try:
+            lift = auto_lift(m, 0.0, 0.0, 0.0, joint.pretension_n, limits.lift_min_m, limits.lift_max_m)
+        except PretensionError as e:
+            raise ConfigError("joint.spring.free_length", f"{joint.free_length_m * 1e3:g} mm",
+                              f"a free length whose home pretension is reachable inside "
+                              f"limits.lift [{limits.lift_min_m*1e3:g}, {limits.lift_max_m*1e3:g}] mm "
+                              f"({e})") from None
+        if abs(lift - joint.home_lift_m) > 1e-4:
+            raise ConfigError("joint.spring.free_length", f"{joint.free_length_m * 1e3:g} mm",
+                              f"a free length giving {joint.pretension_n:g} N at joint.home_lift "
+                              f"{joint.home_lift_m*1e3:g} mm (it gives it at {lift*1e3:.2f} mm); "
+                              "or 'solve'")
+    res = solve_statics(model_from_joint(joint, Payload()), home)
+    if not res.condition <= limits.max_condition:
+        raise ConfigError("limits.max_condition", limits.max_condition,
+                          f"a bound above the home pose's condition number {res.condition:.3g}")
+    for i, t in enumerate(res.tensions_n):
+        if not t > 0:
+            raise ConfigError(f"cables[{i}]", joint.cables[i].name, "a topology that is taut at home")
+    return joint
+
+
+def drive_scales(cfg: Config) -> tuple[DriveScale, ...]:
+    """The scaling of each drive (counts <-> rest length, per mille <-> torque <-> tension), in
+    cable order: the one conversion between the model's cable quantities and a drive's."""
+    return tuple(DriveScale(node_id=d.node_id, direction=d.direction, counts_per_rev=d.counts_per_rev,
+                            gear_ratio=d.gear_ratio, drum_radius_m=d.drum_radius_m,
+                            zero_length_m=d.zero_length_m, rated_torque_nm=d.rated_torque_nm)
+                 for d in cfg.drives.nodes)
+
+
+def master_settings(cfg: Config) -> MasterSettings:
+    """The CiA 402 master's settings (drivers.settings) of a configuration."""
+    dr, b = cfg.drives, cfg.bus
+    nodes = tuple(DriveNode(cable=d.cable, eds_path=d.eds_path, scale=s)
+                  for d, s in zip(dr.nodes, drive_scales(cfg)))
+    return MasterSettings(
+        nodes=nodes, master_node_id=dr.master_node_id,
+        master_heartbeat_period_s=dr.master_heartbeat_period_s,
+        drive_consumer_timeout_s=dr.drive_consumer_timeout_s,
+        drive_heartbeat_period_s=dr.drive_heartbeat_period_s,
+        drive_heartbeat_timeout_s=dr.drive_heartbeat_timeout_s, boot_timeout_s=dr.boot_timeout_s,
+        sdo_timeout_s=dr.sdo_timeout_s, state_timeout_s=dr.state_timeout_s,
+        bus=BusSettings(interface=b.interface, channel=b.channel, bitrate_bps=b.bitrate_bps,
+                        load_ceiling=b.load_ceiling, trace_dir=b.trace_dir))

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from controller.service import api
-from controller.config import Config, ConfigError, load_config
+from controller.config import Config, ConfigError, load_config, master_settings
 from controller.service.server import ApiServer, ServerError
 
 __all__ = ["main", "run", "ControllerDispatcher", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
@@ -358,7 +358,7 @@ def run(argv: list[str] | None = None) -> int:
         # 2. drives (and the simulator)
         if args.sim:
             sim, sim_faults = build_sim(cfg)
-        drives = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
+        drives = Cia402Master(master_settings(cfg), 1.0 / cfg.control.rate_hz)
         # 3. the loop, then the API
         ctl = Controller(cfg, drives, sim=sim.network if sim is not None else None)
         server.dispatcher = ControllerDispatcher(ctl, cfg, sim_mode=args.sim, sim_faults=sim_faults,

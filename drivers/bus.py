@@ -18,6 +18,7 @@ import can
 
 from .base import DriveError
 from .pdo import emcy_cob_id, heartbeat_cob_id, sdo_tx_cob_id, tpdo_cob_id
+from .settings import BusSettings
 
 __all__ = ["BusError", "drive_filters", "open_bus", "TracedBus", "trace_path_for", "INTERFACES"]
 
@@ -85,9 +86,9 @@ def _operstate(sysfs: str) -> str | None:
         return None
 
 
-def open_bus(bus_cfg, node_ids: Iterable[int] | None = None, *, trace_path: str | None = None,
+def open_bus(bus_cfg: BusSettings, node_ids: Iterable[int] | None = None, *, trace_path: str | None = None,
              receive_own_messages: bool = False) -> can.BusABC:
-    """Open the configured bus (controller.config.BusConfig); on SocketCAN with kernel
+    """Open the bus of `bus_cfg` (drivers.settings.BusSettings); on SocketCAN with kernel
     receive filters for `node_ids` (see drive_filters; the virtual bus gets none).
 
     trace_path: a `.log` (candump) or `.asc` file; None and bus_cfg.trace_dir set -> a
@@ -104,7 +105,7 @@ def open_bus(bus_cfg, node_ids: Iterable[int] | None = None, *, trace_path: str 
                       receive_own_messages=receive_own_messages)
     else:
         raise BusError(f"bus.interface must be one of {INTERFACES}, got {bus_cfg.interface!r}")
-    if trace_path is None and getattr(bus_cfg, "trace_dir", None):
+    if trace_path is None and bus_cfg.trace_dir:
         trace_path = trace_path_for(bus_cfg.trace_dir, bus_cfg.channel)
     if trace_path is not None:
         try:

@@ -32,9 +32,10 @@ from .busload import BusLoadError, check_cycle_rate
 from .emcy import decode_emcy
 from .heartbeat import ProducerClock, heartbeat_late
 from .pdo import (NMT, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_START,
-                  NMT_STATE_NAMES, RPDO, TPDO, DriveScale, SetpointError, emcy_cob_id,
+                  NMT_STATE_NAMES, RPDO, TPDO, SetpointError, emcy_cob_id,
                   heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id)
 from .sdo_setup import apply_plan, config_plan
+from .settings import MasterSettings
 
 __all__ = ["Cia402Master"]
 
@@ -50,56 +51,58 @@ def _msg(cob_id: int, data: bytes) -> can.Message:
 
 
 class Cia402Master(DriveSet):
-    """The CiA 402 master of DRIVES_CONTRACT.md for `drives_cfg.nodes` on `bus_cfg`.
+    """The CiA 402 master of DRIVES_CONTRACT.md for the drives of `settings` on its bus.
 
-    cycle_period_s: the SYNC period the controller will run (checked against the bus-load
-    ceiling here, written to 0x60C2). bus: an already open python-can bus (tests, tools);
-    None opens `bus_cfg` with kernel filters for the drives (and a trace if configured).
+    settings: the drives, timing and bus (drivers.settings.MasterSettings; cdpsd builds them
+    with controller.config.master_settings). cycle_period_s: the SYNC period the controller
+    will run (checked against the bus-load ceiling here, written to 0x60C2). bus: an already
+    open python-can bus (tests, tools); None opens `settings.bus` with kernel filters for the
+    drives (and a trace if configured).
     """
 
-    def __init__(self, drives_cfg, bus_cfg, cycle_period_s: float, *, bus: can.BusABC | None = None,
+    def __init__(self, settings: MasterSettings, cycle_period_s: float, *, bus: can.BusABC | None = None,
                  clock: Callable[[], float] = time.monotonic, trace_path: str | None = None,
                  event_queue_len: int = 512) -> None:
-        self._drives_cfg = drives_cfg
-        self._nodes = tuple(drives_cfg.nodes)
+        self._settings = settings
+        self._nodes = tuple(settings.nodes)
         self._n = len(self._nodes)
         ids = [d.node_id for d in self._nodes]
-        if len(set(ids)) != self._n or drives_cfg.master_node_id in ids:
+        if len(set(ids)) != self._n or settings.master_node_id in ids:
             raise DriveError(f"drives.nodes: node ids must be unique and differ from master_node_id "
-                             f"{drives_cfg.master_node_id}, got {ids}", step="config")
+                             f"{settings.master_node_id}, got {ids}", step="config")
         if not cycle_period_s > 0:
             raise DriveError(f"cycle period must be > 0 s, got {cycle_period_s!r}", step="config")
         try:
             self.budget = check_cycle_rate(
-                1.0 / cycle_period_s, bus_cfg.bitrate_bps, self._n, bus_cfg.load_ceiling,
-                drive_heartbeat_period_s=drives_cfg.drive_heartbeat_period_s,
-                master_heartbeat_period_s=drives_cfg.master_heartbeat_period_s)
+                1.0 / cycle_period_s, settings.bus.bitrate_bps, self._n, settings.bus.load_ceiling,
+                drive_heartbeat_period_s=settings.drive_heartbeat_period_s,
+                master_heartbeat_period_s=settings.master_heartbeat_period_s)
         except BusLoadError as e:
             raise DriveError(str(e), step="bus load") from None
         self.cycle_period_s = cycle_period_s
         self._clock = clock
-        self._scales = tuple(DriveScale.from_config(d) for d in self._nodes)
+        self._scales = tuple(d.scale for d in self._nodes)
         try:
             self._plans = tuple(config_plan(
                 d.node_id, s.rated_torque_mnm, cycle_period_s,
-                master_node_id=drives_cfg.master_node_id,
-                consumer_timeout_s=drives_cfg.drive_consumer_timeout_s,
-                producer_period_s=drives_cfg.drive_heartbeat_period_s)
+                master_node_id=settings.master_node_id,
+                consumer_timeout_s=settings.drive_consumer_timeout_s,
+                producer_period_s=settings.drive_heartbeat_period_s)
                 for d, s in zip(self._nodes, self._scales))
         except ValueError as e:
             raise DriveError(str(e), step="config") from None
         self._owns_bus = bus is None
-        self._bus = bus if bus is not None else open_bus(bus_cfg, ids, trace_path=trace_path)
-        self._hb_timeout_s = drives_cfg.drive_heartbeat_timeout_s
+        self._bus = bus if bus is not None else open_bus(settings.bus, ids, trace_path=trace_path)
+        self._hb_timeout_s = settings.drive_heartbeat_timeout_s
 
         # Preallocated cyclic state.
         self.feedback: tuple[DriveFeedback, ...] = tuple(
             DriveFeedback(node_id=d.node_id, cable=d.cable) for d in self._nodes)
-        self._seq = tuple(pw.PowerSequencer(d.node_id, drives_cfg.state_timeout_s) for d in self._nodes)
+        self._seq = tuple(pw.PowerSequencer(d.node_id, settings.state_timeout_s) for d in self._nodes)
         self._sync = _msg(0x080, b"")
         self._rpdo = tuple(_msg(rpdo_cob_id(d.node_id), bytes(8)) for d in self._nodes)
-        self._master_hb = _msg(heartbeat_cob_id(drives_cfg.master_node_id), bytes([0x05]))
-        self._hb_clock = ProducerClock(drives_cfg.master_heartbeat_period_s)
+        self._master_hb = _msg(heartbeat_cob_id(settings.master_node_id), bytes([0x05]))
+        self._hb_clock = ProducerClock(settings.master_heartbeat_period_s)
         self._targets = [0] * self._n
         self._cws = [0] * self._n
         self._torques = [0] * self._n
@@ -162,7 +165,7 @@ class Cia402Master(DriveSet):
                                  f"{d.eds_path!r}: {e}", d.node_id, "EDS") from None
             node = canopen.RemoteNode(d.node_id, od)
             net.add_node(node)
-            node.sdo.RESPONSE_TIMEOUT = self._drives_cfg.sdo_timeout_s
+            node.sdo.RESPONSE_TIMEOUT = self._settings.sdo_timeout_s
             remotes.append(node)
             for cob in (heartbeat_cob_id(d.node_id), emcy_cob_id(d.node_id)):
                 net.subscribe(cob, lambda cob_id, data, ts: inbox.put((clock(), cob_id, bytes(data))))
@@ -217,7 +220,7 @@ class Cia402Master(DriveSet):
             time.sleep(0.001)
 
     def _startup(self, remotes, inbox) -> None:
-        cfg = self._drives_cfg
+        cfg = self._settings
         clock = self._clock
         n = self._n
         booted = [False] * n

@@ -90,13 +90,6 @@ class DriveScale:
     zero_length_m: float
     rated_torque_nm: float
 
-    @classmethod
-    def from_config(cls, d) -> "DriveScale":
-        """From a controller.config.DriveConfig."""
-        return cls(node_id=d.node_id, direction=d.direction, counts_per_rev=d.counts_per_rev,
-                   gear_ratio=d.gear_ratio, drum_radius_m=d.drum_radius_m,
-                   zero_length_m=d.zero_length_m, rated_torque_nm=d.rated_torque_nm)
-
     @property
     def counts_per_m(self) -> float:
         """Signed counts per metre of rest length."""
@@ -106,6 +99,10 @@ class DriveScale:
     def rated_torque_mnm(self) -> int:
         """0x6076 value (mN*m, UNSIGNED32)."""
         return round(self.rated_torque_nm * 1000.0)
+
+    def motor_angle_from_length(self, rest_length_m: float) -> float:
+        """Motor shaft angle (rad, the sign of counts) for a rest length (m), unrounded."""
+        return (rest_length_m - self.zero_length_m) * self.direction * self.gear_ratio / self.drum_radius_m
 
     def counts_from_length(self, rest_length_m: float) -> int:
         """Target position (counts) for a rest length (m); SetpointError if not encodable."""

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from controller.config import DEFAULT_CONFIG_PATH, load_config, parse_config
-from controller.model.joint import model_from_joint
+from controller.config import model_from_joint
 
 ROOT = Path(__file__).resolve().parent.parent
 

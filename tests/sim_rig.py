@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import can
 
+from controller.config import master_settings
 from controller.runtime.loop import Controller
 
 _chan = itertools.count()
@@ -23,7 +24,7 @@ def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0):
                 drives=replace(cfg.drives, boot_timeout_s=boot_timeout_s))
     sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
     sim = SimNetwork(c, sim_bus)
-    master = Cia402Master(c.drives, c.bus, 1.0 / c.control.rate_hz)
+    master = Cia402Master(master_settings(c), 1.0 / c.control.rate_hz)
     ctl = Controller(c, master, sim=sim, realtime=False)
     try:
         assert ctl.connect(), ctl.history.active

@@ -3,10 +3,13 @@ promises (figures per rate, each miss broken down, the host floor, the bus-budge
 from __future__ import annotations
 
 import re
+import sys
+from pathlib import Path
 
 import pytest
 
-from controller import bench_loop
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
+import bench_loop  # noqa: E402  (tools/bench_loop.py: a benchmark, not a library module)
 
 
 @pytest.mark.parametrize("sim", ["process", "thread", "cycle"])

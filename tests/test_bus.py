@@ -7,13 +7,13 @@ from dataclasses import replace
 import can
 import pytest
 
-from controller.config import BusConfig
 from drivers import bus as B
 from drivers.bus import BusError, TracedBus, drive_filters, open_bus
+from drivers.settings import BusSettings
 
 
 def vcfg(channel, **kw):
-    return replace(BusConfig("virtual", channel, 1_000_000, 0.7, None), **kw)
+    return replace(BusSettings("virtual", channel, 1_000_000, 0.7, None), **kw)
 
 
 def test_filters_cover_exactly_the_drive_cob_ids():

@@ -33,10 +33,9 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from controller.service import api
 from controller.service.client import Client, ClientError
-from controller.config import load_config
+from controller.config import drive_scales, load_config
 from controller.control.interlocks import output_bounds
-from controller.model.joint import model_from_joint
-from drivers.pdo import DriveScale
+from controller.config import model_from_joint
 
 ROOT = Path(__file__).resolve().parent.parent
 CFG = load_config()
@@ -462,7 +461,7 @@ def test_zz_daemon_survived_and_the_bus_trace_carries_no_out_of_limit_setpoint(d
     model = model_from_joint(cfg.joint)
     period = 1.0 / cfg.control.rate_hz
     b = output_bounds(cfg, model, period)
-    scales = {0x200 + n.node_id: (i, DriveScale.from_config(n)) for i, n in enumerate(cfg.drives.nodes)}
+    scales = {0x200 + s.node_id: (i, s) for i, s in enumerate(drive_scales(cfg))}
     count_m = [abs(1.0 / sc.counts_per_m) for _, sc in scales.values()]
     prev: dict[int, float] = {}
     n_rpdo = 0

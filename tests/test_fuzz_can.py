@@ -20,7 +20,7 @@ import can
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from controller.config import load_config
+from controller.config import load_config, master_settings
 from drivers.cia402 import Cia402Master
 from drivers.sim.network import SimNetwork, sim_can_filters
 
@@ -46,7 +46,7 @@ class Rig:
         self.cfg = cfg
         self.sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel, can_filters=sim_can_filters(cfg))
         self.sim = SimNetwork(cfg, self.sim_bus)
-        self.master = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
+        self.master = Cia402Master(master_settings(cfg), 1.0 / cfg.control.rate_hz)
         self.sim.start_thread()
         try:
             self.master.start()

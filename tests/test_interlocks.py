@@ -11,7 +11,7 @@ from controller.control.interlocks import (MeasuredInput, auto_lift_target, chec
                                    output_bounds, pretension_step, rest_length_compliance, rest_lengths,
                                    workspace_violation)
 from controller.model.kinematics import Pose, cable_lengths, jacobian
-from controller.model.joint import model_from_joint
+from controller.config import model_from_joint
 from controller.model.statics import solve_statics
 from controller.control.trajectory import MotionState, plan_offline, sample_poses
 

@@ -11,7 +11,7 @@ from controller.control import commands as C
 from controller.config import load_config
 from controller.model.kinematics import forward_kinematics
 from controller.runtime.loop import Controller
-from controller.model.joint import model_from_joint
+from controller.config import model_from_joint
 from controller.runtime.telemetry import read_csv
 
 from fake_drives import FakeDrives

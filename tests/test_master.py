@@ -18,7 +18,7 @@ import can
 import canopen
 import pytest
 
-from controller.config import load_config
+from controller.config import load_config, master_settings
 from drivers import power as P
 from drivers.base import DriveError
 from drivers.cia402 import Cia402Master
@@ -194,7 +194,7 @@ def rig(cfg):
     masters = []
 
     def make(**kw):
-        m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S, **kw)
+        m = Cia402Master(master_settings(cfg), CYCLE_S, **kw)
         masters.append(m)
         return m
     yield cfg, fakes, make
@@ -480,7 +480,7 @@ def test_bad_setpoint_refused_and_nothing_sent(rig):
 def test_bus_load_refused_before_opening(cfg):
     fast = replace(cfg, bus=replace(cfg.bus, bitrate_bps=250_000))
     with pytest.raises(DriveError) as e:
-        Cia402Master(fast.drives, fast.bus, 0.002)
+        Cia402Master(master_settings(fast), 0.002)
     assert e.value.step == "bus load" and "exceeds the ceiling 70 %" in str(e.value)
 
 
@@ -514,7 +514,7 @@ class _NullBus(can.BusABC):
 def test_cyclic_path_allocates_nothing_that_stays(cfg):
     import tracemalloc
     bus = _NullBus()
-    m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S, bus=bus)
+    m = Cia402Master(master_settings(cfg), CYCLE_S, bus=bus)
     m._start_unconfigured(0.0)
     m.request_power("enabled")
     frames = [can.Message(arbitration_id=0x180 + n, data=TPDO.pack(0x0237, 100 * n, 111),
@@ -544,7 +544,7 @@ def test_cyclic_path_allocates_nothing_that_stays(cfg):
 def test_poll_before_start_reads_nothing(cfg):
     bus = _NullBus()
     bus.rx = [can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)]
-    m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S, bus=bus)
+    m = Cia402Master(master_settings(cfg), CYCLE_S, bus=bus)
     fbs = m.poll(0.0)
     assert len(bus.rx) == 1 and fbs[0].tpdo_count == 0 and not fbs[0].heartbeat_ok
     m.close()

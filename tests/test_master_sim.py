@@ -13,8 +13,7 @@ from dataclasses import replace
 import can
 import pytest
 
-from controller.config import load_config
-from controller.model.joint import model_from_joint
+from controller.config import load_config, master_settings, model_from_joint
 from controller.model.statics import elastic_equilibrium
 from drivers import power as P
 from drivers.cia402 import Cia402Master
@@ -32,7 +31,7 @@ def rig():
     sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
     sim = SimNetwork(cfg, sim_bus)
     sim.start_thread()
-    m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S)
+    m = Cia402Master(master_settings(cfg), CYCLE_S)
     try:
         yield cfg, sim, m
     finally:

@@ -10,7 +10,7 @@ from dataclasses import replace
 import can
 import pytest
 
-from controller.config import load_config
+from controller.config import load_config, master_settings
 from drivers import power as P
 from drivers.cia402 import Cia402Master
 from drivers.pairbus import FRAME_BYTES, PairBus, socket_pair
@@ -104,7 +104,7 @@ def test_sim_process_boots_enables_and_follows_over_the_pair_bus():
     sp = SimProcess.start(cfg.source if cfg.source != "<memory>" else None)
     try:
         assert sp.ready_line.startswith("READY nodes=1,2,3,4") and "interface=pair" in sp.ready_line
-        m = Cia402Master(cfg.drives, cfg.bus, 0.002, bus=sp.bus)
+        m = Cia402Master(master_settings(cfg), 0.002, bus=sp.bus)
         m.start()
         m.request_power("enabled")
         nxt = time.monotonic()

@@ -14,7 +14,7 @@ from sim_rig import sim_controller
 from controller.service import api
 from controller.control import commands as C
 from controller.cli.offline import build_parser
-from controller.config import load_config
+from controller.config import load_config, master_settings
 from controller.daemon import ControllerDispatcher, build_sim, sim_config
 from controller.runtime.loop import Controller
 from drivers.cia402 import Cia402Master
@@ -137,7 +137,7 @@ def test_real_mode_refuses_sim_commands_and_changes_nothing(rig):
         assert "cdpsd --sim" in rep["error"]["message"]
     assert not switches(sim, 2)["snap"]
     # and the controller itself refuses without a simulator
-    ctl2 = Controller(cfg, Cia402Master(cfg.drives, replace(cfg.bus, channel="nosim"), 1 / cfg.control.rate_hz),
+    ctl2 = Controller(cfg, Cia402Master(master_settings(replace(cfg, bus=replace(cfg.bus, channel="nosim"))), 1 / cfg.control.rate_hz),
                       sim=None, realtime=False)
     rep = ctl2.submit(C.SimInject("snap", 2))
     ctl2._handle_commands(0.0)
@@ -171,7 +171,7 @@ def test_sim_clear_of_one_drive(rig):
 def test_garbage_frames_are_counted_in_the_status(rig):
     """Undecodable frames on a drive's COB-IDs are counted per drive in the status (the API's
     `drives` list and the CLI's status lines), not only logged."""
-    from controller.cli.online import format_status
+    from controller.cli.text import format_status
     cfg, ctl, sim = rig
     disp = ControllerDispatcher(ctl, cfg, sim_mode=True, sim_faults=FAULT_NAMES)
     before = {d["node_id"]: d["garbage_frames"] for d in ctl.status().drives}

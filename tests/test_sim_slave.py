@@ -12,7 +12,7 @@ import can
 import canopen
 import pytest
 
-from controller.config import load_config
+from controller.config import load_config, master_settings
 from controller.model.statics import solve_statics
 from drivers.sim.faults import CommandError, FaultSwitches, parse_command
 from drivers.sim.network import SimNetwork
@@ -552,7 +552,7 @@ def test_cia402_master_boots_enables_and_streams_against_the_sim() -> None:
     master_bus = can.Bus(interface="virtual", channel=channel)
     net = SimNetwork(CFG, sim_bus)
     net.start_thread()
-    m = Cia402Master(CFG.drives, CFG.bus, 0.01, bus=master_bus)
+    m = Cia402Master(master_settings(CFG), 0.01, bus=master_bus)
     try:
         m.start()
         m.request_power("enabled")

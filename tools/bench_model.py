@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 
 from controller.config import load_config  # noqa: E402
 from controller.model.kinematics import Pose, cable_lengths, forward_kinematics  # noqa: E402
-from controller.model.joint import model_from_joint  # noqa: E402
+from controller.config import model_from_joint  # noqa: E402
 from controller.model.statics import auto_lift, solve_statics  # noqa: E402
 
 

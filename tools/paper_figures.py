@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controller.config import load_config  # noqa: E402
 from controller.model.kinematics import pose_from_paper  # noqa: E402
-from controller.model.joint import model_from_joint  # noqa: E402
+from controller.config import model_from_joint  # noqa: E402
 from controller.model.statics import auto_lift, solve_statics  # noqa: E402
 
 SWEEPS = {

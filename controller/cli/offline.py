@@ -15,9 +15,11 @@ import re
 import sys
 from typing import Sequence
 
-from controller.config import Config, ConfigError, Payload, load_config
+from controller.cli import text
+from controller.config import Config, ConfigError, Payload, drive_scales, load_config, model_from_joint
+from controller.control.interlocks import workspace_violation
+from controller.model.joint import rest_length_m
 from controller.model.kinematics import FKError, Pose, forward_kinematics, paper_from_pose
-from controller.model.joint import model_from_joint
 from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics, stability
 from controller.units import UnitError, parse_quantity, quantity_type
 
@@ -76,27 +78,20 @@ def _ik(args) -> int:
     res = solve_statics(model, pose)
     verdict = check_tensions(res, lim.tension_floor_n, lim.tension_ceiling_n, lim.max_condition)
     reasons = []
-    if pose.tilt_rad > lim.max_tilt_rad + 1e-12:
-        reasons.append(f"tilt {math.degrees(pose.tilt_rad):.2f} deg exceeds limits.max_tilt "
-                       f"{math.degrees(lim.max_tilt_rad):.2f} deg")
-    if not lim.yaw_min_rad <= pose.yaw_rad <= lim.yaw_max_rad:
-        reasons.append(f"yaw {math.degrees(pose.yaw_rad):.2f} deg outside limits.yaw "
-                       f"[{math.degrees(lim.yaw_min_rad):g}, {math.degrees(lim.yaw_max_rad):g}] deg")
-    if not lim.lift_min_m - 1e-12 <= lift <= lim.lift_max_m + 1e-12:
-        reasons.append(f"lift {lift*1e3:.2f} mm outside limits.lift "
-                       f"[{lim.lift_min_m*1e3:g}, {lim.lift_max_m*1e3:g}] mm")
+    box = workspace_violation(pose, lim)
+    if box is not None:
+        reasons.append(box.message)
     if not verdict.ok:
         reasons.append(verdict.reason)
     stab = stability(model, pose, res.tensions_n) if math.isfinite(res.condition) else None
     if stab is not None and not stab.stable:
         reasons.append("elastic equilibrium not stable (stiffness not positive definite)")
     feasible = not reasons
-    tm, tb, tr, d2 = paper_from_pose(pose)
-    drives = cfg.drives.nodes
-    rest = [L / (1.0 + T / ea) for L, T, ea in zip(res.lengths_m, res.tensions_n, model.axial_rigidity_n)]
-    motor_angle = [d.direction * (L0 - d.zero_length_m) / d.drum_radius_m * d.gear_ratio
-                   for d, L0 in zip(drives, rest)]
-    motor_torque = [T * d.drum_radius_m / d.gear_ratio for d, T in zip(drives, res.tensions_n)]
+    tm, tb, tr, _ = paper_from_pose(pose)
+    scales = drive_scales(cfg)
+    rest = [rest_length_m(L, T, ea) for L, T, ea in zip(res.lengths_m, res.tensions_n, model.axial_rigidity_n)]
+    motor_angle = [s.motor_angle_from_length(L0) for s, L0 in zip(scales, rest)]
+    motor_torque = [s.torque_from_tension(T) for s, T in zip(scales, res.tensions_n)]
     out = {
         "roll_rad": pose.roll_rad, "pitch_rad": pose.pitch_rad, "yaw_rad": pose.yaw_rad,
         "lift_m": lift, "lift_source": lift_note,
@@ -111,20 +106,7 @@ def _ik(args) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        d = math.degrees
-        print(f"pose      roll {d(pose.roll_rad):8.3f} deg   pitch {d(pose.pitch_rad):8.3f} deg   "
-              f"yaw {d(pose.yaw_rad):8.3f} deg   lift {lift*1e3:7.3f} mm ({lift_note})")
-        print(f"paper     theta_m {d(tm):8.3f} deg  theta_b {d(tb):8.3f} deg  "
-              f"theta_r {d(tr):8.3f} deg  d2 {d2*1e3:7.3f} mm")
-        print(f"spring    {res.spring_force_n:8.3f} N (compression)   payload {payload.mass_kg:g} kg   "
-              f"condition {res.condition:.3g}")
-        print(f"{'cable':>5} {'length mm':>10} {'rest mm':>10} {'tension N':>10} {'motor deg':>10} {'torque N*m':>11}")
-        for i in range(4):
-            print(f"{cfg.joint.cables[i].name:>5} {res.lengths_m[i]*1e3:10.3f} {rest[i]*1e3:10.3f} "
-                  f"{res.tensions_n[i]:10.3f} {d(motor_angle[i]):10.3f} {motor_torque[i]:11.4f}")
-        print(f"limits    tension [{lim.tension_floor_n:g}, {lim.tension_ceiling_n:g}] N, "
-              f"tilt <= {d(lim.max_tilt_rad):g} deg")
-        print("verdict   " + ("FEASIBLE" if feasible else "NOT FEASIBLE: " + "; ".join(reasons)))
+        print(text.ik_text(out, [c.name for c in cfg.joint.cables], lim))
     return EXIT_OK if feasible else EXIT_REFUSED
 
 
@@ -171,10 +153,7 @@ def _fk(args) -> int:
                           "yaw_rad": p.yaw_rad, "lift_m": p.lift_m,
                           "residual_m": r.residual_m, "iterations": r.iterations}))
     else:
-        d = math.degrees
-        print(f"roll {d(p.roll_rad):.4f} deg  pitch {d(p.pitch_rad):.4f} deg  "
-              f"yaw {d(p.yaw_rad):.4f} deg  lift {p.lift_m*1e3:.4f} mm  "
-              f"(residual {r.residual_m*1e9:.3g} nm, {r.iterations} iterations)")
+        print(text.fk_text(p, r.residual_m, r.iterations))
     return EXIT_OK
 
 
@@ -194,72 +173,16 @@ def _workspace(args) -> int:
         for c in row:
             counts[REASONS[c]] += 1
     if args.plot:
-        _plot_workspace(wm, cfg, args.plot)
+        from controller.cli.plots import plot_workspace  # matplotlib only when drawing
+        plot_workspace(wm, cfg, args.plot)
     if args.json:
         print(json.dumps({"yaw_rad": wm.yaw_rad, "auto_lift": wm.auto_lift,
                           "feasible_fraction": wm.feasible_fraction, "counts": counts,
                           "plot": args.plot}))
     else:
-        print(f"workspace at yaw {math.degrees(args.yaw):g} deg, "
-              f"{'auto-lift' if args.auto_lift else f'lift {(args.lift or cfg.joint.home_lift_m)*1e3:g} mm'}: "
-              f"{wm.feasible_fraction*100:.1f} % of a {args.grid}x{args.grid} grid feasible")
-        for k, v in counts.items():
-            if v:
-                print(f"  {k:24s} {v}")
-        if args.plot:
-            print(f"plot written to {args.plot}")
+        lift_text = "auto-lift" if args.auto_lift else f"lift {(args.lift or cfg.joint.home_lift_m)*1e3:g} mm"
+        print(text.workspace_text(args.yaw, lift_text, wm.feasible_fraction, args.grid, counts, args.plot))
     return EXIT_OK
-
-
-def _plot_workspace(wm, cfg: Config, path: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    from matplotlib.colors import ListedColormap
-
-    from controller.control.workspace import REASONS
-
-    code = np.array(wm.code)
-    deg = np.degrees(np.array(wm.roll_rad))
-    fig, axes = plt.subplots(1, 3, figsize=(17, 5.2))
-    colors = ["#2ca02c", "#d9d9d9", "#bdbdbd", "#9e9ac8", "#fdae6b", "#e377c2", "#1f77b4", "#d62728"]
-    ax = axes[0]
-    ax.pcolormesh(deg, deg, code, cmap=ListedColormap(colors), vmin=-0.5, vmax=len(REASONS) - 0.5,
-                  shading="nearest")
-    t = np.linspace(0, 2 * np.pi, 200)
-    r = math.degrees(cfg.limits.max_tilt_rad)
-    ax.plot(r * np.cos(t), r * np.sin(t), "k--", lw=1, label=f"max tilt {r:g} deg")
-    for c in sorted(set(code.ravel().tolist())):
-        ax.plot([], [], "s", color=colors[c], label=REASONS[c])
-    ax.set_xlabel("roll (deg)")
-    ax.set_ylabel("pitch (deg)")
-    ax.set_aspect("equal")
-    ax.set_title(f"feasibility, yaw {math.degrees(wm.yaw_rad):g} deg, "
-                 f"{'auto-lift' if wm.auto_lift else 'fixed lift'}")
-    ax.legend(loc="upper right", fontsize=7)
-    panels = [(axes[1], np.array(wm.min_tension_n), "min cable tension (N)",
-               [cfg.limits.tension_floor_n, cfg.joint.pretension_n]),
-              (axes[2], np.array(wm.max_tension_n), "max cable tension (N)",
-               [cfg.limits.tension_ceiling_n])]
-    for ax, val, label, levels in panels:
-        finite = val[np.isfinite(val)]
-        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-        if hi - lo < 1e-3:  # auto-lift holds min tension constant: show a readable band
-            lo, hi = lo - 1.0, hi + 1.0
-        m = ax.pcolormesh(deg, deg, val, shading="nearest", cmap="viridis", vmin=lo, vmax=hi)
-        lv = [x for x in levels if lo < x < hi]
-        if lv:
-            ax.contour(deg, deg, val, levels=lv, colors="r", linewidths=1)
-        ax.plot(r * np.cos(t), r * np.sin(t), "k--", lw=1)
-        fig.colorbar(m, ax=ax, label=label)
-        ax.set_xlabel("roll (deg)")
-        ax.set_ylabel("pitch (deg)")
-        ax.set_aspect("equal")
-        ax.set_title(label + ("; red: " + ", ".join(f"{x:g} N" for x in lv) if lv else ""), fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------- parser

@@ -19,12 +19,12 @@ import sys
 import time
 from typing import Any, Callable
 
+from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_text, tensions_text
 from controller.service import api
 from controller.service.client import Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
 from controller.units import UnitError, parse_quantity, quantity_type
 
-__all__ = ["register", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_NOT_RUNNING",
-           "format_status", "socket_path_for"]
+__all__ = ["register", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_NOT_RUNNING", "socket_path_for"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_NOT_RUNNING = 0, 1, 2, 3
 
@@ -146,81 +146,6 @@ def _say_error(args, name: str, code: str, message: str, error: dict | None = No
         sys.stderr.write(f"cdpsctl {name}: error: {message}\n")
 
 
-# ----------------------------------------------------------------------------- formatting
-def _deg(x: Any) -> str:
-    return "   n/a" if x is None else f"{math.degrees(x):8.3f}"
-
-
-def _mm(x: Any) -> str:
-    return "   n/a" if x is None else f"{x * 1e3:8.3f}"
-
-
-def _pose_text(p: dict | None) -> str:
-    if not p:
-        return "n/a"
-    return (f"roll {_deg(p.get('roll_rad'))} deg  pitch {_deg(p.get('pitch_rad'))} deg  "
-            f"yaw {_deg(p.get('yaw_rad'))} deg  lift {_mm(p.get('lift_m'))} mm")
-
-
-def _tensions_text(t: list | None) -> str:
-    if not t:
-        return "n/a"
-    return "  ".join("  n/a" if v is None else f"{v:7.2f}" for v in t) + "  N"
-
-
-def _fault_text(f: dict) -> str:
-    where = []
-    if f.get("cable"):
-        where.append(f"cable {f['cable']}")
-    if f.get("drive") is not None:
-        where.append(f"drive {f['drive']}")
-    wall = f.get("wall_time")
-    if isinstance(wall, (int, float)):
-        wall = time.strftime("%H:%M:%S", time.localtime(wall))
-    t = f.get("time_s")
-    head = f"{wall or ''} t={t:.3f}s" if isinstance(t, (int, float)) else f"{wall or ''}"
-    pm = f"  post-mortem {f['postmortem']}" if f.get("postmortem") else ""
-    return (f"{head.strip()}  {f.get('class', '?'):7s} {f.get('code', '')}: {f.get('cause', '')}"
-            f"{(' (' + ', '.join(where) + ')') if where else ''}{pm}")
-
-
-def format_status(st: dict) -> str:
-    """Human-readable status (SI values shown in deg, mm, N)."""
-    lines = [f"state        {st.get('state')}" + (f"  ({st['state_reason']})" if st.get("state_reason") else ""),
-             f"pretensioned {'yes' if st.get('pretensioned') else 'no'}",
-             f"pose planned  {_pose_text(st.get('pose_planned'))}",
-             f"pose measured {_pose_text(st.get('pose_measured'))}",
-             f"tensions planned  {_tensions_text(st.get('tensions_planned_n'))}",
-             f"tensions measured {_tensions_text(st.get('tensions_measured_n'))}"]
-    mv = st.get("move") or {}
-    if mv.get("id") is not None:
-        lines.append(f"move         #{mv.get('id')} {'active' if mv.get('active') else (mv.get('result') or '')}"
-                     f"  {mv.get('elapsed_s') or 0:.2f}/{mv.get('duration_s') or 0:.2f} s")
-    drives = st.get("drives") or []
-    if drives:
-        lines.append("drives       " + "  ".join(
-            f"{d.get('node_id')}:{d.get('cia402_state')}{'' if d.get('heartbeat_ok') else ' (no heartbeat)'}"
-            for d in drives))
-        bad = [f"{d.get('node_id')}: {d.get('missed_tpdo_total') or 0} missed TPDOs, "
-               f"{d.get('garbage_frames') or 0} undecodable frames" for d in drives
-               if d.get("missed_tpdo_total") or d.get("garbage_frames")]
-        if bad:
-            lines.append("bus          " + "; ".join(bad))
-    cy = st.get("cycle") or {}
-    if cy:
-        lat, comp = cy.get("lateness_p99_s"), cy.get("compute_p99_s")
-        lines.append(f"cycle        {cy.get('rate_hz')} Hz, {cy.get('misses_total')} deadline misses so far"
-                     + (f", p99 lateness {lat * 1e6:.0f} us" if isinstance(lat, (int, float)) else "")
-                     + (f", p99 compute {comp * 1e6:.0f} us" if isinstance(comp, (int, float)) else "")
-                     + (f"; realtime: {cy['realtime']}" if cy.get("realtime") else ""))
-    faults = st.get("faults") or []
-    af = st.get("active_fault")
-    if af:
-        lines.append("ACTIVE FAULT " + _fault_text(af) + "   -> `cdpsctl reset`, then `cdpsctl pretension`")
-    lines.append(f"faults       {len(faults)} in history" + ("" if not faults else f"; last: {_fault_text(faults[-1])}"))
-    return "\n".join(lines)
-
-
 # ----------------------------------------------------------------------------- commands
 def _status(c: Client, args) -> int:
     st = c.call("status")
@@ -239,7 +164,7 @@ def _simple(cmd: str, done_text: str) -> Callable[[Client, Any], int]:
         else:
             print(done_text)
             if cmd == "pretension" and isinstance(res, dict) and res.get("tensions_n"):
-                print(f"tensions     {_tensions_text(res['tensions_n'])}")
+                print(f"tensions     {tensions_text(res['tensions_n'])}")
                 if res.get("lift_m") is not None:
                     print(f"lift         {res['lift_m'] * 1e3:.3f} mm")
         return EXIT_OK
@@ -265,7 +190,7 @@ def _move(c: Client, args) -> int:
             _print_json({"ok": True, "result": res})
         else:
             tgt = res.get("target") if isinstance(res, dict) else None
-            print(f"move #{move_id} started: {res.get('duration_s', 0):.2f} s to {_pose_text(tgt)}")
+            print(f"move #{move_id} started: {res.get('duration_s', 0):.2f} s to {pose_text(tgt)}")
         return EXIT_OK
     duration = float(res.get("duration_s") or 0.0)
     deadline = time.monotonic() + duration + max(10.0, args.timeout)
@@ -288,7 +213,7 @@ def _move(c: Client, args) -> int:
         if not args.json and now - last_print >= (0.1 if tty else 0.25):
             last_print = now
             line = (f"moving {mv.get('elapsed_s') or 0:5.2f}/{duration:.2f} s  "
-                    f"{_pose_text(st.get('pose_measured'))}")
+                    f"{pose_text(st.get('pose_measured'))}")
             if tty:
                 sys.stdout.write("\r" + line)
             else:
@@ -310,12 +235,12 @@ def _move(c: Client, args) -> int:
                                           "active_fault": st.get("active_fault")}})
     else:
         print(f"move #{move_id} {result}; state {st.get('state')}")
-        print(f"pose planned      {_pose_text(st.get('pose_planned'))}")
-        print(f"pose measured     {_pose_text(st.get('pose_measured'))}")
-        print(f"tensions planned  {_tensions_text(st.get('tensions_planned_n'))}")
-        print(f"tensions measured {_tensions_text(st.get('tensions_measured_n'))}")
+        print(f"pose planned      {pose_text(st.get('pose_planned'))}")
+        print(f"pose measured     {pose_text(st.get('pose_measured'))}")
+        print(f"tensions planned  {tensions_text(st.get('tensions_planned_n'))}")
+        print(f"tensions measured {tensions_text(st.get('tensions_measured_n'))}")
         if st.get("active_fault"):
-            print("FAULT " + _fault_text(st["active_fault"]))
+            print("FAULT " + fault_text(st["active_fault"]))
     if not ok:
         sys.stderr.write(f"cdpsctl move: the move ended {result}, not arrived\n")
     return EXIT_OK if ok else EXIT_FAILED
@@ -348,7 +273,7 @@ def _faults(c: Client, args) -> int:
         print("no faults")
     else:
         for f in faults:
-            print(_fault_text(f))
+            print(fault_text(f))
     return EXIT_OK
 
 
@@ -366,9 +291,9 @@ def _watch(c: Client, args) -> int:
         else:
             pm = st.get("pose_measured") or {}
             print(f"{time.strftime('%H:%M:%S')} {st.get('state', '?'):13s} "
-                  f"roll {_deg(pm.get('roll_rad'))} pitch {_deg(pm.get('pitch_rad'))} "
-                  f"yaw {_deg(pm.get('yaw_rad'))} deg lift {_mm(pm.get('lift_m'))} mm | "
-                  f"T {_tensions_text(st.get('tensions_measured_n'))}", flush=True)
+                  f"roll {deg_text(pm.get('roll_rad'))} pitch {deg_text(pm.get('pitch_rad'))} "
+                  f"yaw {deg_text(pm.get('yaw_rad'))} deg lift {mm_text(pm.get('lift_m'))} mm | "
+                  f"T {tensions_text(st.get('tensions_measured_n'))}", flush=True)
         nxt += period
         time.sleep(max(0.0, nxt - time.monotonic()))
     return EXIT_OK
@@ -423,150 +348,9 @@ def _sim(c: Client, args) -> int:
     return EXIT_OK
 
 
-class PlotError(ValueError):
-    """A recording that cannot be plotted (missing file/columns, bad configuration)."""
-
-
-def plot_recording(path: str, out: str, config_path: str | None = None) -> dict:
-    """Plot a telemetry CSV (controller.runtime.telemetry format): pose (deg), lift (mm), cable lengths
-    (mm) and planned vs measured tensions (N) against time, with the configured limits drawn.
-    Returns {out, rows, duration_s}. Raises PlotError naming what is wrong."""
-    from controller.config import ConfigError, load_config
-    from controller.runtime.telemetry import STATE_CODES, read_csv
-    try:
-        cfg = load_config(config_path)
-    except ConfigError as e:
-        raise PlotError(f"bad configuration {config_path or 'config/joint.yaml'}: {e}") from None
-    try:
-        meta, cols = read_csv(path)
-    except FileNotFoundError:
-        raise PlotError(f"FILE {path}: no such file (write one with `cdpsctl record --seconds N FILE`)") from None
-    except (OSError, ValueError, UnicodeDecodeError) as e:
-        raise PlotError(f"FILE {path}: not a cdpsctl recording ({e})") from None
-    need = ["t_s"] + [f"{w}_{a}" for w in ("planned", "measured")
-                      for a in ("roll_rad", "pitch_rad", "yaw_rad", "lift_m")] \
-        + [f"{p}{i}_{u}" for p, u in (("length_planned_", "m"), ("rest_cmd_", "m"), ("rest_meas_", "m"),
-                                      ("tension_planned_", "N"), ("tension_meas_", "N")) for i in (1, 2, 3, 4)]
-    missing = [n for n in need if n not in cols]
-    if missing:
-        raise PlotError(f"FILE {path}: not a cdpsctl recording (missing columns: {', '.join(missing[:5])})")
-    rows = len(cols["t_s"])
-    if rows < 2:
-        raise PlotError(f"FILE {path}: {rows} rows; need at least 2 cycles to plot")
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t0 = cols["t_s"][0]
-    t = [x - t0 for x in cols["t_s"]]
-    lim = cfg.limits
-    names = [c.name for c in cfg.joint.cables]
-    colors = ["tab:blue", "tab:orange", "tab:green", "tab:red"]
-    fig, ax = plt.subplots(5, 1, figsize=(11, 15), sharex=True)
-    # 1: attitude
-    for a, c in (("roll", "tab:blue"), ("pitch", "tab:orange"), ("yaw", "tab:green")):
-        ax[0].plot(t, [math.degrees(v) for v in cols[f"planned_{a}_rad"]], "--", color=c, lw=1.2,
-                   label=f"{a} planned")
-        ax[0].plot(t, [math.degrees(v) for v in cols[f"measured_{a}_rad"]], "-", color=c, lw=1.0,
-                   alpha=0.8, label=f"{a} measured (FK)")
-    tilt = math.degrees(lim.max_tilt_rad)
-    for y in (tilt, -tilt):
-        ax[0].axhline(y, color="k", ls=":", lw=1)
-    ax[0].text(0, tilt, f" max tilt {tilt:g} deg", va="bottom", fontsize=8)
-    ax[0].set_ylabel("angle (deg)")
-    ax[0].legend(fontsize=7, ncol=3, loc="best")
-    ax[0].set_title(f"{os.path.basename(path)}: {rows} cycles, {t[-1]:.2f} s")
-    # 2: lift
-    ax[1].plot(t, [v * 1e3 for v in cols["planned_lift_m"]], "--", color="tab:purple", label="lift planned")
-    ax[1].plot(t, [v * 1e3 for v in cols["measured_lift_m"]], "-", color="tab:purple", alpha=0.8,
-               label="lift measured (FK)")
-    for y in (lim.lift_min_m, lim.lift_max_m):
-        ax[1].axhline(y * 1e3, color="k", ls=":", lw=1)
-    ax[1].text(0, lim.lift_max_m * 1e3, f" lift limits {lim.lift_min_m*1e3:g}..{lim.lift_max_m*1e3:g} mm",
-               va="top", fontsize=8)
-    ax[1].set_ylabel("lift (mm)")
-    ax[1].legend(fontsize=7, loc="best")
-    # 3: lengths
-    for i in range(4):
-        ax[2].plot(t, [v * 1e3 for v in cols[f"length_planned_{i+1}_m"]], "-", color=colors[i], lw=1.2,
-                   label=f"cable {names[i]} length planned")
-        ax[2].plot(t, [v * 1e3 for v in cols[f"rest_cmd_{i+1}_m"]], "--", color=colors[i], lw=1.0,
-                   label=f"cable {names[i]} rest length sent")
-        ax[2].plot(t, [v * 1e3 for v in cols[f"rest_meas_{i+1}_m"]], ":", color=colors[i], lw=1.0,
-                   label=f"cable {names[i]} rest length measured")
-    # robust range: ignore unset rows (0 or NaN before the first command)
-    vals = sorted(v * 1e3 for p in ("length_planned_", "rest_cmd_", "rest_meas_") for i in range(4)
-                  for v in cols[f"{p}{i+1}_m"] if math.isfinite(v) and v > 0)
-    if vals:
-        med = vals[len(vals) // 2]
-        good = [v for v in vals if v > 0.5 * med]
-        lo, hi = good[0], good[-1]
-        pad = max(0.5, 0.05 * (hi - lo))
-        ax[2].set_ylim(lo - pad, hi + pad)
-    ax[2].set_ylabel("cable length (mm)")
-    ax[2].legend(fontsize=6, ncol=4, loc="best")
-    # 4: tensions
-    for i in range(4):
-        ax[3].plot(t, cols[f"tension_planned_{i+1}_N"], "--", color=colors[i], lw=1.2,
-                   label=f"cable {names[i]} planned")
-        ax[3].plot(t, cols[f"tension_meas_{i+1}_N"], "-", color=colors[i], lw=1.0, alpha=0.8,
-                   label=f"cable {names[i]} measured")
-    ax[3].axhline(lim.tension_floor_n, color="r", ls=":", lw=1)
-    ax[3].axhline(lim.tension_ceiling_n, color="r", ls=":", lw=1)
-    ax[3].axhline(cfg.joint.pretension_n, color="k", ls="-.", lw=0.8)
-    ax[3].text(0, lim.tension_floor_n, f" floor {lim.tension_floor_n:g} N", va="bottom", fontsize=8, color="r")
-    ax[3].text(0, lim.tension_ceiling_n, f" ceiling {lim.tension_ceiling_n:g} N", va="top", fontsize=8, color="r")
-    ax[3].text(t[-1], cfg.joint.pretension_n, f"pretension {cfg.joint.pretension_n:g} N ", ha="right",
-               va="bottom", fontsize=8)
-    ax[3].set_ylim(0, lim.tension_ceiling_n * 1.08)
-    ax[3].set_ylabel("tension (N)")
-    ax[3].legend(fontsize=6, ncol=4, loc="center right")
-    # 5: tensions, zoomed on the data (limits drawn when inside the view)
-    tv = []
-    for i in range(4):
-        for key, style in ((f"tension_planned_{i+1}_N", "--"), (f"tension_meas_{i+1}_N", "-")):
-            ax[4].plot(t, cols[key], style, color=colors[i], lw=1.0)
-            tv += [v for v in cols[key] if math.isfinite(v)]
-    ax[4].axhline(cfg.joint.pretension_n, color="k", ls="-.", lw=0.8)
-    if tv:
-        lo, hi = min(tv + [cfg.joint.pretension_n]), max(tv + [cfg.joint.pretension_n])
-        pad = max(0.5, 0.1 * (hi - lo))
-        ax[4].set_ylim(lo - pad, hi + pad)
-        for y in (lim.tension_floor_n, lim.tension_ceiling_n):
-            if lo - pad < y < hi + pad:
-                ax[4].axhline(y, color="r", ls=":", lw=1)
-    ax[4].set_ylabel("tension (N), zoom")
-    ax[4].set_xlabel("time (s)")
-    ax[4].set_title("planned (dashed) vs measured (solid) tensions, zoomed", fontsize=9)
-    # shade the states (MOVING, FAULT) when recorded
-    if "state" in cols:
-        moving, fault = STATE_CODES.get("MOVING"), STATE_CODES.get("FAULT")
-        for code, color in ((moving, "tab:green"), (fault, "tab:red")):
-            spans, start = [], None
-            for ti, s in zip(t, cols["state"]):
-                if s == code and start is None:
-                    start = ti
-                elif s != code and start is not None:
-                    spans.append((start, ti))
-                    start = None
-            if start is not None:
-                spans.append((start, t[-1]))
-            for a0, a1 in spans:
-                for a in ax:
-                    a.axvspan(a0, a1, color=color, alpha=0.08, lw=0)
-    for a in ax:
-        a.grid(True, alpha=0.3)
-    fig.tight_layout()
-    try:
-        fig.savefig(out, dpi=100)
-    except OSError as e:
-        raise PlotError(f"--out {out}: cannot write ({e.strerror})") from None
-    finally:
-        plt.close(fig)
-    return {"out": os.path.abspath(out), "rows": rows, "duration_s": t[-1]}
-
-
 def _plot(args) -> int:
+    from controller.cli.plots import PlotError, plot_recording  # matplotlib only when drawing
+
     try:
         info = plot_recording(args.file, args.out, config_path=args.config)
     except PlotError as e:
@@ -642,13 +426,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("sim", help="simulator faults on demand (cdpsd --sim only)")
     ss = p.add_subparsers(dest="sim_command", metavar="SIMCOMMAND")
     ss.required = True
-    try:
-        from drivers.sim.faults import FAULT_NAMES
-        names = ", ".join(FAULT_NAMES)
-    except ImportError:  # pragma: no cover
-        names = "see the simulator"
-    q = ss.add_parser("inject", help=f"inject a simulator fault ({names})")
-    q.add_argument("fault", metavar="FAULT", help=f"one of: {names}")
+    # The fault names are the simulator's: cdpsd --sim checks them and names them when refused.
+    q = ss.add_parser("inject", help="inject a simulator fault (cdpsd --sim names them)")
+    q.add_argument("fault", metavar="FAULT", help="a fault of the simulator; a wrong name is refused with the list")
     q.add_argument("--drive", type=int, help="node id of the drive (default configuration: 1..4 = cable 1..4); "
                                              "omitted: every drive")
     q.add_argument("--value", type=float, help="fault parameter: emcy error code, spike newtons")

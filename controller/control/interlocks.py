@@ -18,10 +18,11 @@ import math
 from dataclasses import dataclass
 from typing import Callable, NamedTuple, Sequence
 
-from controller.config import Config, LimitsConfig
+from controller.config_types import Config, LimitsConfig
 from controller.model.kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
 from controller.model.joint import JointModel
-from controller.model.statics import PretensionError, Stability, auto_lift, elastic_equilibrium, solve_statics, stability
+from controller.model.statics import (PretensionError, Stability, auto_lift, check_tensions, elastic_equilibrium,
+                                      solve_statics, stability)
 
 __all__ = ["Violation", "workspace_violation", "check_sample", "check_planned_move", "auto_lift_target",
            "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",
@@ -83,22 +84,9 @@ def workspace_violation(pose: Sequence[float], limits: LimitsConfig) -> Violatio
 def _tension_violation(model: JointModel, pose: Pose, limits: LimitsConfig, names: Sequence[str],
                        margin_n: float = 0.0):
     res = solve_statics(model, pose)
-    if not res.condition <= limits.max_condition:
-        return Violation("ill_conditioned",
-                         f"statics ill-conditioned: condition {res.condition:.3g} above "
-                         f"limits.max_condition {limits.max_condition:.3g} (cables nearly coplanar)",
-                         value=res.condition, limit=limits.max_condition), res
-    extra = f" (with the {margin_n:.2f} N planning margin)" if margin_n else ""
-    for i, t in enumerate(res.tensions_n):
-        if not t >= limits.tension_floor_n + margin_n:
-            return Violation("tension_low", f"cable {names[i]} tension {t:.2f} N below "
-                             f"limits.tension_floor {limits.tension_floor_n:.2f} N{extra}",
-                             cable=i, value=t, limit=limits.tension_floor_n + margin_n), res
-        if not t <= limits.tension_ceiling_n - margin_n:
-            return Violation("tension_high", f"cable {names[i]} tension {t:.2f} N above "
-                             f"limits.tension_ceiling {limits.tension_ceiling_n:.2f} N{extra}",
-                             cable=i, value=t, limit=limits.tension_ceiling_n - margin_n), res
-    return None, res
+    v = check_tensions(res, limits.tension_floor_n, limits.tension_ceiling_n, limits.max_condition,
+                       names=names, margin_n=margin_n)
+    return (None if v.ok else Violation(v.code, v.reason, cable=v.cable, value=v.value, limit=v.limit)), res
 
 
 def auto_lift_target(model: JointModel, roll: float, pitch: float, yaw: float,

@@ -19,7 +19,7 @@ from typing import NamedTuple, Sequence
 
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
 
-from controller.config import TrajectoryConfig
+from controller.config_types import TrajectoryConfig
 from controller.model.kinematics import Pose
 
 __all__ = ["PlanError", "MotionState", "Planner", "OfflinePlan", "plan_offline", "sample_poses",

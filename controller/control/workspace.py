@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.config import LimitsConfig
+from controller.config_types import LimitsConfig
 from controller.model.kinematics import Pose
 from controller.model.joint import JointModel
 from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics

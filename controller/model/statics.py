@@ -11,20 +11,18 @@ scaled by 1/p so that the 1-norm condition number is meaningful.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import NamedTuple, Sequence
 
 from controller.model.kinematics import CableState, Pose, cable_vectors, jacobian_from_state, rotation_rates
 from controller.model.linalg4 import lu4 as _lu4
 from controller.model.linalg4 import lu_solve as _lu_solve
 from controller.model.linalg4 import solve4
-from controller.model.joint import JointModel, model_from_joint
+from controller.model.joint import JointModel, rest_length_m
 
 __all__ = [
     "StaticsResult", "Verdict", "PretensionError", "solve_statics", "check_tensions",
     "auto_lift", "solve_free_length", "potential", "potential_gradient", "stiffness_matrix",
-    "stability", "stability_steps", "elastic_equilibrium", "complete_joint_config", "home_lengths",
-    "spring_force",
+    "stability", "stability_steps", "elastic_equilibrium", "spring_force",
 ]
 
 
@@ -39,12 +37,15 @@ class StaticsResult(NamedTuple):
 
 
 class Verdict(NamedTuple):
-    """Feasibility: ok, and when not, the reason, the cable index (0-3, or -1) and the value."""
+    """Feasibility: ok, and when not, the reason, the cable index (0-3, or -1), the value, the
+    machine code ("ill_conditioned", "tension_low", "tension_high") and the limit broken."""
 
     ok: bool
     reason: str = ""
     cable: int = -1
     value: float = math.nan
+    code: str = ""
+    limit: float = math.nan
 
 
 class PretensionError(ValueError):
@@ -106,18 +107,24 @@ def solve_statics(model: JointModel, pose: Pose) -> StaticsResult:
 
 
 def check_tensions(res: StaticsResult, floor_n: float, ceiling_n: float,
-                   max_condition: float = math.inf) -> Verdict:
-    """Feasibility of a statics result: condition number, then each tension in [floor, ceiling]."""
+                   max_condition: float = math.inf, *, names: Sequence[str] = ("1", "2", "3", "4"),
+                   margin_n: float = 0.0) -> Verdict:
+    """The tension window, the one rule: the condition number, then each tension inside
+    [floor + margin, ceiling - margin] (N). ``names`` name the cables in the reason."""
     if not res.condition <= max_condition:
-        return Verdict(False, f"statics ill-conditioned (condition {res.condition:.3g} > "
-                              f"{max_condition:.3g}): cables nearly coplanar", -1, res.condition)
+        return Verdict(False, f"statics ill-conditioned: condition {res.condition:.3g} above "
+                              f"limits.max_condition {max_condition:.3g} (cables nearly coplanar)",
+                       -1, res.condition, "ill_conditioned", max_condition)
+    extra = f" (with the {margin_n:.2f} N planning margin)" if margin_n else ""
     for i, t in enumerate(res.tensions_n):
-        if not t >= floor_n:
-            return Verdict(False, f"cable {i + 1} tension {t:.2f} N below the slack floor "
-                                  f"{floor_n:.2f} N", i, t)
-        if not t <= ceiling_n:
-            return Verdict(False, f"cable {i + 1} tension {t:.2f} N above the ceiling "
-                                  f"{ceiling_n:.2f} N", i, t)
+        if not t >= floor_n + margin_n:
+            return Verdict(False, f"cable {names[i]} tension {t:.2f} N below "
+                                  f"limits.tension_floor {floor_n:.2f} N{extra}", i, t, "tension_low",
+                           floor_n + margin_n)
+        if not t <= ceiling_n - margin_n:
+            return Verdict(False, f"cable {names[i]} tension {t:.2f} N above "
+                                  f"limits.tension_ceiling {ceiling_n:.2f} N{extra}", i, t, "tension_high",
+                           ceiling_n - margin_n)
     return Verdict(True)
 
 
@@ -230,7 +237,7 @@ def _rest_for(model: JointModel, pose: Pose, tensions_n: Sequence[float] | None)
     if tensions_n is None:
         tensions_n = solve_statics(model, pose).tensions_n
     L = cable_vectors(model.geo, pose).lengths
-    return [L[i] / (1.0 + tensions_n[i] / model.axial_rigidity_n[i]) for i in range(4)]
+    return [rest_length_m(L[i], tensions_n[i], model.axial_rigidity_n[i]) for i in range(4)]
 
 
 def _stiffness_column(model: JointModel, pose: Pose, rest: Sequence[float], k: int, h: float) -> list[float]:
@@ -327,50 +334,3 @@ def elastic_equilibrium(model: JointModel, rest_lengths_m: Sequence[float], gues
     if gn <= 1e-6:
         return Pose(*x), tuple(tens), max_iter
     raise RuntimeError(f"elastic equilibrium did not converge (residual {gn:.3g})")
-
-
-# ----------------------------------------------------------------------------- config glue
-def complete_joint_config(joint, limits):
-    """Solve l0 from the home pretension (or check a given l0 reaches it inside the lift
-    range), and check the home statics are well conditioned. Returns the completed JointConfig."""
-    from controller.config import ConfigError, Payload
-
-    model = model_from_joint(replace(joint, free_length_m=1.0), Payload())
-    home = Pose(0.0, 0.0, 0.0, joint.home_lift_m)
-    if joint.free_length_solved:
-        try:
-            l0 = solve_free_length(model, home, joint.pretension_n)
-        except PretensionError as e:
-            raise ConfigError("joint.pretension", joint.pretension_n, str(e)) from None
-        joint = replace(joint, free_length_m=l0)
-    else:
-        m = model.with_free_length(joint.free_length_m)
-        try:
-            lift = auto_lift(m, 0.0, 0.0, 0.0, joint.pretension_n, limits.lift_min_m, limits.lift_max_m)
-        except PretensionError as e:
-            raise ConfigError("joint.spring.free_length", f"{joint.free_length_m * 1e3:g} mm",
-                              f"a free length whose home pretension is reachable inside "
-                              f"limits.lift [{limits.lift_min_m*1e3:g}, {limits.lift_max_m*1e3:g}] mm "
-                              f"({e})") from None
-        if abs(lift - joint.home_lift_m) > 1e-4:
-            raise ConfigError("joint.spring.free_length", f"{joint.free_length_m * 1e3:g} mm",
-                              f"a free length giving {joint.pretension_n:g} N at joint.home_lift "
-                              f"{joint.home_lift_m*1e3:g} mm (it gives it at {lift*1e3:.2f} mm); "
-                              "or 'solve'")
-    m = model_from_joint(joint, Payload())
-    res = solve_statics(m, home)
-    if not res.condition <= limits.max_condition:
-        raise ConfigError("limits.max_condition", limits.max_condition,
-                          f"a bound above the home pose's condition number {res.condition:.3g}")
-    for i, t in enumerate(res.tensions_n):
-        if not t > 0:
-            raise ConfigError(f"cables[{i}]", joint.cables[i].name, "a topology that is taut at home")
-    return joint
-
-
-def home_lengths(joint) -> tuple[float, ...]:
-    """Cable lengths (m) at the home pose."""
-    from controller.config import Payload
-
-    model = model_from_joint(joint, Payload())
-    return cable_vectors(model.geo, model.home).lengths

@@ -32,13 +32,12 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 from controller.control import commands as C
-from controller.config import Config
+from controller.config import Config, model_from_joint
 from controller.control.interlocks import (MeasuredInput, Violation, at_move_time, auto_lift_target, check_measured,
                          check_output, check_sample, output_bounds, pretension_step,
                          reset_blockers, rest_length_compliance, stability_violation,
                          workspace_violation)
 from controller.model.kinematics import FKError, Pose, forward_kinematics, jacobian
-from controller.model.joint import model_from_joint
 from controller.runtime.rt import apply_realtime, gc_frozen, set_switch_interval
 from controller.control.states import FaultClass, FaultHistory, FaultRecord, State, fault_class, transition
 from controller.model.statics import solve_statics, stability, stability_steps

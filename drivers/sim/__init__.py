@@ -7,5 +7,5 @@
 - :mod:`drivers.sim.network` four slaves + one plant on one bus: stepped ``poll(now_s)`` or
   its own thread.
 - :mod:`drivers.sim.cli`     the process ``cdps-drive-sim`` / ``python -m drivers.sim``.
-- :mod:`drivers.sim.bench`   cost figures: ``python -m drivers.sim.bench``.
+- cost figures of the simulated drives: ``tools/bench_sim.py``.
 """

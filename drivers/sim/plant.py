@@ -393,6 +393,6 @@ def motors_from_config(cfg) -> tuple[MotorParams, MotorParams, MotorParams, Moto
 def plant_from_config(cfg, config: PlantConfig = PlantConfig(),
                       initial_rest_lengths_m: Sequence[float] | None = None) -> Plant:
     """A plant for the joint and drives of a loaded config, starting at the home rest lengths."""
-    from controller.model.joint import model_from_joint
+    from controller.config import model_from_joint
 
     return Plant(model_from_joint(cfg.joint), motors_from_config(cfg), config, initial_rest_lengths_m)

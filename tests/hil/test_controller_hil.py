@@ -30,10 +30,9 @@ from pathlib import Path
 import pytest
 
 from controller.service.client import CommandFailed
-from controller.config import load_config
+from controller.config import drive_scales, load_config
 from controller.model.kinematics import forward_kinematics
-from controller.model.joint import model_from_joint
-from drivers.pdo import DriveScale
+from controller.config import model_from_joint
 
 from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE
 from .rig import (TRACE_ROOT, BusRecorder, Daemon, SimProcess, rpdo_frames, tpdo_feedback, wait_for,
@@ -59,7 +58,7 @@ CONFIG_PATH = write_config(
 CFG = load_config(CONFIG_PATH)
 MODEL = model_from_joint(CFG.joint)
 NODE_IDS = tuple(n.node_id for n in CFG.drives.nodes)
-SCALES = {n.node_id: DriveScale.from_config(n) for n in CFG.drives.nodes}
+SCALES = {s.node_id: s for s in drive_scales(CFG)}
 EA = MODEL.axial_rigidity_n
 CMD_S = 10.0 * TIME_SCALE                  # reply timeout of ordinary commands
 TOL_RAD = math.radians(0.05)               # the landing tolerance

@@ -19,8 +19,7 @@ from pathlib import Path
 import can
 import pytest
 
-from controller.config import load_config
-from controller.model.joint import model_from_joint
+from controller.config import load_config, master_settings, model_from_joint
 from controller.model.statics import elastic_equilibrium, solve_statics
 from controller.model.kinematics import Pose
 from drivers import power as pw
@@ -103,7 +102,7 @@ def master(sim: SimProcess, can_channel: str, socketcan_bus_factory, hil_trace_d
     bus.send(can.Message(arbitration_id=0x000, data=bytes([0x81, 0]), is_extended_id=False, check=True))
     time.sleep(0.2 * TIME_SCALE)
     bus_cfg = replace(CFG.bus, interface="socketcan", channel=can_channel)
-    m = Cia402Master(DRIVES, bus_cfg, PERIOD_S, trace_path=str(hil_trace_dir / "master_bus.log"))
+    m = Cia402Master(master_settings(replace(CFG, drives=DRIVES, bus=bus_cfg)), PERIOD_S, trace_path=str(hil_trace_dir / "master_bus.log"))
     try:
         m.start()
         yield m
@@ -283,13 +282,13 @@ def test_snapped_cable_and_tension_spike_show_in_the_feedback(master: Cia402Mast
 MASTER_SCRIPT = r"""
 import json, sys, time
 from dataclasses import replace
-from controller.config import load_config
+from controller.config import load_config, master_settings
 from drivers.cia402 import Cia402Master
 a = json.loads(sys.argv[1])
 cfg = load_config(a["config"])
 drives = replace(cfg.drives, **a["drives"])
 bus_cfg = replace(cfg.bus, interface="socketcan", channel=a["channel"])
-m = Cia402Master(drives, bus_cfg, a["period"], trace_path=a["trace"])
+m = Cia402Master(master_settings(replace(cfg, drives=drives, bus=bus_cfg)), a["period"], trace_path=a["trace"])
 m.start()
 m.request_power("enabled")
 t_next = time.monotonic()

@@ -61,14 +61,13 @@ from pathlib import Path
 
 import pytest
 
-from controller.config import load_config
+from controller.config import drive_scales, load_config
 from controller.control.interlocks import output_bounds
 from controller.model.kinematics import Pose
-from controller.model.joint import model_from_joint
+from controller.config import model_from_joint
 from controller.model.statics import solve_statics
 from controller.runtime.telemetry import read_csv
 from controller.control.trajectory import MotionState, plan_offline
-from drivers.pdo import DriveScale
 from drivers.sim.faults import FAULT_NAMES
 
 from . import rig as hil
@@ -122,7 +121,7 @@ CONFIG_B = write_config(OUT / "joint-fault-matrix-b.yaml", MISS_LIMIT_B)
 CFG = load_config(CONFIG_PATH)
 MODEL = model_from_joint(CFG.joint)
 NODE_IDS = tuple(n.node_id for n in CFG.drives.nodes)
-SCALES = tuple(DriveScale.from_config(n) for n in CFG.drives.nodes)
+SCALES = drive_scales(CFG)
 BOUNDS = output_bounds(CFG, MODEL, T)
 DRV = CFG.drives
 SIM_TPDO_STOP = "tpdo_stop" in FAULT_NAMES

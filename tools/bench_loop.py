@@ -28,6 +28,9 @@ import sys
 import time
 from array import array
 from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 __all__ = ["main", "bench_rate"]
 
@@ -143,7 +146,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
     import can
 
     from controller.control import commands as C
-    from controller.config import load_config
+    from controller.config import load_config, master_settings
     from controller.runtime.loop import Controller
     from drivers.base import DriveError
     from drivers.busload import BusLoadError, check_cycle_rate
@@ -184,7 +187,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
         sim = _TimedSim(SimNetwork(cfg, sim_bus), n)
         master_bus = None
     try:
-        master = Cia402Master(cfg.drives, cfg.bus, 1.0 / rate_hz, bus=master_bus)
+        master = Cia402Master(master_settings(cfg), 1.0 / rate_hz, bus=master_bus)
     except DriveError as e:
         if sp is not None:
             sp.stop()

@@ -1,4 +1,4 @@
-"""Figures of the simulated drives' cost on this host: ``python -m drivers.sim.bench``.
+"""Figures of the simulated drives' cost on this host: ``tools/bench_sim.py``.
 
 Prints the plant step (motor dynamics + elastic equilibrium) per cycle period and the whole
 sim cycle on python-can's virtual bus (SYNC + 4 RPDO in, 4 TPDO out, plant step, duties).
@@ -10,13 +10,17 @@ from __future__ import annotations
 import argparse
 import math
 import struct
+import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 __all__ = ["main"]
 
 
 def _bench_plant(cfg, dt_s: float, n: int) -> float:
-    from .plant import plant_from_config
+    from drivers.sim.plant import plant_from_config
 
     p = plant_from_config(cfg)
     t0 = time.perf_counter()
@@ -30,7 +34,7 @@ def _bench_plant(cfg, dt_s: float, n: int) -> float:
 def _bench_cycle(cfg, dt_s: float, n: int) -> tuple[float, int]:
     import can
 
-    from .network import SimNetwork
+    from drivers.sim.network import SimNetwork
 
     master = can.Bus(interface="virtual", channel="sim-bench", receive_own_messages=False)
     sim_bus = can.Bus(interface="virtual", channel="sim-bench")
@@ -69,7 +73,7 @@ def _bench_cycle(cfg, dt_s: float, n: int) -> tuple[float, int]:
 def main(argv: list[str] | None = None) -> int:
     from controller.config import load_config
 
-    ap = argparse.ArgumentParser(prog="python -m drivers.sim.bench")
+    ap = argparse.ArgumentParser(prog="tools/bench_sim.py")
     ap.add_argument("--cycles", type=int, default=2000)
     ap.add_argument("--period-ms", type=float, default=10.0)
     args = ap.parse_args(argv)

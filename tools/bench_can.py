@@ -18,14 +18,17 @@ import threading
 import time
 import tracemalloc
 from dataclasses import replace
+from pathlib import Path
 
 import can
 
-from controller.config import ConfigError, load_config
-from .base import DriveError
-from .busload import cycle_bits, frame_bits, max_cycle_rate_hz, bus_load
-from .cia402 import Cia402Master
-from .pdo import TPDO
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from controller.config import ConfigError, load_config, master_settings  # noqa: E402
+from drivers.base import DriveError  # noqa: E402
+from drivers.busload import bus_load, cycle_bits, frame_bits, max_cycle_rate_hz  # noqa: E402
+from drivers.cia402 import Cia402Master  # noqa: E402
+from drivers.pdo import TPDO  # noqa: E402
 
 
 class _NullBus(can.BusABC):
@@ -61,7 +64,7 @@ def _tpdos(node_ids):
 
 def bench_cpu(cfg, cycles: int) -> None:
     bus = _NullBus()
-    m = Cia402Master(cfg.drives, cfg.bus, 0.002, bus=bus)
+    m = Cia402Master(master_settings(cfg), 0.002, bus=bus)
     m._start_unconfigured(time.monotonic())
     m.request_power("enabled")                 # the preloaded TPDOs say Operation enabled
     ids = [d.node_id for d in cfg.drives.nodes]
@@ -124,7 +127,7 @@ def bench_bus(cfg, cycles: int) -> None:
     else:
         factory = lambda: can.Bus(interface="socketcan", channel=cfg.bus.channel,
                                   can_filters=[{"can_id": 0x080, "can_mask": 0x7FF}])
-    m = Cia402Master(cfg.drives, cfg.bus, 0.002)     # opens the bus (filters, errors) like cdpsd
+    m = Cia402Master(master_settings(cfg), 0.002)     # opens the bus (filters, errors) like cdpsd
     stop, ready = threading.Event(), threading.Event()
     th = threading.Thread(target=_responder, args=(factory, ids, stop, ready), daemon=True)
     th.start()

@@ -1,0 +1,224 @@
+"""The validated configuration as frozen dataclasses (SI units), and ConfigError.
+
+controller.config reads the YAML file into these; the decisions (controller.control) and the
+shell take them as plain data without the reader. Physical types (Payload) live with the
+physics in controller.model.joint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from controller.model.joint import Payload
+
+__all__ = [
+    "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
+    "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
+    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "Config",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong unit, or inconsistent."""
+
+    def __init__(self, key: str, value: Any, expected: str):
+        self.key, self.value, self.expected = key, value, expected
+        super().__init__(f"config key '{key}': got {value!r}; expected {expected}")
+
+
+# --------------------------------------------------------------------------- dataclasses
+@dataclass(frozen=True, slots=True)
+class CableConfig:
+    """One cable: its holes (MODEL.md topology) and its drum/motor/cord ratings (SI)."""
+
+    name: str
+    base_hole: str          # "P1" | "P2"
+    platform_hole: str      # "Q1" | "Q2"
+    drum_radius_m: float
+    motor_torque_nm: float  # torque limit at the drum
+    rated_tension_n: float
+    axial_rigidity_n: float  # E*A of the cord
+
+
+@dataclass(frozen=True, slots=True)
+class LimitsConfig:
+    """Tension and workspace limits (SI)."""
+
+    tension_floor_n: float
+    tension_ceiling_n: float
+    max_tilt_rad: float
+    yaw_min_rad: float
+    yaw_max_rad: float
+    lift_min_m: float
+    lift_max_m: float
+    max_condition: float
+    planning_margin_n: float  # planned tensions keep this far inside [floor, ceiling]
+
+
+@dataclass(frozen=True, slots=True)
+class JointConfig:
+    """The mechanism (MODEL.md), SI units, global frame Z up."""
+
+    p_m: float
+    q_m: float
+    d1_m: float
+    home_lift_m: float
+    pretension_n: float
+    spring_rate_n_per_m: float
+    free_length_m: float          # solved from the home pretension unless given
+    free_length_solved: bool
+    platform_mass_kg: float
+    payload: Payload
+    gravity_m_s2: tuple[float, float, float]
+    cables: tuple[CableConfig, CableConfig, CableConfig, CableConfig]
+
+
+@dataclass(frozen=True, slots=True)
+class BusConfig:
+    """The CAN bus: python-can interface and channel, bitrate, bus-load ceiling, trace dir."""
+
+    interface: str            # "socketcan" | "virtual"
+    channel: str
+    bitrate_bps: int
+    load_ceiling: float       # fraction, e.g. 0.70
+    trace_dir: str | None     # None: no trace recorded
+
+
+@dataclass(frozen=True, slots=True)
+class DriveConfig:
+    """One CiA 402 drive (cable order of MODEL.md)."""
+
+    cable: str
+    node_id: int              # 1..127
+    eds_path: str             # absolute path of the device description
+    counts_per_rev: int       # encoder counts per motor revolution
+    gear_ratio: float         # motor revolutions per drum revolution
+    direction: int            # +1 | -1: sign of counts for increasing cable length
+    rated_torque_nm: float    # 0x6076 at the motor; torque objects are per mille of it
+    zero_length_m: float      # cable length at which the drive reads 0 counts
+    drum_radius_m: float      # copied from the cable
+
+
+@dataclass(frozen=True, slots=True)
+class DrivesConfig:
+    """The four drives and the CANopen timing shared by them (SI seconds)."""
+
+    nodes: tuple[DriveConfig, DriveConfig, DriveConfig, DriveConfig]
+    master_node_id: int
+    master_heartbeat_period_s: float
+    drive_consumer_timeout_s: float
+    drive_heartbeat_period_s: float
+    drive_heartbeat_timeout_s: float
+    boot_timeout_s: float
+    sdo_timeout_s: float
+    state_timeout_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonConfig:
+    """cdpsd's local API: Unix socket path (None: the default path shared with cdpsctl),
+    owner group (None: the daemon's own), client count and request size bounds (bytes)."""
+
+    socket_path: str | None = None
+    group: str | None = None
+    max_clients: int = 8
+    max_message_bytes: int = 65536
+
+
+@dataclass(frozen=True, slots=True)
+class RealtimeConfig:
+    """Real-time settings of the loop thread, each applied only when permitted (logged if not):
+    SCHED_FIFO priority (0: off), mlockall, CPU affinity (empty: no pinning), and the CPU
+    wake-up latency requested through PM QoS (/dev/cpu_dma_latency, s; None: no request) while
+    the loop runs: 0 keeps idle CPUs polling instead of halting, so a sleeping loop wakes on
+    time (cyclictest does the same)."""
+
+    sched_fifo_priority: int = 80
+    lock_memory: bool = True
+    cpus: tuple[int, ...] = (1,)
+    cpu_wakeup_latency_s: float | None = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class ControlConfig:
+    """The fixed-rate cycle: rate (Hz), consecutive deadline misses that fault, command queue
+    capacity, the busy-wait before each deadline (s) and the status publication rate (Hz)."""
+
+    rate_hz: float = 500.0
+    deadline_miss_limit: int = 5
+    command_queue: int = 32
+    busy_wait_s: float = 200e-6
+    status_rate_hz: float = 50.0
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+
+
+@dataclass(frozen=True, slots=True)
+class AxisLimits:
+    """Kinematic limits of one trajectory axis: rad/s, rad/s^2, rad/s^3 (angles) or m/s,
+    m/s^2, m/s^3 (lift)."""
+
+    velocity: float
+    acceleration: float
+    jerk: float
+
+
+@dataclass(frozen=True, slots=True)
+class TrajectoryConfig:
+    """ruckig limits per axis (roll, pitch, yaw, lift); auto-lift of moves whose lift is not
+    given; sample periods (s) of the planned-move check and of its stability check."""
+
+    roll: AxisLimits = AxisLimits(math.radians(30), math.radians(120), math.radians(1000))
+    pitch: AxisLimits = AxisLimits(math.radians(30), math.radians(120), math.radians(1000))
+    yaw: AxisLimits = AxisLimits(math.radians(30), math.radians(120), math.radians(1000))
+    lift: AxisLimits = AxisLimits(0.020, 0.100, 1.0)
+    auto_lift: bool = True
+    check_step_s: float = 0.010
+    stability_step_s: float = 0.100
+
+    @property
+    def axes(self) -> tuple[AxisLimits, AxisLimits, AxisLimits, AxisLimits]:
+        return (self.roll, self.pitch, self.yaw, self.lift)
+
+
+@dataclass(frozen=True, slots=True)
+class InterlocksConfig:
+    """Interlock thresholds (SI): pretension tolerance (N), time limit (s), largest per-cable
+    trim (m) and settle time (s); following error (m of cable); TPDO timeout (cycles); FK
+    residual (m); stability check of planned moves on/off."""
+
+    pretension_tolerance_n: float = 1.0
+    pretension_timeout_s: float = 10.0
+    pretension_max_trim_m: float = 0.003
+    pretension_settle_s: float = 0.1
+    following_error_m: float = 0.001
+    tpdo_timeout_cycles: int = 3
+    fk_residual_m: float = 1e-4
+    stability_check: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class TelemetryConfig:
+    """Telemetry ring length (s of cycles), post-mortem length (s) and directory."""
+
+    ring_s: float = 60.0
+    postmortem_s: float = 10.0
+    postmortem_dir: str = "out/postmortem"
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """The whole validated configuration. Sections of later subsystems are added here."""
+
+    joint: JointConfig
+    limits: LimitsConfig
+    bus: BusConfig
+    drives: DrivesConfig
+    source: str = "<memory>"
+    extra: dict = field(default_factory=dict, compare=False)
+    daemon: DaemonConfig = field(default_factory=DaemonConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    interlocks: InterlocksConfig = field(default_factory=InterlocksConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
