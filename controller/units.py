@@ -1,6 +1,6 @@
 """Quantities with units at the edges: parse "5deg", "74 mm", "2.12 N*m" into SI floats.
 
-Only the CLI, the configuration loader and log/print formatting use this module; everything
+Only the CLI, the configuration loader and the tools parse units; everything
 inside the code is SI (m, rad, N, s, kg, N*m, N/m).
 """
 
@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
 
-__all__ = ["UnitError", "DIMENSIONS", "parse_quantity", "format_quantity"]
+__all__ = ["UnitError", "DIMENSIONS", "accepted_units", "parse_quantity", "quantity_type"]
 
 
 class UnitError(ValueError):
@@ -89,24 +88,8 @@ for _u, (_d, _f) in _UNITS.items():
     DIMENSIONS.setdefault(_d, ())
     DIMENSIONS[_d] = DIMENSIONS[_d] + (_u,)
 
-_SI_NAME = {
-    "length": "m", "angle": "rad", "force": "N", "mass": "kg", "torque": "N*m",
-    "stiffness": "N/m", "rigidity": "N/strain", "acceleration": "m/s^2", "time": "s",
-    "frequency": "Hz", "bitrate": "bit/s", "velocity": "m/s", "angular_velocity": "rad/s",
-    "angular_acceleration": "rad/s^2", "jerk": "m/s^3", "angular_jerk": "rad/s^3",
-    "voltage": "V", "field": "V/m", "ratio": "1",
-}
-
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _RE = re.compile(rf"^\s*({_NUMBER})\s*([^\s\d].*?)?\s*$")
-
-
-@dataclass(frozen=True)
-class Quantity:
-    """A parsed quantity: SI value and its dimension name."""
-
-    value: float
-    dimension: str
 
 
 def accepted_units(*dimensions: str) -> str:
@@ -162,16 +145,3 @@ def quantity_type(*dimensions: str):
             raise argparse.ArgumentTypeError(str(e)) from None
     parse.__name__ = f"{'/'.join(dimensions)} quantity ({accepted_units(*dimensions)})"
     return parse
-
-
-def format_quantity(value_si: float, unit: str, digits: int = 3) -> str:
-    """Format an SI value in the given display unit, e.g. (0.0872, 'deg') -> '5.000 deg'."""
-    if unit not in _UNITS:
-        raise ValueError(f"unknown display unit {unit!r}")
-    _, factor = _UNITS[unit]
-    return f"{value_si / factor:.{digits}f} {unit}"
-
-
-def si_unit(dimension: str) -> str:
-    """The SI unit name of a dimension (for error messages and file headers)."""
-    return _SI_NAME[dimension]
