@@ -6,6 +6,7 @@ import json
 import math
 
 import pytest
+import yaml
 
 from controller.cli.offline import main
 
@@ -30,6 +31,35 @@ def test_ik_json_keys_and_values(capsys):
     assert d["theta_b_rad"] == pytest.approx(math.radians(5))
     assert d["theta_m_rad"] == pytest.approx(-math.pi / 2)
     assert d["feasible"] is True and len(d["tensions_n"]) == 4
+
+
+def test_ik_drive_quantities_follow_the_drum_and_gear(capsys, raw_config, tmp_path):
+    # Oracle: the drum/gear relations written out from the configuration, not the code's scale;
+    # a gear ratio other than 1 and a zero length other than home tell gear from 1/gear.
+    from controller.config import DEFAULT_CONFIG_PATH, load_config
+
+    units = raw_config["drives"]["units"]
+    units.update(gear_ratio=7, zero_length="120 mm", eds=str(DEFAULT_CONFIG_PATH.parent / units["eds"]))
+    path = tmp_path / "geared.yaml"
+    path.write_text(yaml.safe_dump(raw_config))
+    cfg = load_config(path)
+    rc, out, _ = run(capsys, "ik", "--roll", "6deg", "--pitch", "-4deg", "--json", "--config", str(path))
+    d = json.loads(out)
+    assert rc == 0
+    for i, n in enumerate(cfg.drives.nodes):
+        assert n.gear_ratio == 7
+        L, T, ea = d["lengths_m"][i], d["tensions_n"][i], cfg.joint.cables[i].axial_rigidity_n
+        rest = L * ea / (ea + T)
+        assert d["rest_lengths_m"][i] == pytest.approx(rest, rel=1e-12)
+        drum_turn_rad = (rest - 0.120) / n.drum_radius_m
+        assert d["motor_angles_rad"][i] == pytest.approx(n.direction * 7 * drum_turn_rad, rel=1e-9)
+        assert d["motor_torques_nm"][i] == pytest.approx(T * n.drum_radius_m / 7, rel=1e-12)
+
+
+def test_ik_reports_the_workspace_box_of_the_interlocks(capsys, cfg):
+    rc, out, _ = run(capsys, "ik", "--yaw", f"{math.degrees(cfg.limits.yaw_max_rad) + 1:g}deg", "--json")
+    d = json.loads(out)
+    assert rc == 1 and not d["feasible"] and any("limits.yaw max" in r for r in d["reasons"])
 
 
 def test_ik_table_is_readable(capsys):
