@@ -51,7 +51,7 @@ def _msg(cob_id: int, data: bytes) -> can.Message:
 
 
 class Cia402Master(DriveSet):
-    """The CiA 402 master of DRIVES_CONTRACT.md for the drives of `settings` on its bus.
+    """The CiA 402 master of docs/drives.md for the drives of `settings` on its bus.
 
     settings: the drives, timing and bus (drivers.settings.MasterSettings; cdpsd builds them
     with controller.config.master_settings). cycle_period_s: the SYNC period the controller
