@@ -1,8 +1,9 @@
 """cdpsctl: the command line. Offline model commands (ik, fk, workspace) live here; the
 daemon commands (status, move, ...) are registered from controller.cli.online.
 
-Units are parsed here (``5deg``, ``50mm``, ``0.5kg``) and printed here; everything passed
-inward is SI. Exit codes: 0 success, 1 computed but refused/infeasible, 2 bad input.
+Units are parsed here (``5deg``, ``50mm``, ``0.5kg``) and printed by controller.cli.text;
+everything passed inward is SI. Exit codes (controller.cli.codes): 0 success, 1 computed but
+refused/infeasible, 2 bad input.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import sys
 from typing import Sequence
 
 from controller.cli import text
+from controller.cli.codes import EXIT_OK, EXIT_REFUSED, EXIT_USAGE
 from controller.config import Config, ConfigError, Payload, drive_scales, load_config, model_from_joint
 from controller.control.interlocks import workspace_violation
 from controller.model.joint import rest_length_m
@@ -25,7 +27,6 @@ from controller.units import UnitError, parse_quantity, quantity_type
 
 __all__ = ["main", "build_parser", "CliError"]
 
-EXIT_OK, EXIT_REFUSED, EXIT_USAGE = 0, 1, 2
 
 
 class CliError(Exception):

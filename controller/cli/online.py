@@ -19,14 +19,14 @@ import sys
 import time
 from typing import Any, Callable
 
+from controller.cli.codes import EXIT_FAILED, EXIT_NOT_RUNNING, EXIT_OK, EXIT_USAGE
 from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_text, tensions_text
 from controller.service import api
 from controller.service.client import Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
 from controller.units import UnitError, parse_quantity, quantity_type
 
-__all__ = ["register", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_NOT_RUNNING", "socket_path_for"]
+__all__ = ["register", "socket_path_for"]
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_NOT_RUNNING = 0, 1, 2, 3
 
 # API argument -> the CLI option that sets it (error messages name what the user typed)
 _OPTION = {"args.roll_rad": "--roll", "args.pitch_rad": "--pitch", "args.yaw_rad": "--yaw",
