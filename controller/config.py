@@ -10,15 +10,31 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Iterable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import yaml
 
-from controller.config_types import (AxisLimits, BusConfig, CableConfig, Config, ConfigError, ControlConfig,
-                                     DaemonConfig, DriveConfig, DrivesConfig, InterlocksConfig, JointConfig,
-                                     LimitsConfig, Payload, RealtimeConfig, TelemetryConfig, TrajectoryConfig)
+from controller.config_types import (
+    AxisLimits,
+    BusConfig,
+    CableConfig,
+    Config,
+    ConfigError,
+    ControlConfig,
+    DaemonConfig,
+    DriveConfig,
+    DrivesConfig,
+    InterlocksConfig,
+    JointConfig,
+    LimitsConfig,
+    Payload,
+    RealtimeConfig,
+    TelemetryConfig,
+    TrajectoryConfig,
+)
 from controller.model.joint import JointModel
 from controller.model.kinematics import Geometry, Pose, cable_vectors
 from controller.model.statics import PretensionError, auto_lift, solve_free_length, solve_statics
@@ -60,7 +76,7 @@ class _Section:
     def has(self, k: str) -> bool:
         return k in self.data
 
-    def sub(self, k: str) -> "_Section":
+    def sub(self, k: str) -> _Section:
         return _Section(self.key(k), self.raw(k))
 
     def q(self, k: str, dim: str, *, lo: float | None = None, hi: float | None = None,
@@ -202,7 +218,8 @@ def _limits(sec: _Section) -> LimitsConfig:
     max_tilt = sec.q("max_tilt", "angle", lo=0.0, hi=math.radians(40.0))
     yaw_lo, yaw_hi = _range(sec, "yaw", "angle")
     if yaw_lo <= -math.radians(85) or yaw_hi >= math.radians(85):
-        raise ConfigError(sec.key("yaw"), sec.data["yaw"], "a range inside (-85 deg, 85 deg): statics degenerate at |yaw| = 90 deg")
+        raise ConfigError(sec.key("yaw"), sec.data["yaw"],
+                          "a range inside (-85 deg, 85 deg): statics degenerate at |yaw| = 90 deg")
     lift_lo, lift_hi = _range(sec, "lift", "length")
     if lift_lo <= 0:
         raise ConfigError(sec.key("lift") + "[0]", sec.data["lift"][0], "a positive lift")
@@ -246,7 +263,8 @@ def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
     for k in ("master_heartbeat_period", "drive_consumer_timeout", "drive_heartbeat_period"):
         ms = t[k] * 1e3
         if abs(ms - round(ms)) > 1e-6 or ms > 65535:
-            raise ConfigError(sec.key(k), sec.data[k], "a whole number of milliseconds, <= 65535 ms (CANopen 16-bit ms field)")
+            raise ConfigError(sec.key(k), sec.data[k],
+                              "a whole number of milliseconds, <= 65535 ms (CANopen 16-bit ms field)")
     units = sec.sub("units")
     eds_raw = units.string("eds")
     eds = (base_dir / eds_raw).resolve() if not os.path.isabs(eds_raw) else Path(eds_raw)
@@ -400,10 +418,10 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
                           f"and limits.tension_ceiling ({limits.tension_ceiling_n:g} N)")
     for i, c in enumerate(cables):
         if limits.tension_ceiling_n > c.rated_tension_n:
-            raise ConfigError(f"limits.tension_ceiling", root.data["limits"]["tension_ceiling"],
+            raise ConfigError("limits.tension_ceiling", root.data["limits"]["tension_ceiling"],
                               f"a ceiling <= cables[{i}].rated_tension ({c.rated_tension_n:g} N)")
         if limits.tension_ceiling_n * c.drum_radius_m > c.motor_torque_nm:
-            raise ConfigError(f"limits.tension_ceiling", root.data["limits"]["tension_ceiling"],
+            raise ConfigError("limits.tension_ceiling", root.data["limits"]["tension_ceiling"],
                               f"a ceiling the motor can pull: cables[{i}].motor_torque / drum_radius = "
                               f"{c.motor_torque_nm / c.drum_radius_m:g} N")
     joint = _complete_joint(joint, limits)  # solves l0, checks reachability

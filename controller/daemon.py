@@ -22,8 +22,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from controller.service import api
 from controller.config import Config, ConfigError, load_config, master_settings
+from controller.service import api
 from controller.service.server import ApiServer, ServerError
 
 __all__ = ["main", "run", "ControllerDispatcher", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
@@ -251,6 +251,7 @@ class _SimHandle:
 
     def __init__(self, cfg: Config):
         import can
+
         from drivers.sim.network import SimNetwork, sim_can_filters
         self.bus = can.Bus(interface="virtual", channel=cfg.bus.channel, can_filters=sim_can_filters(cfg),
                            receive_own_messages=False)

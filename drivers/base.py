@@ -6,8 +6,8 @@ default time.monotonic). Lengths in m, torques in N*m at the motor, tensions in 
 from __future__ import annotations
 
 import abc
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 __all__ = ["DriveError", "DriveEvent", "EmcyInfo", "DriveFeedback", "PowerStatus", "DriveSet",
            "POWER_TARGETS"]

@@ -21,19 +21,30 @@ import logging
 import queue
 import time
 from collections import deque
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import can
 
 from . import power as pw
-from .base import DriveError, DriveEvent, DriveFeedback, DriveSet, POWER_TARGETS, PowerStatus
+from .base import POWER_TARGETS, DriveError, DriveEvent, DriveFeedback, DriveSet, PowerStatus
 from .bus import TracedBus, drive_filters, open_bus
 from .busload import BusLoadError, check_cycle_rate
 from .emcy import decode_emcy
 from .heartbeat import ProducerClock, heartbeat_late
-from .pdo import (NMT, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_START,
-                  NMT_STATE_NAMES, RPDO, TPDO, SetpointError, emcy_cob_id,
-                  heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id)
+from .pdo import (
+    NMT,
+    NMT_PRE_OPERATIONAL,
+    NMT_RESET_COMMUNICATION,
+    NMT_START,
+    NMT_STATE_NAMES,
+    RPDO,
+    TPDO,
+    SetpointError,
+    emcy_cob_id,
+    heartbeat_cob_id,
+    rpdo_cob_id,
+    tpdo_cob_id,
+)
 from .sdo_setup import apply_plan, config_plan
 from .settings import MasterSettings
 
@@ -249,7 +260,10 @@ class Cia402Master(DriveSet):
                              f"within {cfg.boot_timeout_s:g} s after NMT reset communication",
                              self._nodes[first].node_id, "boot-up")
         # 2. SDO configuration and read-back.
-        between = lambda: (self._send_heartbeat_if_due(clock()), self._drain_startup(inbox, on_hb))
+        def between() -> None:
+            self._send_heartbeat_if_due(clock())
+            self._drain_startup(inbox, on_hb)
+
         for i, node in enumerate(remotes):
             apply_plan(node.sdo, node.id, self._plans[i], cable=self._nodes[i].cable, between=between)
             self._event(clock(), node.id, "info", f"{self._who(i)}: SDO configuration verified")

@@ -103,7 +103,7 @@ def apply_plan(sdo, node_id: int, plan, cable: str | None = None, between=None) 
     sdo: canopen SdoClient (its RESPONSE_TIMEOUT already set). between(): called between
     transfers (the master uses it to keep its heartbeat going). Raises DriveError.
     """
-    import canopen   # start-up only
+    import canopen  # start-up only
 
     who = _name(node_id, cable)
 

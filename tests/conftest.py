@@ -8,8 +8,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from controller.config import DEFAULT_CONFIG_PATH, load_config, parse_config
-from controller.config import model_from_joint
+from controller.config import DEFAULT_CONFIG_PATH, load_config, model_from_joint, parse_config
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -3,10 +3,8 @@ joint is the elastic equilibrium of the (offset) rest lengths. Faults are switch
 
 from __future__ import annotations
 
-import math
-
 from controller.model.statics import elastic_equilibrium, solve_statics
-from drivers.base import DriveEvent, DriveFeedback, DriveSet, EmcyInfo, PowerStatus
+from drivers.base import DriveFeedback, DriveSet, EmcyInfo, PowerStatus
 
 
 class FakeDrives(DriveSet):

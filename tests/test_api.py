@@ -13,11 +13,12 @@ import time
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from controller.config import load_config
 from controller.service import api
 from controller.service.client import Client, CommandFailed, DaemonNotRunning
-from controller.config import load_config
 from controller.service.server import ApiServer, ServerError
 
 LIMITS = load_config().limits

@@ -1,8 +1,15 @@
 """Bus-load budget: worst-case stuffed frame sizes, cycle load, max rate and the guard."""
 import pytest
 
-from drivers.busload import (BusLoadError, background_bits_per_s, bus_load, check_cycle_rate,
-                             cycle_bits, frame_bits, max_cycle_rate_hz)
+from drivers.busload import (
+    BusLoadError,
+    background_bits_per_s,
+    bus_load,
+    check_cycle_rate,
+    cycle_bits,
+    frame_bits,
+    max_cycle_rate_hz,
+)
 
 
 def test_frame_bits_known_sizes():

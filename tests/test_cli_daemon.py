@@ -16,12 +16,11 @@ from pathlib import Path
 import pytest
 
 from controller.cli import offline as cli
-
-from controller.control import commands as C
 from controller.config import load_config
+from controller.control import commands as C
 from controller.daemon import ControllerDispatcher
-from controller.service.server import ApiServer
 from controller.runtime.telemetry import COLUMNS, STATE_CODES
+from controller.service.server import ApiServer
 
 CFG = load_config()
 ROOT = Path(__file__).resolve().parent.parent
@@ -310,6 +309,7 @@ def test_move_stopped_while_waiting_exits_1(sim, capsys):
     run(capsys, "pretension", "--socket", sock)
     ctl.MOVE_S = 5.0
     import threading
+
     from controller.service.client import Client
     threading.Timer(0.3, lambda: Client(sock).call("stop")).start()
     rc, out, err = run(capsys, "move", "--roll", "5deg", "--wait", "--socket", sock)

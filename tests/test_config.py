@@ -20,7 +20,8 @@ def test_default_is_the_model_md_prototype(cfg):
     assert j.platform_mass_kg == 0.5 and j.payload.mass_kg == 0.0
     assert j.gravity_m_s2 == pytest.approx((0, 0, -9.81))
     assert j.free_length_solved and 0.1 < j.free_length_m < 0.2
-    assert [(c.base_hole, c.platform_hole) for c in j.cables] == [("P1", "Q2"), ("P1", "Q1"), ("P2", "Q2"), ("P2", "Q1")]
+    assert [(c.base_hole, c.platform_hole) for c in j.cables] == [
+        ("P1", "Q2"), ("P1", "Q1"), ("P2", "Q2"), ("P2", "Q1")]
     for c in j.cables:
         assert c.drum_radius_m == pytest.approx(0.010)
         assert c.motor_torque_nm / c.drum_radius_m == pytest.approx(212.0)

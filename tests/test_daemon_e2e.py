@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from controller.service.client import Client, CommandFailed, DaemonNotRunning
 from controller.config import load_config
+from controller.service.client import Client, CommandFailed, DaemonNotRunning
 
 ROOT = Path(__file__).resolve().parent.parent
 CFG = load_config()

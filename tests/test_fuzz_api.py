@@ -29,13 +29,13 @@ from pathlib import Path
 import can
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
+from controller.config import drive_scales, load_config, model_from_joint
+from controller.control.interlocks import output_bounds
 from controller.service import api
 from controller.service.client import Client, ClientError
-from controller.config import drive_scales, load_config
-from controller.control.interlocks import output_bounds
-from controller.config import model_from_joint
 
 ROOT = Path(__file__).resolve().parent.parent
 CFG = load_config()
@@ -272,8 +272,8 @@ def envelope_errors(draw):
         o["cmd"] = draw(st.one_of(st.integers(), st.none(), st.lists(st.integers(), max_size=2)))
         return line(o), ("invalid", "cmd")
     if k == "args_type":
-        return line(req("stop", draw(st.one_of(st.integers(), st.text(max_size=5), st.lists(st.integers(), max_size=2))),
-                        rid)), ("invalid", "args")
+        junk = st.one_of(st.integers(), st.text(max_size=5), st.lists(st.integers(), max_size=2))
+        return line(req("stop", draw(junk), rid)), ("invalid", "args")
     o = req("status")
     o["id"] = draw(st.one_of(st.text(min_size=65, max_size=80), st.floats(allow_nan=False, allow_infinity=False),
                              st.just(2**60), st.just(True),
@@ -307,7 +307,8 @@ def malformed(draw):
     if k == "utf8":
         return b'{"v":1,"cmd":"st\xff\xfeatus"}\n', ("bad_json",)
     if k == "notobj":
-        return line(draw(st.one_of(st.integers(), st.lists(st.integers(), max_size=3), st.text(max_size=5)))), ("bad_json",)
+        junk = st.one_of(st.integers(), st.lists(st.integers(), max_size=3), st.text(max_size=5))
+        return line(draw(junk)), ("bad_json",)
     return draw(st.sampled_from([b"\n", b"   \n", b"\t\n"])), ("bad_json",)
 
 
@@ -365,7 +366,8 @@ STATS = {"requests": 0, "ok": 0, "errors": {}}
 @settings(max_examples=250, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
                                  HealthCheck.data_too_large])
-@given(st.lists(st.tuples(st.integers(0, 2), st.one_of(requests, requests, requests, requests, requests, requests, huge())),
+@given(st.lists(st.tuples(st.integers(0, 2),
+                          st.one_of(requests, requests, requests, requests, requests, requests, huge())),
                 min_size=1, max_size=12))
 def test_random_request_sequences_get_clear_answers(daemon, seq):
     conns: dict[int, Conn] = {}
@@ -491,8 +493,9 @@ def test_zz_daemon_survived_and_the_bus_trace_carries_no_out_of_limit_setpoint(d
             n_rpdo += 1
             enabled_frames += cw == 0x0F
             q = count_m[i]
-            assert b.rest_min_m[i] - q <= rest <= b.rest_max_m[i] + q, \
-                f"cable {i + 1}: rest length {rest * 1e3:.4f} mm outside [{b.rest_min_m[i] * 1e3:.3f}, {b.rest_max_m[i] * 1e3:.3f}] mm"
+            assert b.rest_min_m[i] - q <= rest <= b.rest_max_m[i] + q, (
+                f"cable {i + 1}: rest length {rest * 1e3:.4f} mm outside "
+                f"[{b.rest_min_m[i] * 1e3:.3f}, {b.rest_max_m[i] * 1e3:.3f}] mm")
             if i in prev:
                 step = rest - prev[i]
                 moved[i] = max(moved[i], abs(step))

@@ -18,7 +18,8 @@ from dataclasses import replace
 
 import can
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from controller.config import load_config, master_settings
 from drivers.cia402 import Cia402Master
@@ -281,7 +282,7 @@ def test_bad_frames_between_cycles_never_corrupt_the_feedback(live_rig, script):
             else:
                 want_g[MASTER_IDS[msg.arbitration_id][1]] += 1
         r.cycles_with_sim(1)
-        for i, (f, s) in enumerate(zip(m.feedback, r.sim.slaves)):
+        for f, s in zip(m.feedback, r.sim.slaves):
             assert f.position_counts == s.position_counts(), f"node {f.node_id}"
             assert f.torque_permille == s.torque_permille(), f"node {f.node_id}"
             assert f.heartbeat_ok and f.nmt_state == "operational" and not f.fault, f"node {f.node_id}"

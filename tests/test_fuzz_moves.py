@@ -19,11 +19,12 @@ import math
 from dataclasses import replace
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from sim_rig import sim_controller, wait
-from hypothesis import HealthCheck, given, settings, strategies as st
 
-from controller.control import commands as C
 from controller.config import load_config
+from controller.control import commands as C
 from controller.model.kinematics import Pose, cable_lengths
 
 D = math.radians

@@ -9,8 +9,7 @@ import yaml
 
 from insulation import cli
 from insulation.analysis import line_result, solve_joint, sweep
-from insulation.config import (DEFAULT_PATH, InsulationConfigError, load_insulation_config,
-                               parse_insulation_config)
+from insulation.config import DEFAULT_PATH, InsulationConfigError, load_insulation_config, parse_insulation_config
 
 
 @pytest.fixture(scope="module")

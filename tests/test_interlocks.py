@@ -5,15 +5,24 @@ from dataclasses import replace
 
 import pytest
 
-from controller.config import load_config
-from controller.control.interlocks import (MeasuredInput, auto_lift_target, check_measured, check_output,
-                                   check_planned_move, estimate_pose, geometric_lengths,
-                                   output_bounds, pretension_step, rest_length_compliance, rest_lengths,
-                                   workspace_violation)
-from controller.model.kinematics import Pose, cable_lengths, jacobian
-from controller.config import model_from_joint
-from controller.model.statics import solve_statics
+from controller.config import load_config, model_from_joint
+from controller.control.interlocks import (
+    MeasuredInput,
+    auto_lift_target,
+    check_measured,
+    check_output,
+    check_planned_move,
+    estimate_pose,
+    geometric_lengths,
+    output_bounds,
+    pretension_step,
+    rest_length_compliance,
+    rest_lengths,
+    workspace_violation,
+)
 from controller.control.trajectory import MotionState, plan_offline, sample_poses
+from controller.model.kinematics import Pose, cable_lengths, jacobian
+from controller.model.statics import solve_statics
 
 CFG = load_config()
 LIM = CFG.limits
@@ -139,9 +148,12 @@ def test_measured_all_ok():
 
 
 @pytest.mark.parametrize("kw,code,needle", [
-    (dict(tensions_n=[23.5, 3.0, 23.5, 23.5]), "tension_low", "cable 2 measured tension 3.00 N below limits.tension_floor 5.00 N"),
-    (dict(tensions_n=[23.5, 23.5, 160.0, 23.5]), "tension_high", "cable 3 measured tension 160.00 N above limits.tension_ceiling 150.00 N"),
-    (dict(rest_m=[0.144, 0.144, 0.144, 0.1455]), "following_error", "cable 4 following error 1.500 mm beyond interlocks.following_error 1.000 mm"),
+    (dict(tensions_n=[23.5, 3.0, 23.5, 23.5]), "tension_low",
+     "cable 2 measured tension 3.00 N below limits.tension_floor 5.00 N"),
+    (dict(tensions_n=[23.5, 23.5, 160.0, 23.5]), "tension_high",
+     "cable 3 measured tension 160.00 N above limits.tension_ceiling 150.00 N"),
+    (dict(rest_m=[0.144, 0.144, 0.144, 0.1455]), "following_error",
+     "cable 4 following error 1.500 mm beyond interlocks.following_error 1.000 mm"),
     (dict(drive_fault=[True, False, False, False]), "drive_fault", "drive 1 (cable 1) in CiA 402 Fault"),
     (dict(emcy=[None, "0x8611 following error", None, None]), "emcy", "drive 2 (cable 2) EMCY: 0x8611"),
     (dict(heartbeat_ok=[True, True, False, True]), "heartbeat_lost", "drive 3 (cable 3) heartbeat lost"),
@@ -184,17 +196,20 @@ def test_output_bounds_cover_workspace():
 
 def test_output_violations():
     L0 = list(rest_lengths(cable_lengths(M.geo, HOME), [23.5] * 4, M.axial_rigidity_n))
-    bad = L0.copy(); bad[2] = 0.5
+    bad = L0.copy()
+    bad[2] = 0.5
     v = check_output(bad, None, [0.2] * 4, B, NAMES)
     assert v.code == "output_check" and "cable 3 rest-length setpoint 500.000 mm outside" in v.message
-    step = L0.copy(); step[1] += 2 * B.step_max_m[1]
+    step = L0.copy()
+    step[1] += 2 * B.step_max_m[1]
     v = check_output(step, L0, [0.2] * 4, B, NAMES)
     assert "cable 2 setpoint step" in v.message and "velocity limit" in v.message
     assert check_output(step, None, [0.2] * 4, B, NAMES) is None
     v = check_output(L0, L0, [0.2, 0.2, 0.2, 1.6], B, NAMES)
     assert "cable 4 torque offset 1.6000 N*m" in v.message and "tension ceiling" in v.message
     assert check_output(L0, L0, [0.2, -0.1, 0.2, 0.2], B, NAMES) is not None
-    nanv = L0.copy(); nanv[0] = math.nan
+    nanv = L0.copy()
+    nanv[0] = math.nan
     assert check_output(nanv, L0, [0.2] * 4, B, NAMES) is not None
 
 
@@ -242,7 +257,7 @@ def test_pretension_converges_on_the_elastic_plant():
     L0 = [res.lengths_m[i] / (1 + res.tensions_n[i] / M.axial_rigidity_n[i]) for i in range(4)]
     off = [0.0, 0.0015, -0.0005, 0.0]              # unknown zero errors of the cables (m)
     trims, lift = (0.0,) * 4, 0.05
-    for it in range(30):
+    for it in range(30):  # noqa: B007 (the count is checked after the loop)
         true = [L0[i] + off[i] + trims[i] + J3[i] * (lift - 0.05) for i in range(4)]
         t = elastic_equilibrium(M, true, HOME)[1]
         d = pstep(t, trims, lift)

@@ -7,9 +7,18 @@ import random
 
 import pytest
 
-from controller.model.kinematics import (FKError, Pose, cable_lengths, forward_kinematics, jacobian,
-                                   paper_from_pose, platform_points, pose_from_paper, rotation_h,
-                                   transform)
+from controller.model.kinematics import (
+    FKError,
+    Pose,
+    cable_lengths,
+    forward_kinematics,
+    jacobian,
+    paper_from_pose,
+    platform_points,
+    pose_from_paper,
+    rotation_h,
+    transform,
+)
 
 
 def _rand_pose(rng, tilt=math.radians(30), yaw=math.radians(70)):

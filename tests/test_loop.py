@@ -6,16 +6,14 @@ import os
 from dataclasses import replace
 
 import pytest
-
-from controller.control import commands as C
-from controller.config import load_config
-from controller.model.kinematics import forward_kinematics
-from controller.runtime.loop import Controller
-from controller.config import model_from_joint
-from controller.runtime.telemetry import read_csv
-
 from fake_drives import FakeDrives
 from sim_rig import sim_controller
+
+from controller.config import load_config, model_from_joint
+from controller.control import commands as C
+from controller.model.kinematics import forward_kinematics
+from controller.runtime.loop import Controller
+from controller.runtime.telemetry import read_csv
 
 D = math.radians
 
@@ -417,6 +415,7 @@ def test_connect_failure_stays_fault(cfg):
 
 def test_realtime_settings_never_crash():
     import gc
+
     from controller.config import RealtimeConfig
     from controller.runtime.rt import apply_realtime, gc_frozen
     rs = apply_realtime(RealtimeConfig(sched_fifo_priority=0, lock_memory=False, cpus=(999,),
@@ -435,6 +434,7 @@ def test_cpu_latency_request_held_and_released(tmp_path):
     open; a device that cannot be opened is a reason in the text, never an exception."""
     import os
     import struct
+
     from controller.config import RealtimeConfig
     from controller.runtime.rt import apply_realtime, request_cpu_latency
     dev = tmp_path / "cpu_dma_latency"

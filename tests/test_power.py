@@ -106,7 +106,7 @@ def test_sequencer_enables_in_three_steps_and_logs_transitions():
 
 
 def test_sequencer_timeout_names_node_and_state():
-    seq, d = P.PowerSequencer(4, 0.1), FakeDrive()
+    seq = P.PowerSequencer(4, 0.1)
     seq.request("enabled", 0.0)
     t = 0.0
     for _ in range(100):                       # the drive ignores every controlword

@@ -11,12 +11,12 @@ from dataclasses import replace
 import pytest
 from sim_rig import sim_controller
 
-from controller.service import api
-from controller.control import commands as C
 from controller.cli.offline import build_parser
 from controller.config import load_config, master_settings
+from controller.control import commands as C
 from controller.daemon import ControllerDispatcher, build_sim, sim_config
 from controller.runtime.loop import Controller
+from controller.service import api
 from drivers.cia402 import Cia402Master
 from drivers.sim.faults import BUS_FAULTS, DRIVE_FAULTS, FAULT_NAMES
 from drivers.sim.network import SimNetwork
@@ -137,7 +137,8 @@ def test_real_mode_refuses_sim_commands_and_changes_nothing(rig):
         assert "cdpsd --sim" in rep["error"]["message"]
     assert not switches(sim, 2)["snap"]
     # and the controller itself refuses without a simulator
-    ctl2 = Controller(cfg, Cia402Master(master_settings(replace(cfg, bus=replace(cfg.bus, channel="nosim"))), 1 / cfg.control.rate_hz),
+    nosim = replace(cfg, bus=replace(cfg.bus, channel="nosim"))
+    ctl2 = Controller(cfg, Cia402Master(master_settings(nosim), 1 / cfg.control.rate_hz),
                       sim=None, realtime=False)
     rep = ctl2.submit(C.SimInject("snap", 2))
     ctl2._handle_commands(0.0)

@@ -2,8 +2,18 @@
 
 import pytest
 
-from controller.control.states import (EVENTS, FAULT_CLASSES, FaultClass, FaultHistory, FaultRecord, State,
-                               escalate, fault_class, reaction, transition)
+from controller.control.states import (
+    EVENTS,
+    FAULT_CLASSES,
+    FaultClass,
+    FaultHistory,
+    FaultRecord,
+    State,
+    escalate,
+    fault_class,
+    reaction,
+    transition,
+)
 
 S = State
 

@@ -7,10 +7,19 @@ import random
 
 import pytest
 
-from controller.model.kinematics import Pose, cable_lengths, jacobian, pose_from_paper
-from controller.model.statics import (PretensionError, auto_lift, check_tensions, elastic_equilibrium,
-                                potential, potential_gradient, solve_free_length, solve_statics,
-                                stability, stiffness_matrix)
+from controller.model.kinematics import Pose, jacobian, pose_from_paper
+from controller.model.statics import (
+    PretensionError,
+    auto_lift,
+    check_tensions,
+    elastic_equilibrium,
+    potential,
+    potential_gradient,
+    solve_free_length,
+    solve_statics,
+    stability,
+    stiffness_matrix,
+)
 
 
 def _feasible_poses(model, rng, n):
@@ -136,7 +145,9 @@ def test_fig6_trend(model):
 
 def test_fig5_periodic(model):
     """theta_b = pi/30, theta_m 0 -> 2 pi: tensions are 2 pi periodic and swap by symmetry."""
-    f = lambda tm: solve_statics(model, pose_from_paper(tm, math.pi / 30, 0.0, 0.05)).tensions_n
+    def f(tm):
+        return solve_statics(model, pose_from_paper(tm, math.pi / 30, 0.0, 0.05)).tensions_n
+
     assert f(0.0) == pytest.approx(f(2 * math.pi), abs=1e-9)
     assert f(0.3) == pytest.approx(f(0.3 + 2 * math.pi), abs=1e-9)
     a, b = f(0.4), f(0.4 + math.pi)  # half a turn swaps Q1 <-> Q2 and P1 <-> P2: 1<->4, 2<->3
@@ -184,8 +195,9 @@ def test_elastic_equilibrium_recovers_pose(model):
 def test_stability_steps_is_stability_in_short_steps(model):
     """The loop's budgeted form gives exactly stability's verdict, eigenvalues and stiffness,
     in six steps (five yields)."""
-    from controller.model.statics import stability_steps
     from dataclasses import replace
+
+    from controller.model.statics import stability_steps
     for mdl, pose in ((model, model.home), (model, Pose(0.1, 0.05, 0.2, 0.05)),
                       (replace(model, axial_rigidity_n=(1e-3,) * 4), model.home)):
         gen = stability_steps(mdl, pose)

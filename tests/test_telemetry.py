@@ -27,7 +27,8 @@ def test_ring_wraps_and_snapshots_newest_rows_in_order():
     # bounded to 90 % of the ring, never more than written
     assert r.snapshot(1000).rows == 90
     assert Ring(10).snapshot(5).rows == 0
-    r2 = Ring(10); fill(r2, 3)
+    r2 = Ring(10)
+    fill(r2, 3)
     assert r2.snapshot(5).rows == 3
     # a past end
     s = r.snapshot(10, end=240)
@@ -80,6 +81,7 @@ def test_loop_records_compute_time_and_misses_in_the_ring():
     """The controller's CSV columns compute_s and miss carry each cycle's figures (they were
     written as 0 before the cycle's end was known)."""
     from sim_rig import sim_controller
+
     from controller.config import load_config
     with sim_controller(load_config(), "ringtiming") as (ctl, _sim, _m, _cfg):
         ctl.run_cycles(50)

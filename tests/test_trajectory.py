@@ -5,9 +5,8 @@ import math
 import pytest
 
 from controller.config import load_config
+from controller.control.trajectory import MotionState, PlanError, Planner, plan_offline, sample_poses, scaled_limits
 from controller.model.kinematics import Pose
-from controller.control.trajectory import (MotionState, Planner, PlanError, plan_offline, sample_poses,
-                                   scaled_limits)
 
 CFG = load_config()
 TR = CFG.trajectory

@@ -122,11 +122,12 @@ def _responder(bus_factory, node_ids, stop: threading.Event, ready: threading.Ev
 
 def bench_bus(cfg, cycles: int) -> None:
     ids = [d.node_id for d in cfg.drives.nodes]
-    if cfg.bus.interface == "virtual":
-        factory = lambda: can.Bus(interface="virtual", channel=cfg.bus.channel)
-    else:
-        factory = lambda: can.Bus(interface="socketcan", channel=cfg.bus.channel,
-                                  can_filters=[{"can_id": 0x080, "can_mask": 0x7FF}])
+    def factory() -> can.BusABC:
+        if cfg.bus.interface == "virtual":
+            return can.Bus(interface="virtual", channel=cfg.bus.channel)
+        return can.Bus(interface="socketcan", channel=cfg.bus.channel,
+                       can_filters=[{"can_id": 0x080, "can_mask": 0x7FF}])
+
     m = Cia402Master(master_settings(cfg), 0.002)     # opens the bus (filters, errors) like cdpsd
     stop, ready = threading.Event(), threading.Event()
     th = threading.Thread(target=_responder, args=(factory, ids, stop, ready), daemon=True)
@@ -145,7 +146,7 @@ def bench_bus(cfg, cycles: int) -> None:
             m.poll(time.monotonic())
         t_start = pc()
         rx0 = m.frames_rx
-        for k in range(cycles):
+        for _ in range(cycles):
             counts = [fb.tpdo_count for fb in m.feedback]
             t0 = pc()
             m.send(time.monotonic(), lengths, torques)

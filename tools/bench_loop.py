@@ -109,7 +109,7 @@ class _Witness:
         self.proc = proc
 
     @classmethod
-    def start(cls, seconds: float, cpu: int | None) -> "_Witness | None":
+    def start(cls, seconds: float, cpu: int | None) -> _Witness | None:
         if cpu is None:
             return None
         import subprocess
@@ -145,8 +145,8 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
     inside each cycle on a virtual bus, as ``cdpsd --sim`` does)."""
     import can
 
-    from controller.control import commands as C
     from controller.config import load_config, master_settings
+    from controller.control import commands as C
     from controller.runtime.loop import Controller
     from drivers.base import DriveError
     from drivers.busload import BusLoadError, check_cycle_rate

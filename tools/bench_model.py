@@ -21,9 +21,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 
-from controller.config import load_config  # noqa: E402
+from controller.config import (
+    load_config,  # noqa: E402
+    model_from_joint,  # noqa: E402
+)
 from controller.model.kinematics import Pose, cable_lengths, forward_kinematics  # noqa: E402
-from controller.config import model_from_joint  # noqa: E402
 from controller.model.statics import auto_lift, solve_statics  # noqa: E402
 
 
@@ -91,16 +93,20 @@ def main() -> int:
     print(f"plain vs numpy tensions agree to {worst:.2e} N")
 
     rows = []
-    rows.append(("IK + statics (plain floats, shipped)",) + bench(lambda x: solve_statics(model, x), [(x,) for x in poses], args.calls))
-    rows.append(("IK + statics (numpy reference)",) + bench(lambda x: numpy_ik_statics(model, x, P, q), [(x,) for x in poses], args.calls // 2))
+    rows.append(("IK + statics (plain floats, shipped)",)
+                + bench(lambda x: solve_statics(model, x), [(x,) for x in poses], args.calls))
+    rows.append(("IK + statics (numpy reference)",)
+                + bench(lambda x: numpy_ik_statics(model, x, P, q), [(x,) for x in poses], args.calls // 2))
     # FK warm start: lengths of a pose 1 ms of motion away from the guess
     warm = []
     for x in poses:
         y = Pose(x[0] + 1e-4, x[1] - 1e-4, x[2] + 1e-4, x[3] + 1e-5)
         warm.append((cable_lengths(model.geo, y), x))
-    rows.append(("FK warm start (loop)",) + bench(lambda L, g: forward_kinematics(model.geo, L, g), warm, args.calls // 2))
+    rows.append(("FK warm start (loop)",)
+                + bench(lambda L, g: forward_kinematics(model.geo, L, g), warm, args.calls // 2))
     cold = [(cable_lengths(model.geo, x),) for x in poses]
-    rows.append(("FK cold start (from home)",) + bench(lambda L: forward_kinematics(model.geo, L), cold, args.calls // 10))
+    rows.append(("FK cold start (from home)",)
+                + bench(lambda L: forward_kinematics(model.geo, L), cold, args.calls // 10))
     reachable = []
     for x in poses:
         try:

@@ -15,9 +15,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from controller.config import load_config  # noqa: E402
+from controller.config import (
+    load_config,  # noqa: E402
+    model_from_joint,  # noqa: E402
+)
 from controller.model.kinematics import pose_from_paper  # noqa: E402
-from controller.config import model_from_joint  # noqa: E402
 from controller.model.statics import auto_lift, solve_statics  # noqa: E402
 
 SWEEPS = {
@@ -71,7 +73,8 @@ def main() -> int:
             for i, style in enumerate(("-", "--", "-.", ":")):
                 ax.plot(x, [r[2 + i] for r in rows], style, lw=2, label=f"cable {cfg.joint.cables[i].name}")
             ax.axhline(cfg.joint.pretension_n, color="k", lw=0.8, label=f"pretension {cfg.joint.pretension_n:g} N")
-            ax.axhline(cfg.limits.tension_floor_n, color="r", lw=0.8, ls="--", label=f"slack floor {cfg.limits.tension_floor_n:g} N")
+            ax.axhline(cfg.limits.tension_floor_n, color="r", lw=0.8, ls="--",
+                       label=f"slack floor {cfg.limits.tension_floor_n:g} N")
             top = max(max(r[2:]) for r in rows)
             if cfg.limits.tension_ceiling_n < 1.5 * top:
                 ax.axhline(cfg.limits.tension_ceiling_n, color="r", lw=0.8, label="ceiling")

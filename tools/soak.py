@@ -147,7 +147,8 @@ class Soak:
         end = time.monotonic() + 60.0
         while time.monotonic() < end:
             if self.proc.poll() is not None:
-                raise RuntimeError(f"cdpsd exited {self.proc.returncode} during start-up (log: {self.out / 'cdpsd.log'})")
+                raise RuntimeError(f"cdpsd exited {self.proc.returncode} during start-up "
+                                   f"(log: {self.out / 'cdpsd.log'})")
             try:
                 c = Client(self.sock, timeout_s=5.0).connect()
                 st = c.call("status")
@@ -300,7 +301,7 @@ class Soak:
         rng = self.rng
         end = self.t0 + self.duration_s
         while time.monotonic() < end:
-            self.maybe_inject((time.monotonic() - self.t0))
+            self.maybe_inject(time.monotonic() - self.t0)
             if not self.check():
                 return
             r = rng.random()
@@ -481,22 +482,28 @@ def table(report: dict) -> str:
         ("duration", f"{_f(r.get('elapsed_s'), '.1f', 's')} (requested {r['minutes']:g} min, seed {r['seed']})"),
         ("control rate", _f(r.get("rate_hz"), "g", "Hz") + f", {r.get('realtime')}"),
         ("cycles run", _f(r.get("cycles"), "d")),
-        ("deadline misses", f"{_f(r.get('misses_total'), 'd')} total, {_f(r.get('misses_per_10k'), '.2f')} per 10k cycles"),
+        ("deadline misses", f"{_f(r.get('misses_total'), 'd')} total, "
+                            f"{_f(r.get('misses_per_10k'), '.2f')} per 10k cycles"),
         ("lateness p99 (worst window)", _f(_ms(r.get("lateness_p99_worst_s")), ".3f", "ms")),
-        ("compute p99 / max", f"{_f(_ms(r.get('compute_p99_worst_s')), '.3f')} / {_f(_ms(r.get('compute_max_s')), '.3f')} ms"),
-        ("faults", f"{len(r.get('faults') or [])}" + (f" (first {r['faults'][0]['code']}: {r['faults'][0]['cause']}; "
-                                                 f"{r.get('recoveries', 0)} recoveries by reset + pretension)" if r.get("faults") else "")),
+        ("compute p99 / max", f"{_f(_ms(r.get('compute_p99_worst_s')), '.3f')} / "
+                              f"{_f(_ms(r.get('compute_max_s')), '.3f')} ms"),
+        ("faults", f"{len(r.get('faults') or [])}"
+                   + (f" (first {r['faults'][0]['code']}: {r['faults'][0]['cause']}; "
+                      f"{r.get('recoveries', 0)} recoveries by reset + pretension)" if r.get("faults") else "")),
         ("moves", f"{r.get('moves_accepted')} accepted ({r.get('arrived')} arrived, {r.get('stopped')} stopped), "
                   f"{r.get('retargets')} retargeted, {r.get('stops')} stops, {r.get('moves_refused')} refused"),
         ("refusals", ", ".join(f"{k}: {v}" for k, v in (r.get("refusals") or {}).items()) or "none"),
         ("RSS start / after warm-up / end", f"{_f(rss.get('start'), '.1f')} / {_f(rss.get('after_warmup'), '.1f')} / "
                                             f"{_f(rss.get('end'), '.1f')} MB (warm-up {rss.get('warmup_s', 0):.0f} s)"),
-        ("RSS growth after warm-up", f"{_f(rss.get('growth_after_warmup'), '+.2f', 'MB')} (bound {_f(rss.get('bound_growth'), 'g')} MB), "
+        ("RSS growth after warm-up", f"{_f(rss.get('growth_after_warmup'), '+.2f', 'MB')} "
+                                     f"(bound {_f(rss.get('bound_growth'), 'g')} MB), "
                                      f"slope {_f(rss.get('slope_mb_per_h'), '+.2f', 'MB/h')}"),
         ("end-pose drift (vs home)", "n/a" if not d else
-         f"roll {d['roll_deg']:+.4f} deg, pitch {d['pitch_deg']:+.4f} deg, yaw {d['yaw_deg']:+.4f} deg, lift {d['lift_mm']:+.4f} mm"),
+         f"roll {d['roll_deg']:+.4f} deg, pitch {d['pitch_deg']:+.4f} deg, yaw {d['yaw_deg']:+.4f} deg, "
+         f"lift {d['lift_mm']:+.4f} mm"),
         ("end tensions", "n/a" if not d else
-         " ".join(f"{t:.2f}" for t in d["tensions_n"]) + f" N (max |T - {d['pretension_n']:g} N| = {d['tension_max_dev_n']:.2f} N)"),
+         " ".join(f"{t:.2f}" for t in d["tensions_n"])
+         + f" N (max |T - {d['pretension_n']:g} N| = {d['tension_max_dev_n']:.2f} N)"),
         ("result", "PASS" if not r.get("failed") else "FAIL: " + "; ".join(r["failed"])),
     ]
     w = max(len(k) for k, _ in rows)

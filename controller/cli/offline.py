@@ -14,7 +14,7 @@ import logging
 import math
 import re
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from controller.cli import text
 from controller.cli.codes import EXIT_OK, EXIT_REFUSED, EXIT_USAGE
@@ -124,7 +124,8 @@ def _lengths(text: str) -> list[float]:
     parts = [p for p in text.split(",")]
     if len(parts) != 4:
         raise argparse.ArgumentTypeError(
-            f"expected four comma-separated lengths with units (e.g. 144.7mm,144.7mm,144.7mm,144.7mm), got {len(parts)}")
+            "expected four comma-separated lengths with units (e.g. 144.7mm,144.7mm,144.7mm,144.7mm), "
+            f"got {len(parts)}")
     out = []
     for i, p in enumerate(parts):
         try:

@@ -17,7 +17,8 @@ import math
 import os
 import sys
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from controller.cli.codes import EXIT_FAILED, EXIT_NOT_RUNNING, EXIT_OK, EXIT_USAGE
 from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_text, tensions_text
@@ -387,11 +388,14 @@ def register(subparsers) -> None:
         return p
 
     _common(add("status", "the joint's state, poses, tensions and faults (daemon)", _status))
-    _common(add("enable", "enable the drives, holding position (daemon)", _simple("enable", "drives enabled, holding position; run `cdpsctl pretension` before moving")))
+    _common(add("enable", "enable the drives, holding position (daemon)",
+                _simple("enable", "drives enabled, holding position; run `cdpsctl pretension` before moving")))
     _common(add("disable", "stop any motion and disable the drives (daemon)", _simple("disable", "drives disabled")))
-    _common(add("pretension", "bring every cable to the pretension at home (daemon)", _simple("pretension", "pretensioned: READY")))
+    _common(add("pretension", "bring every cable to the pretension at home (daemon)",
+                _simple("pretension", "pretensioned: READY")))
     _common(add("stop", "jerk-limited stop, hold position (daemon)", _simple("stop", "stopping: holding position")))
-    _common(add("reset", "acknowledge a fault: FAULT -> DISABLED (daemon)", _simple("reset", "reset: DISABLED; run `cdpsctl pretension` before moving")))
+    _common(add("reset", "acknowledge a fault: FAULT -> DISABLED (daemon)",
+                _simple("reset", "reset: DISABLED; run `cdpsctl pretension` before moving")))
 
     p = add("move", "jerk-limited move of the joint (daemon)", _move)
     p.add_argument("--roll", type=ang, help="e.g. 5deg, 0.05rad")

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 __all__ = ["Result", "Reply", "Enable", "Disable", "Pretension", "Move", "Stop", "Reset",
@@ -66,7 +66,7 @@ class Reply:
         return self._result
 
     @classmethod
-    def resolved(cls, result: Result) -> "Reply":
+    def resolved(cls, result: Result) -> Reply:
         r = cls()
         r.resolve(result)
         return r

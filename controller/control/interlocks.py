@@ -15,14 +15,22 @@ Units SI: m, rad, N, s. Cable indices are 0-3 (names from config for messages).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, NamedTuple, Sequence
+from typing import NamedTuple
 
 from controller.config_types import Config, LimitsConfig
-from controller.model.kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
 from controller.model.joint import JointModel
-from controller.model.statics import (PretensionError, Stability, auto_lift, check_tensions, elastic_equilibrium,
-                                      solve_statics, stability)
+from controller.model.kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
+from controller.model.statics import (
+    PretensionError,
+    Stability,
+    auto_lift,
+    check_tensions,
+    elastic_equilibrium,
+    solve_statics,
+    stability,
+)
 
 __all__ = ["Violation", "workspace_violation", "check_sample", "check_planned_move", "auto_lift_target",
            "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",
@@ -67,10 +75,12 @@ def workspace_violation(pose: Sequence[float], limits: LimitsConfig) -> Violatio
         return Violation("workspace", f"yaw {_deg(yaw)} above limits.yaw max {_deg(limits.yaw_max_rad)}",
                          value=yaw, limit=limits.yaw_max_rad)
     if lift < limits.lift_min_m - 1e-12:
-        return Violation("workspace", f"lift {lift * 1e3:.2f} mm below limits.lift min {limits.lift_min_m * 1e3:.2f} mm",
+        return Violation("workspace",
+                         f"lift {lift * 1e3:.2f} mm below limits.lift min {limits.lift_min_m * 1e3:.2f} mm",
                          value=lift, limit=limits.lift_min_m)
     if lift > limits.lift_max_m + 1e-12:
-        return Violation("workspace", f"lift {lift * 1e3:.2f} mm above limits.lift max {limits.lift_max_m * 1e3:.2f} mm",
+        return Violation("workspace",
+                         f"lift {lift * 1e3:.2f} mm above limits.lift max {limits.lift_max_m * 1e3:.2f} mm",
                          value=lift, limit=limits.lift_max_m)
     return None
 

@@ -15,7 +15,8 @@ position limits: moves are validated (controller.control.interlocks) before they
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
 
@@ -66,7 +67,7 @@ class MotionState(NamedTuple):
     acceleration: tuple[float, float, float, float]
 
     @classmethod
-    def at_rest(cls, pose: Sequence[float]) -> "MotionState":
+    def at_rest(cls, pose: Sequence[float]) -> MotionState:
         return cls(Pose(*pose), _ZERO4, _ZERO4)
 
     @property
@@ -142,7 +143,8 @@ def plan_offline(cfg: TrajectoryConfig, start: MotionState, target: Sequence[flo
     except Exception as e:  # ruckig.RuckigError is not a RuntimeError in every binding version
         if isinstance(e, (PlanError, ValueError)):
             raise PlanError(f"ruckig could not plan the move ({_result_text(e)})") from None
-        raise PlanError(f"ruckig could not plan the move: {str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}") from None
+        why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise PlanError(f"ruckig could not plan the move: {why}") from None
     if res not in (Result.Working, Result.Finished):
         raise PlanError(f"ruckig could not plan the move ({res.name})")
     return OfflinePlan(traj)

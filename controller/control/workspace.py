@@ -11,8 +11,8 @@ import math
 from dataclasses import dataclass
 
 from controller.config_types import LimitsConfig
-from controller.model.kinematics import Pose
 from controller.model.joint import JointModel
+from controller.model.kinematics import Pose
 from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics
 
 __all__ = ["WorkspaceMap", "pose_verdict", "feasibility_map"]

@@ -38,16 +38,16 @@ class JointModel:
     home: Pose
     platform_mass_kg: float
 
-    def with_payload(self, mass_kg: float, com_along_shaft_m: float) -> "JointModel":
+    def with_payload(self, mass_kg: float, com_along_shaft_m: float) -> JointModel:
         """The same joint carrying a payload (added at its centre of mass); l0 unchanged."""
         m = self.platform_mass_kg + mass_kg
         com = (mass_kg * com_along_shaft_m) / m if m > 0 else 0.0
         return replace(self, mass_kg=m, com_along_shaft_m=com)
 
-    def with_free_length(self, free_length_m: float) -> "JointModel":
+    def with_free_length(self, free_length_m: float) -> JointModel:
         return replace(self, free_length_m=free_length_m)
 
-    def with_gravity(self, g: tuple[float, float, float]) -> "JointModel":
+    def with_gravity(self, g: tuple[float, float, float]) -> JointModel:
         return replace(self, gravity_m_s2=g)
 
 

@@ -12,8 +12,9 @@ faster than numpy (see tools/bench_model).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 from controller.model.linalg4 import solve4
 
@@ -57,7 +58,7 @@ class Geometry:
 
     @classmethod
     def from_holes(cls, p_m: float, q_m: float, d1_m: float,
-                   topology: Sequence[tuple[str, str]]) -> "Geometry":
+                   topology: Sequence[tuple[str, str]]) -> Geometry:
         """Build from hole radii p, q, lower shaft d1 and (base hole, platform hole) pairs."""
         base_holes = {"P1": (0.0, -p_m, -d1_m), "P2": (0.0, p_m, -d1_m)}
         plat_holes = {"Q1": (-q_m, 0.0, 0.0), "Q2": (q_m, 0.0, 0.0)}

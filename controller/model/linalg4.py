@@ -6,7 +6,7 @@ kinematics (Newton steps) and the elastic equilibrium.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 __all__ = ["lu4", "lu_solve", "solve4"]
 

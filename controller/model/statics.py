@@ -11,13 +11,14 @@ scaled by 1/p so that the 1-norm condition number is meaningful.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
+from controller.model.joint import JointModel, rest_length_m
 from controller.model.kinematics import CableState, Pose, cable_vectors, jacobian_from_state, rotation_rates
 from controller.model.linalg4 import lu4 as _lu4
 from controller.model.linalg4 import lu_solve as _lu_solve
 from controller.model.linalg4 import solve4
-from controller.model.joint import JointModel, rest_length_m
 
 __all__ = [
     "StaticsResult", "Verdict", "PretensionError", "solve_statics", "check_tensions",
@@ -191,10 +192,10 @@ def solve_free_length(model: JointModel, pose: Pose, target_n: float) -> float:
 def potential(model: JointModel, pose: Pose) -> float:
     """V = 1/2 K (l0 - l)^2 - m g . r_G (J), r_G = (d2 + h) n."""
     n = cable_vectors(model.geo, pose).n
-    l = model.d1_m + pose[3]
+    spring_len = model.d1_m + pose[3]
     rg = pose[3] + model.com_along_shaft_m
     g = model.gravity_m_s2
-    return (0.5 * model.spring_rate_n_per_m * (model.free_length_m - l) ** 2
+    return (0.5 * model.spring_rate_n_per_m * (model.free_length_m - spring_len) ** 2
             - model.mass_kg * rg * (g[0] * n[0] + g[1] * n[1] + g[2] * n[2]))
 
 

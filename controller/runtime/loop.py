@@ -28,21 +28,33 @@ import threading
 import time
 from array import array
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
-from controller.control import commands as C
 from controller.config import Config, model_from_joint
-from controller.control.interlocks import (MeasuredInput, Violation, at_move_time, auto_lift_target, check_measured,
-                         check_output, check_sample, output_bounds, pretension_step,
-                         reset_blockers, rest_length_compliance, stability_violation,
-                         workspace_violation)
-from controller.model.kinematics import FKError, Pose, forward_kinematics, jacobian
-from controller.runtime.rt import apply_realtime, gc_frozen, set_switch_interval
+from controller.control import commands as C
+from controller.control.interlocks import (
+    MeasuredInput,
+    Violation,
+    at_move_time,
+    auto_lift_target,
+    check_measured,
+    check_output,
+    check_sample,
+    output_bounds,
+    pretension_step,
+    reset_blockers,
+    rest_length_compliance,
+    stability_violation,
+    workspace_violation,
+)
 from controller.control.states import FaultClass, FaultHistory, FaultRecord, State, fault_class, transition
-from controller.model.statics import solve_statics, stability, stability_steps
-from controller.runtime.telemetry import STATE_CODES, Ring, postmortem_path, write_csv
 from controller.control.trajectory import MotionState, PlanError, Planner, plan_offline
+from controller.model.kinematics import FKError, Pose, forward_kinematics, jacobian
+from controller.model.statics import solve_statics, stability, stability_steps
+from controller.runtime.rt import apply_realtime, gc_frozen, set_switch_interval
+from controller.runtime.telemetry import STATE_CODES, Ring, postmortem_path, write_csv
 
 __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
 
@@ -1063,7 +1075,8 @@ class Controller:
         if job.switch_cycle is None:
             if self.planner.mode != "idle" or self.planner.state != job.start:
                 self._pending = None
-                return job.reply.resolve(C.Result(False, "move refused: the joint moved while the move was checked", {}))
+                return job.reply.resolve(
+                    C.Result(False, "move refused: the joint moved while the move was checked", {}))
             self._start_move(job)
         elif self.cycle_count > job.switch_cycle:
             self._pending = None
@@ -1106,7 +1119,7 @@ class Controller:
         ps = self.drives.power_state()
         if ps.error:
             self._power_pending = False
-            for tgt, rep in self._power_replies:
+            for _tgt, rep in self._power_replies:
                 rep.resolve(C.Result(False, ps.error, {}))
             self._power_replies = []
             self._fault("power_timeout", f"power {self._power_target}: {ps.error}")

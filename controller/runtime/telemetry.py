@@ -15,7 +15,7 @@ import math
 import os
 import time
 from array import array
-from typing import Sequence
+from collections.abc import Sequence
 
 __all__ = ["COLUMNS", "Ring", "Snapshot", "write_csv", "read_csv", "postmortem_path"]
 

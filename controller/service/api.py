@@ -45,15 +45,17 @@ import json
 import math
 import os
 import re
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 __all__ = [
     "PROTOCOL_VERSION", "MAX_MESSAGE_BYTES", "MAX_ID_LENGTH", "RequestError", "Request",
     "FieldSpec", "CommandSpec", "build_schema", "parse_request", "validate_request",
     "encode_reply", "ok_reply", "error_reply", "encode_request", "decode_reply",
-    "default_socket_path", "resolve_socket_path", "client_socket_candidates", "SYSTEM_SOCKET_PATH", "jsonable", "ERROR_CODES", "FETCH_MAX_BYTES",
+    "default_socket_path", "resolve_socket_path", "client_socket_candidates", "SYSTEM_SOCKET_PATH", "jsonable",
+    "ERROR_CODES", "FETCH_MAX_BYTES",
     "TOKEN_RE",
 ]
 

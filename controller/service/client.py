@@ -12,8 +12,9 @@ import itertools
 import os
 import socket
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from controller.service import api
 
@@ -64,7 +65,7 @@ class Client:
         self._buf = bytearray()
         self._ids = itertools.count(1)
 
-    def connect(self) -> "Client":
+    def connect(self) -> Client:
         if self._sock is not None:
             return self
         s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -97,7 +98,7 @@ class Client:
                 self._sock = None
                 self._buf.clear()
 
-    def __enter__(self) -> "Client":
+    def __enter__(self) -> Client:
         return self.connect()
 
     def __exit__(self, *exc: Any) -> None:
@@ -147,7 +148,7 @@ class Client:
             self._sock.settimeout(left)
             try:
                 data = self._sock.recv(65536)
-            except socket.timeout:
+            except TimeoutError:
                 raise ProtocolError(f"no reply from cdpsd within {timeout_s:g} s") from None
             except OSError as e:
                 self.close()

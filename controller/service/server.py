@@ -27,9 +27,10 @@ import socket
 import stat
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 from controller.service import api
 
@@ -55,7 +56,7 @@ class Dispatcher(Protocol):
 
     schema: dict
 
-    def handle(self, request: api.Request) -> "dict | Pending": ...
+    def handle(self, request: api.Request) -> dict | Pending: ...
 
 
 @dataclass
@@ -435,7 +436,7 @@ class ApiServer:
         else:
             c.pending, c.pending_id = out, req.id
 
-    def _send(self, c: _Client, reply: "dict | bytes") -> None:
+    def _send(self, c: _Client, reply: dict | bytes) -> None:
         if isinstance(reply, (bytes, bytearray)):  # pre-encoded by the dispatcher
             c.outbuf += reply
             self._flush(c)

@@ -36,11 +36,11 @@ Faults (switchable any time, see :mod:`drivers.sim.faults`):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
-from controller.model.kinematics import Pose, cable_vectors
 from controller.model.joint import JointModel
+from controller.model.kinematics import Pose, cable_vectors
 from controller.model.statics import elastic_equilibrium, solve_statics
 
 __all__ = [

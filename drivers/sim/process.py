@@ -35,7 +35,7 @@ class SimProcess:
     @classmethod
     def start(cls, config_path: str | None = None, *, cpus: set[int] | None = None,
               sched_fifo_priority: int = 0, timeout_s: float = 60.0,
-              log_level: str = "WARNING") -> "SimProcess":
+              log_level: str = "WARNING") -> SimProcess:
         """Start the child; ``cpus``: its CPU affinity (None: inherited); ``sched_fifo_priority``
         > 0: run it SCHED_FIFO at that priority when permitted (set before it starts its
         threads, which inherit it), as drive firmware would answer a SYNC whatever else runs."""

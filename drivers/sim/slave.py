@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import logging
 import struct
-from typing import Callable
+from collections.abc import Callable
 
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError

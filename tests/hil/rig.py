@@ -20,14 +20,15 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterable, Sequence
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import yaml
 
-from controller.service.client import Client
 from controller.config import Config, load_config
+from controller.service.client import Client
 
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, REPO_ROOT, TIME_SCALE, HilProcess
 
@@ -264,7 +265,7 @@ class BusRecorder:
         while not self._stop.is_set():
             try:
                 raw, anc, _, _ = recvmsg(16, space)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             except OSError:
                 return

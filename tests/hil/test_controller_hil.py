@@ -29,14 +29,22 @@ from pathlib import Path
 
 import pytest
 
-from controller.service.client import CommandFailed
-from controller.config import drive_scales, load_config
+from controller.config import drive_scales, load_config, model_from_joint
 from controller.model.kinematics import forward_kinematics
-from controller.config import model_from_joint
+from controller.service.client import CommandFailed
 
 from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE
-from .rig import (TRACE_ROOT, BusRecorder, Daemon, SimProcess, rpdo_frames, tpdo_feedback, wait_for,
-                  write_candump, write_config)
+from .rig import (
+    TRACE_ROOT,
+    BusRecorder,
+    Daemon,
+    SimProcess,
+    rpdo_frames,
+    tpdo_feedback,
+    wait_for,
+    write_candump,
+    write_config,
+)
 
 OUT = REPO_ROOT / "out" / "hil-controller"
 MODULE_TRACE = TRACE_ROOT / "test_controller_hil"

@@ -20,8 +20,8 @@ import can
 import pytest
 
 from controller.config import load_config, master_settings, model_from_joint
-from controller.model.statics import elastic_equilibrium, solve_statics
 from controller.model.kinematics import Pose
+from controller.model.statics import elastic_equilibrium, solve_statics
 from drivers import power as pw
 from drivers.cia402 import Cia402Master
 
@@ -102,7 +102,8 @@ def master(sim: SimProcess, can_channel: str, socketcan_bus_factory, hil_trace_d
     bus.send(can.Message(arbitration_id=0x000, data=bytes([0x81, 0]), is_extended_id=False, check=True))
     time.sleep(0.2 * TIME_SCALE)
     bus_cfg = replace(CFG.bus, interface="socketcan", channel=can_channel)
-    m = Cia402Master(master_settings(replace(CFG, drives=DRIVES, bus=bus_cfg)), PERIOD_S, trace_path=str(hil_trace_dir / "master_bus.log"))
+    m = Cia402Master(master_settings(replace(CFG, drives=DRIVES, bus=bus_cfg)), PERIOD_S,
+                     trace_path=str(hil_trace_dir / "master_bus.log"))
     try:
         m.start()
         yield m
@@ -140,7 +141,7 @@ def test_boot_all_four_drives_to_operation_enabled(master: Cia402Master, sim: Si
         assert f.tension_n == pytest.approx(23.5, abs=TENSION_RESOLUTION_N + 0.05), f
     status = sim.states()
     assert sorted(status) == list(NODE_IDS)
-    for n, s in status.items():
+    for s in status.values():
         assert s["state"] == "Operation_enabled" and s["nmt"] == "operational" and s["mode"] == "8", s
 
 

@@ -61,18 +61,17 @@ from pathlib import Path
 
 import pytest
 
-from controller.config import drive_scales, load_config
+from controller.config import drive_scales, load_config, model_from_joint
 from controller.control.interlocks import output_bounds
+from controller.control.trajectory import MotionState, plan_offline
 from controller.model.kinematics import Pose
-from controller.config import model_from_joint
 from controller.model.statics import solve_statics
 from controller.runtime.telemetry import read_csv
-from controller.control.trajectory import MotionState, plan_offline
 from drivers.sim.faults import FAULT_NAMES
 
 from . import rig as hil
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
-from .rig import SOL_CAN_RAW, CAN_RAW_FILTER, BusRecorder, Daemon, SimProcess, popen_python, rpdo_frames
+from .rig import CAN_RAW_FILTER, SOL_CAN_RAW, BusRecorder, Daemon, SimProcess, popen_python, rpdo_frames
 
 OUT = REPO_ROOT / "out" / "fault-matrix"
 RESULTS = Path(os.environ.get("CDPS_FAULT_RESULTS", OUT / "results"))
@@ -355,7 +354,7 @@ DRIVE = 2  # the drive (node id) faults are injected on
 
 
 def detection_bound(fault: str, extra: float = 0.0) -> tuple[float, str]:
-    hb_t, hb_p = DRV.drive_heartbeat_timeout_s, DRV.drive_heartbeat_period_s
+    hb_t = DRV.drive_heartbeat_timeout_s
     if fault == "heartbeat_stop":
         return hb_t + T + S, f"hb_timeout {hb_t:g} + T {T:g} + S {S:g}"
     if fault in ("emcy", "snap", "spike"):
@@ -790,7 +789,8 @@ def test_setpoint_checker_flags_out_of_limit_frames() -> None:
     step = check_setpoints([rpdo(0x0F, ok_rest), rpdo(0x0F, ok_rest + 2 * BOUNDS.step_max_m[0])])
     assert step["violation_count"] == 1 and "step" in step["violations"][0]
     # a jump while not enabled (the drive does not follow it) is not a step violation
-    assert check_setpoints([rpdo(0x0F, ok_rest), rpdo(0x02, ok_rest + 2 * BOUNDS.step_max_m[0])])["violation_count"] == 0
+    frames = [rpdo(0x0F, ok_rest), rpdo(0x02, ok_rest + 2 * BOUNDS.step_max_m[0])]
+    assert check_setpoints(frames)["violation_count"] == 0
     too_much = round(BOUNDS.torque_max_nm[0] * 1000 / sc.rated_torque_nm) + 2
     tq = check_setpoints([rpdo(0x0F, ok_rest, too_much)])
     assert tq["violation_count"] == 1 and "torque" in tq["violations"][0]

@@ -11,7 +11,6 @@ shafts, bearings, the rest of the arm, the spring's helix pitch, tilt (not axisy
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

@@ -18,7 +18,7 @@ to get (P, N) coefficient matrices.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import ellipe, ellipk, ellipkm1
+from scipy.special import ellipe, ellipkm1
 
 __all__ = [
     "RING", "POINT", "LINE",

@@ -63,8 +63,8 @@ def plot_field_map(cfg, sol, thickness_m: float, line_points, out: Path, n_r: in
     pc = ax.pcolormesh(rr * 1e3, zz * 1e3, e_plot, shading="auto", cmap="viridis",
                        norm=matplotlib.colors.LogNorm(vmin=0.05, vmax=max(5.0, np.nanmax(e_plot))))
     fig.colorbar(pc, ax=ax, label="|E| [kV/mm RMS]")
-    cs = ax.contour(rr * 1e3, zz * 1e3, phi / 1e3, levels=np.linspace(0, cfg.electrical.electrode_rms_v / 1e3, 15)[1:-1],
-                    colors="w", linewidths=0.6)
+    levels = np.linspace(0, cfg.electrical.electrode_rms_v / 1e3, 15)[1:-1]
+    cs = ax.contour(rr * 1e3, zz * 1e3, phi / 1e3, levels=levels, colors="w", linewidths=0.6)
     ax.clabel(cs, fmt="%.0f kV", fontsize=6)
     for name, poly in sol.problem.regions:
         pp = np.vstack([poly, poly[:1]]) * 1e3

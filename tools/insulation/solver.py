@@ -30,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from .kernels import LINE, POINT, RING, coefficients
+from .kernels import POINT, RING, coefficients
 
 __all__ = [
     "EPS0", "Conductor", "Medium", "Edge", "Problem", "Discretization", "Solution",
@@ -354,7 +354,6 @@ class Solution:
         V_ref = the largest conductor or background potential scale.
         """
         d, p = self.disc, self.problem
-        conds = [c.name for c in p.conductors]
         vref = max([abs(v) for v in self.potentials_v.values()] +
                    [abs(p.background_potential_v)] +
                    [abs(p.background_field_v_per_m) * _extent(d)], default=1.0) or 1.0
@@ -417,7 +416,7 @@ def _charge_row(problem: Problem, d: Discretization, ci: int) -> tuple[np.ndarra
     name = problem.conductors[ci].name
     media = [m.name for m in problem.media]
     xg, wg = np.polynomial.legendre.leggauss(4)
-    w_all, gn_all, const = [], [], 0.0
+    w_all, const = [], 0.0
     for ei, edge in enumerate(problem.edges):
         if edge.side_a != name:
             continue
@@ -472,7 +471,7 @@ def solve(problem: Problem, spacing_m: float, assignment_factor: float = 2.0) ->
             blk_f[:, :n_q] = ea * gn[idx] * d.active[ia] - eb * gn[idx] * d.active[ib]
             rows += [blk_p, blk_f]
             rhs += [np.zeros(idx.size), -(ea - eb) * bg_en[idx]]
-    for k, ci in enumerate(floating):
+    for ci in floating:
         w, const = _charge_row(problem, d, ci)
         row = np.zeros((1, n_unk))
         row[0, :n_q] = w
