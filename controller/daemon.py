@@ -21,7 +21,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from controller.config import Config, ConfigError, load_config
+from controller.config import Config, ConfigError, load_config, master_settings
 from controller.service import api
 from controller.service.codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from controller.service.dispatcher import ControllerDispatcher
@@ -45,6 +45,7 @@ class _SimHandle:
 
     def __init__(self, cfg: Config, truth):
         import can
+
         from drivers.sim.network import SimNetwork, sim_can_filters
         self.bus = can.Bus(interface="virtual", channel=cfg.bus.channel,
                            can_filters=sim_can_filters(truth.node_ids), receive_own_messages=False)
@@ -169,7 +170,7 @@ def run(argv: list[str] | None = None) -> int:
         # 2. drives (and the simulator)
         if args.sim:
             sim, sim_faults = build_sim(cfg, truth)
-        drives = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
+        drives = Cia402Master(master_settings(cfg), 1.0 / cfg.control.rate_hz)
         if sim is not None:  # the loop steps the simulated drives through the DriveSet port
             from drivers.sim.stepped import SteppedDrives
             drives = SteppedDrives(drives, sim.network)

@@ -11,13 +11,13 @@ from dataclasses import replace
 import pytest
 from sim_rig import sim_controller
 
-from controller.service import api
-from controller.control import commands as C
 from controller.cli.offline import build_parser
-from controller.config import load_config
+from controller.config import load_config, master_settings
+from controller.control import commands as C
 from controller.daemon import build_sim, sim_config
-from controller.service.dispatcher import ControllerDispatcher
 from controller.runtime.loop import Controller
+from controller.service import api
+from controller.service.dispatcher import ControllerDispatcher
 from drivers.cia402 import Cia402Master
 from drivers.sim.faults import BUS_FAULTS, DRIVE_FAULTS, FAULT_NAMES
 from drivers.sim.network import SimNetwork
@@ -139,7 +139,8 @@ def test_real_mode_refuses_sim_commands_and_changes_nothing(rig):
     assert not switches(sim, 2)["snap"]
     # and the controller has no simulator commands: the simulator is not its business
     assert not {"sim_inject", "sim_clear"} & set(C.COMMANDS)
-    ctl2 = Controller(cfg, Cia402Master(cfg.drives, replace(cfg.bus, channel="nosim"), 1 / cfg.control.rate_hz),
+    nosim = replace(cfg, bus=replace(cfg.bus, channel="nosim"))
+    ctl2 = Controller(cfg, Cia402Master(master_settings(nosim), 1 / cfg.control.rate_hz),
                       realtime=False)
     rep = ctl2.submit(("sim_inject", "snap", 2))
     assert rep.done() and not rep.wait(0).ok and rep.wait(0).code == "bad_request", rep.wait(0)
@@ -172,7 +173,7 @@ def test_sim_clear_of_one_drive(rig):
 def test_garbage_frames_are_counted_in_the_status(rig):
     """Undecodable frames on a drive's COB-IDs are counted per drive in the status (the API's
     `drives` list and the CLI's status lines), not only logged."""
-    from controller.cli.online import format_status
+    from controller.cli.text import format_status
     cfg, ctl, sim = rig
     disp = ControllerDispatcher(ctl, cfg, sim=sim.faults, sim_faults=FAULT_NAMES)
     before = {d["node_id"]: d["garbage_frames"] for d in ctl.status().drives}

@@ -12,12 +12,11 @@ import can
 import canopen
 import pytest
 
-from controller.config import load_config
+from controller.config import load_config, master_settings, model_from_joint
 from controller.model.statics import solve_statics
+from controller.sim_truth import truth_from_config
 from drivers.sim.faults import CommandError, FaultSwitches, parse_command
 from drivers.sim.network import SimNetwork
-from controller.model.joint import model_from_joint
-from controller.sim_truth import truth_from_config
 from drivers.sim.slave import (
     FAULT,
     OPERATION_ENABLED,
@@ -567,7 +566,7 @@ def test_cia402_master_boots_enables_and_streams_against_the_sim() -> None:
     master_bus = can.Bus(interface="virtual", channel=channel)
     net = SimNetwork(TRUTH, sim_bus)
     net.start_thread()
-    m = Cia402Master(CFG.drives, CFG.bus, 0.01, bus=master_bus)
+    m = Cia402Master(master_settings(CFG), 0.01, bus=master_bus)
     try:
         m.start()
         m.request_power("enabled")

@@ -86,7 +86,7 @@ class Reply:
         return self._result
 
     @classmethod
-    def resolved(cls, result: Result) -> "Reply":
+    def resolved(cls, result: Result) -> Reply:
         r = cls()
         r.resolve(result)
         return r

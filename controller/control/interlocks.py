@@ -16,14 +16,23 @@ Units SI: m, rad, N, s. Cable indices are 0-3 (names from config for messages).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Iterable, NamedTuple, Sequence
+from typing import NamedTuple
 
-from controller.config import Config, LimitsConfig
-from controller.model.kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
+from controller.config_types import Config, LimitsConfig
 from controller.model.joint import JointModel, rest_length_m, stretched_length_m
-from controller.model.statics import (PretensionError, Stability, auto_lift, elastic_equilibrium, solve_statics,
-                                      stability, stability_steps)
+from controller.model.kinematics import FKError, Pose, cable_vectors, forward_kinematics, jacobian
+from controller.model.statics import (
+    PretensionError,
+    Stability,
+    auto_lift,
+    check_tensions,
+    elastic_equilibrium,
+    solve_statics,
+    stability,
+    stability_steps,
+)
 
 __all__ = ["Violation", "workspace_violation", "check_sample", "check_move", "check_planned_move", "auto_lift_target",
            "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",
@@ -69,10 +78,12 @@ def workspace_violation(pose: Sequence[float], limits: LimitsConfig) -> Violatio
         return Violation("workspace", f"yaw {_deg(yaw)} above limits.yaw max {_deg(limits.yaw_max_rad)}",
                          value=yaw, limit=limits.yaw_max_rad, axis="yaw")
     if lift < limits.lift_min_m - 1e-12:
-        return Violation("workspace", f"lift {lift * 1e3:.2f} mm below limits.lift min {limits.lift_min_m * 1e3:.2f} mm",
+        return Violation("workspace",
+                         f"lift {lift * 1e3:.2f} mm below limits.lift min {limits.lift_min_m * 1e3:.2f} mm",
                          value=lift, limit=limits.lift_min_m, axis="lift")
     if lift > limits.lift_max_m + 1e-12:
-        return Violation("workspace", f"lift {lift * 1e3:.2f} mm above limits.lift max {limits.lift_max_m * 1e3:.2f} mm",
+        return Violation("workspace",
+                         f"lift {lift * 1e3:.2f} mm above limits.lift max {limits.lift_max_m * 1e3:.2f} mm",
                          value=lift, limit=limits.lift_max_m, axis="lift")
     return None
 
@@ -86,22 +97,9 @@ def workspace_violation(pose: Sequence[float], limits: LimitsConfig) -> Violatio
 def _tension_violation(model: JointModel, pose: Pose, limits: LimitsConfig, names: Sequence[str],
                        margin_n: float = 0.0):
     res = solve_statics(model, pose)
-    if not res.condition <= limits.max_condition:
-        return Violation("ill_conditioned",
-                         f"statics ill-conditioned: condition {res.condition:.3g} above "
-                         f"limits.max_condition {limits.max_condition:.3g} (cables nearly coplanar)",
-                         value=res.condition, limit=limits.max_condition), res
-    extra = f" (with the {margin_n:.2f} N planning margin)" if margin_n else ""
-    for i, t in enumerate(res.tensions_n):
-        if not t >= limits.tension_floor_n + margin_n:
-            return Violation("tension_low", f"cable {names[i]} tension {t:.2f} N below "
-                             f"limits.tension_floor {limits.tension_floor_n:.2f} N{extra}",
-                             cable=i, value=t, limit=limits.tension_floor_n + margin_n), res
-        if not t <= limits.tension_ceiling_n - margin_n:
-            return Violation("tension_high", f"cable {names[i]} tension {t:.2f} N above "
-                             f"limits.tension_ceiling {limits.tension_ceiling_n:.2f} N{extra}",
-                             cable=i, value=t, limit=limits.tension_ceiling_n - margin_n), res
-    return None, res
+    v = check_tensions(res, limits.tension_floor_n, limits.tension_ceiling_n, limits.max_condition,
+                       names=names, margin_n=margin_n)
+    return (None if v.ok else Violation(v.code, v.reason, cable=v.cable, value=v.value, limit=v.limit)), res
 
 
 def auto_lift_target(model: JointModel, roll: float, pitch: float, yaw: float,

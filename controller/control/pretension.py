@@ -9,8 +9,9 @@ once per cycle; every step returns an intent for the loop, never touches the con
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 from controller.control.interlocks import pretension_step
 from controller.model.kinematics import Pose

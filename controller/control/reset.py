@@ -7,7 +7,8 @@ present (it would fault again at once); else it fails at its deadline naming the
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 __all__ = ["FaultReset", "ResetDone", "ResetFailed", "reset_deadline_s"]
 

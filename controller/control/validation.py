@@ -8,9 +8,10 @@ cycle's slack (controller.runtime.validator).
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
-from controller.config import Config
+from controller.config_types import Config
 from controller.control.interlocks import Violation, auto_lift_target, check_move
 from controller.control.trajectory import MotionState, PlanError, iter_poses, plan_offline
 from controller.model.joint import JointModel

@@ -10,10 +10,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from controller.config import LimitsConfig
+from controller.config_types import LimitsConfig
 from controller.control.interlocks import workspace_violation
-from controller.model.kinematics import Pose
 from controller.model.joint import JointModel
+from controller.model.kinematics import Pose
 from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics
 
 __all__ = ["WorkspaceMap", "pose_verdict", "feasibility_map"]

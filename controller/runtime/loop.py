@@ -25,29 +25,28 @@ import math
 import threading
 import time
 from collections import deque
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
-from controller.config import Config
+from controller.config import Config, drive_scales, model_from_joint
 from controller.control import commands as C
-from controller.control.interlocks import (check_measured, check_output,
-                                           output_bounds, rest_length_compliance)
+from controller.control.interlocks import check_measured, check_output, output_bounds, rest_length_compliance
 from controller.control.pretension import PretensionParams, PretensionProcedure
 from controller.control.reset import FaultReset
-from controller.control.states import (FaultHistory, State, transition)
+from controller.control.states import FaultHistory, State, transition
 from controller.control.trajectory import PlanError, Planner
-from controller.model.joint import model_from_joint, rest_length_m
+from controller.model.joint import rest_length_m
 from controller.model.kinematics import Pose, jacobian
 from controller.model.statics import solve_statics
 from controller.runtime.accounting import ACCT_LEN, Accounting
-from controller.runtime.power import Power, PowerFailed, PowerReached
 from controller.runtime.estimate import Estimator
 from controller.runtime.operations import Operations
+from controller.runtime.power import Power, PowerFailed, PowerReached
 from controller.runtime.recorder import Recorder
 from controller.runtime.shell import LoopShell
 from controller.runtime.status import CycleStats, Status, drives_status, pose_dict
 from controller.runtime.telemetry import STATE_CODES, Ring
 from controller.runtime.validator import RETARGET_LEAD_S, MoveJob, Validator
-from drivers.pdo import DriveScale
 
 __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
 
@@ -75,7 +74,7 @@ class Controller(LoopShell, Operations):
         self.names = tuple(c.name for c in cfg.joint.cables)
         self.node_ids = tuple(n.node_id for n in cfg.drives.nodes)
         self.ea = self.model.axial_rigidity_n
-        self.scales = tuple(DriveScale.from_config(n) for n in cfg.drives.nodes)
+        self.scales = drive_scales(cfg)
         self.bounds = output_bounds(cfg, self.model, self.period_s)
         home = self.model.home
         self.planner = Planner(cfg.trajectory, self.period_s, home)

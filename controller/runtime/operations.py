@@ -1,7 +1,7 @@
 """The operator's commands (dispatched by a table, refused by ``states.admit``), the
 multi-cycle procedures they start (fault reset, pretension) and the fault reaction
-(``states.reaction``), applied to the Controller (part of runtime.loop.Controller). The procedures decide (control.reset, control.pretension);
-this module applies their intents.
+(``states.reaction``), applied to the Controller (part of runtime.loop.Controller). The
+procedures decide (control.reset, control.pretension); this module applies their intents.
 """
 
 from __future__ import annotations
@@ -10,10 +10,9 @@ import logging
 import time
 
 from controller.control import commands as C
-from controller.control.interlocks import reset_blockers, workspace_violation
+from controller.control.interlocks import Violation, reset_blockers, workspace_violation
 from controller.control.pretension import Failed, Finished, PlanApproach, PretensionProcedure, Retarget
 from controller.control.reset import FaultReset, ResetDone, ResetFailed, reset_deadline_s
-from controller.control.interlocks import Violation
 from controller.control.states import FaultClass, FaultRecord, Reaction, State, admit, fault_class, reaction
 from controller.runtime.validator import MoveJob
 

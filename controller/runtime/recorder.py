@@ -12,7 +12,8 @@ import queue
 import threading
 import time
 from collections import deque
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 from controller.control.states import FaultRecord
 from controller.runtime.telemetry import Ring, postmortem_path, write_csv

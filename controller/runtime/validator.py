@@ -9,8 +9,8 @@ import logging
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from controller.config import Config
 from controller.control import commands as C

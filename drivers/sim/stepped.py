@@ -10,7 +10,7 @@ answers, in both modes.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from drivers.base import DriveEvent, DriveFeedback, DriveSet, PowerStatus
 

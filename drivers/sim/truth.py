@@ -264,7 +264,7 @@ class _Sec:
     def key(self, k: str) -> str:
         return f"{self.path}.{k}" if self.path else k
 
-    def sub(self, k: str) -> "_Sec":
+    def sub(self, k: str) -> _Sec:
         return _Sec(self.key(k), self.data.get(k))
 
     def get(self, k: str, dim: str, default: float) -> float:

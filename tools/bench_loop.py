@@ -28,6 +28,9 @@ import sys
 import time
 from array import array
 from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 __all__ = ["main", "bench_rate"]
 
@@ -106,7 +109,7 @@ class _Witness:
         self.proc = proc
 
     @classmethod
-    def start(cls, seconds: float, cpu: int | None) -> "_Witness | None":
+    def start(cls, seconds: float, cpu: int | None) -> _Witness | None:
         if cpu is None:
             return None
         import subprocess
@@ -142,15 +145,14 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
     inside each cycle on a virtual bus, as ``cdpsd --sim`` does)."""
     import can
 
+    from controller.config import load_config, master_settings
     from controller.control import commands as C
-    from controller.config import load_config
     from controller.runtime.loop import Controller
+    from controller.sim_truth import truth_from_config
     from drivers.base import DriveError
     from drivers.busload import BusLoadError, check_cycle_rate
     from drivers.cia402 import Cia402Master
     from drivers.sim.network import SimNetwork
-
-    from .sim_truth import truth_from_config
 
     base = load_config()
     cfg = replace(base, bus=replace(base.bus, interface="virtual", channel=f"bench{next(_chan)}"),
@@ -186,7 +188,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
         sim = _TimedSim(SimNetwork(truth_from_config(cfg), sim_bus), n)
         master_bus = None
     try:
-        master = Cia402Master(cfg.drives, cfg.bus, 1.0 / rate_hz, bus=master_bus)
+        master = Cia402Master(master_settings(cfg), 1.0 / rate_hz, bus=master_bus)
     except DriveError as e:
         if sp is not None:
             sp.stop()
