@@ -46,7 +46,10 @@ bus:
   channel: can0
   bitrate: 1 Mbit/s
   load_ceiling: 70 %               # start-up refuses a cycle rate whose worst-case bus load exceeds this
-  trace: none                      # or a directory: every run writes a candump-format .log there
+  trace: none                      # none; default (<state dir>/trace); or a directory (relative to this
+                                   # file, or absolute): every run writes candump-format .log files there
+  trace_max_size: 64 MB            # a trace file is closed and a new one started at this size
+  trace_keep: 8                    # trace files kept in the directory (the oldest removed): <= 8 x 64 MB
 
 drives:
   # CANopen CiA 402 servo drives, cyclic synchronous position (CSP) with torque offset 0x60B2.
@@ -58,8 +61,9 @@ drives:
   boot_timeout: 3 s                # per node, after NMT reset communication
   sdo_timeout: 1 s
   state_timeout: 1 s               # per CiA 402 power-state transition
-  units:                           # shared by all four drives (override per drive if needed)
-    eds: drive_cia402.eds          # relative to this file
+  units:                           # shared by all four drives; a node may override any of these keys
+                                   # with its own units: mapping, e.g. {cable: "1", ..., units: {gear_ratio: 2}}
+    eds: drive_cia402.eds          # relative to this file, or absolute
     counts_per_rev: 65536          # encoder counts per motor revolution
     gear_ratio: 1                  # motor revolutions per drum revolution
     rated_torque: 2.12 N*m         # 0x6076; torque offset/actual are per mille of this (at the motor)
@@ -90,7 +94,7 @@ control:
     sched_fifo_priority: 80        # SCHED_FIFO priority of the loop thread (0: off)
     lock_memory: true              # mlockall(MCL_CURRENT | MCL_FUTURE)
     cpus: [1]                      # CPU affinity of the loop thread ([]: no pinning)
-    cpu_wakeup_latency: 0 us       # PM QoS request (/dev/cpu_dma_latency) while the loop runs; off: none.
+    cpu_wakeup_latency: 0 us       # PM QoS request (/dev/cpu_dma_latency) while the loop runs; off: none
                                    # 0 keeps idle CPUs polling: on a VM host a halted vCPU woke
                                    # up to 19 ms late (10 misses/10k at 500 Hz), polling: 0.
 
@@ -116,5 +120,8 @@ interlocks:
 
 telemetry:
   ring: 60 s                       # every cycle kept this long in memory
-  postmortem: 10 s                 # written automatically on every fault
-  postmortem_dir: ../out/postmortem  # relative to this file, or absolute
+  postmortem: 10 s                 # written automatically on every fault, one file per fault
+  postmortem_dir: default          # default: <state dir>/postmortem ($STATE_DIRECTORY, /var/lib/cdps for
+                                   # root, ~/.local/state/cdps for a user); or a directory (relative to
+                                   # this file, or absolute)
+  postmortem_keep: 50              # post-mortem files kept in the directory (the oldest removed)

@@ -7,6 +7,7 @@ the key, the value and what was expected. Nothing downstream re-validates.
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 from dataclasses import dataclass, field, replace
@@ -15,15 +16,19 @@ from typing import Any, Iterable
 
 import yaml
 
+from controller import config_paths
+from controller.config_yaml import KeyProblem, check_known_keys, load_yaml
 from controller.units import UnitError, accepted_units, parse_quantity
 
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
     "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
     "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "Config", "load_config", "parse_config", "DEFAULT_CONFIG_PATH",
+    "load_config_from",
 ]
 
-DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "joint.yaml"
+# the default shipped in the package (controller/data; config/joint.yaml of the checkout)
+DEFAULT_CONFIG_PATH = config_paths.packaged("joint.yaml")
 
 BASE_HOLES = ("P1", "P2")
 PLATFORM_HOLES = ("Q1", "Q2")
@@ -102,6 +107,8 @@ class BusConfig:
     bitrate_bps: int
     load_ceiling: float       # fraction, e.g. 0.70
     trace_dir: str | None     # None: no trace recorded
+    trace_max_bytes: int = 64_000_000  # a trace file is rotated at this size (B)
+    trace_keep: int = 8       # trace files kept in trace_dir (the oldest are removed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -218,11 +225,13 @@ class InterlocksConfig:
 
 @dataclass(frozen=True, slots=True)
 class TelemetryConfig:
-    """Telemetry ring length (s of cycles), post-mortem length (s) and directory."""
+    """Telemetry ring length (s of cycles), post-mortem length (s), directory and how many
+    post-mortem files are kept there (the oldest are removed)."""
 
     ring_s: float = 60.0
     postmortem_s: float = 10.0
     postmortem_dir: str = "out/postmortem"
+    postmortem_keep: int = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -235,6 +244,7 @@ class Config:
     drives: DrivesConfig
     source: str = "<memory>"
     extra: dict = field(default_factory=dict, compare=False)
+    origin: str = field(default="", compare=False)  # controller.config_paths: which step found it
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
@@ -298,8 +308,11 @@ class _Section:
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.used, key=str)
         if unknown:
+            known = sorted(self.used)
+            near = difflib.get_close_matches(str(unknown[0]), known, n=1, cutoff=0.6)
+            hint = f"did you mean {near[0]}? " if near else ""
             raise ConfigError(self.key(str(unknown[0])), self.data[unknown[0]],
-                              "no such key here (unknown); known keys: " + ", ".join(sorted(self.used)))
+                              f"no such key here (unknown; {hint}known keys: " + ", ".join(known) + ")")
 
 
 def _bound(name: str, raw: Any, x: float, lo: float | None, hi: float | None, lo_open: bool) -> None:
@@ -418,20 +431,39 @@ def _limits(sec: _Section) -> LimitsConfig:
     return LimitsConfig(floor, ceiling, max_tilt, yaw_lo, yaw_hi, lift_lo, lift_hi, cond, margin)
 
 
-def _bus(sec: _Section) -> BusConfig:
+def _path(sec: _Section, k: str, base_dir: Path, state_sub: str, *, none_ok: bool = False) -> str | None:
+    """A path value, one rule for every path key: absolute, or relative to the configuration
+    file's directory; ``default``: ``state_sub`` in the state directory (config_paths.state_dir);
+    ``none`` (if allowed): None."""
+    v = sec.raw(k)
+    if none_ok and v in (None, "none"):
+        return None
+    if not isinstance(v, str) or not v:
+        raise ConfigError(sec.key(k), v, ("'none', " if none_ok else "")
+                          + "'default' (the state directory) or a directory path (relative to the configuration file)")
+    if v == "default":
+        return str(config_paths.state_dir() / state_sub)
+    return str(Path(v)) if os.path.isabs(v) else str((Path(base_dir) / v).resolve())
+
+
+def _count(sec: _Section, k: str, lo: int, hi: int) -> int:
+    v = sec.raw(k)
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise ConfigError(sec.key(k), v, f"a whole number of files in [{lo}, {hi}]")
+    return int(v)
+
+
+def _bus(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> BusConfig:
     interface = sec.string("interface", ("socketcan", "virtual"))
     channel = sec.string("channel")
     bitrate = sec.q("bitrate", "bitrate", lo=0.0, hi=1e6)
     load = sec.q("load_ceiling", "ratio", lo=0.0, hi=1.0)
-    trace = sec.raw("trace")
-    if trace in (None, "none"):
-        trace_dir = None
-    elif isinstance(trace, str) and trace:
-        trace_dir = trace
-    else:
-        raise ConfigError(sec.key("trace"), trace, "'none' or a directory path")
+    trace_dir = _path(sec, "trace", base_dir, "trace", none_ok=True)
+    max_size = sec.q("trace_max_size", "size", lo=10e3, lo_open=False, hi=100e9) if sec.has("trace_max_size") \
+        else float(BusConfig.trace_max_bytes)
+    keep = _count(sec, "trace_keep", 1, 10000) if sec.has("trace_keep") else BusConfig.trace_keep
     sec.done()
-    return BusConfig(interface, channel, int(round(bitrate)), load, trace_dir)
+    return BusConfig(interface, channel, int(round(bitrate)), load, trace_dir, int(max_size), keep)
 
 
 def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
@@ -450,18 +482,8 @@ def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
         ms = t[k] * 1e3
         if abs(ms - round(ms)) > 1e-6 or ms > 65535:
             raise ConfigError(sec.key(k), sec.data[k], "a whole number of milliseconds, <= 65535 ms (CANopen 16-bit ms field)")
-    units = sec.sub("units")
-    eds_raw = units.string("eds")
-    eds = (base_dir / eds_raw).resolve() if not os.path.isabs(eds_raw) else Path(eds_raw)
-    if not eds.is_file():
-        raise ConfigError(units.key("eds"), eds_raw, f"an existing EDS file (looked at {eds})")
-    cpr = units.number("counts_per_rev", lo=1, hi=2**31 - 1, integer=True)
-    gear = units.number("gear_ratio", lo=0.0, lo_open=True, hi=1000.0)
-    rated = units.q("rated_torque", "torque", lo=0.0)
-    zl_raw = units.raw("zero_length")
-    zero_home = zl_raw == "home"
-    zero_len = math.nan if zero_home else units.q("zero_length", "length", lo=0.0, hi=10.0)
-    units.done()
+    shared_raw = sec.raw("units")
+    shared = _drive_units(sec.sub("units"), base_dir)
     nodes_raw = sec.raw("nodes")
     if not isinstance(nodes_raw, list) or len(nodes_raw) != 4:
         raise ConfigError(sec.key("nodes"), nodes_raw, "a list of exactly 4 drives, in cable order")
@@ -476,12 +498,19 @@ def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
         direction = ns.number("direction", integer=True)
         if direction not in (1, -1):
             raise ConfigError(ns.key("direction"), direction, "1 or -1")
+        u = shared
+        if ns.has("units"):  # per-drive override of some shared keys (validated the same way)
+            own = ns.raw("units")
+            if not isinstance(own, dict):
+                raise ConfigError(ns.key("units"), own, "a mapping of drives.units keys to override")
+            u = _drive_units(_Section(ns.key("units"), {**shared_raw, **own}), base_dir)
         ns.done()
         ci = by_name[cable]
+        eds, cpr, gear, rated, zero_len = u
         nodes.append(DriveConfig(
             cable=cable, node_id=int(node_id), eds_path=str(eds), counts_per_rev=int(cpr),
             gear_ratio=float(gear), direction=int(direction), rated_torque_nm=rated,
-            zero_length_m=home_lengths[ci] if zero_home else zero_len,
+            zero_length_m=home_lengths[ci] if math.isnan(zero_len) else zero_len,
             drum_radius_m=cables[ci].drum_radius_m))
     ids = [n.node_id for n in nodes]
     if len(set(ids)) != 4 or master_id in ids:
@@ -497,6 +526,22 @@ def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
                         state_timeout_s=t["state_timeout"])
 
 
+def _drive_units(units: _Section, base_dir: Path) -> tuple[Path, int, float, float, float]:
+    """drives.units (or a node's merged override): (EDS path, counts/rev, gear ratio, rated
+    torque N*m, zero length m; NaN for "home")."""
+    eds_raw = units.string("eds")
+    eds = (base_dir / eds_raw).resolve() if not os.path.isabs(eds_raw) else Path(eds_raw)
+    if not eds.is_file():
+        raise ConfigError(units.key("eds"), eds_raw, f"an existing EDS file (looked at {eds})")
+    cpr = units.number("counts_per_rev", lo=1, hi=2**31 - 1, integer=True)
+    gear = units.number("gear_ratio", lo=0.0, lo_open=True, hi=1000.0)
+    rated = units.q("rated_torque", "torque", lo=0.0)
+    zl_raw = units.raw("zero_length")
+    zero_len = math.nan if zl_raw == "home" else units.q("zero_length", "length", lo=0.0, hi=10.0)
+    units.done()
+    return eds, int(cpr), float(gear), rated, zero_len
+
+
 def _daemon(sec: _Section) -> DaemonConfig:
     sock = sec.string("socket")
     group = sec.string("group")
@@ -506,6 +551,11 @@ def _daemon(sec: _Section) -> DaemonConfig:
     return DaemonConfig(socket_path=None if sock == "default" else sock,
                         group=None if group == "none" else group,
                         max_clients=int(clients), max_message_bytes=int(message))
+
+
+def _is_off(v: Any) -> bool:
+    """``off`` as the comments write it: YAML 1.1 reads a bare off as false, quoted "off" as text."""
+    return v is False or v == "off"
 
 
 def _flag(sec: _Section, k: str) -> bool:
@@ -533,7 +583,7 @@ def _control(sec: _Section) -> ControlConfig:
         raise ConfigError(rt.key("cpus"), cpus_raw, "a list of CPU numbers (0..1023), [] for no pinning")
     wake_raw = rt.raw("cpu_wakeup_latency")
     try:
-        wake = None if wake_raw == "off" else rt.q("cpu_wakeup_latency", "time", lo=0.0, lo_open=False, hi=0.01)
+        wake = None if _is_off(wake_raw) else rt.q("cpu_wakeup_latency", "time", lo=0.0, lo_open=False, hi=0.01)
     except ConfigError as e:
         raise ConfigError(e.key, e.value, e.expected + ", or off (no PM QoS request)") from None
     rt.done()
@@ -578,20 +628,30 @@ def _interlocks(sec: _Section) -> InterlocksConfig:
     return c
 
 
-def _telemetry(sec: _Section) -> TelemetryConfig:
+def _telemetry(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> TelemetryConfig:
     ring = sec.q("ring", "time", lo=0.0, hi=3600.0)
     pm = sec.q("postmortem", "time", lo=0.0, hi=ring)
-    d = sec.string("postmortem_dir")
+    d = _path(sec, "postmortem_dir", base_dir, "postmortem")
+    keep = _count(sec, "postmortem_keep", 1, 10000) if sec.has("postmortem_keep") else TelemetryConfig.postmortem_keep
     sec.done()
-    return TelemetryConfig(ring_s=ring, postmortem_s=pm, postmortem_dir=d)
+    return TelemetryConfig(ring_s=ring, postmortem_s=pm, postmortem_dir=str(d), postmortem_keep=keep)
 
 
 # --------------------------------------------------------------------------- entry points
+def _known_keys(data: Any) -> None:
+    """A misspelt key is reported (with the nearest known key) before any missing-key error."""
+    try:
+        check_known_keys(data)
+    except KeyProblem as e:
+        raise ConfigError(e.key, e.value, e.expected) from None
+
+
 def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent,
                  source: str = "<memory>") -> Config:
     """Validate a parsed YAML tree into a Config. Raises ConfigError naming the key."""
     from controller.model import statics  # the model validates consistency (l0, reachable pretension)
 
+    _known_keys(data)
     root = _Section("", data)
     cables = _cables("cables", root.raw("cables"))
     joint = _joint(root.sub("joint"), cables)
@@ -613,15 +673,13 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
                               f"{c.motor_torque_nm / c.drum_radius_m:g} N")
     joint = statics.complete_joint_config(joint, limits)  # solves l0, checks reachability
     home_lengths = statics.home_lengths(joint)
-    bus = _bus(root.sub("bus"))
+    bus = _bus(root.sub("bus"), Path(base_dir))
     drives = _drives(root.sub("drives"), cables, Path(base_dir), home_lengths)
     daemon = _daemon(root.sub("daemon")) if root.has("daemon") else DaemonConfig()
     control = _control(root.sub("control")) if root.has("control") else ControlConfig()
     trajectory = _trajectory(root.sub("trajectory")) if root.has("trajectory") else TrajectoryConfig()
     interlocks = _interlocks(root.sub("interlocks")) if root.has("interlocks") else InterlocksConfig()
-    telemetry = _telemetry(root.sub("telemetry")) if root.has("telemetry") else TelemetryConfig()
-    if telemetry.postmortem_dir and not os.path.isabs(telemetry.postmortem_dir):
-        telemetry = replace(telemetry, postmortem_dir=str((Path(base_dir) / telemetry.postmortem_dir).resolve()))
+    telemetry = _telemetry(root.sub("telemetry"), Path(base_dir)) if root.has("telemetry") else TelemetryConfig()
     root.done()
     return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source,
                   daemon=daemon, control=control, trajectory=trajectory, interlocks=interlocks,
@@ -636,10 +694,19 @@ def load_config(path: str | os.PathLike | None = None) -> Config:
     except OSError as e:
         raise ConfigError("<file>", str(p), f"a readable configuration file ({e.strerror})") from None
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(text)
     except yaml.YAMLError as e:
         raise ConfigError("<file>", str(p), f"valid YAML ({e})") from None
-    return parse_config(data, base_dir=p.resolve().parent, source=str(p))
+    except KeyProblem as e:
+        raise ConfigError(e.key, e.value, e.expected) from None
+    return parse_config(data, base_dir=p.resolve().parent, source=str(p.absolute()))
+
+
+def load_config_from(cli: str | os.PathLike | None = None) -> Config:
+    """The entry points' loader: the file found by controller.config_paths.find_config
+    (--config, $CDPS_CONFIG, /etc/cdps/joint.yaml, the packaged default); ``origin`` says which."""
+    src = config_paths.find_config(cli)
+    return replace(load_config(src.path), origin=src.origin)
 
 
 def with_payload(cfg: Config, payload: Payload) -> Config:

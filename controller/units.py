@@ -81,6 +81,14 @@ _UNITS: dict[str, tuple[str, float]] = {
     "kV/mm": ("field", 1e6),
     "kV/cm": ("field", 1e5),
     "MV/m": ("field", 1e6),
+    # data size (disk bounds of traces and post-mortems)
+    "B": ("size", 1.0),
+    "kB": ("size", 1e3),
+    "MB": ("size", 1e6),
+    "GB": ("size", 1e9),
+    "KiB": ("size", 1024.0),
+    "MiB": ("size", 1024.0 ** 2),
+    "GiB": ("size", 1024.0 ** 3),
 }
 
 # dimension -> accepted unit spellings (for error messages)
@@ -94,7 +102,7 @@ _SI_NAME = {
     "stiffness": "N/m", "rigidity": "N/strain", "acceleration": "m/s^2", "time": "s",
     "frequency": "Hz", "bitrate": "bit/s", "velocity": "m/s", "angular_velocity": "rad/s",
     "angular_acceleration": "rad/s^2", "jerk": "m/s^3", "angular_jerk": "rad/s^3",
-    "voltage": "V", "field": "V/m", "ratio": "1",
+    "voltage": "V", "field": "V/m", "ratio": "1", "size": "B",
 }
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"

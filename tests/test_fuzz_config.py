@@ -42,7 +42,11 @@ PATHS = list(_paths(BASE))
 def _set(tree, path, value, delete=False):
     node = tree
     for k in path[:-1]:
+        if not isinstance(node, (dict, list)):
+            return  # an earlier edit replaced a parent by a scalar: this edit has no place
         node = node[k]
+    if not isinstance(node, (dict, list)):
+        return
     if delete:
         if isinstance(node, dict):
             del node[path[-1]]
