@@ -23,8 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from controller.service import api
-from controller.config import Config, ConfigError, load_config
+from controller.config import Config, ConfigError, load_config_from
+from controller.service import sdnotify
 from controller.service.server import ApiServer, ServerError
+from controller.version import add_version_option, package_version
 
 __all__ = ["main", "run", "ControllerDispatcher", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
 
@@ -95,7 +97,8 @@ class ControllerDispatcher:
         lim = cfg.limits
         return {
             "protocol": api.PROTOCOL_VERSION, "daemon": "cdpsd", "pid": os.getpid(),
-            "mode": "sim" if self.sim_mode else "real", "config": cfg.source,
+            "mode": "sim" if self.sim_mode else "real", "config": cfg.source, "config_origin": cfg.origin,
+            "version": package_version(),
             "rate_hz": cfg.control.rate_hz,
             "bus": {"interface": cfg.bus.interface, "channel": cfg.bus.channel},
             "cables": [c.name for c in cfg.joint.cables],
@@ -273,7 +276,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cdpsd", description="CDPS wrist joint controller daemon.")
     ap.add_argument("--sim", action="store_true",
                     help="embed four simulated drives on an in-process virtual CAN bus (no hardware)")
-    ap.add_argument("--config", metavar="FILE", help="configuration file (default config/joint.yaml)")
+    ap.add_argument("--config", metavar="FILE", help="configuration file (default: $CDPS_CONFIG, "
+                    "else /etc/cdps/joint.yaml, else the packaged default)")
+    ap.add_argument("--check-config", nargs="?", const="", metavar="FILE",
+                    help="validate FILE (default: as --config) and print it resolved, then exit 0 (2: refused)")
+    ap.add_argument("--channel", metavar="IFACE", help="CAN interface, overriding bus.channel (cdpsd@IFACE.service)")
+    add_version_option(ap, "cdpsd", protocol=api.PROTOCOL_VERSION)
     ap.add_argument("--socket", metavar="PATH", help="API socket (default: daemon.socket of the "
                     f"configuration, else {api.default_socket_path()})")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
@@ -311,11 +319,17 @@ def run(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if args.log_level != "DEBUG":  # canopen logs every SDO transfer at INFO
         logging.getLogger("canopen").setLevel(logging.WARNING)
+    if args.check_config is not None:
+        from controller.check_config import check_config
+        return check_config(args.check_config or args.config)
     try:
-        cfg = load_config(args.config)
+        cfg = load_config_from(args.config)
     except ConfigError as e:
-        log.error("bad configuration %s: %s", args.config or "config/joint.yaml", e)
+        log.error("bad configuration: %s", e)
         return EXIT_USAGE
+    log.info("configuration %s (%s)", cfg.source, cfg.origin)
+    if args.channel:
+        cfg = replace(cfg, bus=replace(cfg.bus, channel=args.channel))
     if args.sim:
         cfg = sim_config(cfg)
     elif cfg.bus.interface == "virtual":
@@ -342,6 +356,7 @@ def run(argv: list[str] | None = None) -> int:
     ctl = None
     drives = None
     loop_died = False
+    watchdog = None
     try:
         # 1. the socket first: a second daemon must fail before it touches the bus
         class _Starting:  # answers until the controller exists (not served before start())
@@ -376,6 +391,7 @@ def run(argv: list[str] | None = None) -> int:
             log.error("start-up fault: %s (the daemon keeps serving; `cdpsctl status`)", af.get("cause"))
         elif state == "DISABLED":
             log.info("state DISABLED: drives connected, powered off; `cdpsctl pretension` to start")
+            watchdog = sdnotify.ready(lambda: ctl.ring.count)  # systemd: READY=1, loop-fed WatchdogSec
         # 4. wait for a signal (or the loop thread dying)
         loop_thread = getattr(ctl, "_thread", None)
         while not stop.event.wait(0.5):
@@ -393,6 +409,7 @@ def run(argv: list[str] | None = None) -> int:
         return EXIT_FAILED
     log.info("signal %s: stopping motion, disabling the drives",
              signal.Signals(stop.signal).name if stop.signal else "none")
+    sdnotify.stopping(watchdog)
     ok = _cleanup(server, ctl, drives, sim)
     log.info("cdpsd stopped%s", "" if ok else " (the loop did not end in time)")
     return EXIT_OK if ok and not loop_died else EXIT_FAILED

@@ -15,7 +15,8 @@ import re
 import sys
 from typing import Sequence
 
-from controller.config import Config, ConfigError, Payload, load_config
+from controller.config import Config, ConfigError, Payload, load_config_from
+from controller.version import add_version_option
 from controller.model.kinematics import FKError, Pose, forward_kinematics, paper_from_pose
 from controller.model.joint import model_from_joint
 from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics, stability
@@ -44,9 +45,11 @@ class _Parser(argparse.ArgumentParser):
 
 def _load(args) -> Config:
     try:
-        return load_config(args.config)
+        cfg = load_config_from(args.config)
     except ConfigError as e:
-        raise CliError(f"bad configuration {args.config or 'config/joint.yaml'}: {e}") from None
+        raise CliError(f"bad configuration: {e}") from None
+    logging.getLogger("cdpsctl").info("configuration %s (%s)", cfg.source, cfg.origin)
+    return cfg
 
 
 # ----------------------------------------------------------------------------- ik
@@ -264,13 +267,20 @@ def _plot_workspace(wm, cfg: Config, path: str) -> None:
 
 # ----------------------------------------------------------------------------- parser
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="FILE", help="configuration file (default config/joint.yaml)")
+    p.add_argument("--config", metavar="FILE", help="configuration file (default: $CDPS_CONFIG, "
+                   "else /etc/cdps/joint.yaml, else the packaged default)")
     p.add_argument("--json", action="store_true", help="print one JSON object (SI keys)")
+
+
+def _protocol() -> int:
+    from controller.service.api import PROTOCOL_VERSION
+    return PROTOCOL_VERSION
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="cdpsctl", description="Command line of the CDPS wrist joint controller.")
     ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    add_version_option(ap, "cdpsctl", protocol=_protocol())
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     ang, length = quantity("angle"), quantity("length")

@@ -31,13 +31,16 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cdps-drive-sim",
                                 description="Simulated CiA 402 cable drives with the joint as their load.")
     p.add_argument("--channel", required=True, help="CAN channel, e.g. vcan0 (virtual: any name)")
-    p.add_argument("--config", default=None, help="joint configuration (default config/joint.yaml)")
+    p.add_argument("--config", default=None, help="joint configuration (default: $CDPS_CONFIG, "
+                   "else /etc/cdps/joint.yaml, else the packaged default)")
     p.add_argument("--interface", default="socketcan", choices=("socketcan", "virtual", "pair"),
                    help="python-can interface (default socketcan; pair: the channel is an inherited "
                         "socket-pair file descriptor)")
     p.add_argument("--fault", action="append", default=[], metavar="'FAULT NODE [VALUE]'",
                    help="fault active from the start, as after 'inject', e.g. --fault 'snap 2' (repeatable)")
     p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    from controller.version import add_version_option
+    add_version_option(p, "cdps-drive-sim")
     return p
 
 
@@ -51,13 +54,13 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level, stream=sys.stderr, format="sim %(levelname)s %(name)s: %(message)s")
     import can
 
-    from controller.config import ConfigError, load_config
+    from controller.config import ConfigError, load_config_from
 
     from .faults import CommandError, FaultSwitches
     from .network import SimNetwork, sim_can_filters
 
     try:
-        cfg = load_config(args.config)
+        cfg = load_config_from(args.config)
     except (ConfigError, OSError) as exc:
         _say(f"ERROR config: {exc}")
         return 2

@@ -26,6 +26,8 @@ __all__ = ["main"]
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cdps-insulation", description=__doc__.split("\n")[0])
+    from controller.version import add_version_option
+    add_version_option(p, "cdps-insulation")
     sub = p.add_subparsers(dest="cmd")
     run = sub.add_parser("run", help="field along the evaluation line over the plate-thickness sweep")
     val = sub.add_parser("validate", help="analytic validation cases of the CSM solver")

@@ -12,6 +12,7 @@ from typing import Any
 
 import yaml
 
+from controller.config_paths import packaged
 from controller.units import UnitError, accepted_units, parse_quantity
 
 __all__ = [
@@ -20,7 +21,7 @@ __all__ = [
     "DEFAULT_PATH", "VOLTAGE_MEANINGS",
 ]
 
-DEFAULT_PATH = Path(__file__).resolve().parent.parent.parent / "config" / "insulation.yaml"
+DEFAULT_PATH = packaged("insulation.yaml")  # shipped in the package (config/insulation.yaml)
 VOLTAGE_MEANINGS = ("rms", "peak", "line_to_line_rms")
 
 
