@@ -17,6 +17,7 @@ from typing import Iterable
 import can
 
 from .base import DriveError
+from .retention import prune_oldest
 from .pdo import emcy_cob_id, heartbeat_cob_id, sdo_tx_cob_id, tpdo_cob_id
 
 __all__ = ["BusError", "drive_filters", "open_bus", "TracedBus", "trace_path_for", "INTERFACES"]
@@ -104,11 +105,14 @@ def open_bus(bus_cfg, node_ids: Iterable[int] | None = None, *, trace_path: str 
                       receive_own_messages=receive_own_messages)
     else:
         raise BusError(f"bus.interface must be one of {INTERFACES}, got {bus_cfg.interface!r}")
+    keep = None
     if trace_path is None and getattr(bus_cfg, "trace_dir", None):
         trace_path = trace_path_for(bus_cfg.trace_dir, bus_cfg.channel)
+        keep = getattr(bus_cfg, "trace_keep", None)  # the configured directory is bounded by count
     if trace_path is not None:
         try:
-            return TracedBus(bus, trace_path, channel=bus_cfg.channel)
+            return TracedBus(bus, trace_path, channel=bus_cfg.channel,
+                             max_bytes=int(getattr(bus_cfg, "trace_max_bytes", 0) or 0), keep=keep)
         except OSError as e:
             bus.shutdown()
             raise BusError(f"bus.trace: cannot write trace file {trace_path!r}: {e}") from None
@@ -122,12 +126,36 @@ def trace_path_for(trace_dir: str, channel: str, stem: str = "cdps") -> str:
     return os.path.join(trace_dir, f"{stem}-{stamp}-{os.getpid()}-{channel}.log")
 
 
-def _make_writer(path: str, channel: str):
-    if path.endswith(".log"):
-        return can.CanutilsLogWriter(path, channel=channel)
-    if path.endswith(".asc"):
-        return can.ASCWriter(path)
-    raise ValueError(f"trace file must end in .log (candump) or .asc, got {path!r}")
+TRACE_PATTERN = "cdps-*.log"   # the files trace_path_for names (and their rotated segments)
+
+
+def _make_writer(path: str, channel: str, max_bytes: int = 0, keep: int | None = None):
+    """A python-can writer for ``path``; with ``max_bytes`` a SizedRotatingLogger that starts a
+    new file at that size (the full one renamed <stem>_<time>_#NNN.log) and, with ``keep``,
+    removes the oldest trace files of the directory beyond ``keep``."""
+    if not (path.endswith(".log") or path.endswith(".asc")):
+        raise ValueError(f"trace file must end in .log (candump) or .asc, got {path!r}")
+    kw = {"channel": channel} if path.endswith(".log") else {}
+    if max_bytes <= 0:
+        return can.CanutilsLogWriter(path, **kw) if path.endswith(".log") else can.ASCWriter(path)
+    w = can.SizedRotatingLogger(path, max_bytes=max_bytes, **kw)
+    if keep is not None:
+        def rotate(source: str, dest: str) -> None:
+            if os.path.exists(source):
+                os.rename(source, dest)
+            if keep > 1:  # the new live file (created next) is the keep-th
+                prune_oldest(os.path.dirname(os.path.abspath(path)), TRACE_PATTERN, keep - 1)
+            elif os.path.exists(dest):
+                os.unlink(dest)
+        w.rotator = rotate
+        prune_oldest(os.path.dirname(os.path.abspath(path)), TRACE_PATTERN, keep, exclude=(path,))
+    return w
+
+
+def _file_of(writer):
+    """The open file object of a writer (a rotating logger holds its current writer)."""
+    inner = getattr(writer, "writer", writer)
+    return getattr(inner, "file", None)
 
 
 class TracedBus(can.BusABC):
@@ -137,10 +165,11 @@ class TracedBus(can.BusABC):
     Sent frames without a timestamp are stamped with time.time() (wall clock, as received ones).
     """
 
-    def __init__(self, bus: can.BusABC, path: str, channel: str | None = None) -> None:
+    def __init__(self, bus: can.BusABC, path: str, channel: str | None = None, *,
+                 max_bytes: int = 0, keep: int | None = None) -> None:
         self._inner = bus
         self.path = path
-        self._writer = _make_writer(path, channel or str(bus.channel_info))
+        self._writer = _make_writer(path, channel or str(bus.channel_info), max_bytes, keep)
         self._lock = threading.Lock()          # start-up: canopen's notifier thread also logs
         self.frames_logged = 0
         super().__init__(channel=getattr(bus, "channel", channel), can_filters=None)
@@ -181,8 +210,9 @@ class TracedBus(can.BusABC):
 
     def flush_trace(self) -> None:
         with self._lock:
-            if self._writer is not None and hasattr(self._writer, "file"):
-                self._writer.file.flush()
+            f = _file_of(self._writer) if self._writer is not None else None
+            if f is not None:
+                f.flush()
 
     def shutdown(self) -> None:
         with self._lock:

@@ -42,7 +42,8 @@ from controller.model.joint import model_from_joint
 from controller.runtime.rt import apply_realtime, gc_frozen, set_switch_interval
 from controller.control.states import FaultClass, FaultHistory, FaultRecord, State, fault_class, transition
 from controller.model.statics import solve_statics, stability, stability_steps
-from controller.runtime.telemetry import STATE_CODES, Ring, postmortem_path, write_csv
+from controller.runtime.telemetry import (STATE_CODES, Ring, postmortem_path, prune_postmortems, unique_path,
+                                          write_csv)
 from controller.control.trajectory import MotionState, PlanError, Planner, plan_offline
 
 __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
@@ -1013,7 +1014,10 @@ class Controller:
                 if rec is not None:
                     meta.update({"fault": rec.code, "class": rec.cls.value, "cause": rec.cause,
                                  "fault_time_s": rec.time_s})
+                path = unique_path(path) if kind == "postmortem" else path
                 n = write_csv(path, snap, title=kind, meta=meta, pause=self._yield_to_loop)
+                if kind == "postmortem":  # bounded disk use: telemetry.postmortem_keep files
+                    prune_postmortems(path, self.cfg.telemetry.postmortem_keep)
                 self._done_q.append(("write", (kind, path, n, reply, rec, None)))
             except Exception as e:
                 self._done_q.append(("write", (item[0], item[1], 0, item[4], item[5], str(e))))
@@ -1288,8 +1292,9 @@ class Controller:
         keep = []
         for due, rec in self._postmortems:
             if now >= due or self._stop_evt.is_set():
-                cur = next((e for e in self.history.entries if e.time_s == rec.time_s and e.code == rec.code), rec)
-                path = postmortem_path(self.cfg.telemetry.postmortem_dir, rec.code, rec.wall_time)
+                cur = next((e for e in self.history.entries if e.time_s == rec.time_s and e.code == rec.code
+                            and e.drive == rec.drive), rec)
+                path = postmortem_path(self.cfg.telemetry.postmortem_dir, rec.code, rec.wall_time, drive=rec.drive)
                 rows = min(int(self.cfg.telemetry.postmortem_s * self.cfg.control.rate_hz), self.ring.max_rows())
                 self._submit_write(("postmortem", path, rows, self.ring.count, None, cur))
             else:

@@ -17,7 +17,10 @@ import time
 from array import array
 from typing import Sequence
 
-__all__ = ["COLUMNS", "Ring", "Snapshot", "write_csv", "read_csv", "postmortem_path"]
+__all__ = ["COLUMNS", "Ring", "Snapshot", "write_csv", "read_csv", "postmortem_path", "unique_path",
+           "prune_postmortems", "POSTMORTEM_PATTERN"]
+
+POSTMORTEM_PATTERN = "postmortem-*.csv"
 
 _POSE = (("roll", "rad"), ("pitch", "rad"), ("yaw", "rad"), ("lift", "m"))
 
@@ -177,9 +180,30 @@ def read_csv(path: str) -> tuple[dict[str, str], dict[str, list[float]]]:
     return meta, cols
 
 
-def postmortem_path(directory: str, code: str, wall_time: float | None = None) -> str:
-    """A unique post-mortem file name in ``directory`` for fault ``code``."""
+def postmortem_path(directory: str, code: str, wall_time: float | None = None, *,
+                    drive: int | None = None) -> str:
+    """The post-mortem file name in ``directory`` for fault ``code`` (of drive node ``drive``):
+    faults of one cycle differ by code or drive; ``unique_path`` settles any remaining tie."""
     t = time.time() if wall_time is None else wall_time
     stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(t)) + f".{int((t % 1) * 1000):03d}"
     safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in code)
-    return os.path.join(directory, f"postmortem-{stamp}-{safe}.csv")
+    node = f"-node{int(drive)}" if drive is not None else ""
+    return os.path.join(directory, f"postmortem-{stamp}-{safe}{node}.csv")
+
+
+def unique_path(path: str) -> str:
+    """``path``, or ``<stem>-2<ext>``, ``-3``, ... if taken: one file per fault, never an
+    overwrite (called by the single writer thread, so the check and the write do not race)."""
+    stem, ext = os.path.splitext(path)
+    n, out = 1, path
+    while os.path.exists(out) or os.path.exists(out + ".part"):
+        n += 1
+        out = f"{stem}-{n}{ext}"
+    return out
+
+
+def prune_postmortems(written: str, keep: int) -> list[str]:
+    """After writing the post-mortem ``written``: keep it and the newest others of its directory,
+    ``keep`` files in all (telemetry.postmortem_keep). Returns the removed paths."""
+    from drivers.retention import prune_oldest
+    return prune_oldest(os.path.dirname(os.path.abspath(written)), POSTMORTEM_PATTERN, keep, exclude=(written,))
