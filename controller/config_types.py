@@ -84,6 +84,8 @@ class BusConfig:
     bitrate_bps: int
     load_ceiling: float       # fraction, e.g. 0.70
     trace_dir: str | None     # None: no trace recorded
+    trace_max_bytes: int = 64_000_000  # a trace file is rotated at this size (B)
+    trace_keep: int = 8       # trace files kept in trace_dir (the oldest are removed)
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,11 +202,13 @@ class InterlocksConfig:
 
 @dataclass(frozen=True, slots=True)
 class TelemetryConfig:
-    """Telemetry ring length (s of cycles), post-mortem length (s) and directory."""
+    """Telemetry ring length (s of cycles), post-mortem length (s), directory and how many
+    post-mortem files are kept there (the oldest are removed)."""
 
     ring_s: float = 60.0
     postmortem_s: float = 10.0
     postmortem_dir: str = "out/postmortem"
+    postmortem_keep: int = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -222,3 +226,4 @@ class Config:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     interlocks: InterlocksConfig = field(default_factory=InterlocksConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    origin: str = field(default="", compare=False)  # controller.config_paths: which step found it

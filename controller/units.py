@@ -80,6 +80,14 @@ _UNITS: dict[str, tuple[str, float]] = {
     "kV/mm": ("field", 1e6),
     "kV/cm": ("field", 1e5),
     "MV/m": ("field", 1e6),
+    # data size (disk bounds of traces and post-mortems)
+    "B": ("size", 1.0),
+    "kB": ("size", 1e3),
+    "MB": ("size", 1e6),
+    "GB": ("size", 1e9),
+    "KiB": ("size", 1024.0),
+    "MiB": ("size", 1024.0 ** 2),
+    "GiB": ("size", 1024.0 ** 3),
 }
 
 # dimension -> accepted unit spellings (for error messages)

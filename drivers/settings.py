@@ -15,13 +15,16 @@ __all__ = ["BusSettings", "DriveNode", "MasterSettings"]
 @dataclass(frozen=True, slots=True)
 class BusSettings:
     """A CAN bus: python-can interface ("socketcan" | "virtual") and channel, bitrate (bit/s),
-    the bus-load ceiling (fraction of the bitrate) and a trace directory (None: no trace)."""
+    the bus-load ceiling (fraction of the bitrate) and a trace directory (None: no trace) whose
+    files rotate at trace_max_bytes (0: never) and of which trace_keep are kept (None: all)."""
 
     interface: str
     channel: str
     bitrate_bps: int
     load_ceiling: float
     trace_dir: str | None = None
+    trace_max_bytes: int = 0
+    trace_keep: int | None = None
 
 
 @dataclass(frozen=True, slots=True)

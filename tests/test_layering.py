@@ -32,34 +32,41 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     # The simulated drives: the CAN side's codecs and buses, nothing from controller/ ...
     "drivers.sim": ("drivers",),
     # ... except its composition root, which reads the one configuration file.
-    "drivers.sim.cli": ("drivers", "controller.config"),
+    "drivers.sim.cli": ("drivers", "controller.config", "controller.config_paths", "controller.version"),
     # Pure physics: kinematics, statics, linear algebra, the joint's physical types. No config, no I/O.
     "controller.model": (),
     "controller.units": (),
+    # Leaves at the edges: the package version, where the configuration file is, the YAML reader.
+    "controller.version": (),
+    "controller.config_paths": (),
+    "controller.config_yaml": (),
     # The configuration's frozen dataclasses: physical types come from the physics.
     "controller.config_types": ("controller.model", "controller.units"),
     # YAML -> config_types, and the builders from a config to the model and to the drivers' settings.
     "controller.config": ("controller.config_types", "controller.model", "controller.units",
-                          "drivers.pdo", "drivers.settings"),
+                          "controller.config_paths", "controller.config_yaml", "drivers.pdo", "drivers.settings"),
+    # cdpsd --check-config: the configuration resolved, with derived values and the bus budget.
+    "controller.check_config": ("controller.config", "controller.config_types", "controller.model",
+                                "controller.units", "drivers.busload"),
     # Pure decisions: states, trajectories, interlocks, workspace; on the physics and plain config data.
     "controller.control": ("controller.model", "controller.units", "controller.config_types"),
     # The loop thread's shell: decisions, physics, configuration, and the drives through the
     # DriveSet interface (drivers.base) and the CAN side's plain codecs; never a concrete drive set.
     "controller.runtime": ("controller.control", "controller.model", "controller.units", "controller.config",
-                           "controller.config_types", "drivers.base", "drivers.busload", "drivers.pdo"),
+                           "controller.config_types", "drivers.base", "drivers.busload", "drivers.pdo", "drivers.retention"),
     # The API, server, dispatcher and client: the wire protocol; no loop, no drivers.
     "controller.service": ("controller.control", "controller.model", "controller.units", "controller.config",
-                           "controller.config_types", "controller.runtime"),
+                           "controller.config_types", "controller.runtime", "controller.version"),
     # The command line: offline (model, workspace) and online (through the service's client).
     "controller.cli": ("controller.service", "controller.control", "controller.model", "controller.units",
                        "controller.config", "controller.config_types", "controller.runtime.telemetry",
-                       "drivers.pdo"),
+                       "drivers.pdo", "controller.version"),
     # The composition root: the only module that names a concrete drive set (drivers.cia402, drivers.sim).
     "controller.daemon": ("controller", "drivers"),
     # Its helper for the simulator's truth: the configuration read as the simulator's own Truth.
     "controller.sim_truth": ("controller.config", "controller.config_types", "drivers.sim.truth"),
     # The insulation (CSM) tool: its own package and the unit parser.
-    "insulation": ("controller.units",),
+    "insulation": ("controller.units", "controller.version", "controller.config_paths"),
 }
 
 # Edges that break the rule today and have an issue that removes them. The test fails when one

@@ -29,10 +29,10 @@ __all__ = ["main"]
 
 
 def _truth(config: str | None, truth: str | None):
-    from drivers.sim.cli import DEFAULT_CONFIG
+    from controller.config_paths import find_config
     from drivers.sim.truth import load_truth, overlay_file
 
-    t = load_truth(config or DEFAULT_CONFIG)
+    t = load_truth(str(find_config(config).path))
     return overlay_file(t, truth) if truth else t
 
 

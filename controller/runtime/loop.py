@@ -85,7 +85,8 @@ class Controller(LoopShell, Operations):
         self.validator = Validator(self.model, cfg, self.names, self.period_s)
         self.recorder = Recorder(self.ring, rate_hz=cfg.control.rate_hz, config_source=cfg.source,
                                  postmortem_dir=cfg.telemetry.postmortem_dir,
-                                 postmortem_s=cfg.telemetry.postmortem_s, pause=self._yield_to_loop)
+                                 postmortem_s=cfg.telemetry.postmortem_s,
+                                 postmortem_keep=cfg.telemetry.postmortem_keep, pause=self._yield_to_loop)
         J = jacobian(self.model.geo, home)
         ist, lim = cfg.interlocks, cfg.limits
         self._pt_params = PretensionParams(

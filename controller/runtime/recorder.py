@@ -16,7 +16,7 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 from controller.control.states import FaultRecord
-from controller.runtime.telemetry import Ring, postmortem_path, write_csv
+from controller.runtime.telemetry import Ring, postmortem_path, prune_postmortems, unique_path, write_csv
 
 __all__ = ["Recorder", "Written", "POSTMORTEM_DELAY_S"]
 
@@ -50,12 +50,13 @@ class Recorder:
     """The writer thread and the post-mortem schedule of one loop."""
 
     def __init__(self, ring: Ring, *, rate_hz: float, config_source: str, postmortem_dir: str,
-                 postmortem_s: float, pause: Callable[[], None] = lambda: None):
+                 postmortem_s: float, postmortem_keep: int = 50, pause: Callable[[], None] = lambda: None):
         self.ring = ring
         self.rate_hz = rate_hz
         self.config_source = config_source
         self.postmortem_dir = postmortem_dir
         self.postmortem_s = postmortem_s
+        self.postmortem_keep = postmortem_keep
         self._pause = pause
         self._q: queue.Queue = queue.Queue(maxsize=_QUEUE_LEN)
         self._done: deque = deque()
@@ -96,8 +97,9 @@ class Recorder:
         keep = []
         for due, rec in self._due:
             if now_s >= due or stopping:
-                cur = next((e for e in entries if e.time_s == rec.time_s and e.code == rec.code), rec)
-                path = postmortem_path(self.postmortem_dir, rec.code, rec.wall_time)
+                cur = next((e for e in entries if e.time_s == rec.time_s and e.code == rec.code
+                            and e.drive == rec.drive), rec)
+                path = postmortem_path(self.postmortem_dir, rec.code, rec.wall_time, drive=rec.drive)
                 rows = min(int(self.postmortem_s * self.rate_hz), self.ring.max_rows())
                 self._submit(_Job("postmortem", path, rows, self.ring.count, None, cur))
             else:
@@ -129,8 +131,11 @@ class Recorder:
                 if rec is not None:
                     meta.update({"fault": rec.code, "class": rec.cls.value, "cause": rec.cause,
                                  "fault_time_s": rec.time_s})
-                n = write_csv(job.path, snap, title=job.kind, meta=meta, pause=self._pause)
-                self._done.append(Written(job.kind, job.path, n, job.token, rec, None))
+                path = unique_path(job.path) if job.kind == "postmortem" else job.path
+                n = write_csv(path, snap, title=job.kind, meta=meta, pause=self._pause)
+                if job.kind == "postmortem":  # bounded disk use: telemetry.postmortem_keep files
+                    prune_postmortems(path, self.postmortem_keep)
+                self._done.append(Written(job.kind, path, n, job.token, rec, None))
             except Exception as e:
                 self._done.append(Written(job.kind, job.path, 0, job.token, job.fault, str(e)))
             finally:

@@ -17,6 +17,7 @@ from typing import Any
 from controller.config import Config
 from controller.control import commands as C
 from controller.service import api
+from controller.version import package_version
 
 __all__ = ["ControllerDispatcher", "LoopPending"]
 
@@ -85,7 +86,7 @@ class ControllerDispatcher:
         lim = cfg.limits
         return {
             "protocol": api.PROTOCOL_VERSION, "daemon": "cdpsd", "pid": os.getpid(),
-            "mode": self.mode, "config": cfg.source,
+            "mode": self.mode, "config": cfg.source, "config_origin": cfg.origin, "version": package_version(),
             "rate_hz": cfg.control.rate_hz,
             "bus": {"interface": cfg.bus.interface, "channel": cfg.bus.channel},
             "cables": [c.name for c in cfg.joint.cables],
