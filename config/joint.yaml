@@ -118,3 +118,14 @@ telemetry:
   ring: 60 s                       # every cycle kept this long in memory
   postmortem: 10 s                 # written automatically on every fault
   postmortem_dir: ../out/postmortem  # relative to this file, or absolute
+
+ros:
+  # The ROS 2 bridge over Zenoh (controller/service/ros; README "Use from ROS 2"). Off unless
+  # enabled here or by `cdpsd --ros`; when off, nothing listens on the network.
+  enabled: false
+  domain_id: 0                     # ROS_DOMAIN_ID of the arm's graph (0..232)
+  namespace: /cdps                 # topics <namespace>/joint_states, cable_states, events, joint_trajectory, stop
+  mode: rmw_zenoh                  # rmw_zenoh: keys and liveliness of rmw_zenoh_cpp; ros2dds: zenoh-bridge-ros2dds layout
+  endpoints: [tcp/127.0.0.1:7447]  # Zenoh listen endpoints; loopback only unless you list another address
+  connect: []                      # endpoints to dial, e.g. [tcp/127.0.0.1:7447] of the arm's rmw_zenohd (then listen elsewhere)
+  rate: 50 Hz                      # joint_states and cable_states (0 < rate <= 500 Hz); /diagnostics at 1 Hz and on changes

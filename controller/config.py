@@ -20,7 +20,7 @@ from .units import UnitError, accepted_units, parse_quantity
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
     "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
-    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "Config", "load_config", "parse_config", "DEFAULT_CONFIG_PATH",
+    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "RosConfig", "Config", "load_config", "parse_config", "DEFAULT_CONFIG_PATH",
 ]
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "joint.yaml"
@@ -226,6 +226,21 @@ class TelemetryConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class RosConfig:
+    """The ROS 2 bridge over Zenoh (controller/service/ros): off unless enabled. ``endpoints``
+    are Zenoh listen endpoints (loopback by default), ``connect`` endpoints to dial (e.g. the
+    arm computer's rmw_zenohd router); ``rate_hz`` of joint_states/cable_states."""
+
+    enabled: bool = False
+    domain_id: int = 0
+    namespace: str = "/cdps"
+    mode: str = "rmw_zenoh"        # "rmw_zenoh" | "ros2dds"
+    endpoints: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    rate_hz: float = 50.0
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole validated configuration. Sections of later subsystems are added here."""
 
@@ -240,6 +255,7 @@ class Config:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     interlocks: InterlocksConfig = field(default_factory=InterlocksConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    ros: RosConfig = field(default_factory=RosConfig)
 
 
 # --------------------------------------------------------------------------- reader
@@ -586,6 +602,11 @@ def _telemetry(sec: _Section) -> TelemetryConfig:
     return TelemetryConfig(ring_s=ring, postmortem_s=pm, postmortem_dir=d)
 
 
+def _ros(sec: _Section) -> RosConfig:
+    from .service.ros.config import parse_ros  # the bridge's own rules (endpoints, names)
+    return parse_ros(sec, RosConfig, ConfigError, _flag)
+
+
 # --------------------------------------------------------------------------- entry points
 def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent,
                  source: str = "<memory>") -> Config:
@@ -620,12 +641,13 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
     trajectory = _trajectory(root.sub("trajectory")) if root.has("trajectory") else TrajectoryConfig()
     interlocks = _interlocks(root.sub("interlocks")) if root.has("interlocks") else InterlocksConfig()
     telemetry = _telemetry(root.sub("telemetry")) if root.has("telemetry") else TelemetryConfig()
+    ros = _ros(root.sub("ros")) if root.has("ros") else RosConfig()
     if telemetry.postmortem_dir and not os.path.isabs(telemetry.postmortem_dir):
         telemetry = replace(telemetry, postmortem_dir=str((Path(base_dir) / telemetry.postmortem_dir).resolve()))
     root.done()
     return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source,
                   daemon=daemon, control=control, trajectory=trajectory, interlocks=interlocks,
-                  telemetry=telemetry)
+                  telemetry=telemetry, ros=ros)
 
 
 def load_config(path: str | os.PathLike | None = None) -> Config:

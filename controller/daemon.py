@@ -276,6 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--config", metavar="FILE", help="configuration file (default config/joint.yaml)")
     ap.add_argument("--socket", metavar="PATH", help="API socket (default: daemon.socket of the "
                     f"configuration, else {api.default_socket_path()})")
+    ap.add_argument("--ros", action="store_true",
+                    help="publish on ROS 2 over Zenoh (the ros.* settings, enabled; README 'Use from ROS 2')")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return ap
 
@@ -339,6 +341,7 @@ def run(argv: list[str] | None = None) -> int:
         return EXIT_FAILED
 
     server: ApiServer | None = None
+    ros_bridge = None  # the ROS 2 bridge's process (--ros / ros.enabled)
     ctl = None
     drives = None
     loop_died = False
@@ -365,6 +368,10 @@ def run(argv: list[str] | None = None) -> int:
                                                  spool_dir=_spool_dir(sock_path))
         ctl.start()
         server.start()
+        if args.ros or cfg.ros.enabled:
+            from .service.ros.launch import start_bridge
+            ros_bridge = start_bridge(args.config, sock_path, args.log_level,
+                                      tuple(cfg.control.realtime.cpus))
         log.info("cdpsd %s: API on %s (mode 0660%s), %g Hz", "--sim" if args.sim else "real",
                  sock_path, f", group {cfg.daemon.group}" if cfg.daemon.group else "", cfg.control.rate_hz)
         state = "CONNECTING"
@@ -385,17 +392,26 @@ def run(argv: list[str] | None = None) -> int:
                 break
     except (ServerError, DriveError, ConfigError) as e:
         log.error("%s", e)
+        _stop_ros(ros_bridge)
         _cleanup(server, ctl, drives, sim)
         return EXIT_FAILED
     except Exception:
         log.exception("cdpsd failed")
+        _stop_ros(ros_bridge)
         _cleanup(server, ctl, drives, sim)
         return EXIT_FAILED
     log.info("signal %s: stopping motion, disabling the drives",
              signal.Signals(stop.signal).name if stop.signal else "none")
+    _stop_ros(ros_bridge)
     ok = _cleanup(server, ctl, drives, sim)
     log.info("cdpsd stopped%s", "" if ok else " (the loop did not end in time)")
     return EXIT_OK if ok and not loop_died else EXIT_FAILED
+
+
+def _stop_ros(p) -> None:
+    if p is not None:
+        from .service.ros.launch import stop_bridge
+        stop_bridge(p)
 
 
 def _spool_dir(sock_path: Path) -> Path | None:
