@@ -303,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.set_defaults(func=_workspace)
 
+    from .service.ros.cli import register as register_ros  # urdf, mcap
+    register_ros(sub)
+
     # --- daemon commands hook: controller.cli_daemon.register(sub) adds status/move/... ---
     try:
         from . import cli_daemon

@@ -390,7 +390,11 @@ def _record(c: Client, args) -> int:
                 offset = chunk["next_offset"]
                 if chunk["eof"] or not data:
                     break
-        os.replace(part, path)
+        if getattr(args, "format", "csv") == "mcap":  # ROS 2 schemas (controller.service.ros.mcap_io)
+            from .service.ros.mcap_io import csv_to_mcap
+            csv_to_mcap(part, path)
+        else:
+            os.replace(part, path)
     except OSError as e:
         raise _Usage(f"FILE {args.file}: cannot write ({e.strerror})") from None
     finally:
@@ -438,7 +442,8 @@ def plot_recording(path: str, out: str, config_path: str | None = None) -> dict:
     except ConfigError as e:
         raise PlotError(f"bad configuration {config_path or 'config/joint.yaml'}: {e}") from None
     try:
-        meta, cols = read_csv(path)
+        from .service.ros.mcap_io import is_mcap, read_mcap
+        meta, cols = read_mcap(path) if is_mcap(path) else read_csv(path)
     except FileNotFoundError:
         raise PlotError(f"FILE {path}: no such file (write one with `cdpsctl record --seconds N FILE`)") from None
     except (OSError, ValueError, UnicodeDecodeError) as e:
@@ -630,11 +635,13 @@ def register(subparsers) -> None:
 
     p = add("record", "write the last N seconds of telemetry to FILE (CSV; daemon)", _record)
     p.add_argument("--seconds", type=_positive_seconds, required=True, metavar="N")
+    p.add_argument("--format", choices=("csv", "mcap"), default="csv",
+                   help="csv (default) or mcap (ROS 2 schemas: Foxglove, PlotJuggler, ros2 bag)")
     p.add_argument("file", metavar="FILE")
     _common(p)
 
     p = subparsers.add_parser("plot", help="plot a recording: pose, lengths, tensions, limits (offline)")
-    p.add_argument("file", metavar="FILE", help="a CSV written by `cdpsctl record`")
+    p.add_argument("file", metavar="FILE", help="a CSV or MCAP written by `cdpsctl record`")
     p.add_argument("--out", required=True, metavar="PNG")
     p.set_defaults(func=_plot)
     _common(p, online=False)

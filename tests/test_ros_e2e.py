@@ -216,3 +216,24 @@ def test_a_subscriber_vanishing_does_not_stop_the_bridge(rig):
     peer = rig["peer"]
     peer.clear()
     peer.wait_for("0/cdps/joint_states/", 25, timeout_s=10)
+
+
+def test_record_format_mcap_reads_back_and_plots(rig, tmp_path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    out, png = tmp_path / "move.mcap", tmp_path / "move.png"
+    env = dict(os.environ, CDPS_SOCKET=str(rig["sock"]))
+    r = subprocess.run([sys.executable, "-m", "controller.cli", "record", "--seconds", "1", "--format", "mcap",
+                        str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    st = Client(rig["sock"]).call("status")
+    with open(out, "rb") as f:
+        msgs = [(c.topic, m) for _, c, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    js = [m for t, m in msgs if t == "/cdps/joint_states"]
+    assert 400 <= len(js) <= 520  # 1 s of the 500 Hz loop
+    assert list(js[-1].name) == ["roll", "pitch", "yaw", "lift"]
+    assert abs(js[-1].position[0] - st["pose_measured"]["roll_rad"]) < math.radians(0.05)
+    r = subprocess.run([sys.executable, "-m", "controller.cli", "plot", str(out), "--out", str(png)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert png.stat().st_size > 10_000
