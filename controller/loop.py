@@ -101,6 +101,7 @@ class Status:
     drives: tuple
     cycle: CycleStats
     trims_m: tuple = (0.0, 0.0, 0.0, 0.0)
+    velocity_planned: tuple = (0.0, 0.0, 0.0, 0.0)  # rad/s, rad/s, rad/s, m/s (chart order)
 
     def to_dict(self) -> dict:
         return {
@@ -113,6 +114,7 @@ class Status:
             "lengths_planned_m": [float(x) for x in self.lengths_planned_m],
             "rest_lengths_cmd_m": [float(x) for x in self.rest_lengths_cmd_m],
             "trims_m": [float(x) for x in self.trims_m],
+            "velocity_planned": [float(x) for x in self.velocity_planned],
             "move": dict(self.move),
             "faults": [f.to_dict() for f in self.faults],
             "active_fault": None if self.active_fault is None else self.active_fault.to_dict(),
@@ -1322,7 +1324,8 @@ class Controller:
             tensions_measured_n=tuple(self._meas.tensions_n),
             lengths_planned_m=tuple(self._lengths_planned), rest_lengths_cmd_m=tuple(self._cmd_rest),
             move=mv, faults=self.history.snapshot(), active_fault=self.history.active,
-            drives=self._drives_status(), cycle=self._stats, trims_m=tuple(self.trims))
+            drives=self._drives_status(), cycle=self._stats, trims_m=tuple(self.trims),
+            velocity_planned=tuple(self.planner.state.velocity))
 
     def _publish(self) -> None:
         self._status = self._make_status()

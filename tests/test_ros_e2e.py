@@ -124,9 +124,13 @@ def test_trajectory_one_point_roll_5deg_moves_the_joint_there(rig):
     sock, peer = rig["sock"], rig["peer"]
     st = pretension(sock)
     assert st["state"] == "READY"
+    peer.clear()
     peer.put(JT_KEY, trajectory(["roll"], [([math.radians(5.0)], 1)]))
     wait_state(sock, {"MOVING"}, 10)
     st = wait_state(sock, {"READY"}, 20)
+    # planned velocity during the move: positive roll rate within trajectory.roll.velocity (30 deg/s)
+    vroll = [decode("sensor_msgs/msg/JointState", p).velocity[0] for _, _, p, _ in peer.taken("0/cdps/joint_states/")]
+    assert max(vroll) > math.radians(1.0) and max(vroll) <= math.radians(30.0) * 1.001 and min(vroll) > -1e-6
     time.sleep(0.3)
     st = Client(sock).call("status")
     assert abs(st["pose_measured"]["roll_rad"] - math.radians(5.0)) < TOL_RAD
