@@ -15,7 +15,7 @@ from typing import Any, Iterable
 
 import yaml
 
-from .units import UnitError, accepted_units, parse_quantity
+from controller.units import UnitError, accepted_units, parse_quantity
 
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
@@ -49,7 +49,7 @@ class Payload:
 
 @dataclass(frozen=True, slots=True)
 class CableConfig:
-    """One cable: its holes (MODEL.md topology) and its drum/motor/cord ratings (SI)."""
+    """One cable: its holes (docs/model.md topology) and its drum/motor/cord ratings (SI)."""
 
     name: str
     base_hole: str          # "P1" | "P2"
@@ -77,7 +77,7 @@ class LimitsConfig:
 
 @dataclass(frozen=True, slots=True)
 class JointConfig:
-    """The mechanism (MODEL.md), SI units, global frame Z up."""
+    """The mechanism (docs/model.md), SI units, global frame Z up."""
 
     p_m: float
     q_m: float
@@ -106,7 +106,7 @@ class BusConfig:
 
 @dataclass(frozen=True, slots=True)
 class DriveConfig:
-    """One CiA 402 drive (cable order of MODEL.md)."""
+    """One CiA 402 drive (cable order of docs/model.md)."""
 
     cable: str
     node_id: int              # 1..127
@@ -603,7 +603,7 @@ def _telemetry(sec: _Section) -> TelemetryConfig:
 
 
 def _ros(sec: _Section) -> RosConfig:
-    from .service.ros.config import parse_ros  # the bridge's own rules (endpoints, names)
+    from controller.service.ros.config import parse_ros  # the bridge's own rules (endpoints, names)
     return parse_ros(sec, RosConfig, ConfigError, _flag)
 
 
@@ -611,7 +611,7 @@ def _ros(sec: _Section) -> RosConfig:
 def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent,
                  source: str = "<memory>") -> Config:
     """Validate a parsed YAML tree into a Config. Raises ConfigError naming the key."""
-    from . import statics  # the model validates consistency (l0, reachable pretension)
+    from controller.model import statics  # the model validates consistency (l0, reachable pretension)
 
     root = _Section("", data)
     cables = _cables("cables", root.raw("cables"))

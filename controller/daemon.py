@@ -5,7 +5,7 @@ hardware); ``cdpsd --config F`` drives the real SocketCAN bus of F. The daemon a
 DISABLED (drives powered off, nothing moves until enable/pretension). SIGTERM/SIGINT: stop any
 motion, disable the drives, close the bus, remove the socket, exit 0.
 
-Threads: the loop ("cdps-loop", controller.loop), the API server ("cdps-api", one thread for
+Threads: the loop ("cdps-loop", controller.runtime.loop), the API server ("cdps-api", one thread for
 every client), and the main thread, which only waits for signals.
 """
 
@@ -22,9 +22,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from . import api
-from .config import Config, ConfigError, load_config
-from .server import ApiServer, ServerError
+from controller.service import api
+from controller.config import Config, ConfigError, load_config
+from controller.service.server import ApiServer, ServerError
 
 __all__ = ["main", "run", "ControllerDispatcher", "build_parser", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
 
@@ -71,7 +71,7 @@ class ControllerDispatcher:
 
     def __init__(self, ctl: Any, cfg: Config, *, sim_mode: bool, sim_faults: tuple[str, ...] = (),
                  spool_dir: str | os.PathLike | None = None, clock=time.monotonic):
-        from . import commands as C  # the core's command dataclasses
+        from controller.control import commands as C  # the core's command dataclasses
         self._C = C
         self.ctl, self.cfg, self.sim_mode = ctl, cfg, sim_mode
         self.schema = api.build_schema(cfg.limits, sim_faults=sim_faults,
@@ -249,12 +249,12 @@ def sim_config(cfg: Config, channel: str | None = None) -> Config:
 class _SimHandle:
     """The embedded simulator: a SimNetwork on its own virtual-bus endpoint (stepped by the loop)."""
 
-    def __init__(self, cfg: Config):
+    def __init__(self, cfg: Config, truth):
         import can
         from drivers.sim.network import SimNetwork, sim_can_filters
-        self.bus = can.Bus(interface="virtual", channel=cfg.bus.channel, can_filters=sim_can_filters(cfg),
-                           receive_own_messages=False)
-        self.network = SimNetwork(cfg, self.bus)
+        self.bus = can.Bus(interface="virtual", channel=cfg.bus.channel,
+                           can_filters=sim_can_filters(truth.node_ids), receive_own_messages=False)
+        self.network = SimNetwork(truth, self.bus)
 
     def close(self) -> None:
         try:
@@ -263,10 +263,13 @@ class _SimHandle:
             self.bus.shutdown()
 
 
-def build_sim(cfg: Config) -> tuple[_SimHandle, tuple[str, ...]]:
-    """The four simulated drives on cfg.bus (virtual): (handle, fault names of the simulator)."""
+def build_sim(cfg: Config, truth=None) -> tuple[_SimHandle, tuple[str, ...]]:
+    """The four simulated drives on cfg.bus (virtual), their joint ``truth`` (default: the
+    configuration's): (handle, fault names of the simulator)."""
     from drivers.sim.faults import FAULT_NAMES
-    return _SimHandle(cfg), tuple(FAULT_NAMES)
+
+    from .sim_truth import truth_from_config
+    return _SimHandle(cfg, truth if truth is not None else truth_from_config(cfg)), tuple(FAULT_NAMES)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -274,6 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--sim", action="store_true",
                     help="embed four simulated drives on an in-process virtual CAN bus (no hardware)")
     ap.add_argument("--config", metavar="FILE", help="configuration file (default config/joint.yaml)")
+    ap.add_argument("--truth", metavar="FILE", help="with --sim: the simulated joint's truth, a partial "
+                    "YAML with the configuration's keys and units (default: truth = configuration)")
     ap.add_argument("--socket", metavar="PATH", help="API socket (default: daemon.socket of the "
                     f"configuration, else {api.default_socket_path()})")
     ap.add_argument("--ros", action="store_true",
@@ -318,8 +323,20 @@ def run(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         log.error("bad configuration %s: %s", args.config or "config/joint.yaml", e)
         return EXIT_USAGE
+    truth = None
+    if args.truth is not None and not args.sim:
+        log.error("--truth %s: needs --sim (it describes the simulated joint)", args.truth)
+        return EXIT_USAGE
     if args.sim:
         cfg = sim_config(cfg)
+        from drivers.sim.truth import TruthError
+
+        from .sim_truth import truth_from_config
+        try:
+            truth = truth_from_config(cfg, args.truth)
+        except TruthError as e:
+            log.error("bad truth file %s: %s", args.truth, e)
+            return EXIT_USAGE
     elif cfg.bus.interface == "virtual":
         log.warning("bus.interface is 'virtual' without --sim: nothing will answer on %s", cfg.bus.channel)
     # the loop thread must get the GIL back quickly from the API thread
@@ -333,7 +350,7 @@ def run(argv: list[str] | None = None) -> int:
     sim = None
     sim_faults: tuple[str, ...] = ()
     try:
-        from .loop import Controller
+        from controller.runtime.loop import Controller
         from drivers.base import DriveError
         from drivers.cia402 import Cia402Master
     except ImportError as e:  # pragma: no cover - incomplete installation
@@ -360,7 +377,7 @@ def run(argv: list[str] | None = None) -> int:
         server.bind()
         # 2. drives (and the simulator)
         if args.sim:
-            sim, sim_faults = build_sim(cfg)
+            sim, sim_faults = build_sim(cfg, truth)
         drives = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
         # 3. the loop, then the API
         ctl = Controller(cfg, drives, sim=sim.network if sim is not None else None)
@@ -369,7 +386,7 @@ def run(argv: list[str] | None = None) -> int:
         ctl.start()
         server.start()
         if args.ros or cfg.ros.enabled:
-            from .service.ros.launch import start_bridge
+            from controller.service.ros.launch import start_bridge
             ros_bridge = start_bridge(args.config, sock_path, args.log_level,
                                       tuple(cfg.control.realtime.cpus))
         log.info("cdpsd %s: API on %s (mode 0660%s), %g Hz", "--sim" if args.sim else "real",
@@ -410,7 +427,7 @@ def run(argv: list[str] | None = None) -> int:
 
 def _stop_ros(p) -> None:
     if p is not None:
-        from .service.ros.launch import stop_bridge
+        from controller.service.ros.launch import stop_bridge
         stop_bridge(p)
 
 

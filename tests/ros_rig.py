@@ -19,7 +19,7 @@ import yaml
 import zenoh
 from rosbags.typesys import Stores, get_typestore
 
-from controller.client import Client, CommandFailed, DaemonNotRunning
+from controller.service.client import Client, CommandFailed, DaemonNotRunning
 
 ROOT = Path(__file__).resolve().parent.parent
 TS = get_typestore(Stores.ROS2_JAZZY)   # the decoder side: rosbags, independent of the bridge's objects

@@ -31,11 +31,11 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
-from controller import api
-from controller.client import Client, ClientError
+from controller.service import api
+from controller.service.client import Client, ClientError
 from controller.config import load_config
-from controller.interlocks import output_bounds
-from controller.model import model_from_joint
+from controller.control.interlocks import output_bounds
+from controller.model.joint import model_from_joint
 from drivers.pdo import DriveScale
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -481,7 +481,7 @@ def test_zz_daemon_survived_and_the_bus_trace_carries_no_out_of_limit_setpoint(d
             i, sc = scales[cid]
             if not tpdo_seen[i]:
                 # before the drive's first TPDO the master holds an unknown position (counts 0,
-                # controlword disable voltage: not followed); see notes/requests-fuzz.md item 2
+                # controlword disable voltage: not followed)
                 cw0 = api_struct.unpack(bytes(msg.data))[0]
                 assert cw0 != 0x0F, f"cable {i + 1}: enable-operation RPDO before any TPDO of the drive"
                 unknown_hold += 1

@@ -18,7 +18,7 @@ import time
 
 import pytest
 
-from controller.client import Client
+from controller.service.client import Client
 from controller.service.ros.transport import ATTACHMENT_BYTES, decode_attachment
 from ros_rig import ROOT, TS, Peer, decode, events, pretension, start_daemon, stop_process, wait_state, write_config
 
@@ -63,7 +63,7 @@ def trajectory(names, points) -> bytes:
 
 def cdpsctl_status(sock) -> dict:
     env = dict(os.environ, CDPS_SOCKET=str(sock))
-    out = subprocess.run([sys.executable, "-m", "controller.cli", "status", "--json"], cwd=ROOT, env=env,
+    out = subprocess.run([sys.executable, "-m", "controller.cli.offline", "status", "--json"], cwd=ROOT, env=env,
                          capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)
@@ -227,7 +227,7 @@ def test_record_format_mcap_reads_back_and_plots(rig, tmp_path):
     from mcap_ros2.decoder import DecoderFactory
     out, png = tmp_path / "move.mcap", tmp_path / "move.png"
     env = dict(os.environ, CDPS_SOCKET=str(rig["sock"]))
-    r = subprocess.run([sys.executable, "-m", "controller.cli", "record", "--seconds", "1", "--format", "mcap",
+    r = subprocess.run([sys.executable, "-m", "controller.cli.offline", "record", "--seconds", "1", "--format", "mcap",
                         str(out)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     st = Client(rig["sock"]).call("status")
@@ -237,7 +237,7 @@ def test_record_format_mcap_reads_back_and_plots(rig, tmp_path):
     assert 400 <= len(js) <= 520  # 1 s of the 500 Hz loop
     assert list(js[-1].name) == ["roll", "pitch", "yaw", "lift"]
     assert abs(js[-1].position[0] - st["pose_measured"]["roll_rad"]) < math.radians(0.05)
-    r = subprocess.run([sys.executable, "-m", "controller.cli", "plot", str(out), "--out", str(png)], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "controller.cli.offline", "plot", str(out), "--out", str(png)], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert png.stat().st_size > 10_000

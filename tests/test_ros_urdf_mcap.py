@@ -15,17 +15,17 @@ import yourdfpy
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from controller.cli_daemon import plot_recording
+from controller.cli.online import plot_recording
 from controller.service.ros.mcap_io import McapError, csv_to_mcap, field_name, read_mcap
 from controller.service.ros.urdf import urdf_xml
-from controller.telemetry import COLUMNS, Snapshot, write_csv
+from controller.runtime.telemetry import COLUMNS, Snapshot, write_csv
 from ros_rig import ROOT
 
 
 @pytest.fixture(scope="module")
 def robot(tmp_path_factory, cfg):
     path = tmp_path_factory.mktemp("urdf") / "cdps_wrist.urdf"
-    out = subprocess.run([sys.executable, "-m", "controller.cli", "urdf"], cwd=ROOT, capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "controller.cli.offline", "urdf"], cwd=ROOT, capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout == urdf_xml(cfg)
@@ -113,6 +113,6 @@ def test_not_an_mcap_is_refused_naming_the_file(tmp_path):
     bad.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 40)
     with pytest.raises(McapError, match="bad.mcap"):
         read_mcap(str(bad))
-    out = subprocess.run([sys.executable, "-m", "controller.cli", "mcap", str(tmp_path / "none.csv"), "--out",
+    out = subprocess.run([sys.executable, "-m", "controller.cli.offline", "mcap", str(tmp_path / "none.csv"), "--out",
                           str(tmp_path / "x.mcap")], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "no such file" in out.stderr

@@ -7,8 +7,8 @@ import random
 
 import pytest
 
-from controller.kinematics import Pose, cable_lengths, jacobian, pose_from_paper
-from controller.statics import (PretensionError, auto_lift, check_tensions, elastic_equilibrium,
+from controller.model.kinematics import Pose, cable_lengths, jacobian, pose_from_paper
+from controller.model.statics import (PretensionError, auto_lift, check_tensions, elastic_equilibrium,
                                 potential, potential_gradient, solve_free_length, solve_statics,
                                 stability, stiffness_matrix)
 
@@ -26,7 +26,7 @@ def _feasible_poses(model, rng, n):
 
 @pytest.mark.parametrize("variant", ["plain", "payload", "offset_com", "tilted_gravity", "all"])
 def test_virtual_work(model, variant):
-    """J^T T = -grad V to <= 1e-6 N over random feasible poses (MODEL.md's sign check)."""
+    """J^T T = -grad V to <= 1e-6 N over random feasible poses (docs/model.md's sign check)."""
     m = model
     if variant in ("payload", "all"):
         m = m.with_payload(0.8, 0.0)
@@ -164,7 +164,7 @@ def test_stability_at_home_and_stiffness_symmetry(model):
 
 
 def test_rigid_cables_tilt_negative_geometric_stiffness(model):
-    """MODEL.md: with equal tensions tilt has negative geometric stiffness; the elastic cables
+    """docs/model.md: with equal tensions tilt has negative geometric stiffness; the elastic cables
     are what make it stable. With nearly inextensible cords stiffness is dominated by E*A."""
     from dataclasses import replace
     soft = replace(model, axial_rigidity_n=(1e-3,) * 4)
@@ -184,7 +184,7 @@ def test_elastic_equilibrium_recovers_pose(model):
 def test_stability_steps_is_stability_in_short_steps(model):
     """The loop's budgeted form gives exactly stability's verdict, eigenvalues and stiffness,
     in six steps (five yields)."""
-    from controller.statics import stability_steps
+    from controller.model.statics import stability_steps
     from dataclasses import replace
     for mdl, pose in ((model, model.home), (model, Pose(0.1, 0.05, 0.2, 0.05)),
                       (replace(model, axial_rigidity_n=(1e-3,) * 4), model.home)):

@@ -29,8 +29,8 @@ import time
 from dataclasses import replace
 from typing import Any, Callable
 
-from ...client import Client, ClientError, CommandFailed
-from ... import api
+from controller.service.client import Client, ClientError, CommandFailed
+from controller.service import api
 from .keys import fully_qualified
 from .messages import TYPES, CommandError, Messages, TrajectoryPoint
 from .transport import Endpoint, ZenohTransport
@@ -308,7 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from ...config import ConfigError, load_config
+    from controller.config import ConfigError, load_config
     from .config import check_endpoint, is_loopback_endpoint
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,

@@ -11,7 +11,7 @@ __all__ = ["register"]
 
 
 def _config(args):
-    from ...config import ConfigError, load_config
+    from controller.config import ConfigError, load_config
     try:
         return load_config(args.config)
     except ConfigError as e:

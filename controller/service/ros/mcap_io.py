@@ -6,7 +6,7 @@ Channels (ros2msg schemas, CDR messages, one message per control cycle):
 - ``/cdps/joint_states``  sensor_msgs/msg/JointState: measured roll, pitch, yaw, lift
 - ``/cdps/cable_states``  sensor_msgs/msg/JointState: cable_1..4, position = planned length (m),
   effort = measured tension (N)
-- ``/cdps/telemetry``     cdps_msgs/msg/Telemetry: every telemetry column (controller.telemetry),
+- ``/cdps/telemetry``     cdps_msgs/msg/Telemetry: every telemetry column (controller.runtime.telemetry),
   field names lower-cased (``tension_meas_1_N`` -> ``tension_meas_1_n``, ``torque_ff_1_N*m`` ->
   ``torque_ff_1_nm``); ``cdpsctl plot`` reads it back.
 
@@ -26,7 +26,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from rosbags.typesys import get_types_from_msg
 
-from ...telemetry import COLUMNS, read_csv
+from controller.runtime.telemetry import COLUMNS, read_csv
 from .messages import CABLE_NAMES, JOINT_NAMES, Messages
 
 __all__ = ["TELEMETRY_TYPE", "is_mcap", "csv_to_mcap", "write_mcap", "read_mcap", "field_name", "McapError"]
