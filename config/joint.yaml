@@ -125,3 +125,14 @@ telemetry:
                                    # root, ~/.local/state/cdps for a user); or a directory (relative to
                                    # this file, or absolute)
   postmortem_keep: 50              # post-mortem files kept in the directory (the oldest removed)
+
+ros:
+  # The ROS 2 bridge over Zenoh (controller/service/ros; README "Use from ROS 2"). Off unless
+  # enabled here or by `cdpsd --ros`; when off, nothing listens on the network.
+  enabled: false
+  domain_id: 0                     # ROS_DOMAIN_ID of the arm's graph (0..232)
+  namespace: /cdps                 # topics <namespace>/joint_states, cable_states, events, joint_trajectory, stop
+  mode: rmw_zenoh                  # rmw_zenoh: keys and liveliness of rmw_zenoh_cpp; ros2dds: zenoh-bridge-ros2dds layout
+  endpoints: [tcp/127.0.0.1:7447]  # Zenoh listen endpoints; loopback only unless you list another address
+  connect: []                      # endpoints to dial, e.g. [tcp/127.0.0.1:7447] of the arm's rmw_zenohd (then listen elsewhere)
+  rate: 50 Hz                      # joint_states and cable_states (0 < rate <= 500 Hz); /diagnostics at 1 Hz and on changes

@@ -34,6 +34,7 @@ from controller.config_types import (
     LimitsConfig,
     Payload,
     RealtimeConfig,
+    RosConfig,
     TelemetryConfig,
     TrajectoryConfig,
 )
@@ -48,7 +49,7 @@ from drivers.settings import BusSettings, DriveNode, MasterSettings
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
     "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
-    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "Config", "load_config", "parse_config",
+    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "RosConfig", "Config", "load_config", "parse_config",
     "DEFAULT_CONFIG_PATH", "with_payload", "model_from_joint", "drive_scales", "master_settings",
     "load_config_from",
 ]
@@ -447,6 +448,11 @@ def _telemetry(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> Te
     return TelemetryConfig(ring_s=ring, postmortem_s=pm, postmortem_dir=str(d), postmortem_keep=keep)
 
 
+def _ros(sec: _Section) -> RosConfig:
+    from controller.service.ros.config import parse_ros  # the bridge's own rules (endpoints, names)
+    return parse_ros(sec, RosConfig, ConfigError, _flag)
+
+
 # --------------------------------------------------------------------------- entry points
 def _known_keys(data: Any) -> None:
     """A misspelt key is reported (with the nearest known key) before any missing-key error."""
@@ -488,10 +494,11 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
     trajectory = _trajectory(root.sub("trajectory")) if root.has("trajectory") else TrajectoryConfig()
     interlocks = _interlocks(root.sub("interlocks")) if root.has("interlocks") else InterlocksConfig()
     telemetry = _telemetry(root.sub("telemetry"), Path(base_dir)) if root.has("telemetry") else TelemetryConfig()
+    ros = _ros(root.sub("ros")) if root.has("ros") else RosConfig()
     root.done()
     return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source,
                   daemon=daemon, control=control, trajectory=trajectory, interlocks=interlocks,
-                  telemetry=telemetry)
+                  telemetry=telemetry, ros=ros)
 
 
 def load_config(path: str | os.PathLike | None = None) -> Config:

@@ -16,7 +16,7 @@ from controller.model.joint import Payload
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
     "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
-    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "Config",
+    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "RosConfig", "Config",
 ]
 
 
@@ -212,6 +212,21 @@ class TelemetryConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class RosConfig:
+    """The ROS 2 bridge over Zenoh (controller/service/ros): off unless enabled. ``endpoints``
+    are Zenoh listen endpoints (loopback by default), ``connect`` endpoints to dial (e.g. the
+    arm computer's rmw_zenohd router); ``rate_hz`` of joint_states/cable_states."""
+
+    enabled: bool = False
+    domain_id: int = 0
+    namespace: str = "/cdps"
+    mode: str = "rmw_zenoh"        # "rmw_zenoh" | "ros2dds"
+    endpoints: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    rate_hz: float = 50.0
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole validated configuration. Sections of later subsystems are added here."""
 
@@ -226,4 +241,5 @@ class Config:
     trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
     interlocks: InterlocksConfig = field(default_factory=InterlocksConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    ros: RosConfig = field(default_factory=RosConfig)
     origin: str = field(default="", compare=False)  # controller.config_paths: which step found it

@@ -1,5 +1,5 @@
 """The dynamic plant (drivers/sim/dynamics.py, servo.py, plant.py) against oracles it does not
-share code with: the controller's statics (an independent implementation of MODEL.md),
+share code with: the controller's statics (an independent implementation of docs/model.md),
 energy conservation, closed-form capstan ratios and hand-derived payload effects."""
 
 from __future__ import annotations

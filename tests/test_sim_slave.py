@@ -197,7 +197,7 @@ def test_sdo_reads_of_the_contract_objects(m: Master) -> None:
     assert m.sdo_read(1, 0x1A00, 3) == 0x60770010
     assert state_of(m.sdo_read(1, 0x6041)) == SWITCH_ON_DISABLED
     # at power-on the plant holds the home pose at the pretension: rest length L/(1 + T/EA),
-    # L = |(74, -74, -100) mm| the home span (MODEL.md), counts from the zero at L
+    # L = |(74, -74, -100) mm| the home span (docs/model.md), counts from the zero at L
     L = math.sqrt(0.074 ** 2 + 0.074 ** 2 + 0.100 ** 2)
     rest = L / (1.0 + 23.5 / 4700.0)
     expect = round(-(rest - L) / (2 * math.pi * 0.010) * 65536)

@@ -238,6 +238,9 @@ def build_parser() -> argparse.ArgumentParser:
     _common(p)
     p.set_defaults(func=_workspace)
 
+    from controller.service.ros.cli import register as register_ros  # urdf, mcap
+    register_ros(sub)
+
     # --- daemon commands hook: controller.cli.online.register(sub) adds status/move/... ---
     try:
         from controller.cli import online as cli_daemon

@@ -79,7 +79,8 @@ def plot_recording(path: str, out: str, config_path: str | None = None) -> dict:
     except ConfigError as e:
         raise PlotError(f"bad configuration {config_path or 'config/joint.yaml'}: {e}") from None
     try:
-        meta, cols = read_csv(path)
+        from controller.service.ros.mcap_io import is_mcap, read_mcap
+        meta, cols = read_mcap(path) if is_mcap(path) else read_csv(path)
     except FileNotFoundError:
         raise PlotError(f"FILE {path}: no such file (write one with `cdpsctl record --seconds N FILE`)") from None
     except (OSError, ValueError, UnicodeDecodeError) as e:

@@ -52,6 +52,7 @@ class Status:
     drives: tuple
     cycle: CycleStats
     trims_m: tuple = (0.0, 0.0, 0.0, 0.0)
+    velocity_planned: tuple = (0.0, 0.0, 0.0, 0.0)  # rad/s, rad/s, rad/s, m/s (chart order)
 
     def to_dict(self) -> dict:
         return {
@@ -64,6 +65,7 @@ class Status:
             "lengths_planned_m": [float(x) for x in self.lengths_planned_m],
             "rest_lengths_cmd_m": [float(x) for x in self.rest_lengths_cmd_m],
             "trims_m": [float(x) for x in self.trims_m],
+            "velocity_planned": [float(x) for x in self.velocity_planned],
             "move": dict(self.move),
             "faults": [f.to_dict() for f in self.faults],
             "active_fault": None if self.active_fault is None else self.active_fault.to_dict(),

@@ -1,6 +1,6 @@
 """Equations of motion of the simulated joint: platform, elastic cables, hole friction, drums.
 
-Plain floats, no I/O, no clock (docs/plant.md gives the derivation). Frames of MODEL.md: global
+Plain floats, no I/O, no clock (docs/plant.md gives the derivation). Frames of docs/model.md: global
 O at the universal joint, Z up; base holes P1 = (0, -p, -d1), P2 = (0, +p, -d1); platform holes
 Q1 = (-q, 0, 0), Q2 = (+q, 0, 0) in the platform frame, whose origin o sits at ``lift`` along
 the upper shaft.
@@ -70,7 +70,7 @@ def pose_of_rotation(R: list[float], d: float) -> tuple[float, float, float, flo
 
 
 def rotation_of_pose(roll: float, pitch: float, yaw: float) -> list[float]:
-    """Row-major R = expm(skew([roll, pitch, 0])) Rz(yaw) (MODEL.md's chart)."""
+    """Row-major R = expm(skew([roll, pitch, 0])) Rz(yaw) (docs/model.md's chart)."""
     t = math.hypot(roll, pitch)
     if t < 1e-15:
         h = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
