@@ -12,16 +12,17 @@ faster than numpy (see tools/bench_model).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from math import cos, sin, sqrt
 from typing import NamedTuple, Sequence
 
-from controller.model.linalg4 import solve4
+from controller.model.linalg4 import lu_solve4, solve4
 
 __all__ = [
     "Pose", "Geometry", "FKError", "FKResult", "HOME",
     "tilt_from_roll_pitch", "roll_pitch_from_tilt", "pose_from_paper", "paper_from_pose",
     "rotation_h", "transform", "platform_points", "cable_vectors", "cable_lengths",
-    "jacobian", "forward_kinematics", "series_coefficients",
+    "jacobian", "forward_kinematics", "FKSolver", "series_coefficients",
 ]
 
 Vec3 = tuple[float, float, float]
@@ -47,13 +48,21 @@ HOME = Pose(0.0, 0.0, 0.0, 0.05)
 class Geometry:
     """Hole positions per cable (cable order of docs/model.md).
 
-    base: P_i in the global frame (m); plat: q_i in the platform frame (m).
+    base: P_i in the global frame (m); plat: q_i in the platform frame (m). ``holes`` is the
+    same as 24 floats (P_1, q_1, P_2, q_2, ...), derived once, for the unrolled hot paths.
     """
 
     base: tuple[Vec3, Vec3, Vec3, Vec3]
     plat: tuple[Vec3, Vec3, Vec3, Vec3]
     d1_m: float
     p_m: float
+    holes: tuple[float, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if len(self.base) != 4 or len(self.plat) != 4:
+            raise ValueError("Geometry: four cables, each with a base and a platform hole")
+        object.__setattr__(self, "holes", tuple(float(v) for P, q in zip(self.base, self.plat)
+                                                for v in (*P, *q)))
 
     @classmethod
     def from_holes(cls, p_m: float, q_m: float, d1_m: float,
@@ -223,9 +232,17 @@ def _valid(geo: Geometry, pose: Pose, st: CableState) -> bool:
 def forward_kinematics(geo: Geometry, lengths_m: Sequence[float], guess: Pose | None = None,
                        *, tol_m: float = 1e-12, max_iter: int = 30) -> FKResult:
     """Four cable lengths (m) -> pose by damped Newton (Levenberg-Marquardt) on the analytic
-    Jacobian. Mirror roots below the base are rejected; inconsistent lengths raise FKError."""
+    Jacobian, from ``guess`` (then home and two yawed starts). Mirror roots below the base are
+    rejected; inconsistent lengths raise FKError. The control cycle uses :class:`FKSolver`."""
     if len(lengths_m) != 4 or not all(math.isfinite(x) and x > 0.0 for x in lengths_m):
         raise FKError(f"lengths must be four positive finite numbers (m), got {list(lengths_m)!r}")
+    if guess is not None:
+        # the common case (a warm start near the answer): full Newton steps, unrolled
+        out = [0.0, 0.0, 0.0, 0.0]
+        it, resid = _newton_fast(geo.holes, geo.base[0][2], lengths_m, guess, tol_m, max_iter,
+                                 [0.0, 0.0, 0.0, 0.0], out)
+        if it >= 0:
+            return FKResult(Pose(out[0], out[1], out[2], out[3]), it, resid)
     starts = [guess] if guess is not None else []
     home = Pose(0.0, 0.0, 0.0, max(geo.base[0][2] * -1.0, 1e-3))
     starts += [home, Pose(0.0, 0.0, 0.5, home[3]), Pose(0.0, 0.0, -0.5, home[3])]
@@ -245,6 +262,159 @@ def forward_kinematics(geo: Geometry, lengths_m: Sequence[float], guess: Pose | 
                       f"(lift {pose[3]*1e3:.3f} mm); rejected")
     raise FKError(f"inconsistent cable lengths {['%.4f mm' % (x*1e3) for x in lengths_m]}: "
                   f"no pose matches them (best residual {resid*1e3:.3g} mm)")
+
+
+def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Sequence[float],
+                 tol: float, max_iter: int, step: list, out: list) -> tuple[int, float]:
+    """Undamped Newton from ``x0``, unrolled over the four cables: the iterates of _newton (the
+    expressions and their order of cable_vectors, jacobian_from_state and lu_solve4) while each
+    full step lowers the residual. Returns (iterations, residual) and writes the pose into
+    ``out[0:4]`` when that converges to ``tol`` within ``max_iter`` steps at a valid pose (the
+    result _newton and forward_kinematics would return); (-1, nan) when it needs damping, a
+    step is singular or the pose is a mirror root: the caller takes the general path.
+    ``step`` is scratch (four floats). Allocates nothing."""
+    (p0x, p0y, p0z, q0x, q0y, q0z, p1x, p1y, p1z, q1x, q1y, q1z,
+     p2x, p2y, p2z, q2x, q2y, q2z, p3x, p3y, p3z, q3x, q3y, q3z) = holes
+    m0, m1, m2, m3 = target
+    r, p, yaw, d2 = x0
+    it = 0
+    err = math.inf
+    while True:
+        # cable state at (r, p, yaw, d2)
+        t2 = r * r + p * p
+        if t2 < 1e-4:
+            f1 = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+            f2 = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+            f3 = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0
+        else:
+            t = sqrt(t2)
+            s = sin(t)
+            f1, f2, f3 = s / t, (1.0 - cos(t)) / t2, (t - s) / (t2 * t)
+        a, b, c = 1.0 - f2 * p * p, f2 * r * p, f1 * p
+        d, e, f_ = b, 1.0 - f2 * r * r, -f1 * r
+        g, h, i_ = -c, -f_, 1.0 - f2 * t2
+        cy, sy = cos(yaw), sin(yaw)
+        sx = q0x * cy - q0y * sy
+        sy_ = q0x * sy + q0y * cy
+        sz = d2 + q0z
+        Q0x = a * sx + b * sy_ + c * sz
+        Q0y = d * sx + e * sy_ + f_ * sz
+        Q0z = g * sx + h * sy_ + i_ * sz
+        dx = p0x - Q0x
+        dy = p0y - Q0y
+        dz = p0z - Q0z
+        L0 = sqrt(dx * dx + dy * dy + dz * dz)
+        u0x = dx / L0
+        u0y = dy / L0
+        u0z = dz / L0
+        sx = q1x * cy - q1y * sy
+        sy_ = q1x * sy + q1y * cy
+        sz = d2 + q1z
+        Q1x = a * sx + b * sy_ + c * sz
+        Q1y = d * sx + e * sy_ + f_ * sz
+        Q1z = g * sx + h * sy_ + i_ * sz
+        dx = p1x - Q1x
+        dy = p1y - Q1y
+        dz = p1z - Q1z
+        L1 = sqrt(dx * dx + dy * dy + dz * dz)
+        u1x = dx / L1
+        u1y = dy / L1
+        u1z = dz / L1
+        sx = q2x * cy - q2y * sy
+        sy_ = q2x * sy + q2y * cy
+        sz = d2 + q2z
+        Q2x = a * sx + b * sy_ + c * sz
+        Q2y = d * sx + e * sy_ + f_ * sz
+        Q2z = g * sx + h * sy_ + i_ * sz
+        dx = p2x - Q2x
+        dy = p2y - Q2y
+        dz = p2z - Q2z
+        L2 = sqrt(dx * dx + dy * dy + dz * dz)
+        u2x = dx / L2
+        u2y = dy / L2
+        u2z = dz / L2
+        sx = q3x * cy - q3y * sy
+        sy_ = q3x * sy + q3y * cy
+        sz = d2 + q3z
+        Q3x = a * sx + b * sy_ + c * sz
+        Q3y = d * sx + e * sy_ + f_ * sz
+        Q3z = g * sx + h * sy_ + i_ * sz
+        dx = p3x - Q3x
+        dy = p3y - Q3y
+        dz = p3z - Q3z
+        L3 = sqrt(dx * dx + dy * dy + dz * dz)
+        u3x = dx / L3
+        u3y = dy / L3
+        u3z = dz / L3
+        e0, e1, e2, e3 = L0 - m0, L1 - m1, L2 - m2, L3 - m3
+        errn = abs(e0)
+        v = abs(e1)
+        if v > errn:
+            errn = v
+        v = abs(e2)
+        if v > errn:
+            errn = v
+        v = abs(e3)
+        if v > errn:
+            errn = v
+        if it and not (errn < err or errn <= tol):
+            return -1, math.nan
+        err = errn
+        if err <= tol:
+            break
+        if it == max_iter:
+            return -1, math.nan
+        it += 1
+        # Jacobian rows (dL_i / d(roll, pitch, yaw, lift)) and the full Newton step
+        wx0, wx1, wx2 = 1.0 - f3 * p * p, f3 * r * p, -f2 * p
+        wy0, wy1 = f3 * r * p, 1.0 - f3 * r * r
+        wy2 = f2 * r
+        mx = Q0y * u0z - Q0z * u0y
+        my = Q0z * u0x - Q0x * u0z
+        mz = Q0x * u0y - Q0y * u0x
+        j00 = -(wx0 * mx + wx1 * my + wx2 * mz)
+        j01 = -(wy0 * mx + wy1 * my + wy2 * mz)
+        j02 = -(c * mx + f_ * my + i_ * mz)
+        j03 = -(c * u0x + f_ * u0y + i_ * u0z)
+        mx = Q1y * u1z - Q1z * u1y
+        my = Q1z * u1x - Q1x * u1z
+        mz = Q1x * u1y - Q1y * u1x
+        j10 = -(wx0 * mx + wx1 * my + wx2 * mz)
+        j11 = -(wy0 * mx + wy1 * my + wy2 * mz)
+        j12 = -(c * mx + f_ * my + i_ * mz)
+        j13 = -(c * u1x + f_ * u1y + i_ * u1z)
+        mx = Q2y * u2z - Q2z * u2y
+        my = Q2z * u2x - Q2x * u2z
+        mz = Q2x * u2y - Q2y * u2x
+        j20 = -(wx0 * mx + wx1 * my + wx2 * mz)
+        j21 = -(wy0 * mx + wy1 * my + wy2 * mz)
+        j22 = -(c * mx + f_ * my + i_ * mz)
+        j23 = -(c * u2x + f_ * u2y + i_ * u2z)
+        mx = Q3y * u3z - Q3z * u3y
+        my = Q3z * u3x - Q3x * u3z
+        mz = Q3x * u3y - Q3y * u3x
+        j30 = -(wx0 * mx + wx1 * my + wx2 * mz)
+        j31 = -(wy0 * mx + wy1 * my + wy2 * mz)
+        j32 = -(c * mx + f_ * my + i_ * mz)
+        j33 = -(c * u3x + f_ * u3y + i_ * u3z)
+        # fewer floats alive than CPython's float free list holds (100): no malloc in the solve
+        del Q0x, Q0y, Q0z, Q1x, Q1y, Q1z, Q2x, Q2y, Q2z, Q3x, Q3y, Q3z
+        del u0x, u0y, u0z, u1x, u1y, u1z, u2x, u2y, u2z, u3x, u3y, u3z
+        if lu_solve4(j00, j01, j02, j03, j10, j11, j12, j13, j20, j21, j22, j23, j30, j31, j32, j33,
+                     -e0, -e1, -e2, -e3, step, False) == 0.0:
+            return -1, math.nan
+        s0, s1, s2, s3 = step
+        scale = max(1.0, max(abs(s0), abs(s1), abs(s2)) / 0.2, abs(s3) / 0.02)
+        r, p, yaw, d2 = r + s0 / scale, p + s1 / scale, yaw + s2 / scale, d2 + s3 / scale
+    # _valid: the platform above the base with the shaft up
+    if not (d2 > 0.0 and i_ > 0.0 and math.hypot(r, p) < math.pi / 2
+            and Q0z > base_z and Q1z > base_z and Q2z > base_z and Q3z > base_z):
+        return -1, math.nan
+    out[0] = r
+    out[1] = p
+    out[2] = yaw
+    out[3] = d2
+    return it, err
 
 
 def _newton(geo: Geometry, target: Sequence[float], x0: Pose, tol: float, max_iter: int):
@@ -284,3 +454,63 @@ def _newton(geo: Geometry, target: Sequence[float], x0: Pose, tol: float, max_it
     if err <= tol * 1e3:
         return Pose(*x), max_iter, err, st
     return Pose(*x), max_iter, err, st
+
+
+class FKSolver:
+    """Forward kinematics for the control cycle, warm-started at its previous solution.
+
+    ``solve(lengths_m)`` gives the numbers of ``forward_kinematics(geo, lengths_m, guess,
+    tol_m=.., max_iter=..)`` with ``guess`` the previous solution (or the one given to the
+    constructor / ``reset``), written in place: ``pose`` (a list roll, pitch, yaw, lift in
+    rad, m), ``iterations``, ``residual_m``. The common case (a few full Newton steps, usually
+    one or two at 2 ms) allocates nothing; when the residual says the steps need damping, or a
+    pose has no guess, it falls back to forward_kinematics (counted in ``fallbacks``). Raises
+    FKError as forward_kinematics does, and then keeps the previous pose as the next guess.
+    """
+
+    __slots__ = ("geo", "tol_m", "max_iter", "pose", "iterations", "residual_m", "fallbacks",
+                 "_has_guess", "_step", "_holes", "_base_z")
+
+    def __init__(self, geo: Geometry, guess: Sequence[float] | None = None, *,
+                 tol_m: float = 1e-12, max_iter: int = 30) -> None:
+        self.geo = geo
+        self.tol_m = tol_m
+        self.max_iter = max_iter
+        self.pose = [math.nan] * 4
+        self.iterations = 0
+        self.residual_m = math.nan
+        self.fallbacks = 0
+        self._has_guess = False
+        self._step = [0.0, 0.0, 0.0, 0.0]
+        self._holes = geo.holes
+        self._base_z = geo.base[0][2]
+        self.reset(guess)
+
+    def reset(self, guess: Sequence[float] | None) -> None:
+        """Start the next solve at ``guess`` (None: from home and the other standard starts)."""
+        if guess is None:
+            self._has_guess = False
+            self.pose[0] = self.pose[1] = self.pose[2] = self.pose[3] = math.nan
+        else:
+            self._has_guess = True
+            self.pose[0], self.pose[1], self.pose[2], self.pose[3] = guess
+
+    def solve(self, lengths_m: Sequence[float]) -> None:
+        """Pose from four cable lengths (m); see the class docstring."""
+        if self._has_guess and len(lengths_m) == 4:
+            l0, l1, l2, l3 = lengths_m
+            # positive and finite (NaN fails every comparison), as forward_kinematics checks
+            if 0.0 < l0 < math.inf and 0.0 < l1 < math.inf and 0.0 < l2 < math.inf and 0.0 < l3 < math.inf:
+                it, resid = _newton_fast(self._holes, self._base_z, lengths_m, self.pose, self.tol_m,
+                                         self.max_iter, self._step, self.pose)
+                if it >= 0:
+                    self.iterations = it
+                    self.residual_m = resid
+                    return
+        guess = Pose(*self.pose) if self._has_guess else None
+        r = forward_kinematics(self.geo, lengths_m, guess, tol_m=self.tol_m, max_iter=self.max_iter)
+        self.fallbacks += 1
+        self.pose[0], self.pose[1], self.pose[2], self.pose[3] = r.pose
+        self.iterations = r.iterations
+        self.residual_m = r.residual_m
+        self._has_guess = True

@@ -12,17 +12,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from math import cos, sin, sqrt
 from typing import NamedTuple, Sequence
 
 from controller.model.kinematics import CableState, Pose, cable_vectors, jacobian_from_state, rotation_rates
-from controller.model.linalg4 import lu4 as _lu4
-from controller.model.linalg4 import lu_solve as _lu_solve
-from controller.model.linalg4 import solve4
+from controller.model.linalg4 import lu_solve4, solve4
 from controller.model.joint import JointModel, model_from_joint
 
 __all__ = [
     "StaticsResult", "Verdict", "PretensionError", "solve_statics", "check_tensions",
-    "auto_lift", "solve_free_length", "potential", "potential_gradient", "stiffness_matrix",
+    "StaticsSolver", "auto_lift", "solve_free_length", "potential", "potential_gradient", "stiffness_matrix",
     "stability", "stability_steps", "elastic_equilibrium", "complete_joint_config", "home_lengths",
     "spring_force",
 ]
@@ -56,53 +55,152 @@ def spring_force(model: JointModel, lift_m: float) -> float:
     return model.spring_rate_n_per_m * (model.free_length_m - (model.d1_m + lift_m))
 
 
-def _system(model: JointModel, pose: Pose, st: CableState):
-    """Rows of the scaled equilibrium matrix A (4x4) and right-hand side b."""
-    inv_p = 1.0 / model.geo.p_m
-    n = st.n
-    cols = []
-    for (Qx, Qy, Qz), (ux, uy, uz) in zip(st.points, st.units):
-        cols.append(((Qy * uz - Qz * uy) * inv_p, (Qz * ux - Qx * uz) * inv_p,
-                     (Qx * uy - Qy * ux) * inv_p, n[0] * ux + n[1] * uy + n[2] * uz))
-    A = [[cols[0][r], cols[1][r], cols[2][r], cols[3][r]] for r in range(4)]
+def solve_statics(model: JointModel, pose: Pose) -> StaticsResult:
+    """IK + statics at ``pose``: lengths, the four tensions solving A T = b (moment rows scaled
+    by 1/p), spring force and condition number. The control cycle uses :class:`StaticsSolver`,
+    the same numbers without allocating."""
+    L = [0.0, 0.0, 0.0, 0.0]
+    T = [0.0, 0.0, 0.0, 0.0]
+    cond = _statics_into(_statics_constants(model), pose, L, T)
+    return StaticsResult(tuple(L), tuple(T), spring_force(model, pose[3]), cond)
+
+
+class StaticsSolver:
+    """IK + statics for the control cycle: the numbers of :func:`solve_statics`, bit for bit,
+    written into preallocated lists (no allocation per call).
+
+    After ``solve(pose)``: ``lengths_m`` (m) and ``tensions_n`` (N), lists of four, overwritten
+    by the next call (copy them to keep them); ``spring_force_n`` (N, + compression) and
+    ``condition`` (inf and NaN tensions when singular), also returned by ``solve``.
+    """
+
+    __slots__ = ("model", "lengths_m", "tensions_n", "spring_force_n", "condition", "_c")
+
+    def __init__(self, model: JointModel) -> None:
+        self.model = model
+        self.lengths_m = [math.nan] * 4
+        self.tensions_n = [math.nan] * 4
+        self.spring_force_n = math.nan
+        self.condition = math.inf
+        self._c = _statics_constants(model)
+
+    def solve(self, pose: Sequence[float]) -> float:
+        """Solve at ``pose`` (roll, pitch, yaw, lift; rad, m); returns the condition number."""
+        c = self._c
+        self.spring_force_n = c[7] * (c[8] - (c[9] + pose[3]))
+        self.condition = cond = _statics_into(c, pose, self.lengths_m, self.tensions_n)
+        return cond
+
+
+def _statics_constants(model: JointModel) -> tuple:
+    """What the statics needs of the model, in the order _statics_into unpacks it."""
     m = model.mass_kg
     gx, gy, gz = model.gravity_m_s2
-    Fx, Fy, Fz = m * gx, m * gy, m * gz
-    rg = pose[3] + model.com_along_shaft_m
-    Gx, Gy, Gz = rg * n[0], rg * n[1], rg * n[2]
-    b = [-(Gy * Fz - Gz * Fy) * inv_p, -(Gz * Fx - Gx * Fz) * inv_p, -(Gx * Fy - Gy * Fx) * inv_p,
-         -(spring_force(model, pose[3]) + Fx * n[0] + Fy * n[1] + Fz * n[2])]
-    return A, b
+    return (model.geo.holes, 1.0 / model.geo.p_m, m * gx, m * gy, m * gz, model.com_along_shaft_m,
+            model.geo.p_m, model.spring_rate_n_per_m, model.free_length_m, model.d1_m)
 
 
-def _solve_with_condition(A: list[list[float]], b: list[float]):
-    norm_a = max(abs(A[0][c]) + abs(A[1][c]) + abs(A[2][c]) + abs(A[3][c]) for c in range(4))
-    lu = _lu4(A)
-    if lu is None:
-        return None, math.inf
-    LU, perm = lu
-    x = _lu_solve(LU, perm, b)
-    norm_inv = 0.0
-    for c in range(4):
-        e = [0.0, 0.0, 0.0, 0.0]
-        e[c] = 1.0
-        col = _lu_solve(LU, perm, e)
-        s = abs(col[0]) + abs(col[1]) + abs(col[2]) + abs(col[3])
-        if s > norm_inv:
-            norm_inv = s
-    return x, norm_a * norm_inv
-
-
-def solve_statics(model: JointModel, pose: Pose) -> StaticsResult:
-    """IK + statics at ``pose``: lengths, the four tensions solving A T = b, spring force and
-    condition number. The hot-path call of the control cycle (plain floats)."""
-    st = cable_vectors(model.geo, pose)
-    A, b = _system(model, pose, st)
-    x, cond = _solve_with_condition(A, b)
-    fk = spring_force(model, pose[3])
-    if x is None:
-        return StaticsResult(st.lengths, (math.nan,) * 4, fk, math.inf)
-    return StaticsResult(st.lengths, tuple(x), fk, cond)
+def _statics_into(const: tuple, pose: Sequence[float], L: list, T: list) -> float:
+    """The statics of docs/model.md unrolled over the four cables (the expressions and their
+    order of cable_vectors, _system and lu_solve4): lengths into L, tensions into T; returns the
+    condition number (inf, T all NaN, when singular)."""
+    holes, inv_p, Fx, Fy, Fz, com, _, K, l0, d1 = const
+    (p0x, p0y, p0z, q0x, q0y, q0z, p1x, p1y, p1z, q1x, q1y, q1z,
+     p2x, p2y, p2z, q2x, q2y, q2z, p3x, p3y, p3z, q3x, q3y, q3z) = holes
+    r, p, yaw, d2 = pose
+    t2 = r * r + p * p
+    if t2 < 1e-4:
+        f1 = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        f2 = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    else:
+        t = sqrt(t2)
+        f1, f2 = sin(t) / t, (1.0 - cos(t)) / t2
+    a, b, c = 1.0 - f2 * p * p, f2 * r * p, f1 * p
+    d, e, f_ = b, 1.0 - f2 * r * r, -f1 * r
+    g, h, i_ = -c, -f_, 1.0 - f2 * t2
+    cy, sy = cos(yaw), sin(yaw)
+    sx = q0x * cy - q0y * sy
+    sy_ = q0x * sy + q0y * cy
+    sz = d2 + q0z
+    Q0x = a * sx + b * sy_ + c * sz
+    Q0y = d * sx + e * sy_ + f_ * sz
+    Q0z = g * sx + h * sy_ + i_ * sz
+    dx = p0x - Q0x
+    dy = p0y - Q0y
+    dz = p0z - Q0z
+    L0 = sqrt(dx * dx + dy * dy + dz * dz)
+    u0x = dx / L0
+    u0y = dy / L0
+    u0z = dz / L0
+    sx = q1x * cy - q1y * sy
+    sy_ = q1x * sy + q1y * cy
+    sz = d2 + q1z
+    Q1x = a * sx + b * sy_ + c * sz
+    Q1y = d * sx + e * sy_ + f_ * sz
+    Q1z = g * sx + h * sy_ + i_ * sz
+    dx = p1x - Q1x
+    dy = p1y - Q1y
+    dz = p1z - Q1z
+    L1 = sqrt(dx * dx + dy * dy + dz * dz)
+    u1x = dx / L1
+    u1y = dy / L1
+    u1z = dz / L1
+    sx = q2x * cy - q2y * sy
+    sy_ = q2x * sy + q2y * cy
+    sz = d2 + q2z
+    Q2x = a * sx + b * sy_ + c * sz
+    Q2y = d * sx + e * sy_ + f_ * sz
+    Q2z = g * sx + h * sy_ + i_ * sz
+    dx = p2x - Q2x
+    dy = p2y - Q2y
+    dz = p2z - Q2z
+    L2 = sqrt(dx * dx + dy * dy + dz * dz)
+    u2x = dx / L2
+    u2y = dy / L2
+    u2z = dz / L2
+    sx = q3x * cy - q3y * sy
+    sy_ = q3x * sy + q3y * cy
+    sz = d2 + q3z
+    Q3x = a * sx + b * sy_ + c * sz
+    Q3y = d * sx + e * sy_ + f_ * sz
+    Q3z = g * sx + h * sy_ + i_ * sz
+    dx = p3x - Q3x
+    dy = p3y - Q3y
+    dz = p3z - Q3z
+    L3 = sqrt(dx * dx + dy * dy + dz * dz)
+    u3x = dx / L3
+    u3y = dy / L3
+    u3z = dz / L3
+    a00 = (Q0y * u0z - Q0z * u0y) * inv_p
+    a10 = (Q0z * u0x - Q0x * u0z) * inv_p
+    a20 = (Q0x * u0y - Q0y * u0x) * inv_p
+    a30 = c * u0x + f_ * u0y + i_ * u0z
+    a01 = (Q1y * u1z - Q1z * u1y) * inv_p
+    a11 = (Q1z * u1x - Q1x * u1z) * inv_p
+    a21 = (Q1x * u1y - Q1y * u1x) * inv_p
+    a31 = c * u1x + f_ * u1y + i_ * u1z
+    a02 = (Q2y * u2z - Q2z * u2y) * inv_p
+    a12 = (Q2z * u2x - Q2x * u2z) * inv_p
+    a22 = (Q2x * u2y - Q2y * u2x) * inv_p
+    a32 = c * u2x + f_ * u2y + i_ * u2z
+    a03 = (Q3y * u3z - Q3z * u3y) * inv_p
+    a13 = (Q3z * u3x - Q3x * u3z) * inv_p
+    a23 = (Q3x * u3y - Q3y * u3x) * inv_p
+    a33 = c * u3x + f_ * u3y + i_ * u3z
+    L[0] = L0
+    L[1] = L1
+    L[2] = L2
+    L[3] = L3
+    rg = d2 + com
+    Gx, Gy, Gz = rg * c, rg * f_, rg * i_
+    cond = lu_solve4(a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23, a30, a31, a32, a33,
+                     -(Gy * Fz - Gz * Fy) * inv_p, -(Gz * Fx - Gx * Fz) * inv_p,
+                     -(Gx * Fy - Gy * Fx) * inv_p,
+                     -(K * (l0 - (d1 + d2)) + Fx * c + Fy * f_ + Fz * i_), T, True)
+    if cond == 0.0:
+        T[0] = T[1] = T[2] = T[3] = math.nan
+        return math.inf
+    return cond
 
 
 def check_tensions(res: StaticsResult, floor_n: float, ceiling_n: float,
