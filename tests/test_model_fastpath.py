@@ -190,19 +190,22 @@ def test_fk_solver_follows_a_move_like_the_loop(model):
     assert s.fallbacks == 0 and sum(hist[:3]) == len(moves)
 
 
-def _traced(fn, n, windows=3):
+def _traced(fn, args, n, windows=3):
     """Bytes (current, peak) above the level at the start of each of ``windows`` runs of n calls
-    fn(i), after n traced warm-up calls (objects CPython keeps on its free lists settle)."""
+    fn(a), a from ``args`` in order, after n traced warm-up calls (objects CPython keeps on its
+    free lists settle). The loop makes no objects of its own; reading the counters does (a
+    constant few bytes in the peak)."""
     out = []
+    chunks = [args[w * n:(w + 1) * n] for w in range(windows + 1)]
     tracemalloc.start()
     try:
-        for i in range(n):
-            fn(i)
-        for w in range(1, windows + 1):
+        for a in chunks[0]:
+            fn(a)
+        for chunk in chunks[1:]:
             base, _ = tracemalloc.get_traced_memory()
             tracemalloc.reset_peak()
-            for i in range(w * n, (w + 1) * n):
-                fn(i)
+            for a in chunk:
+                fn(a)
             cur, peak = tracemalloc.get_traced_memory()
             out.append((cur - base, peak - base))
     finally:
@@ -216,20 +219,19 @@ def test_cycle_paths_allocate_nothing_per_call(model):
     lengths = [list(cable_lengths(geo, x)) for x in moves]
     statics = StaticsSolver(model)
     fk = FKSolver(geo, moves[0], tol_m=1e-10, max_iter=12)
-
-    def noop(i):
-        moves[i % 1000]
-
-    def fk_step(i):
-        fk.solve(lengths[i])
-
     n = 1000
-    floor = max(peak for _, peak in _traced(noop, n))   # the harness itself
-    # the harness sees allocation: the generic call builds lists, tuples and a NamedTuple
-    assert all(peak > floor + 100 for _, peak in _traced(lambda i: solve_statics(model, moves[i]), 100))
-    for fn in (lambda i: statics.solve(moves[i]), fk_step):
-        # an allocation per call would show in every window (peak above the floor; a leak also
-        # as growth); the free lists' settling shows in the first ones only
-        w = _traced(fn, n)
-        assert any(cur <= 0 and peak <= floor for cur, peak in w), (w, floor)
+    bare = _traced(lambda a: None, moves, n)
+    floor = bare[0][1]
+    assert bare == [(0, floor)] * 3 and floor < 100   # the harness's own, the same every window
+    # and it sees allocation: the generic call builds two lists and a NamedTuple per call, the
+    # implementation before issue 17 many more
+    assert all(peak >= floor + 128 for _, peak in _traced(lambda a: solve_statics(model, a), moves, 100))
+    assert all(peak >= floor + 400 for _, peak in _traced(lambda a: before.solve_statics(model, a), moves, 100))
+    for fn, args in ((statics.solve, moves), (fk.solve, lengths)):
+        # an object kept per call would grow 1000 blocks a window, one made and dropped per call
+        # would lift the peak as the generic call's does; what is left is CPython's float free
+        # list settling (a few floats, depending on the poses; more in the first window)
+        w = _traced(fn, args, n)
+        assert all(cur <= 64 for cur, _ in w), (w, floor)
+        assert all(peak <= floor + 96 for _, peak in w[1:]), (w, floor)
     assert fk.fallbacks == 0

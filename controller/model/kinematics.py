@@ -400,6 +400,8 @@ def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Seque
         # fewer floats alive than CPython's float free list holds (100): no malloc in the solve
         del Q0x, Q0y, Q0z, Q1x, Q1y, Q1z, Q2x, Q2y, Q2z, Q3x, Q3y, Q3z
         del u0x, u0y, u0z, u1x, u1y, u1z, u2x, u2y, u2z, u3x, u3y, u3z
+        del sx, sy_, sz, dx, dy, dz, mx, my, mz, wx0, wx1, wx2, wy0, wy1, wy2
+        del a, b, c, d, e, f_, g, h, i_, f1, f2, f3, t2, cy, sy
         if lu_solve4(j00, j01, j02, j03, j10, j11, j12, j13, j20, j21, j22, j23, j30, j31, j32, j33,
                      -e0, -e1, -e2, -e3, step, False) == 0.0:
             return -1, math.nan

@@ -103,7 +103,9 @@ def _statics_constants(model: JointModel) -> tuple:
 def _statics_into(const: tuple, pose: Sequence[float], L: list, T: list) -> float:
     """The statics of docs/model.md unrolled over the four cables (the expressions and their
     order of cable_vectors, _system and lu_solve4): lengths into L, tensions into T; returns the
-    condition number (inf, T all NaN, when singular)."""
+    condition number (inf, T all NaN, when singular). Each cable's column of A is built as soon
+    as its unit vector is known: fewer floats alive than CPython's float free list holds (100),
+    so no malloc."""
     holes, inv_p, Fx, Fy, Fz, com, _, K, l0, d1 = const
     (p0x, p0y, p0z, q0x, q0y, q0z, p1x, p1y, p1z, q1x, q1y, q1z,
      p2x, p2y, p2z, q2x, q2y, q2z, p3x, p3y, p3z, q3x, q3y, q3z) = holes
@@ -122,81 +124,80 @@ def _statics_into(const: tuple, pose: Sequence[float], L: list, T: list) -> floa
     sx = q0x * cy - q0y * sy
     sy_ = q0x * sy + q0y * cy
     sz = d2 + q0z
-    Q0x = a * sx + b * sy_ + c * sz
-    Q0y = d * sx + e * sy_ + f_ * sz
-    Q0z = g * sx + h * sy_ + i_ * sz
-    dx = p0x - Q0x
-    dy = p0y - Q0y
-    dz = p0z - Q0z
-    L0 = sqrt(dx * dx + dy * dy + dz * dz)
-    u0x = dx / L0
-    u0y = dy / L0
-    u0z = dz / L0
+    Qx = a * sx + b * sy_ + c * sz
+    Qy = d * sx + e * sy_ + f_ * sz
+    Qz = g * sx + h * sy_ + i_ * sz
+    dx = p0x - Qx
+    dy = p0y - Qy
+    dz = p0z - Qz
+    L[0] = Li = sqrt(dx * dx + dy * dy + dz * dz)
+    ux = dx / Li
+    uy = dy / Li
+    uz = dz / Li
+    a00 = (Qy * uz - Qz * uy) * inv_p
+    a10 = (Qz * ux - Qx * uz) * inv_p
+    a20 = (Qx * uy - Qy * ux) * inv_p
+    a30 = c * ux + f_ * uy + i_ * uz
     sx = q1x * cy - q1y * sy
     sy_ = q1x * sy + q1y * cy
     sz = d2 + q1z
-    Q1x = a * sx + b * sy_ + c * sz
-    Q1y = d * sx + e * sy_ + f_ * sz
-    Q1z = g * sx + h * sy_ + i_ * sz
-    dx = p1x - Q1x
-    dy = p1y - Q1y
-    dz = p1z - Q1z
-    L1 = sqrt(dx * dx + dy * dy + dz * dz)
-    u1x = dx / L1
-    u1y = dy / L1
-    u1z = dz / L1
+    Qx = a * sx + b * sy_ + c * sz
+    Qy = d * sx + e * sy_ + f_ * sz
+    Qz = g * sx + h * sy_ + i_ * sz
+    dx = p1x - Qx
+    dy = p1y - Qy
+    dz = p1z - Qz
+    L[1] = Li = sqrt(dx * dx + dy * dy + dz * dz)
+    ux = dx / Li
+    uy = dy / Li
+    uz = dz / Li
+    a01 = (Qy * uz - Qz * uy) * inv_p
+    a11 = (Qz * ux - Qx * uz) * inv_p
+    a21 = (Qx * uy - Qy * ux) * inv_p
+    a31 = c * ux + f_ * uy + i_ * uz
     sx = q2x * cy - q2y * sy
     sy_ = q2x * sy + q2y * cy
     sz = d2 + q2z
-    Q2x = a * sx + b * sy_ + c * sz
-    Q2y = d * sx + e * sy_ + f_ * sz
-    Q2z = g * sx + h * sy_ + i_ * sz
-    dx = p2x - Q2x
-    dy = p2y - Q2y
-    dz = p2z - Q2z
-    L2 = sqrt(dx * dx + dy * dy + dz * dz)
-    u2x = dx / L2
-    u2y = dy / L2
-    u2z = dz / L2
+    Qx = a * sx + b * sy_ + c * sz
+    Qy = d * sx + e * sy_ + f_ * sz
+    Qz = g * sx + h * sy_ + i_ * sz
+    dx = p2x - Qx
+    dy = p2y - Qy
+    dz = p2z - Qz
+    L[2] = Li = sqrt(dx * dx + dy * dy + dz * dz)
+    ux = dx / Li
+    uy = dy / Li
+    uz = dz / Li
+    a02 = (Qy * uz - Qz * uy) * inv_p
+    a12 = (Qz * ux - Qx * uz) * inv_p
+    a22 = (Qx * uy - Qy * ux) * inv_p
+    a32 = c * ux + f_ * uy + i_ * uz
     sx = q3x * cy - q3y * sy
     sy_ = q3x * sy + q3y * cy
     sz = d2 + q3z
-    Q3x = a * sx + b * sy_ + c * sz
-    Q3y = d * sx + e * sy_ + f_ * sz
-    Q3z = g * sx + h * sy_ + i_ * sz
-    dx = p3x - Q3x
-    dy = p3y - Q3y
-    dz = p3z - Q3z
-    L3 = sqrt(dx * dx + dy * dy + dz * dz)
-    u3x = dx / L3
-    u3y = dy / L3
-    u3z = dz / L3
-    a00 = (Q0y * u0z - Q0z * u0y) * inv_p
-    a10 = (Q0z * u0x - Q0x * u0z) * inv_p
-    a20 = (Q0x * u0y - Q0y * u0x) * inv_p
-    a30 = c * u0x + f_ * u0y + i_ * u0z
-    a01 = (Q1y * u1z - Q1z * u1y) * inv_p
-    a11 = (Q1z * u1x - Q1x * u1z) * inv_p
-    a21 = (Q1x * u1y - Q1y * u1x) * inv_p
-    a31 = c * u1x + f_ * u1y + i_ * u1z
-    a02 = (Q2y * u2z - Q2z * u2y) * inv_p
-    a12 = (Q2z * u2x - Q2x * u2z) * inv_p
-    a22 = (Q2x * u2y - Q2y * u2x) * inv_p
-    a32 = c * u2x + f_ * u2y + i_ * u2z
-    a03 = (Q3y * u3z - Q3z * u3y) * inv_p
-    a13 = (Q3z * u3x - Q3x * u3z) * inv_p
-    a23 = (Q3x * u3y - Q3y * u3x) * inv_p
-    a33 = c * u3x + f_ * u3y + i_ * u3z
-    L[0] = L0
-    L[1] = L1
-    L[2] = L2
-    L[3] = L3
+    Qx = a * sx + b * sy_ + c * sz
+    Qy = d * sx + e * sy_ + f_ * sz
+    Qz = g * sx + h * sy_ + i_ * sz
+    dx = p3x - Qx
+    dy = p3y - Qy
+    dz = p3z - Qz
+    L[3] = Li = sqrt(dx * dx + dy * dy + dz * dz)
+    ux = dx / Li
+    uy = dy / Li
+    uz = dz / Li
+    a03 = (Qy * uz - Qz * uy) * inv_p
+    a13 = (Qz * ux - Qx * uz) * inv_p
+    a23 = (Qx * uy - Qy * ux) * inv_p
+    a33 = c * ux + f_ * uy + i_ * uz
+
     rg = d2 + com
     Gx, Gy, Gz = rg * c, rg * f_, rg * i_
+    b0, b1, b2 = -(Gy * Fz - Gz * Fy) * inv_p, -(Gz * Fx - Gx * Fz) * inv_p, -(Gx * Fy - Gy * Fx) * inv_p
+    b3 = -(K * (l0 - (d1 + d2)) + Fx * c + Fy * f_ + Fz * i_)
+    del sx, sy_, sz, Qx, Qy, Qz, dx, dy, dz, Li, ux, uy, uz, a, b, c, d, e, f_, g, h, i_
+    del f1, f2, t2, cy, sy, rg, Gx, Gy, Gz
     cond = lu_solve4(a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23, a30, a31, a32, a33,
-                     -(Gy * Fz - Gz * Fy) * inv_p, -(Gz * Fx - Gx * Fz) * inv_p,
-                     -(Gx * Fy - Gy * Fx) * inv_p,
-                     -(K * (l0 - (d1 + d2)) + Fx * c + Fy * f_ + Fz * i_), T, True)
+                     b0, b1, b2, b3, T, True)
     if cond == 0.0:
         T[0] = T[1] = T[2] = T[3] = math.nan
         return math.inf
