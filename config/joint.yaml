@@ -136,3 +136,9 @@ ros:
   endpoints: [tcp/127.0.0.1:7447]  # Zenoh listen endpoints; loopback only unless you list another address
   connect: []                      # endpoints to dial, e.g. [tcp/127.0.0.1:7447] of the arm's rmw_zenohd (then listen elsewhere)
   rate: 50 Hz                      # joint_states and cable_states (0 < rate <= 500 Hz); /diagnostics at 1 Hz and on changes
+
+calibration:
+  # What `cdpsctl calibrate --apply` identified (spring, mass and centre of mass, E*A, zero offsets,
+  # tension-reading biases), applied by cdpsd on top of this file at start; a file whose drives or
+  # geometry differ from this configuration is refused. `cdpsctl calibrate --show` / `--revert`.
+  file: default                    # default: <state dir>/calibration.yaml (used if it exists); none; or a .yaml path

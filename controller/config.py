@@ -23,6 +23,7 @@ from controller.config_types import (
     AxisLimits,
     BusConfig,
     CableConfig,
+    CalibrationConfig,
     Config,
     ConfigError,
     ControlConfig,
@@ -448,6 +449,19 @@ def _telemetry(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> Te
     return TelemetryConfig(ring_s=ring, postmortem_s=pm, postmortem_dir=str(d), postmortem_keep=keep)
 
 
+def _calibration(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> CalibrationConfig:
+    v = sec.raw("file")
+    if v in (None, "none"):
+        path = None
+    elif isinstance(v, str) and v.endswith((".yaml", ".yml")) or v == "default":
+        path = _path(sec, "file", base_dir, "calibration.yaml")
+    else:
+        raise ConfigError(sec.key("file"), v, "'none', 'default' (<state dir>/calibration.yaml) or a "
+                                              ".yaml file path (relative to the configuration file)")
+    sec.done()
+    return CalibrationConfig(file=path)
+
+
 def _ros(sec: _Section) -> RosConfig:
     from controller.service.ros.config import parse_ros  # the bridge's own rules (endpoints, names)
     return parse_ros(sec, RosConfig, ConfigError, _flag)
@@ -495,10 +509,12 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
     interlocks = _interlocks(root.sub("interlocks")) if root.has("interlocks") else InterlocksConfig()
     telemetry = _telemetry(root.sub("telemetry"), Path(base_dir)) if root.has("telemetry") else TelemetryConfig()
     ros = _ros(root.sub("ros")) if root.has("ros") else RosConfig()
+    calibration = _calibration(root.sub("calibration"), Path(base_dir)) if root.has("calibration") \
+        else CalibrationConfig()
     root.done()
     return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source,
                   daemon=daemon, control=control, trajectory=trajectory, interlocks=interlocks,
-                  telemetry=telemetry, ros=ros)
+                  telemetry=telemetry, ros=ros, calibration=calibration)
 
 
 def load_config(path: str | os.PathLike | None = None) -> Config:
@@ -542,9 +558,9 @@ def model_from_joint(joint: JointConfig, payload: Payload | None = None) -> Join
     base = JointModel(
         geo=geo, d1_m=joint.d1_m, spring_rate_n_per_m=joint.spring_rate_n_per_m,
         free_length_m=joint.free_length_m, mass_kg=joint.platform_mass_kg,
-        com_along_shaft_m=0.0, gravity_m_s2=tuple(joint.gravity_m_s2),  # type: ignore[arg-type]
+        com_along_shaft_m=joint.platform_com_m, gravity_m_s2=tuple(joint.gravity_m_s2),  # type: ignore[arg-type]
         axial_rigidity_n=tuple(c.axial_rigidity_n for c in joint.cables),  # type: ignore[arg-type]
-        home=_home_pose(joint), platform_mass_kg=joint.platform_mass_kg)
+        home=_home_pose(joint), platform_mass_kg=joint.platform_mass_kg, platform_com_m=joint.platform_com_m)
     if pl.mass_kg > 0.0:
         base = base.with_payload(pl.mass_kg, pl.com_along_shaft_m)
     return base

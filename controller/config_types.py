@@ -16,7 +16,7 @@ from controller.model.joint import Payload
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
     "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
-    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "RosConfig", "Config",
+    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "RosConfig", "CalibrationConfig", "Config",
 ]
 
 
@@ -73,6 +73,7 @@ class JointConfig:
     payload: Payload
     gravity_m_s2: tuple[float, float, float]
     cables: tuple[CableConfig, CableConfig, CableConfig, CableConfig]
+    platform_com_m: float = 0.0   # above o along the shaft; only a calibration sets it
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,6 +102,7 @@ class DriveConfig:
     rated_torque_nm: float    # 0x6076 at the motor; torque objects are per mille of it
     zero_length_m: float      # cable length at which the drive reads 0 counts
     drum_radius_m: float      # copied from the cable
+    tension_bias_n: float = 0.0  # subtracted from the measured tension (a calibration sets it)
 
 
 @dataclass(frozen=True, slots=True)
@@ -227,6 +229,16 @@ class RosConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class CalibrationConfig:
+    """Where cdpsd finds the calibration it applies on top of this configuration
+    (``cdpsctl calibrate --apply`` writes it); None: no calibration is applied. ``applied``:
+    what was applied (set by controller.calibration_file, reported in info/status)."""
+
+    file: str | None = None
+    applied: dict | None = field(default=None, compare=False)
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole validated configuration. Sections of later subsystems are added here."""
 
@@ -242,4 +254,5 @@ class Config:
     interlocks: InterlocksConfig = field(default_factory=InterlocksConfig)
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     ros: RosConfig = field(default_factory=RosConfig)
+    calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
     origin: str = field(default="", compare=False)  # controller.config_paths: which step found it

@@ -128,6 +128,11 @@ def run(argv: list[str] | None = None) -> int:
         log.error("bad configuration: %s", e)
         return EXIT_USAGE
     log.info("configuration %s (%s)", cfg.source, cfg.origin)
+    try:
+        cfg = _calibrated(cfg)
+    except ConfigError as e:
+        log.error("calibration refused: %s (cdpsctl calibrate --revert removes it)", e)
+        return EXIT_USAGE
     if args.channel:
         cfg = replace(cfg, bus=replace(cfg.bus, channel=args.channel))
     truth = None
@@ -235,6 +240,16 @@ def run(argv: list[str] | None = None) -> int:
     ok = _cleanup(server, ctl, drives, sim)
     log.info("cdpsd stopped%s", "" if ok else " (the loop did not end in time)")
     return EXIT_OK if ok and not loop_died else EXIT_FAILED
+
+
+def _calibrated(cfg: Config) -> Config:
+    """The configuration with its calibration file applied (controller.calibration_file)."""
+    from controller.calibration_file import load_applied
+    out = load_applied(cfg)
+    a = out.calibration.applied
+    if a is not None:
+        log.info("calibration %s (%s) applied", a["file"], a.get("date"))
+    return out
 
 
 def _stop_ros(p) -> None:

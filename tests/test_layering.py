@@ -62,11 +62,13 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     # The command line: offline (model, workspace) and online (through the service's client).
     "controller.cli": ("controller.service", "controller.control", "controller.model", "controller.units",
                        "controller.config", "controller.config_types", "controller.runtime.telemetry",
-                       "drivers.pdo", "controller.version"),
+                       "drivers.pdo", "controller.version", "controller.calibration_file"),
     # The composition root: the only module that names a concrete drive set (drivers.cia402, drivers.sim).
     "controller.daemon": ("controller", "drivers"),
     # Its helper for the simulator's truth: the configuration read as the simulator's own Truth.
     "controller.sim_truth": ("controller.config", "controller.config_types", "drivers.sim.truth"),
+    # The calibration file: read, checked against the configuration's identity, applied to it.
+    "controller.calibration_file": ("controller.config", "controller.config_types", "controller.model"),
     # The insulation (CSM) tool: its own package and the unit parser.
     "insulation": ("controller.units", "controller.version", "controller.config_paths"),
 }

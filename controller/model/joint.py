@@ -37,11 +37,12 @@ class JointModel:
     axial_rigidity_n: tuple[float, float, float, float]
     home: Pose
     platform_mass_kg: float
+    platform_com_m: float = 0.0    # the platform's own centre of mass above o (m; calibrated)
 
     def with_payload(self, mass_kg: float, com_along_shaft_m: float) -> JointModel:
         """The same joint carrying a payload (added at its centre of mass); l0 unchanged."""
         m = self.platform_mass_kg + mass_kg
-        com = (mass_kg * com_along_shaft_m) / m if m > 0 else 0.0
+        com = (self.platform_mass_kg * self.platform_com_m + mass_kg * com_along_shaft_m) / m if m > 0 else 0.0
         return replace(self, mass_kg=m, com_along_shaft_m=com)
 
     def with_free_length(self, free_length_m: float) -> JointModel:

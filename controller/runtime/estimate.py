@@ -15,9 +15,10 @@ __all__ = ["Estimator"]
 class Estimator:
     """Fills ``meas`` (a MeasuredInput, updated in place) from each cycle's feedback."""
 
-    def __init__(self, model: JointModel, node_ids):
+    def __init__(self, model: JointModel, node_ids, tension_bias_n=(0.0, 0.0, 0.0, 0.0)):
         self.model = model
         self.ea = model.axial_rigidity_n
+        self.bias = tuple(tension_bias_n)  # calibrated tension-reading bias (N), subtracted
         self.meas = MeasuredInput(tensions_n=[math.nan] * 4, rest_m=[math.nan] * 4,
                                   commanded_rest_m=[math.nan] * 4, drive_fault=[False] * 4,
                                   emcy=[None] * 4, heartbeat_ok=[True] * 4, missed_tpdo=[0] * 4,
@@ -34,7 +35,7 @@ class Estimator:
         ok_lengths = True
         for i in range(4):
             f = fb[i]
-            t = f.tension_n
+            t = f.tension_n - self.bias[i]
             m.tensions_n[i] = t
             m.rest_m[i] = f.rest_length_m
             self.torque_nm[i] = f.torque_nm

@@ -109,7 +109,7 @@ class Controller(LoopShell, Operations):
         self._cmd_lock = threading.Lock()
         self._cmd_cap = cfg.control.command_queue
         # measurements (preallocated, updated in place)
-        self.estimator = Estimator(self.model, self.node_ids)
+        self.estimator = Estimator(self.model, self.node_ids, tuple(n.tension_bias_n for n in cfg.drives.nodes))
         self._meas = self.estimator.meas
         self.pose_measured: Pose | None = None
         # outputs

@@ -96,7 +96,13 @@ class ControllerDispatcher:
                        "max_tilt_rad": lim.max_tilt_rad, "yaw_rad": [lim.yaw_min_rad, lim.yaw_max_rad],
                        "lift_m": [lim.lift_min_m, lim.lift_max_m]},
             "commands": sorted(self.schema),
+            "calibration": self._calibration(),
         }
+
+    def _calibration(self) -> dict | None:
+        """The applied calibration (file, date, values in SI), None without one."""
+        a = self.cfg.calibration.applied
+        return None if a is None else dict(a)
 
     def _status_line(self, rid: Any) -> bytes:
         """The status reply, its result encoded once per published snapshot (the loop
@@ -105,6 +111,8 @@ class ControllerDispatcher:
         if snap is not self._status_snap:
             d = snap.to_dict()
             d["mode"] = self.mode
+            a = self.cfg.calibration.applied
+            d["calibration"] = None if a is None else {"file": a["file"], "date": a.get("date")}
             self._status_json = api.encode_reply(api.ok_reply(None, d))[len(self._prefix_null):]
             self._status_snap = snap
         head = api.encode_reply(api.ok_reply(rid, None))
