@@ -248,6 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
         cli_daemon = None
     if cli_daemon is not None and hasattr(cli_daemon, "register"):
         cli_daemon.register(sub)
+        from controller.cli.calibrate import register as register_calibrate
+        register_calibrate(sub)
     return ap
 
 

@@ -146,7 +146,8 @@ def approach_signs(rest_before_m: Sequence[float], rest_after_m: Sequence[float]
 def default_plan(model: JointModel, n_poses: int, *, pretension_n: float, lift_min_m: float,
                  lift_max_m: float, max_tilt_rad: float = math.radians(12.0),
                  max_yaw_rad: float = math.radians(25.0), approach_m: float = 0.003,
-                 seed: int = 15) -> list[tuple[Pose, Pose, Pose]]:
+                 seed: int = 15, lift_offsets_m: Sequence[float] = (-0.010, 0.0, -0.005, 0.003),
+                 lift_margin_m: float = 0.008) -> list[tuple[Pose, Pose, Pose]]:
     """``n_poses`` static poses over tilt, yaw and lift, each as (target, from-above,
     from-below): the joint is moved to target + approach lift, then to the target (every
     cable wound in), and later from target - approach lift (every cable paid out).
@@ -156,7 +157,7 @@ def default_plan(model: JointModel, n_poses: int, *, pretension_n: float, lift_m
     rng = np.random.default_rng(seed)
     out = []
     tilts = (0.0, 0.5, 1.0)
-    lifts = (-0.016, 0.0, -0.008, 0.003)
+    lifts = tuple(lift_offsets_m)
     for k in range(n_poses):
         az = 2.0 * math.pi * ((k * 0.618034) % 1.0)
         tilt = max_tilt_rad * tilts[k % 3]
@@ -166,7 +167,8 @@ def default_plan(model: JointModel, n_poses: int, *, pretension_n: float, lift_m
             base = auto_lift(model, roll, pitch, yaw, pretension_n, lift_min_m, lift_max_m)
         except ValueError:
             continue
-        lift = min(max(base + lifts[(k // 3) % len(lifts)], lift_min_m + approach_m), lift_max_m - approach_m)
+        # keep clear of the lift range's ends (the plant's low-lift equilibria are the least damped)
+        lift = min(max(base + lifts[(k // 3) % len(lifts)], lift_min_m + lift_margin_m), lift_max_m - lift_margin_m)
         t = Pose(roll, pitch, yaw, lift)
         out.append((t, Pose(roll, pitch, yaw, lift + approach_m), Pose(roll, pitch, yaw, lift - approach_m)))
     return out
@@ -261,7 +263,7 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0):
 
     bound = np.array([specs[k].plausible / specs[k].scale for k in free])
     r = least_squares(fun, x0, method="trf", bounds=(-bound, bound), x_scale=1.0, diff_step=1e-5,
-                      xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=50 * (len(free) + 1))
+                      xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100 * (len(free) + 1))
     return r, values_of(r.x), scale
 
 
@@ -305,9 +307,12 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
         # a singular direction: hold the lowest-priority parameter taking part in it
         if tiny.any():
             v = np.abs(Vt[np.argmax(tiny)])
-            part = [free[a] for a in range(len(free)) if v[a] > 0.1]
+            part = [free[a] for a in range(len(free)) if v[a] > 1e-3 * v.max()]
             k = min(part, key=lambda q: specs[q].priority)
-            held[specs[k].name] = "the poses do not constrain it (singular direction of the Jacobian)"
+            others = [specs[q].name for q in part if q != k]
+            held[specs[k].name] = (f"correlation +-1 with {', '.join(others)}: the poses cannot separate them "
+                                   "(singular direction of the Jacobian); held at its prior" if others else
+                                   "the poses do not constrain it (singular direction of the Jacobian)")
             continue
         # an inseparable pair: hold the lower priority one
         a_idx, b_idx = np.triu_indices(len(free), 1)

@@ -1,0 +1,269 @@
+"""``cdpsctl calibrate``: run the excitation through cdpsd as ordinary moves, fit, apply.
+
+The excitation (controller.control.calibration.default_plan, or ``--plan FILE``) is a list of
+static poses, each reached twice: from above in lift (every cable wound in last) and from below
+(paid out), so hole friction separates from load. Every move is planned and validated by the
+daemon like any other; a refused pose is skipped and reported. After each arrival the joint
+settles, then status samples are averaged: measured tensions, and the rest lengths the drives
+hold (the commanded ones: the servo's integrator holds them exactly at rest).
+
+``--apply`` writes the calibration file (controller.calibration_file) that cdpsd applies at
+its next start; ``--show`` prints it; ``--revert`` removes it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+import yaml
+
+from controller.control.calibration import Sample, approach_signs, default_plan, fit, param_specs
+from controller.model.kinematics import Pose
+from controller.service.codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+
+__all__ = ["register", "run_excitation", "ClientPort", "read_plan", "calibrate"]
+
+SETTLE_S = 0.4      # after arrival, before sampling: the structure's transients decay in ~50 ms
+SAMPLES = 5         # status snapshots averaged per pose
+DEFAULT_POSES = 20
+
+
+class ClientPort:
+    """The excitation's view of cdpsd through the socket API (controller.service.client)."""
+
+    def __init__(self, client, sleep: Callable[[float], None] = time.sleep):
+        self.c, self.sleep = client, sleep
+
+    def move(self, pose: Sequence[float]) -> str | None:
+        """Move to ``pose`` (absolute, every axis) and wait; None on arrival, else why not."""
+        from controller.service.client import CommandFailed
+        try:
+            res = self.c.call("move", {"roll_rad": pose[0], "pitch_rad": pose[1], "yaw_rad": pose[2],
+                                       "lift_m": pose[3]})
+        except CommandFailed as e:
+            return e.message
+        mid = res.get("move_id")
+        deadline = time.monotonic() + float(res.get("duration_s") or 0.0) + 10.0
+        while time.monotonic() < deadline:
+            st = self.c.call("status")
+            mv = st.get("move") or {}
+            if st.get("state") == "FAULT":
+                return f"fault: {(st.get('active_fault') or {}).get('cause')}"
+            if mv.get("id") == mid and not mv.get("active"):
+                return None if mv.get("result") == "arrived" else f"move {mv.get('result')}"
+            self.sleep(0.02)
+        return "the move did not finish in time"
+
+    def status(self) -> dict:
+        return self.c.call("status")
+
+    def wait(self, seconds: float) -> None:
+        self.sleep(seconds)
+
+
+def _average(port, n: int, every_s: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    rest, ten = [0.0] * 4, [0.0] * 4
+    for k in range(n):
+        if k:
+            port.wait(every_s)
+        st = port.status()
+        for i in range(4):
+            rest[i] += st["rest_lengths_cmd_m"][i] / n
+            ten[i] += st["tensions_measured_n"][i] / n
+    return tuple(rest), tuple(ten)
+
+
+def run_excitation(port, plan: Sequence[tuple[Pose, Pose, Pose]], *, settle_s: float = SETTLE_S,
+                   samples: int = SAMPLES, log: Callable[[str], None] | None = None):
+    """Visit every pose of ``plan`` from above and from below; (samples, refused) where refused
+    lists {"pose", "reason"} of the poses the daemon did not reach."""
+    out: list[Sample] = []
+    refused: list[dict] = []
+    for k, (target, above, below) in enumerate(plan):
+        for via in (above, below):
+            why = port.move(via)
+            if why is None:
+                port.wait(0.05)
+                before = tuple(port.status()["rest_lengths_cmd_m"])
+                why = port.move(target)
+            if why is not None:
+                refused.append({"pose": list(target), "via": list(via), "reason": why})
+                if log:
+                    log(f"pose {k + 1}: skipped ({why})")
+                break
+            port.wait(settle_s)
+            rest, ten = _average(port, samples, 0.02)
+            out.append(Sample(tuple(target), rest, ten, approach_signs(before, rest)))  # type: ignore[arg-type]
+        if log:
+            log(f"pose {k + 1}/{len(plan)} measured")
+    return out, refused
+
+
+def read_plan(path: str, approach_m: float = 0.003) -> list[tuple[Pose, Pose, Pose]]:
+    """A plan file: YAML list of poses {roll, pitch, yaw, lift} with units ('5 deg', '48 mm')."""
+    from controller.units import UnitError, parse_quantity
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as e:
+        raise ValueError(f"--plan {path}: cannot read ({e})") from None
+    if not isinstance(data, list) or not data:
+        raise ValueError(f"--plan {path}: expected a non-empty list of poses {{roll, pitch, yaw, lift}}")
+    out = []
+    for i, item in enumerate(data):
+        if not isinstance(item, dict) or set(item) - {"roll", "pitch", "yaw", "lift"} or "lift" not in item:
+            raise ValueError(f"--plan {path}: pose [{i}]: keys roll, pitch, yaw (angles) and lift (a length)")
+        try:
+            v = [parse_quantity(item.get(k, "0 deg"), "angle") for k in ("roll", "pitch", "yaw")]
+            lift = parse_quantity(item["lift"], "length")
+        except UnitError as e:
+            raise ValueError(f"--plan {path}: pose [{i}]: {e}") from None
+        out.append((Pose(*v, lift), Pose(*v, lift + approach_m), Pose(*v, lift - approach_m)))
+    return out
+
+
+def _base_offsets(cfg) -> dict[str, float]:
+    """Offsets and biases already applied (a new fit measures relative to them)."""
+    a = cfg.calibration.applied
+    if a is None:
+        return {}
+    return {n: v for n, v in a["parameters"].items() if n.startswith(("zero_offset", "tension_bias"))}
+
+
+def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True) -> dict:
+    """Excitation + fit on the calibrated-or-not ``cfg`` the daemon runs: the JSON report
+    (parameters in absolute terms, relative to the configuration file)."""
+    from controller.config import model_from_joint
+    t0 = time.monotonic()
+    model = model_from_joint(cfg.joint)
+    samples, refused = run_excitation(port, plan, log=log)
+    t1 = time.monotonic()
+    if len(samples) < 4:
+        raise RuntimeError(f"only {len(samples)} poses measured ({len(refused)} refused): too few to fit")
+    res = fit(model, samples, specs=param_specs(model, per_cable_ea=per_cable_ea))
+    summary = res.summary()
+    base = _base_offsets(cfg)
+    for p in summary["parameters"]:
+        if p["name"] in base:
+            p["value"] += base[p["name"]]
+            p["prior"] += base[p["name"]]
+    summary.update(poses={"count": len(plan), "measured": len({tuple(s.pose) for s in samples}),
+                          "samples": len(samples), "refused": refused},
+                   runtime_s={"excitation": t1 - t0, "fit": time.monotonic() - t1})
+    summary["samples"] = [s.to_dict() for s in samples]
+    return summary
+
+
+# ----------------------------------------------------------------------------- CLI
+def _cal_path(cfg) -> Path | None:
+    return None if cfg.calibration.file is None else Path(cfg.calibration.file)
+
+
+def _body(args) -> int:
+    from controller.calibration_file import calibration_document, load_applied, read_calibration, write_calibration
+    from controller.cli.online import _run
+    from controller.config import ConfigError, load_config_from
+    try:
+        cfg = load_config_from(args.config)
+        path = _cal_path(cfg)
+        if args.show or args.revert:
+            if path is None or not path.exists():
+                _emit(args, {"calibration": None, "file": None if path is None else str(path)},
+                      "no calibration file" + (f" ({path})" if path else " (calibration.file: none)"))
+                return EXIT_OK
+            if args.revert:
+                path.rename(path.with_name(path.name + ".reverted"))
+                _emit(args, {"reverted": str(path)}, f"calibration {path} removed (kept as "
+                      f"{path.name}.reverted); restart cdpsd to run on the configuration alone")
+                return EXIT_OK
+            doc = read_calibration(path)
+            _emit(args, {k: doc[k] for k in doc if k != "samples"}, _show_text(path, doc))
+            return EXIT_OK
+        cfg = load_applied(cfg)
+        plan = read_plan(args.plan) if args.plan else None
+    except (ConfigError, ValueError) as e:
+        sys.stderr.write(f"cdpsctl calibrate: error: {e}\n")
+        return EXIT_USAGE
+    from controller.config import model_from_joint
+    if plan is None:
+        lim = cfg.limits
+        plan = default_plan(model_from_joint(cfg.joint), args.poses, pretension_n=cfg.joint.pretension_n,
+                            lift_min_m=lim.lift_min_m, lift_max_m=lim.lift_max_m)
+
+    def body(c, a) -> int:
+        st = c.call("status")
+        if st.get("state") != "READY":
+            sys.stderr.write(f"cdpsctl calibrate: refused: the joint is {st.get('state')}; "
+                             "run `cdpsctl pretension` first\n")
+            return EXIT_FAILED
+        log = None if a.json else (lambda s: print(s, flush=True))
+        try:
+            report = calibrate(ClientPort(c), cfg, plan=plan, log=log, per_cable_ea=not a.common_ea)
+        except RuntimeError as e:
+            sys.stderr.write(f"cdpsctl calibrate: failed: {e}\n")
+            return EXIT_FAILED
+        if a.apply and path is not None:
+            doc = calibration_document(cfg, report, report["samples"], {"poses": len(plan)})
+            write_calibration(path, doc)
+            report["applied"] = str(path)
+        out = {k: v for k, v in report.items() if k != "samples" or a.json}
+        _emit(a, out, _report_text(report))
+        return EXIT_OK
+    return _run(args, body)
+
+
+def _emit(args, obj: dict, text: str) -> None:
+    if args.json:
+        from controller.service import api
+        print(json.dumps(api.jsonable(obj)), flush=True)
+    else:
+        print(text)
+
+
+def _show_text(path, doc) -> str:
+    lines = [f"calibration {path} ({doc.get('date')})"]
+    for n, p in doc["parameters"].items():
+        lines.append(f"  {n:22s} {p['value']:>18s}  sigma {p['sigma'] or '-':>12s}"
+                     f"{'  fixed: ' + p.get('reason', '') if p['fixed'] else ''}")
+    return "\n".join(lines)
+
+
+def _report_text(r: dict) -> str:
+    lines = [f"poses {r['poses']['measured']}/{r['poses']['count']} ({r['poses']['samples']} samples), "
+             f"residual before max {r['residual_before_n']['max']:.3f} N rms {r['residual_before_n']['rms']:.3f} N, "
+             f"after max {r['residual_after_n']['max']:.3f} N rms {r['residual_after_n']['rms']:.3f} N"]
+    for p in r["parameters"]:
+        s = "fixed: " + p["reason"] if p["fixed"] else f"+- {p['sigma']:.4g}"
+        lines.append(f"  {p['name']:22s} {p['value']:14.6g} {p['unit']:4s} {s}")
+    for x in r["poses"]["refused"]:
+        lines.append(f"  skipped pose {x['pose']}: {x['reason']}")
+    if r.get("applied"):
+        lines.append(f"written to {r['applied']}; restart cdpsd to apply it")
+    return "\n".join(lines)
+
+
+def _poses(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 4 <= n <= 500:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number of poses in 4..500")
+    return n
+
+
+def register(subparsers) -> None:
+    from controller.cli.online import _common
+    p = subparsers.add_parser("calibrate", help="identify the joint from its own measurements (daemon)")
+    p.add_argument("--poses", type=_poses, default=DEFAULT_POSES, help=f"poses of the default plan (default {DEFAULT_POSES})")
+    p.add_argument("--plan", metavar="FILE", help="YAML list of poses {roll, pitch, yaw, lift} with units")
+    p.add_argument("--apply", action="store_true", help="write the calibration file cdpsd applies at start")
+    p.add_argument("--show", action="store_true", help="print the calibration file")
+    p.add_argument("--revert", action="store_true", help="remove the calibration file")
+    p.add_argument("--common-ea", action="store_true", help="one E*A for all cables (default: per cable)")
+    _common(p)
+    p.set_defaults(func=_body)
+

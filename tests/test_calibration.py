@@ -1,0 +1,110 @@
+"""controller.control.calibration (the fit) and controller.calibration_file (apply/refuse).
+
+Oracle of the recovery test: data generated from known parameter values (the truth is known,
+the fit does not see it), with noise of the torque reading's resolution; the fit must land
+within 3 sigma. The identifiability test uses a plan that cannot separate mass from spring."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from controller.calibration_file import apply_calibration, calibration_document, identity
+from controller.config import ConfigError, load_config, model_from_joint
+from controller.control import calibration as K
+from controller.model.joint import rest_length_m
+from controller.model.kinematics import Pose
+from controller.model.statics import solve_statics
+
+
+@pytest.fixture(scope="module")
+def model():
+    return model_from_joint(load_config().joint)
+
+
+def _samples(model, plan, truth, noise=0.06, seed=1):
+    out = []
+    for t, _a, _b in plan:
+        r = solve_statics(model, t)
+        rest = tuple(rest_length_m(r.lengths_m[i], r.tensions_n[i], model.axial_rigidity_n[i]) for i in range(4))
+        for sg in (1, -1):
+            out.append(K.Sample(tuple(t), rest, (0.0,) * 4, (sg,) * 4))
+    meas = K.predict(model, truth, out) + np.random.default_rng(seed).normal(0.0, noise, (len(out), 4))
+    return [K.Sample(s.pose, s.rest_m, tuple(meas[j]), s.signs) for j, s in enumerate(out)]
+
+
+def test_recovers_known_parameters_within_3_sigma(model):
+    specs = [s for s in K.param_specs(model) if not s.name.startswith("tension_bias")]
+    truth = K.prior_values(model, specs)
+    truth.update(spring_free_length=model.free_length_m - 0.004, spring_rate=model.spring_rate_n_per_m * 1.1,
+                 mass=0.8, com_along_shaft=0.02, axial_rigidity_1=4000.0, axial_rigidity_2=3500.0,
+                 axial_rigidity_3=5000.0, axial_rigidity_4=4200.0, zero_offset_1=3e-4,
+                 zero_offset_2=-2e-4, zero_offset_3=1e-4, hole_friction=0.05)
+    plan = K.default_plan(model, 24, pretension_n=23.5, lift_min_m=0.03, lift_max_m=0.07,
+                          lift_offsets_m=(-0.016, 0.0, -0.008, 0.003), lift_margin_m=0.003)
+    res = K.fit(model, _samples(model, plan, truth), specs=specs)
+    s = res.summary()
+    assert s["residual_before_n"]["max"] > 2.0 and s["residual_after_n"]["max"] < 0.3
+    for p in res.parameters:
+        assert not p.fixed, p
+        assert abs(p.value - truth[p.name]) <= 3.0 * p.sigma, p
+
+
+def test_a_plan_that_cannot_separate_holds_one_and_reports_the_correlation(model):
+    # only the home attitude at one lift: the moving mass and the spring's free length both
+    # act only along the shaft there, so the data cannot tell them apart
+    specs = [s for s in K.param_specs(model) if s.name in ("spring_free_length", "mass")]
+    t = Pose(0.0, 0.0, 0.0, 0.05)
+    truth = {"spring_free_length": model.free_length_m, "mass": 0.6}
+    res = K.fit(model, _samples(model, [(t, t, t)] * 4, truth), specs=specs)
+    held = {p.name: p for p in res.parameters if p.fixed}
+    assert list(held) == ["mass"], res.parameters        # the lower priority of the pair
+    assert "correlation" in held["mass"].reason and "spring_free_length" in held["mass"].reason
+    assert held["mass"].value == pytest.approx(model.mass_kg)   # its prior, not nonsense
+    free = [p for p in res.parameters if not p.fixed]
+    assert free and all(math.isfinite(p.sigma) for p in free)
+
+
+def test_approach_signs():
+    assert K.approach_signs([0.15] * 4, [0.1499, 0.1501, 0.15, 0.15]) == (1, -1, 0, 0)
+
+
+def _doc(cfg, **values):
+    params = [{"name": n, "value": v, "sigma": 0.0, "fixed": False} for n, v in values.items()]
+    summary = {"parameters": params, "residual_before_n": {}, "residual_after_n": {}}
+    return calibration_document(cfg, summary, [], {})
+
+
+def test_calibration_applies_on_top_of_the_configuration():
+    cfg = load_config()
+    doc = _doc(cfg, spring_rate=2200.0, spring_free_length=0.130, mass=0.75, com_along_shaft=0.01,
+               axial_rigidity_2=3000.0, zero_offset_1=2e-4, tension_bias_3=0.5)
+    c = apply_calibration(cfg, doc, "x.yaml")
+    m = model_from_joint(c.joint)
+    assert m.spring_rate_n_per_m == 2200.0 and m.free_length_m == 0.130
+    assert m.mass_kg == pytest.approx(0.75) and m.com_along_shaft_m == pytest.approx(0.01)
+    assert m.axial_rigidity_n == (4700.0, 3000.0, 4700.0, 4700.0)
+    assert c.drives.nodes[0].zero_length_m == pytest.approx(cfg.drives.nodes[0].zero_length_m + 2e-4)
+    assert c.drives.nodes[2].tension_bias_n == 0.5
+    # the pretension is reached at the (new) home lift by the calibrated model
+    assert min(solve_statics(m, m.home).tensions_n) == pytest.approx(cfg.joint.pretension_n, abs=1e-6)
+    assert c.calibration.applied["file"] == "x.yaml"
+
+
+def test_calibration_of_other_drives_or_geometry_is_refused_naming_what_differs():
+    cfg = load_config()
+    doc = _doc(cfg, spring_rate=2200.0)
+    other = replace(cfg, drives=replace(cfg.drives, nodes=(replace(cfg.drives.nodes[0], node_id=9),)
+                                        + cfg.drives.nodes[1:]))
+    with pytest.raises(ConfigError, match=r"identity.drives\[0\].node_id: 9 in the calibration, 1 configured"):
+        apply_calibration(cfg, _doc(other, spring_rate=2200.0))
+    geo = replace(cfg, joint=replace(cfg.joint, p_m=0.080))
+    with pytest.raises(ConfigError, match="base_hole_radius_m"):
+        apply_calibration(geo, doc)
+    doc["parameters"]["spring_rate"]["value"] = "2.2 N/mm"
+    with pytest.raises(ConfigError, match=r"calibration.parameters.spring_rate.*N/m"):
+        apply_calibration(cfg, doc)
+    assert identity(cfg) == doc["identity"]
