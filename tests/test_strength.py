@@ -85,3 +85,96 @@ def test_lengths_jacobian_statics_and_fk_match_the_oracle(model, oracle, pose):
 
 def test_free_length_matches_the_closed_form(cfg, oracle):
     assert cfg.joint.free_length_m == pytest.approx(oracle.l0, abs=1e-9)
+
+
+# ----------------------------------------------------------------------------- the loop
+def _loop_cfg(cfg, tmp_path, **control):
+    return replace(cfg, telemetry=replace(cfg.telemetry, postmortem_dir=str(tmp_path / "pm")),
+                   control=replace(cfg.control, **control))
+
+
+def _run_until(ctl, pred, max_cycles=20000):
+    for _ in range(max_cycles):
+        if pred():
+            return
+        ctl.run_cycles(1)
+    raise AssertionError("condition never met")
+
+
+def _answer(ctl, reply):
+    _run_until(ctl, reply.done, 5000)
+    return reply.wait(0)
+
+
+def test_loop_feed_forward_is_each_cables_own_tension(cfg, oracle, tmp_path):
+    """Every torque feed-forward the loop sends, during a move to a pose without symmetry and
+    holding there, is tension_i * r_i / gear_i with tension_i the oracle's statics of cable i
+    at the planned pose (r, gear read from the configuration): a feed-forward taken from
+    another cable differs by newtons."""
+    from controller.control import commands as C
+    from controller.runtime.loop import Controller
+    c = _loop_cfg(cfg, tmp_path)
+    drives = FakeDrives(c, model_from_joint(c.joint))
+    ctl = Controller(c, drives, realtime=False)
+    try:
+        assert ctl.connect()
+        ctl.run_cycles(2)
+        assert _answer(ctl, ctl.submit(C.Pretension())).ok
+        res = _answer(ctl, ctl.submit(C.Move(roll_rad=D(6), pitch_rad=D(-4), yaw_rad=D(15))))
+        assert res.ok, res.error
+        r_over_gear = [cab.drum_radius_m / node.gear_ratio for cab, node in zip(c.joint.cables, c.drives.nodes)]
+        checked, spread = 0, 0.0
+        while ctl.state.value == "MOVING" or checked < 10:
+            ctl.run_cycles(1)
+            pose = tuple(ctl.planner.state.pose)    # the pose this cycle's setpoint was mapped from
+            tq = drives.sent[-1][2]
+            want = oracle.tensions(pose) * r_over_gear
+            assert tq == pytest.approx(want, abs=1e-7), (pose, tq, want)
+            spread = max(spread, float(np.ptp(want)))
+            checked += 1
+        assert ctl.state.value == "READY" and checked > 50
+        assert spread > 0.02       # >= 2 N between cables: a permuted feed-forward cannot pass
+    finally:
+        ctl.shutdown()
+
+
+class _OverrunDrives(FakeDrives):
+    """FakeDrives whose poll overruns the cycle on purpose, ``overruns`` times in a row."""
+
+    overruns = 0
+    overrun_s = 0.0
+
+    def poll(self, now_s):
+        if self.overruns > 0:
+            self.overruns -= 1
+            time.sleep(self.overrun_s)
+        return super().poll(now_s)
+
+
+def test_realtime_thread_counts_overruns_and_faults(cfg, tmp_path):
+    """The real loop thread (start(): the deadline loop of runtime.shell) at 50 Hz; six cycles
+    overrun by 2.5 periods each: the deadlines they pass are misses, and
+    control.deadline_miss_limit (5) consecutive misses fault."""
+    from controller.runtime.loop import Controller
+    c = _loop_cfg(cfg, tmp_path, rate_hz=50.0)
+    period = 1.0 / 50.0
+    drives = _OverrunDrives(c, model_from_joint(c.joint))
+    ctl = Controller(c, drives, realtime=False)
+    try:
+        ctl.start()
+        assert ctl.wait_state({"DISABLED"}, 20.0) == "DISABLED"
+        n0 = ctl.cycle_count
+        t_end = time.monotonic() + 5.0
+        while ctl.cycle_count < n0 + 5 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        m0 = ctl.misses_total
+        drives.overrun_s = 2.5 * period
+        drives.overruns = 6
+        assert ctl.wait_state({"FAULT"}, 5.0) == "FAULT"
+        f = ctl.history.active
+        assert f.code == "deadline_misses", f
+        # a 50 ms cycle started at deadline d0 ends past d0 + 20 and d0 + 40 ms: two deadlines
+        # had no cycle start on time, the next one is d0 + 60 ms
+        assert ctl.misses_total - m0 >= 6 * 2
+    finally:
+        ctl.shutdown()
