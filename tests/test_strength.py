@@ -178,3 +178,73 @@ def test_realtime_thread_counts_overruns_and_faults(cfg, tmp_path):
         assert ctl.misses_total - m0 >= 6 * 2
     finally:
         ctl.shutdown()
+
+
+# ----------------------------------------------------------------------------- output check
+def _oracle_speed_and_length(cfg, oracle, grid=5):
+    """Max cable speed sum_k |dL_i/dx_k| v_k (oracle Jacobian, trajectory velocity limits) and
+    max length over the workspace box sampled as the bound's docstring specifies (tilt x 8
+    azimuths x yaw x lift)."""
+    lim = cfg.limits
+    v = np.array([a.velocity for a in cfg.trajectory.axes])
+    sp, hi = np.zeros(4), np.zeros(4)
+    for a in range(grid):
+        tilt = lim.max_tilt_rad * a / (grid - 1)
+        for b in range(8 if a else 1):
+            az = 2 * math.pi * b / 8
+            for yaw in np.linspace(lim.yaw_min_rad, lim.yaw_max_rad, grid):
+                for lift in np.linspace(lim.lift_min_m, lim.lift_max_m, grid):
+                    pose = (-tilt * math.sin(az), tilt * math.cos(az), yaw, lift)
+                    sp = np.maximum(sp, np.abs(oracle.jacobian(pose, h=1e-6)) @ v)
+                    hi = np.maximum(hi, oracle.lengths(pose))
+    return sp, hi
+
+
+@pytest.fixture(scope="module")
+def speed_and_length(cfg, oracle):
+    return _oracle_speed_and_length(cfg, oracle)
+
+
+def test_step_bound_from_the_trajectory_limits_and_geometry(cfg, model, oracle, speed_and_length):
+    """step_max = 1.5 x (max cable speed) x period + the rest-length change of the whole tension
+    window over 0.1 s: the cable speed from the oracle's Jacobian and the configured velocity
+    limits, and a coarse closed-form ceiling on it (|dL/dangle| <= |Q| <= hypot(q, lift_max),
+    |dL/dlift| <= 1) that holds whatever the sampling."""
+    from controller.control.interlocks import output_bounds
+    sp, hi = speed_and_length
+    lim = cfg.limits
+    for period in (1 / 500, 1 / 100):
+        b = output_bounds(cfg, model, period)
+        elastic = hi * (lim.tension_ceiling_n - lim.tension_floor_n) / oracle.ea * period / 0.1
+        want = 1.5 * sp * period + elastic + 1e-6
+        assert np.array(b.step_max_m) == pytest.approx(want, rel=0.02), (b.step_max_m, want)
+        v = [a.velocity for a in cfg.trajectory.axes]
+        ceiling = math.hypot(cfg.joint.q_m, lim.lift_max_m) * sum(v[:3]) + v[3]
+        assert max(sp) < ceiling
+        assert all(s <= 1.5 * ceiling * period + e + 1e-6 for s, e in zip(b.step_max_m, elastic))
+    # by hand at 500 Hz: about 0.06-0.1 m/s of cable speed -> 0.2-0.3 mm per cycle
+    b = output_bounds(cfg, model, 1 / 500)
+    assert all(1.5e-4 < s < 4e-4 for s in b.step_max_m), b.step_max_m
+
+
+def test_step_bound_enforced_by_check_output(cfg, model, oracle, speed_and_length):
+    """check_output passes a step just under the independently derived bound and refuses one
+    just over it, for each cable and either direction."""
+    from controller.control.interlocks import check_output, output_bounds
+    sp, hi = speed_and_length
+    lim, period = cfg.limits, 1 / 500
+    want = 1.5 * sp * period + hi * (lim.tension_ceiling_n - lim.tension_floor_n) / oracle.ea * period / 0.1
+    b = output_bounds(cfg, model, period)
+    base = [0.5 * (lo + up) for lo, up in zip(b.rest_min_m, b.rest_max_m)]
+    tq = [0.2] * 4
+    names = ("1", "2", "3", "4")
+    assert check_output(base, base, tq, b, names) is None
+    for i in range(4):
+        for sign in (1, -1):
+            near = list(base)
+            near[i] += sign * 0.97 * want[i]
+            assert check_output(near, base, tq, b, names) is None
+            far = list(base)
+            far[i] += sign * 1.05 * want[i]
+            v = check_output(far, base, tq, b, names)
+            assert v is not None and v.code == "output_check" and v.cable == i, v
