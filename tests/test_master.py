@@ -54,6 +54,7 @@ class FakeNode:
         self.position = 1234
         self.torque = 111
         self.rpdos = 0
+        self.last_rpdo = b""
         self.next_hb = 0.0
 
     def apply_cw(self, cw):
@@ -154,6 +155,7 @@ class FakeDrives:
             return
         if cob - node_id == 0x200 and nd.nmt == "operational" and len(data) == 8:
             nd.cw, nd.target, _ = RPDO.unpack(data)
+            nd.last_rpdo = bytes(data)
             nd.rpdos += 1
         elif cob - node_id == 0x600 and nd.nmt != "initialising":
             self._sdo(nd, data)
@@ -314,6 +316,43 @@ def test_enable_stream_and_follow(rig):
     trans = [e for e in ev if e.kind == "transition"]
     assert {e.node_id for e in trans} == {1, 2, 3, 4}
     assert any("Switched on -> Operation enabled" in e.text for e in trans)
+
+
+def test_master_rpdo_torque_offset_cia402_sign(rig):
+    """The RPDO on the wire, decoded by hand from its mapping (0x6040 u16, 0x607A i32, 0x60B2
+    i16, little endian), not with the codec: the torque offset that holds a 23.5 N tension is
+    0.235 N*m = 111 per mille of 2.12 N*m, and (CiA 402: + toward increasing counts) its sign
+    is opposite to the counts' direction of paying the cable out, on either drive direction."""
+    cfg, fakes, make = rig
+    m = make()
+    m.start()
+    cycle(m, fakes)
+    cycle(m, fakes)
+    enable(m, fakes)
+    base = [fb.rest_length_m for fb in m.feedback]
+
+    def wire(lengths):
+        cycle(m, fakes, lengths, torques=(0.235,) * 4)
+        out = []
+        for d in cfg.drives.nodes:
+            data = fakes.nodes[d.node_id].last_rpdo
+            assert len(data) == 8
+            out.append((int.from_bytes(data[0:2], "little"), int.from_bytes(data[2:6], "little", signed=True),
+                        int.from_bytes(data[6:8], "little", signed=True)))
+        return out
+
+    at = wire(base)
+    out = wire([b + 1e-3 for b in base])           # 1 mm more cable paid out
+    directions = {d.direction for d in cfg.drives.nodes}
+    assert directions == {1, -1}                   # the default configuration has both
+    for d, (cw0, c0, tq0), (cw1, c1, tq1) in zip(cfg.drives.nodes, at, out):
+        assert cw0 & 0x0F == 0x0F and cw1 & 0x0F == 0x0F
+        payout = c1 - c0
+        # 1 mm on a 10 mm drum, 65536 counts per turn: 1043 counts
+        assert abs(payout) == pytest.approx(1e-3 / (2 * math.pi * 0.010) * 65536, abs=1)
+        assert abs(tq1) == 111 and tq0 == tq1
+        assert (tq1 > 0) == (payout < 0), (d.node_id, d.direction, payout, tq1)
+        assert tq1 == (111 if d.direction == -1 else -111)
 
 
 def test_power_timeout_names_drive_and_state(rig):
