@@ -248,3 +248,65 @@ def test_step_bound_enforced_by_check_output(cfg, model, oracle, speed_and_lengt
             far[i] += sign * 1.05 * want[i]
             v = check_output(far, base, tq, b, names)
             assert v is not None and v.code == "output_check" and v.cable == i, v
+
+
+# ----------------------------------------------------------------------------- bus load
+def _stuffed_length(bits):
+    """Bit stuffing (ISO 11898-1): after five equal bits a complementary bit is inserted."""
+    out, run, last = 0, 0, None
+    for b in bits:
+        out += 1
+        run = run + 1 if b == last else 1
+        last = b
+        if run == 5:
+            out += 1
+            last, run = 1 - b, 1          # the stuff bit starts the next run
+    return out
+
+
+def _worst_case_frame_bits(n_bytes):
+    """A CAN 2.0A data frame: SOF 1, identifier 11, RTR 1, IDE 1, r0 1, DLC 4, data 8n and
+    CRC 15 are stuffed; CRC delimiter 1, ACK 2, EOF 7 and the intermission 3 are not. The worst
+    case content repeats 00000 then 1111 0000 ... (each group of four plus the stuff bit before
+    it makes a run of five)."""
+    n = 1 + 11 + 1 + 1 + 1 + 4 + 8 * n_bytes + 15
+    bits, b = [0] * 5, 1
+    while len(bits) < n:
+        bits += [b] * 4
+        b = 1 - b
+    return _stuffed_length(bits[:n]) + 1 + 2 + 7 + 3
+
+
+def test_worst_case_frame_lengths_by_stuffing_simulation():
+    from drivers.busload import frame_bits
+    assert [_worst_case_frame_bits(n) for n in (0, 1, 8)] == [55, 65, 135]   # hand: 34+8 | 42+10 | 98+24, +13
+    for n in range(9):
+        assert frame_bits(n) == _worst_case_frame_bits(n)
+
+
+def test_bus_load_guard_from_the_frame_format(cfg, tmp_path):
+    """The configured cycle: SYNC + 4 RPDO + 4 TPDO (8 bytes) per cycle, heartbeats (1 byte) of
+    the four drives and the master. The guard accepts 2 % under the hand-computed maximum rate
+    and refuses 2 % over it; the load at 500 Hz is the hand value."""
+    from drivers.busload import BusLoadError, bus_load, check_cycle_rate
+    c, d = cfg.bus, cfg.drives
+    cycle = _worst_case_frame_bits(0) + 4 * 2 * _worst_case_frame_bits(8)
+    hb = _worst_case_frame_bits(1) * (4 / d.drive_heartbeat_period_s + 1 / d.master_heartbeat_period_s)
+    kw = dict(drive_heartbeat_period_s=d.drive_heartbeat_period_s, master_heartbeat_period_s=d.master_heartbeat_period_s)
+    assert bus_load(500.0, c.bitrate_bps, 4, **kw) == pytest.approx((500 * cycle + hb) / c.bitrate_bps, rel=1e-12)
+    assert (500 * cycle + hb) / c.bitrate_bps == pytest.approx(0.5733, abs=1e-4)     # 1135 bits, 5850 bit/s
+    max_rate = (c.load_ceiling * c.bitrate_bps - hb) / cycle                       # 611.6 Hz at 70 %
+    b = check_cycle_rate(0.98 * max_rate, c.bitrate_bps, 4, c.load_ceiling, **kw)
+    assert b.max_rate_hz == pytest.approx(max_rate, rel=1e-9)
+    for rate in (1.02 * max_rate, 1.5 * max_rate):
+        with pytest.raises(BusLoadError, match="bus.load_ceiling"):
+            check_cycle_rate(rate, c.bitrate_bps, 4, c.load_ceiling, **kw)
+    # the control loop's start-up refuses such a rate (as the master does)
+    from controller.runtime.loop import Controller
+    fast = _loop_cfg(cfg, tmp_path, rate_hz=1.02 * max_rate)
+    ctl = Controller(fast, FakeDrives(fast, model_from_joint(fast.joint)), realtime=False)
+    try:
+        assert not ctl.connect()
+        assert ctl.history.active.code == "rate_refused"
+    finally:
+        ctl.shutdown()
