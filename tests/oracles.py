@@ -103,3 +103,30 @@ def pitch_lengths(p: float, q: float, d1: float, pitch: float, lift: float) -> t
     q2 = math.sqrt((q * c + lift * s) ** 2 + p * p + (d1 - q * s + lift * c) ** 2)
     q1 = math.sqrt((-q * c + lift * s) ** 2 + p * p + (d1 + q * s + lift * c) ** 2)
     return (q2, q1, q2, q1)
+
+
+def max_cable_speed_and_length(cfg, joint: Joint, grid: int = 5):
+    """Max cable speed sum_k |dL_i/dx_k| v_k (m/s; the oracle's Jacobian, the trajectory
+    velocity limits) and max length L_i (m) over the workspace box, sampled as the output
+    bound specifies (tilt x 8 azimuths x yaw x lift, ``grid`` values each)."""
+    lim = cfg.limits
+    v = np.array([a.velocity for a in cfg.trajectory.axes])
+    sp, hi = np.zeros(4), np.zeros(4)
+    for a in range(grid):
+        tilt = lim.max_tilt_rad * a / (grid - 1)
+        for b in range(8 if a else 1):
+            az = 2 * math.pi * b / 8
+            for yaw in np.linspace(lim.yaw_min_rad, lim.yaw_max_rad, grid):
+                for lift in np.linspace(lim.lift_min_m, lim.lift_max_m, grid):
+                    pose = (-tilt * math.sin(az), tilt * math.cos(az), yaw, lift)
+                    sp = np.maximum(sp, np.abs(joint.jacobian(pose, h=1e-6)) @ v)
+                    hi = np.maximum(hi, joint.lengths(pose))
+    return sp, hi
+
+
+def step_bound(cfg, joint: Joint, period_s: float, speed_and_length=None) -> np.ndarray:
+    """Largest rest-length step per cycle (m) a planned move can make: 1.5 x the max cable
+    speed x period, plus the rest-length change of the whole tension window over 0.1 s."""
+    sp, hi = speed_and_length or max_cable_speed_and_length(cfg, joint)
+    lim = cfg.limits
+    return 1.5 * sp * period_s + hi * (lim.tension_ceiling_n - lim.tension_floor_n) / joint.ea * period_s / 0.1

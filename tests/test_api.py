@@ -378,7 +378,11 @@ def test_disconnect_mid_command_is_harmless(server):
     time.sleep(0.15)
     with Client(server.path) as c:
         assert c.call("status")["state"] == "DISABLED"
-    assert server.client_count == 1 or server.client_count == 0
+        # the dropped connection is gone: only this client is counted
+        t_end = time.monotonic() + 2.0
+        while server.client_count != 1 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert server.client_count == 1
 
 
 def test_a_client_that_never_reads_is_dropped_and_others_are_served(server):

@@ -28,7 +28,13 @@ def test_bench_loop_reports_every_figure(sim, capsys):
     assert re.search(r"deadline misses \d+ \([\d.]+ per 10 000 cycles\)", out)
     assert "host floor" in out and re.search(r"deadline misses \d+ in \d+ cycles", out)
     assert "beyond this host's floor" in out
-    assert re.search(r"not explained by the host: \d+ \([\d.]+ per 10 000 cycles\)", out) or "witness" not in out
+    # the witness runs whenever the host has a CPU the loop is not pinned to (default cpus [1])
+    from controller.config import load_config
+    if bench_loop._other_cpus(tuple(load_config().control.realtime.cpus)):
+        assert re.search(r"of which \d+ while the witness on CPU \d+ was stalled too", out), out
+        assert re.search(r"not explained by the host: \d+ \([\d.]+ per 10 000 cycles\)", out), out
+    else:
+        assert "witness" not in out, out
     assert "busy-wait 200 us before each deadline" in out
 
 

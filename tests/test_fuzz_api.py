@@ -31,6 +31,7 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from oracles import Joint, step_bound
 
 from controller.config import drive_scales, load_config, model_from_joint
 from controller.control.interlocks import output_bounds
@@ -454,7 +455,8 @@ def test_zz_daemon_survived_and_the_bus_trace_carries_no_out_of_limit_setpoint(d
     s = sane(daemon)
     assert s["faults"] == [], s["faults"]
     print("fuzz api:", STATS)
-    assert STATS["requests"] == 0 or STATS["ok"] > 0          # valid requests were exercised
+    # the random sequences above ran (file order) and valid requests among them were answered ok
+    assert STATS["requests"] > 0 and STATS["ok"] > 0, STATS
     daemon.proc.send_signal(signal.SIGTERM)
     assert daemon.proc.wait(20) == 0, daemon.tail()
     traces = sorted((daemon.dir / "trace").glob("*.log"))
@@ -462,7 +464,13 @@ def test_zz_daemon_survived_and_the_bus_trace_carries_no_out_of_limit_setpoint(d
     cfg = CFG
     model = model_from_joint(cfg.joint)
     period = 1.0 / cfg.control.rate_hz
-    b = output_bounds(cfg, model, period)
+    b = output_bounds(cfg, model, period)          # the rest-length range only
+    # step and torque oracles independent of output_bounds: the oracle's cable speeds at the
+    # trajectory limits, and the tension ceiling on each drum (by hand)
+    step_max = step_bound(cfg, Joint(cfg), period)
+    tq_max = [cfg.limits.tension_ceiling_n * c.drum_radius_m / n.gear_ratio
+              for c, n in zip(cfg.joint.cables, cfg.drives.nodes)]
+    direction = [n.direction for n in cfg.drives.nodes]
     scales = {0x200 + s.node_id: (i, s) for i, s in enumerate(drive_scales(cfg))}
     count_m = [abs(1.0 / sc.counts_per_m) for _, sc in scales.values()]
     prev: dict[int, float] = {}
@@ -499,11 +507,13 @@ def test_zz_daemon_survived_and_the_bus_trace_carries_no_out_of_limit_setpoint(d
             if i in prev:
                 step = rest - prev[i]
                 moved[i] = max(moved[i], abs(step))
-                assert abs(step) <= b.step_max_m[i] + 2 * q, \
-                    f"cable {i + 1}: setpoint step {step * 1e6:.2f} um above {b.step_max_m[i] * 1e6:.2f} um per cycle"
+                assert abs(step) <= step_max[i] + 2 * q, \
+                    f"cable {i + 1}: setpoint step {step * 1e6:.2f} um above {step_max[i] * 1e6:.2f} um per cycle"
             prev[i] = rest
-            tq_nm = sc.torque_from_permille(tq)
-            assert -1e-9 <= tq_nm <= b.torque_max_nm[i] + sc.rated_torque_nm / 1000.0, \
+            # CiA 402: + toward increasing counts; holding a taut cable is toward winding in,
+            # i.e. toward -direction counts: holding torque = -direction x wire torque
+            tq_nm = -direction[i] * tq * cfg.drives.nodes[i].rated_torque_nm / 1000.0
+            assert -1e-9 <= tq_nm <= tq_max[i] + cfg.drives.nodes[i].rated_torque_nm / 1000.0, \
                 f"cable {i + 1}: torque offset {tq} per mille = {tq_nm:.4f} N*m above the ceiling"
     assert unknown_hold <= 4 * 2, unknown_hold       # at most the first cycle or two
     assert n_rpdo > 4 * 500, n_rpdo                  # the whole run is in the trace

@@ -134,7 +134,9 @@ def test_cli_json_sweep(capsys):
 def test_cli_plot_writes_pngs(tmp_path, capsys):
     rc = cli.main(["run", "--thickness", "10mm", "--plot", str(tmp_path), "--line", "radial"])
     out = capsys.readouterr().out
-    assert rc in (0, 1)
+    # 5 mm and 15 mm both pass (test_cli_json_sweep), so 10 mm passes: exit 0, the verdict printed
+    assert rc == 0, out
+    assert "plate  10.0 mm" in out and ": PASS (margin +" in out and "FAIL" not in out
     pngs = sorted(p.name for p in tmp_path.glob("*.png"))
     assert pngs == ["insulation_line.png", "insulation_map_10mm.png"]
     for p in tmp_path.glob("*.png"):

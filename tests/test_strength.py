@@ -14,17 +14,15 @@ second implementation in tests/oracles.py, the CAN or CiA 402 specification deco
 from __future__ import annotations
 
 import math
-import struct
 import time
 from dataclasses import replace
 
-import can
 import numpy as np
 import pytest
 from fake_drives import FakeDrives
-from oracles import Joint, pitch_lengths, roll_lengths
+from oracles import Joint, max_cable_speed_and_length, pitch_lengths, roll_lengths
 
-from controller.config import load_config, model_from_joint
+from controller.config import model_from_joint
 from controller.model.kinematics import Pose, cable_lengths, forward_kinematics, jacobian
 from controller.model.statics import StaticsSolver, solve_statics
 
@@ -181,28 +179,9 @@ def test_realtime_thread_counts_overruns_and_faults(cfg, tmp_path):
 
 
 # ----------------------------------------------------------------------------- output check
-def _oracle_speed_and_length(cfg, oracle, grid=5):
-    """Max cable speed sum_k |dL_i/dx_k| v_k (oracle Jacobian, trajectory velocity limits) and
-    max length over the workspace box sampled as the bound's docstring specifies (tilt x 8
-    azimuths x yaw x lift)."""
-    lim = cfg.limits
-    v = np.array([a.velocity for a in cfg.trajectory.axes])
-    sp, hi = np.zeros(4), np.zeros(4)
-    for a in range(grid):
-        tilt = lim.max_tilt_rad * a / (grid - 1)
-        for b in range(8 if a else 1):
-            az = 2 * math.pi * b / 8
-            for yaw in np.linspace(lim.yaw_min_rad, lim.yaw_max_rad, grid):
-                for lift in np.linspace(lim.lift_min_m, lim.lift_max_m, grid):
-                    pose = (-tilt * math.sin(az), tilt * math.cos(az), yaw, lift)
-                    sp = np.maximum(sp, np.abs(oracle.jacobian(pose, h=1e-6)) @ v)
-                    hi = np.maximum(hi, oracle.lengths(pose))
-    return sp, hi
-
-
 @pytest.fixture(scope="module")
 def speed_and_length(cfg, oracle):
-    return _oracle_speed_and_length(cfg, oracle)
+    return max_cable_speed_and_length(cfg, oracle)
 
 
 def test_step_bound_from_the_trajectory_limits_and_geometry(cfg, model, oracle, speed_and_length):
