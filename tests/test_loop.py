@@ -309,8 +309,10 @@ def test_sim_stop_mid_move_refusal_and_snap_fault(sim_rig):
     f = ctl.history.active
     assert f.code == "tension_low" and f.cable == "3" and f.cls.value == "hard"
     ctl.run_cycles(50)
-    assert all(fb.state == "Quick stop active" for fb in master.feedback
-               if fb.node_id != master.feedback[2].node_id) or master.power_state().target == "quick_stop"
+    # the quick stop is both requested and reached: every drive, the snapped cable's too (its
+    # drive is healthy), is in CiA 402 Quick stop active
+    assert master.power_state().target == "quick_stop"
+    assert [fb.state for fb in master.feedback] == ["Quick stop active"] * 4, [fb.state for fb in master.feedback]
 
 
 def test_sim_emcy_fault_reset_waits_for_drives_then_pretension_recovers(sim_rig):
