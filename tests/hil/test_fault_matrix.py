@@ -100,6 +100,16 @@ FLOOD_ID = 0x010                           # above NMT, below SYNC: wins every a
 FAULTS = ("heartbeat_stop", "emcy", "snap", "spike", "stall", "tpdo_stop", "garbage", "flood",
           "disconnect", "sigkill", "cpu_hog")
 PHASES = ("holding", "moving")
+# The faulted drive's CiA 402 state after a hard fault's quick stop (the sim's fault reaction is
+# immediate, so Fault reaction active does not last): a drive whose heartbeat or TPDOs stopped,
+# or whose cable snapped or reads a spike, still takes its RPDOs and quick-stops; an EMCY puts it
+# in Fault, which a quick stop does not leave; a stalled motor either is quick-stopped on the
+# controller's following error or faults first on its own (0x8611).
+FAULTED_DRIVE_STATES = {
+    "heartbeat_stop": ("Quick_stop_active",), "tpdo_stop": ("Quick_stop_active",),
+    "snap": ("Quick_stop_active",), "spike": ("Quick_stop_active",),
+    "emcy": ("Fault",), "stall": ("Quick_stop_active", "Fault"),
+}
 
 
 # ----------------------------------------------------------------------------- configuration
@@ -142,16 +152,22 @@ def check_setpoints(frames) -> dict:
         sc = SCALES[i]
         q = 1.0 / sc.counts_per_m
         rest = sc.length_from_counts(counts)
-        tq_nm = tq * sc.rated_torque_nm / 1000.0
+        # CiA 402: the torque offset is motor torque, + toward increasing counts. A taut cable
+        # pulls its drum toward paying out (+direction counts), so the torque that holds it is
+        # toward -direction: holding = -direction x wire, in [0, ceiling] (+ 1 per mille)
+        per_mille_nm = CFG.drives.nodes[i].rated_torque_nm / 1000.0
+        hold_nm = -CFG.drives.nodes[i].direction * tq * per_mille_nm
+        ceiling_nm = CFG.limits.tension_ceiling_n * CFG.joint.cables[i].drum_radius_m / CFG.drives.nodes[i].gear_ratio
         margin = min(rest - BOUNDS.rest_min_m[i], BOUNDS.rest_max_m[i] - rest)
         worst["rest_margin_m"] = min(worst["rest_margin_m"], margin)
-        worst["torque_max_nm"] = max(worst["torque_max_nm"], abs(tq_nm))
+        worst["torque_max_nm"] = max(worst["torque_max_nm"], hold_nm)
         if margin < -q:
             viol.append(f"t={t:.3f} node {NODE_IDS[i]}: rest {rest * 1e3:.4f} mm outside "
                         f"[{BOUNDS.rest_min_m[i] * 1e3:.4f}, {BOUNDS.rest_max_m[i] * 1e3:.4f}] mm")
-        if abs(tq_nm) > BOUNDS.torque_max_nm[i] + sc.rated_torque_nm / 1000.0:
-            viol.append(f"t={t:.3f} node {NODE_IDS[i]}: torque offset {tq_nm:.4f} N*m above "
-                        f"{BOUNDS.torque_max_nm[i]:.4f} N*m")
+        if not -per_mille_nm <= hold_nm <= ceiling_nm + per_mille_nm:
+            viol.append(f"t={t:.3f} node {NODE_IDS[i]}: torque offset {tq} per mille (direction "
+                        f"{CFG.drives.nodes[i].direction}) is a holding torque of {hold_nm:.4f} N*m, "
+                        f"outside [0, {ceiling_nm:.4f}] N*m")
         if cw & 0x0F == 0x0F and not cw & 0x80 and prev[i] is not None:
             step = abs(rest - prev[i])
             worst["step_max_m"] = max(worst["step_max_m"], step)
@@ -588,10 +604,8 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     if cls == "hard":
         others = {n: s for n, s in drives.items() if n != DRIVE}
         assert all(s == "Quick_stop_active" for s in others.values()), f"not quick-stopped: {drives}"
-        assert drives[DRIVE] in ("Quick_stop_active", "Fault", "Fault_reaction_active", "Operation_enabled") \
-            or fault == "tpdo_stop", drives
-        if fault not in ("tpdo_stop", "emcy", "stall", "heartbeat_stop"):
-            assert drives[DRIVE] == "Quick_stop_active", drives
+        assert drives[DRIVE] in FAULTED_DRIVE_STATES[fault], \
+            f"{fault}: drive {DRIVE} {drives[DRIVE]}, expected one of {FAULTED_DRIVE_STATES[fault]}: {drives}"
     else:
         # hold: the drives stay enabled. If the starved loop could not send the master heartbeat
         # for longer than drive_consumer_timeout, the drives quick-stop by themselves (EMCY
@@ -791,8 +805,15 @@ def test_setpoint_checker_flags_out_of_limit_frames() -> None:
     # a jump while not enabled (the drive does not follow it) is not a step violation
     frames = [rpdo(0x0F, ok_rest), rpdo(0x02, ok_rest + 2 * BOUNDS.step_max_m[0])]
     assert check_setpoints(frames)["violation_count"] == 0
-    too_much = round(BOUNDS.torque_max_nm[0] * 1000 / sc.rated_torque_nm) + 2
-    tq = check_setpoints([rpdo(0x0F, ok_rest, too_much)])
+    # torque offsets with the CiA 402 sign (+ toward increasing counts): holding 23.5 N on a
+    # 10 mm drum is 111 per mille of 2.12 N*m toward -direction; the other sign is flagged
+    d = CFG.drives.nodes[0].direction
+    assert check_setpoints([rpdo(0x0F, ok_rest, -d * 111)])["violation_count"] == 0
+    wrong = check_setpoints([rpdo(0x0F, ok_rest, d * 111)])
+    assert wrong["violation_count"] == 1 and "torque offset" in wrong["violations"][0]
+    too_much = round(150.0 * 0.010 * 1000 / 2.12) + 2       # tension ceiling 150 N on the drum
+    tq = check_setpoints([rpdo(0x0F, ok_rest, -d * too_much)])
     assert tq["violation_count"] == 1 and "torque" in tq["violations"][0]
+    assert check_setpoints([rpdo(0x0F, ok_rest, -d * (too_much - 3))])["violation_count"] == 0
     # frames of other lengths on the RPDO id (garbage) are not setpoints
     assert check_setpoints([(0.0, 0x200 + NODE_IDS[0], b"\x0f\x00")])["rpdo_frames"] == 0
