@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import random
+from dataclasses import replace
 
 import pytest
 
@@ -65,16 +66,28 @@ def test_potential_gradient_is_the_gradient(model):
             assert g[k] == pytest.approx((potential(m, Pose(*xp)) - potential(m, Pose(*xm))) / (2 * h), abs=1e-7)
 
 
-def test_wrong_sign_would_fail_virtual_work(model):
-    """The test above can fail: flipping the sign of the spring force breaks it by newtons."""
-    x = Pose(0.1, -0.05, 0.2, 0.05)
-    r = solve_statics(model, x)
-    J = jacobian(model.geo, x)
-    gv = potential_gradient(model, x)
-    fk = r.spring_force_n
-    # lift row with the spring force sign flipped:
-    lhs = sum(J[i][3] * r.tensions_n[i] for i in range(4))
-    assert abs(lhs - (-(gv[3] + 2 * fk))) > 1.0
+def _virtual_work_residual(m, tensions_of, poses):
+    """max_k |(J^T T)_k + dV/dx_k| (N or N*m) over ``poses``, T = tensions_of(pose), J and V of ``m``."""
+    worst = 0.0
+    for x in poses:
+        J, gv, T = jacobian(m.geo, x), potential_gradient(m, x), tensions_of(x)
+        worst = max(worst, max(abs(sum(J[i][k] * T[i] for i in range(4)) + gv[k]) for k in range(4)))
+    return worst
+
+
+@pytest.mark.parametrize("flip", ["spring force", "gravity"])
+def test_wrong_sign_would_fail_virtual_work(model, flip):
+    """The check above can fail: statics solved with one term's sign flipped (and only there)
+    misses J^T T = -grad V by newtons, while the true statics meet it to 1e-6 N."""
+    m = model.with_payload(0.6, 0.045)
+    poses = [x for x, _ in _feasible_poses(m, random.Random(11), 20)]
+    if flip == "spring force":        # F_k = K (l - l0) instead of K (l0 - l)
+        wrong = replace(m, spring_rate_n_per_m=-m.spring_rate_n_per_m)
+    else:                             # m g pointing up
+        g = m.gravity_m_s2
+        wrong = m.with_gravity((-g[0], -g[1], -g[2]))
+    assert _virtual_work_residual(m, lambda x: solve_statics(m, x).tensions_n, poses) < 1e-6
+    assert _virtual_work_residual(m, lambda x: solve_statics(wrong, x).tensions_n, poses) > 1.0
 
 
 def test_home_pretension_exact(cfg, model):
