@@ -4,6 +4,7 @@ never another exception (issue 5, 'random config files')."""
 from __future__ import annotations
 
 import copy
+import re
 
 import yaml
 from hypothesis import HealthCheck, given, settings
@@ -81,3 +82,53 @@ def test_mutated_default_config_loads_or_names_key(edits):
 @given(values)
 def test_random_trees(tree):
     _check(tree)
+
+
+def _dotted(path):
+    out = ""
+    for k in path:
+        out += f"[{k}]" if isinstance(k, int) else (f".{k}" if out else str(k))
+    return out
+
+
+def _leaf(tree, path):
+    for k in path:
+        tree = tree[k]
+    return tree
+
+
+# leaves of the default file that are a quantity with a unit ("74 mm", "2.0 N/mm", "70 %")
+QUANTITY_PATHS = [p for p in PATHS if isinstance(_leaf(BASE, p), str)
+                  and re.fullmatch(r"-?\d+(\.\d+)? ?[A-Za-z%/^*]+[A-Za-z0-9%/^*]*", _leaf(BASE, p))]
+
+
+def _invalid_for(default: str):
+    """Values no quantity key accepts: not a number, non-finite, a unit of another dimension,
+    the wrong type."""
+    unit = default.split()[-1] if " " in default else ""
+    other = "5 kg" if unit != "kg" else "5 Hz"
+    return st.sampled_from([f"nan {unit}", f"inf {unit}", f"-inf {unit}", f"abc {unit}", other,
+                            "", None, [], {}, True])
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(QUANTITY_PATHS).flatmap(lambda p: st.tuples(st.just(p), _invalid_for(_leaf(BASE, p)))))
+def test_generated_invalid_values_are_refused_naming_the_key(case):
+    """An invalid value at a quantity key must be refused (ConfigError naming that key), never
+    loaded."""
+    path, value = case
+    tree = copy.deepcopy(BASE)
+    _set(tree, path, value)
+    try:
+        parse_config(tree, base_dir=DEFAULT_CONFIG_PATH.parent)
+    except ConfigError as e:
+        assert str(e).startswith("config key '")
+        assert str(path[-1]) in e.key or _dotted(path[:-1]) in e.key, (e.key, _dotted(path))
+    else:
+        raise AssertionError(f"{_dotted(path)} = {value!r} was accepted")
+
+
+def test_quantity_paths_cover_the_file():
+    assert len(QUANTITY_PATHS) >= 40, len(QUANTITY_PATHS)
+    names = {_dotted(p) for p in QUANTITY_PATHS}
+    assert {"joint.base_hole_radius", "cables[0].drum_radius", "control.rate", "bus.load_ceiling"} <= names, names
