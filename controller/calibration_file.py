@@ -57,7 +57,7 @@ def calibration_document(cfg: Config, summary: dict, samples: list[dict], plan: 
         params[p["name"]] = {"value": f"{p['value']:.9g} {_unit(p['name'])}",
                              "sigma": None if p["sigma"] is None else f"{p['sigma']:.3g} {_unit(p['name'])}",
                              "fixed": bool(p["fixed"]), **({"reason": p["reason"]} if p.get("reason") else {})}
-    return {"format": FORMAT, "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    return {"format": FORMAT, "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "config": cfg.source, "identity": identity(cfg), "parameters": params,
             "residual_before_n": summary["residual_before_n"], "residual_after_n": summary["residual_after_n"],
             "plan": plan, "samples": samples}

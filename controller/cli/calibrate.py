@@ -19,6 +19,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+
 import yaml
 
 from controller.control.calibration import Sample, approach_signs, default_plan, fit, param_specs
@@ -258,7 +259,8 @@ def _poses(text: str) -> int:
 def register(subparsers) -> None:
     from controller.cli.online import _common
     p = subparsers.add_parser("calibrate", help="identify the joint from its own measurements (daemon)")
-    p.add_argument("--poses", type=_poses, default=DEFAULT_POSES, help=f"poses of the default plan (default {DEFAULT_POSES})")
+    p.add_argument("--poses", type=_poses, default=DEFAULT_POSES,
+                   help=f"poses of the default plan (default {DEFAULT_POSES})")
     p.add_argument("--plan", metavar="FILE", help="YAML list of poses {roll, pitch, yaw, lift} with units")
     p.add_argument("--apply", action="store_true", help="write the calibration file cdpsd applies at start")
     p.add_argument("--show", action="store_true", help="print the calibration file")
