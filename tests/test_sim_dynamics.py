@@ -69,8 +69,13 @@ def test_truth_file_overrides_only_what_it_names_and_refuses_bad_keys(tmp_path):
 
 
 # --------------------------------------------------------------------------- statics
+# the pose where the closed loop used to oscillate (test_plant_stability.py): tilt 16 deg, yaw
+# 39 deg, lift from auto_lift (min tension = pretension)
+SOFT = Pose(0.0, 0.2796, 0.674, 0.038781899)
+
+
 @pytest.mark.parametrize("pose", [Pose(0.0, 0.0, 0.0, 0.050), Pose(0.06, -0.03, 0.1, 0.048),
-                                  Pose(-0.1, 0.08, -0.3, 0.055)])
+                                  Pose(-0.1, 0.08, -0.3, 0.055), SOFT])
 def test_rest_settles_to_the_controllers_elastic_equilibrium(pose):
     """Drums locked at the rest lengths that the controller's statics says hold ``pose``: the
     dynamics, released 2 mrad and 0.2 mm away, come to rest there (no friction, the cables'
@@ -92,6 +97,18 @@ def test_rest_settles_to_the_controllers_elastic_equilibrium(pose):
     assert max(abs(a - b) for a, b in zip(got[:3], eq[:3])) * CFG.joint.q_m < 1e-6   # at the holes
     assert dyn.tension_span == pytest.approx(list(tens), abs=0.05)
     assert dyn.tension_span == pytest.approx(list(st.tensions_n), abs=0.05)
+
+
+def _locked_at(t, pose) -> Dynamics:
+    """Drums locked at the rest lengths that hold ``pose`` (the controller's statics)."""
+    st = solve_statics(MODEL, pose)
+    dyn = Dynamics(t)
+    for i in range(4):
+        rest = st.lengths_m[i] / (1.0 + st.tensions_n[i] / MODEL.axial_rigidity_n[i])
+        dyn.th[i] = (rest - dyn.u0[i]) / dyn.rg[i]
+    dyn.locked = [True] * 4
+    dyn.set_pose(*pose)
+    return dyn
 
 
 def test_energy_is_conserved_without_damping_and_friction():
@@ -119,6 +136,33 @@ def test_energy_is_conserved_without_damping_and_friction():
         spread.append(max(abs(e) for e in es) / e_osc)
     assert spread[0] < 0.15
     assert spread[1] == pytest.approx(spread[0] / 2, rel=0.1)
+
+
+def test_energy_error_at_the_soft_pose_is_the_integrators_and_vanishes_with_the_step():
+    """At tilt 16 deg, yaw 39 deg (the softest mode, 14 Hz, with the gyroscopic and yaw/tilt
+    couplings of a tilted frame), drums locked, no damping, every cable taut: the energy's
+    trend over 1 s (a least-squares slope, not window means that a 70 ms period would alias)
+    is small and shrinks with the step (the continuous equations conserve energy; a frame
+    error in the moment would leave a trend independent of h), and the fluctuation is O(h)."""
+    rates, spread = [], []
+    for h in (2e-4, 1e-4):
+        t = replace(lossless(), step_s=h)
+        e_eq = _locked_at(t, SOFT).energy()
+        dyn = _locked_at(t, SOFT)
+        dyn.set_pose(SOFT.roll_rad + 0.006, SOFT.pitch_rad - 0.003, SOFT.yaw_rad + 0.003, SOFT.lift_m + 1.5e-4)
+        dyn.vd = 0.003
+        e0 = dyn.energy()
+        e_osc = e0 - e_eq
+        es = []
+        for _ in range(int(1.0 / h)):
+            dyn.step(h)
+            es.append(dyn.energy() - e0)
+            assert min(dyn.tension_span) > 0.0
+        rates.append(np.polyfit(np.arange(len(es)) * h, es, 1)[0] / e_osc)
+        spread.append(max(abs(e) for e in es) / e_osc)
+    assert abs(rates[0]) < 2e-3, rates                       # per second
+    assert abs(rates[1]) < 0.6 * abs(rates[0]), rates
+    assert spread[0] < 0.5 and spread[1] == pytest.approx(spread[0] / 2, rel=0.1)
 
 
 def test_small_oscillation_frequencies_match_the_statics_stiffness():
@@ -162,7 +206,7 @@ def test_unknown_payload_changes_measured_tensions_by_the_independent_amount():
     plants = {}
     for name, t in (("belief", TRUTH), ("truth", heavy)):
         p = Plant(t)
-        for _ in range(300):
+        for _ in range(600):          # 1.2 s: the drives' integrators (20 ms) have settled
             p.step(0.002)
         plants[name] = p
     L = math.sqrt(0.074 ** 2 + 0.074 ** 2 + 0.1 ** 2)
@@ -173,7 +217,8 @@ def test_unknown_payload_changes_measured_tensions_by_the_independent_amount():
     measured = [plants["truth"].servos[i].tau_f / -TRUTH.drives[i].direction / 0.01 for i in range(4)]
     planned = [plants["belief"].servos[i].tau_f / -TRUTH.drives[i].direction / 0.01 for i in range(4)]
     assert planned == pytest.approx([23.5] * 4, abs=0.01)
-    # the servo lets the drum yield a little (finite stiffness): within 3 % of the rigid-drum figure
+    # the integrators hold the drums where they were (plus the servo's count quantisation):
+    # within 3 % of the rigid-drum figure
     for m_, p_ in zip(measured, planned):
         assert m_ - p_ == pytest.approx(d_tension, rel=0.03)
     assert plants["truth"].pose.lift_m == pytest.approx(0.050 - sag, rel=0.03, abs=0.2e-6)
@@ -267,7 +312,8 @@ def test_torque_limit_caps_the_motor_and_slows_the_move():
     p = Plant(TRUTH)
     p.set_torque_limit(0, 0.3)                      # above the 0.235 N*m of 23.5 N
     c0 = p.counts(0)
-    p.set_target_counts(0, c0 + 20000, 0.0)         # a jump: the servo saturates
+    # a jump winding 19 mm in, against the cable: the servo saturates
+    p.set_target_counts(0, c0 - TRUTH.drives[0].direction * 20000, 0.0)
     for _ in range(5):
         p.step(0.002)
         assert abs(p.servos[0].tau) <= 0.3 + 1e-12

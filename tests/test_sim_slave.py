@@ -459,9 +459,9 @@ def test_fault_snap_and_spike_show_in_torque_actual(m: Master) -> None:
     assert {n: t[n][2] for n in (1, 2, 4)} == {n: hold[n] for n in (1, 2, 4)}   # mechanics unchanged
     m.net.faults.clear()
     # a snapped cable: the drum carries nothing; once its servo has settled on the demand
-    # (integral time 4 ms) the motor torque is zero within the 1 per mille resolution
+    # (integral time 20 ms) the motor torque is zero within the 1 per mille resolution
     m.net.faults.inject("snap", 2)
-    for _ in range(10):
+    for _ in range(30):
         t = m.tpdos(m.cycle(0x0F))
     assert abs(t[2][2]) <= 1 and m.net.plant.tensions_n[1] == 0.0
     # the platform, held by three cables, moved: the others' tensions changed
@@ -585,7 +585,7 @@ def test_cia402_master_boots_enables_and_streams_against_the_sim() -> None:
         assert m.power_state().reached, m.power_state()
         start = [f.rest_length_m for f in fb]
         goal = [s - 0.5e-3 * (1 if i % 2 else -1) for i, s in enumerate(start)]  # +-0.5 mm
-        for k in range(1, 61):
+        for k in range(1, 101):           # 0.4 s move, 0.6 s settle (integral time 20 ms)
             w = 0.5 - 0.5 * math.cos(math.pi * min(k, 40) / 40)
             cmd = [s + w * (g - s) for s, g in zip(start, goal)]
             t_next += period

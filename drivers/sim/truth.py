@@ -134,9 +134,15 @@ class ServoTruth:
     s), velocity estimate from encoder counts low-pass filtered at ``velocity_filter_hz``,
     torque actual (0x6077) reported through a low-pass at ``torque_filter_hz``."""
 
-    position_gain_1_s: float = 150.0
+    # Tuned against the load, not the bare motor: the position P feeding the velocity PI puts
+    # a term Kv Kp/(Ti s) on the position error, so below sqrt(Kp/Ti) the drum acts on its
+    # cable as a spring with *negative* damping Kv (1 - Kp/(Ti w^2)). The joint's softest
+    # mode (locked drums) falls to ~10 Hz at the workspace edge, so sqrt(Kp/Ti) must sit well
+    # below it: Kp 40 1/s, Ti 20 ms (7 Hz) are a CiA 402 servo's factory values for a machine
+    # of medium rigidity (Yaskawa Sigma II: Pn102 40 1/s, Pn101 20 ms; docs/plant.md).
+    position_gain_1_s: float = 40.0
     velocity_gain_nm_s: float = 0.045
-    integral_time_s: float = 0.004
+    integral_time_s: float = 0.020
     velocity_filter_hz: float = 800.0
     torque_filter_hz: float = 200.0
 
