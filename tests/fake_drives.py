@@ -3,10 +3,8 @@ joint is the elastic equilibrium of the (offset) rest lengths. Faults are switch
 
 from __future__ import annotations
 
-import math
-
 from controller.model.statics import elastic_equilibrium, solve_statics
-from drivers.base import DriveEvent, DriveFeedback, DriveSet, EmcyInfo, PowerStatus
+from drivers.base import DriveFeedback, DriveSet, EmcyInfo, PowerStatus
 
 
 class FakeDrives(DriveSet):
@@ -35,6 +33,16 @@ class FakeDrives(DriveSet):
         self.pose, self.tens, _ = elastic_equilibrium(self.model, true, self.pose)
 
     def start(self):
+        # the master's bus-budget guard (drivers.busload), as Cia402Master applies it
+        from drivers.base import DriveError
+        from drivers.busload import BusLoadError, check_cycle_rate
+        c = self.cfg
+        try:
+            check_cycle_rate(c.control.rate_hz, c.bus.bitrate_bps, 4, c.bus.load_ceiling,
+                             drive_heartbeat_period_s=c.drives.drive_heartbeat_period_s,
+                             master_heartbeat_period_s=c.drives.master_heartbeat_period_s)
+        except BusLoadError as e:
+            raise DriveError(str(e), step="bus load") from None
         self.started = True
         for f in self.feedback:
             f.heartbeat_ok = True

@@ -18,9 +18,10 @@ from dataclasses import replace
 
 import can
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from controller.config import load_config
+from controller.config import load_config, master_settings
 from controller.sim_truth import truth_from_config
 from drivers.cia402 import Cia402Master
 from drivers.sim.network import SimNetwork, sim_can_filters
@@ -46,9 +47,10 @@ class Rig:
                       drives=replace(CFG0.drives, boot_timeout_s=3.0))
         self.cfg = cfg
         truth = truth_from_config(cfg)
-        self.sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel, can_filters=sim_can_filters(truth.node_ids))
+        self.sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel,
+                               can_filters=sim_can_filters(truth.node_ids))
         self.sim = SimNetwork(truth, self.sim_bus)
-        self.master = Cia402Master(cfg.drives, cfg.bus, 1.0 / cfg.control.rate_hz)
+        self.master = Cia402Master(master_settings(cfg), 1.0 / cfg.control.rate_hz)
         self.sim.start_thread()
         try:
             self.master.start()
@@ -285,7 +287,7 @@ def test_bad_frames_between_cycles_never_corrupt_the_feedback(live_rig, script):
             else:
                 want_g[MASTER_IDS[msg.arbitration_id][1]] += 1
         r.cycles_with_sim(1)
-        for i, (f, s) in enumerate(zip(m.feedback, r.sim.slaves)):
+        for f, s in zip(m.feedback, r.sim.slaves):
             assert f.position_counts == s.position_counts(), f"node {f.node_id}"
             assert f.torque_permille == s.torque_permille(), f"node {f.node_id}"
             assert f.heartbeat_ok and f.nmt_state == "operational" and not f.fault, f"node {f.node_id}"

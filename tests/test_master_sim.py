@@ -13,12 +13,11 @@ from dataclasses import replace
 import can
 import pytest
 
-from controller.config import load_config
-from controller.model.joint import model_from_joint
+from controller.config import load_config, master_settings, model_from_joint
 from controller.model.statics import elastic_equilibrium
+from controller.sim_truth import truth_from_config
 from drivers import power as P
 from drivers.cia402 import Cia402Master
-from controller.sim_truth import truth_from_config
 from drivers.sim.network import SimNetwork
 
 CYCLE_S = 0.002
@@ -33,7 +32,7 @@ def rig():
     sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
     sim = SimNetwork(truth_from_config(cfg), sim_bus)
     sim.start_thread()
-    m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S)
+    m = Cia402Master(master_settings(cfg), CYCLE_S)
     try:
         yield cfg, sim, m
     finally:

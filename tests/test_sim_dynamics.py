@@ -1,5 +1,5 @@
 """The dynamic plant (drivers/sim/dynamics.py, servo.py, plant.py) against oracles it does not
-share code with: the controller's statics (an independent implementation of MODEL.md),
+share code with: the controller's statics (an independent implementation of docs/model.md),
 energy conservation, closed-form capstan ratios and hand-derived payload effects."""
 
 from __future__ import annotations
@@ -10,12 +10,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from controller.config import load_config
+from controller.config import load_config, model_from_joint
 from controller.model.kinematics import Pose, cable_vectors
-from controller.model.joint import model_from_joint
-from controller.sim_truth import truth_from_config
 from controller.model.statics import elastic_equilibrium, solve_statics, stiffness_matrix
-from drivers.sim.dynamics import Dynamics, rotation_of_pose
+from controller.sim_truth import truth_from_config
+from drivers.sim.dynamics import Dynamics
 from drivers.sim.plant import Plant
 from drivers.sim.truth import TruthError, apply_overlay, load_truth
 

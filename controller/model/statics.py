@@ -11,20 +11,18 @@ scaled by 1/p so that the 1-norm condition number is meaningful.
 from __future__ import annotations
 
 import math
-from dataclasses import replace
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from math import cos, sin, sqrt
+from typing import NamedTuple
 
+from controller.model.joint import JointModel, rest_length_m
 from controller.model.kinematics import CableState, Pose, cable_vectors, jacobian_from_state, rotation_rates
-from controller.model.linalg4 import lu4 as _lu4
-from controller.model.linalg4 import lu_solve as _lu_solve
-from controller.model.linalg4 import solve4
-from controller.model.joint import JointModel, model_from_joint
+from controller.model.linalg4 import lu_solve4, solve4
 
 __all__ = [
     "StaticsResult", "Verdict", "PretensionError", "solve_statics", "check_tensions",
-    "auto_lift", "solve_free_length", "potential", "potential_gradient", "stiffness_matrix",
-    "stability", "stability_steps", "elastic_equilibrium", "complete_joint_config", "home_lengths",
-    "spring_force",
+    "StaticsSolver", "auto_lift", "solve_free_length", "potential", "potential_gradient", "stiffness_matrix",
+    "stability", "stability_steps", "elastic_equilibrium", "spring_force",
 ]
 
 
@@ -39,12 +37,15 @@ class StaticsResult(NamedTuple):
 
 
 class Verdict(NamedTuple):
-    """Feasibility: ok, and when not, the reason, the cable index (0-3, or -1) and the value."""
+    """Feasibility: ok, and when not, the reason, the cable index (0-3, or -1), the value, the
+    machine code ("ill_conditioned", "tension_low", "tension_high") and the limit broken."""
 
     ok: bool
     reason: str = ""
     cable: int = -1
     value: float = math.nan
+    code: str = ""
+    limit: float = math.nan
 
 
 class PretensionError(ValueError):
@@ -56,68 +57,174 @@ def spring_force(model: JointModel, lift_m: float) -> float:
     return model.spring_rate_n_per_m * (model.free_length_m - (model.d1_m + lift_m))
 
 
-def _system(model: JointModel, pose: Pose, st: CableState):
-    """Rows of the scaled equilibrium matrix A (4x4) and right-hand side b."""
-    inv_p = 1.0 / model.geo.p_m
-    n = st.n
-    cols = []
-    for (Qx, Qy, Qz), (ux, uy, uz) in zip(st.points, st.units):
-        cols.append(((Qy * uz - Qz * uy) * inv_p, (Qz * ux - Qx * uz) * inv_p,
-                     (Qx * uy - Qy * ux) * inv_p, n[0] * ux + n[1] * uy + n[2] * uz))
-    A = [[cols[0][r], cols[1][r], cols[2][r], cols[3][r]] for r in range(4)]
+def solve_statics(model: JointModel, pose: Pose) -> StaticsResult:
+    """IK + statics at ``pose``: lengths, the four tensions solving A T = b (moment rows scaled
+    by 1/p), spring force and condition number. The control cycle uses :class:`StaticsSolver`,
+    the same numbers without allocating."""
+    L = [0.0, 0.0, 0.0, 0.0]
+    T = [0.0, 0.0, 0.0, 0.0]
+    cond = _statics_into(_statics_constants(model), pose, L, T)
+    return StaticsResult(tuple(L), tuple(T), spring_force(model, pose[3]), cond)
+
+
+class StaticsSolver:
+    """IK + statics for the control cycle: the numbers of :func:`solve_statics`, bit for bit,
+    written into preallocated lists (no allocation per call).
+
+    After ``solve(pose)``: ``lengths_m`` (m) and ``tensions_n`` (N), lists of four, overwritten
+    by the next call (copy them to keep them); ``spring_force_n`` (N, + compression) and
+    ``condition`` (inf and NaN tensions when singular), also returned by ``solve``.
+    """
+
+    __slots__ = ("model", "lengths_m", "tensions_n", "spring_force_n", "condition", "_c")
+
+    def __init__(self, model: JointModel) -> None:
+        self.model = model
+        self.lengths_m = [math.nan] * 4
+        self.tensions_n = [math.nan] * 4
+        self.spring_force_n = math.nan
+        self.condition = math.inf
+        self._c = _statics_constants(model)
+
+    def solve(self, pose: Sequence[float]) -> float:
+        """Solve at ``pose`` (roll, pitch, yaw, lift; rad, m); returns the condition number."""
+        c = self._c
+        self.spring_force_n = c[7] * (c[8] - (c[9] + pose[3]))
+        self.condition = cond = _statics_into(c, pose, self.lengths_m, self.tensions_n)
+        return cond
+
+
+def _statics_constants(model: JointModel) -> tuple:
+    """What the statics needs of the model, in the order _statics_into unpacks it."""
     m = model.mass_kg
     gx, gy, gz = model.gravity_m_s2
-    Fx, Fy, Fz = m * gx, m * gy, m * gz
-    rg = pose[3] + model.com_along_shaft_m
-    Gx, Gy, Gz = rg * n[0], rg * n[1], rg * n[2]
-    b = [-(Gy * Fz - Gz * Fy) * inv_p, -(Gz * Fx - Gx * Fz) * inv_p, -(Gx * Fy - Gy * Fx) * inv_p,
-         -(spring_force(model, pose[3]) + Fx * n[0] + Fy * n[1] + Fz * n[2])]
-    return A, b
+    return (model.geo.holes, 1.0 / model.geo.p_m, m * gx, m * gy, m * gz, model.com_along_shaft_m,
+            model.geo.p_m, model.spring_rate_n_per_m, model.free_length_m, model.d1_m)
 
 
-def _solve_with_condition(A: list[list[float]], b: list[float]):
-    norm_a = max(abs(A[0][c]) + abs(A[1][c]) + abs(A[2][c]) + abs(A[3][c]) for c in range(4))
-    lu = _lu4(A)
-    if lu is None:
-        return None, math.inf
-    LU, perm = lu
-    x = _lu_solve(LU, perm, b)
-    norm_inv = 0.0
-    for c in range(4):
-        e = [0.0, 0.0, 0.0, 0.0]
-        e[c] = 1.0
-        col = _lu_solve(LU, perm, e)
-        s = abs(col[0]) + abs(col[1]) + abs(col[2]) + abs(col[3])
-        if s > norm_inv:
-            norm_inv = s
-    return x, norm_a * norm_inv
+def _statics_into(const: tuple, pose: Sequence[float], L: list, T: list) -> float:
+    """The statics of docs/model.md unrolled over the four cables (the expressions and their
+    order of cable_vectors, _system and lu_solve4): lengths into L, tensions into T; returns the
+    condition number (inf, T all NaN, when singular). Each cable's column of A is built as soon
+    as its unit vector is known: fewer floats alive than CPython's float free list holds (100),
+    so no malloc."""
+    holes, inv_p, Fx, Fy, Fz, com, _, K, l0, d1 = const
+    (p0x, p0y, p0z, q0x, q0y, q0z, p1x, p1y, p1z, q1x, q1y, q1z,
+     p2x, p2y, p2z, q2x, q2y, q2z, p3x, p3y, p3z, q3x, q3y, q3z) = holes
+    r, p, yaw, d2 = pose
+    t2 = r * r + p * p
+    if t2 < 1e-4:
+        f1 = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        f2 = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    else:
+        t = sqrt(t2)
+        f1, f2 = sin(t) / t, (1.0 - cos(t)) / t2
+    a, b, c = 1.0 - f2 * p * p, f2 * r * p, f1 * p
+    d, e, f_ = b, 1.0 - f2 * r * r, -f1 * r
+    g, h, i_ = -c, -f_, 1.0 - f2 * t2
+    cy, sy = cos(yaw), sin(yaw)
+    sx = q0x * cy - q0y * sy
+    sy_ = q0x * sy + q0y * cy
+    sz = d2 + q0z
+    Qx = a * sx + b * sy_ + c * sz
+    Qy = d * sx + e * sy_ + f_ * sz
+    Qz = g * sx + h * sy_ + i_ * sz
+    dx = p0x - Qx
+    dy = p0y - Qy
+    dz = p0z - Qz
+    L[0] = Li = sqrt(dx * dx + dy * dy + dz * dz)
+    ux = dx / Li
+    uy = dy / Li
+    uz = dz / Li
+    a00 = (Qy * uz - Qz * uy) * inv_p
+    a10 = (Qz * ux - Qx * uz) * inv_p
+    a20 = (Qx * uy - Qy * ux) * inv_p
+    a30 = c * ux + f_ * uy + i_ * uz
+    sx = q1x * cy - q1y * sy
+    sy_ = q1x * sy + q1y * cy
+    sz = d2 + q1z
+    Qx = a * sx + b * sy_ + c * sz
+    Qy = d * sx + e * sy_ + f_ * sz
+    Qz = g * sx + h * sy_ + i_ * sz
+    dx = p1x - Qx
+    dy = p1y - Qy
+    dz = p1z - Qz
+    L[1] = Li = sqrt(dx * dx + dy * dy + dz * dz)
+    ux = dx / Li
+    uy = dy / Li
+    uz = dz / Li
+    a01 = (Qy * uz - Qz * uy) * inv_p
+    a11 = (Qz * ux - Qx * uz) * inv_p
+    a21 = (Qx * uy - Qy * ux) * inv_p
+    a31 = c * ux + f_ * uy + i_ * uz
+    sx = q2x * cy - q2y * sy
+    sy_ = q2x * sy + q2y * cy
+    sz = d2 + q2z
+    Qx = a * sx + b * sy_ + c * sz
+    Qy = d * sx + e * sy_ + f_ * sz
+    Qz = g * sx + h * sy_ + i_ * sz
+    dx = p2x - Qx
+    dy = p2y - Qy
+    dz = p2z - Qz
+    L[2] = Li = sqrt(dx * dx + dy * dy + dz * dz)
+    ux = dx / Li
+    uy = dy / Li
+    uz = dz / Li
+    a02 = (Qy * uz - Qz * uy) * inv_p
+    a12 = (Qz * ux - Qx * uz) * inv_p
+    a22 = (Qx * uy - Qy * ux) * inv_p
+    a32 = c * ux + f_ * uy + i_ * uz
+    sx = q3x * cy - q3y * sy
+    sy_ = q3x * sy + q3y * cy
+    sz = d2 + q3z
+    Qx = a * sx + b * sy_ + c * sz
+    Qy = d * sx + e * sy_ + f_ * sz
+    Qz = g * sx + h * sy_ + i_ * sz
+    dx = p3x - Qx
+    dy = p3y - Qy
+    dz = p3z - Qz
+    L[3] = Li = sqrt(dx * dx + dy * dy + dz * dz)
+    ux = dx / Li
+    uy = dy / Li
+    uz = dz / Li
+    a03 = (Qy * uz - Qz * uy) * inv_p
+    a13 = (Qz * ux - Qx * uz) * inv_p
+    a23 = (Qx * uy - Qy * ux) * inv_p
+    a33 = c * ux + f_ * uy + i_ * uz
 
-
-def solve_statics(model: JointModel, pose: Pose) -> StaticsResult:
-    """IK + statics at ``pose``: lengths, the four tensions solving A T = b, spring force and
-    condition number. The hot-path call of the control cycle (plain floats)."""
-    st = cable_vectors(model.geo, pose)
-    A, b = _system(model, pose, st)
-    x, cond = _solve_with_condition(A, b)
-    fk = spring_force(model, pose[3])
-    if x is None:
-        return StaticsResult(st.lengths, (math.nan,) * 4, fk, math.inf)
-    return StaticsResult(st.lengths, tuple(x), fk, cond)
+    rg = d2 + com
+    Gx, Gy, Gz = rg * c, rg * f_, rg * i_
+    b0, b1, b2 = -(Gy * Fz - Gz * Fy) * inv_p, -(Gz * Fx - Gx * Fz) * inv_p, -(Gx * Fy - Gy * Fx) * inv_p
+    b3 = -(K * (l0 - (d1 + d2)) + Fx * c + Fy * f_ + Fz * i_)
+    del sx, sy_, sz, Qx, Qy, Qz, dx, dy, dz, Li, ux, uy, uz, a, b, c, d, e, f_, g, h, i_
+    del f1, f2, t2, cy, sy, rg, Gx, Gy, Gz
+    cond = lu_solve4(a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23, a30, a31, a32, a33,
+                     b0, b1, b2, b3, T, True)
+    if cond == 0.0:
+        T[0] = T[1] = T[2] = T[3] = math.nan
+        return math.inf
+    return cond
 
 
 def check_tensions(res: StaticsResult, floor_n: float, ceiling_n: float,
-                   max_condition: float = math.inf) -> Verdict:
-    """Feasibility of a statics result: condition number, then each tension in [floor, ceiling]."""
+                   max_condition: float = math.inf, *, names: Sequence[str] = ("1", "2", "3", "4"),
+                   margin_n: float = 0.0) -> Verdict:
+    """The tension window, the one rule: the condition number, then each tension inside
+    [floor + margin, ceiling - margin] (N). ``names`` name the cables in the reason."""
     if not res.condition <= max_condition:
-        return Verdict(False, f"statics ill-conditioned (condition {res.condition:.3g} > "
-                              f"{max_condition:.3g}): cables nearly coplanar", -1, res.condition)
+        return Verdict(False, f"statics ill-conditioned: condition {res.condition:.3g} above "
+                              f"limits.max_condition {max_condition:.3g} (cables nearly coplanar)",
+                       -1, res.condition, "ill_conditioned", max_condition)
+    extra = f" (with the {margin_n:.2f} N planning margin)" if margin_n else ""
     for i, t in enumerate(res.tensions_n):
-        if not t >= floor_n:
-            return Verdict(False, f"cable {i + 1} tension {t:.2f} N below the slack floor "
-                                  f"{floor_n:.2f} N", i, t)
-        if not t <= ceiling_n:
-            return Verdict(False, f"cable {i + 1} tension {t:.2f} N above the ceiling "
-                                  f"{ceiling_n:.2f} N", i, t)
+        if not t >= floor_n + margin_n:
+            return Verdict(False, f"cable {names[i]} tension {t:.2f} N below "
+                                  f"limits.tension_floor {floor_n:.2f} N{extra}", i, t, "tension_low",
+                           floor_n + margin_n)
+        if not t <= ceiling_n - margin_n:
+            return Verdict(False, f"cable {names[i]} tension {t:.2f} N above "
+                                  f"limits.tension_ceiling {ceiling_n:.2f} N{extra}", i, t, "tension_high",
+                           ceiling_n - margin_n)
     return Verdict(True)
 
 
@@ -184,10 +291,10 @@ def solve_free_length(model: JointModel, pose: Pose, target_n: float) -> float:
 def potential(model: JointModel, pose: Pose) -> float:
     """V = 1/2 K (l0 - l)^2 - m g . r_G (J), r_G = (d2 + h) n."""
     n = cable_vectors(model.geo, pose).n
-    l = model.d1_m + pose[3]
+    spring_len = model.d1_m + pose[3]
     rg = pose[3] + model.com_along_shaft_m
     g = model.gravity_m_s2
-    return (0.5 * model.spring_rate_n_per_m * (model.free_length_m - l) ** 2
+    return (0.5 * model.spring_rate_n_per_m * (model.free_length_m - spring_len) ** 2
             - model.mass_kg * rg * (g[0] * n[0] + g[1] * n[1] + g[2] * n[2]))
 
 
@@ -230,7 +337,7 @@ def _rest_for(model: JointModel, pose: Pose, tensions_n: Sequence[float] | None)
     if tensions_n is None:
         tensions_n = solve_statics(model, pose).tensions_n
     L = cable_vectors(model.geo, pose).lengths
-    return [L[i] / (1.0 + tensions_n[i] / model.axial_rigidity_n[i]) for i in range(4)]
+    return [rest_length_m(L[i], tensions_n[i], model.axial_rigidity_n[i]) for i in range(4)]
 
 
 def _stiffness_column(model: JointModel, pose: Pose, rest: Sequence[float], k: int, h: float) -> list[float]:
@@ -327,50 +434,3 @@ def elastic_equilibrium(model: JointModel, rest_lengths_m: Sequence[float], gues
     if gn <= 1e-6:
         return Pose(*x), tuple(tens), max_iter
     raise RuntimeError(f"elastic equilibrium did not converge (residual {gn:.3g})")
-
-
-# ----------------------------------------------------------------------------- config glue
-def complete_joint_config(joint, limits):
-    """Solve l0 from the home pretension (or check a given l0 reaches it inside the lift
-    range), and check the home statics are well conditioned. Returns the completed JointConfig."""
-    from controller.config import ConfigError, Payload
-
-    model = model_from_joint(replace(joint, free_length_m=1.0), Payload())
-    home = Pose(0.0, 0.0, 0.0, joint.home_lift_m)
-    if joint.free_length_solved:
-        try:
-            l0 = solve_free_length(model, home, joint.pretension_n)
-        except PretensionError as e:
-            raise ConfigError("joint.pretension", joint.pretension_n, str(e)) from None
-        joint = replace(joint, free_length_m=l0)
-    else:
-        m = model.with_free_length(joint.free_length_m)
-        try:
-            lift = auto_lift(m, 0.0, 0.0, 0.0, joint.pretension_n, limits.lift_min_m, limits.lift_max_m)
-        except PretensionError as e:
-            raise ConfigError("joint.spring.free_length", f"{joint.free_length_m * 1e3:g} mm",
-                              f"a free length whose home pretension is reachable inside "
-                              f"limits.lift [{limits.lift_min_m*1e3:g}, {limits.lift_max_m*1e3:g}] mm "
-                              f"({e})") from None
-        if abs(lift - joint.home_lift_m) > 1e-4:
-            raise ConfigError("joint.spring.free_length", f"{joint.free_length_m * 1e3:g} mm",
-                              f"a free length giving {joint.pretension_n:g} N at joint.home_lift "
-                              f"{joint.home_lift_m*1e3:g} mm (it gives it at {lift*1e3:.2f} mm); "
-                              "or 'solve'")
-    m = model_from_joint(joint, Payload())
-    res = solve_statics(m, home)
-    if not res.condition <= limits.max_condition:
-        raise ConfigError("limits.max_condition", limits.max_condition,
-                          f"a bound above the home pose's condition number {res.condition:.3g}")
-    for i, t in enumerate(res.tensions_n):
-        if not t > 0:
-            raise ConfigError(f"cables[{i}]", joint.cables[i].name, "a topology that is taut at home")
-    return joint
-
-
-def home_lengths(joint) -> tuple[float, ...]:
-    """Cable lengths (m) at the home pose."""
-    from controller.config import Payload
-
-    model = model_from_joint(joint, Payload())
-    return cable_vectors(model.geo, model.home).lengths

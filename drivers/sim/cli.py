@@ -28,17 +28,15 @@ import signal
 import sys
 import threading
 
-__all__ = ["main", "DEFAULT_CONFIG"]
-
-DEFAULT_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-                              "config", "joint.yaml")
+__all__ = ["main"]
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cdps-drive-sim",
                                 description="Simulated CiA 402 cable drives with the joint as their load.")
     p.add_argument("--channel", required=True, help="CAN channel, e.g. vcan0 (virtual: any name)")
-    p.add_argument("--config", default=None, help="joint configuration (default config/joint.yaml)")
+    p.add_argument("--config", default=None, help="joint configuration (default: $CDPS_CONFIG, "
+                   "else /etc/cdps/joint.yaml, else the packaged default)")
     p.add_argument("--truth", default=None, metavar="FILE",
                    help="the simulated joint's truth: a partial YAML with the configuration's keys "
                         "and units, overriding it (default: truth = configuration)")
@@ -48,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", action="append", default=[], metavar="'FAULT NODE [VALUE]'",
                    help="fault active from the start, as after 'inject', e.g. --fault 'snap 2' (repeatable)")
     p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    from controller.version import add_version_option
+    add_version_option(p, "cdps-drive-sim")
     return p
 
 
@@ -61,13 +61,15 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=args.log_level, stream=sys.stderr, format="sim %(levelname)s %(name)s: %(message)s")
     import can
 
+    from controller.config_paths import find_config
+
     from .faults import CommandError, FaultSwitches
     from .network import SimNetwork, sim_can_filters
     from .truth import TruthError, load_truth, overlay_file
 
     try:
-        truth = load_truth(args.config or DEFAULT_CONFIG)
-    except TruthError as exc:
+        truth = load_truth(str(find_config(args.config).path))
+    except (TruthError, OSError) as exc:
         _say(f"ERROR config: {exc}")
         return 2
     if args.truth is not None:
