@@ -14,8 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from controller.config import load_config
-from controller.model.joint import model_from_joint
+from controller.config import load_config, model_from_joint
 from controller.model.kinematics import Pose
 from controller.model.statics import PretensionError, auto_lift, solve_statics, stability
 from controller.sim_truth import truth_from_config
