@@ -4,7 +4,7 @@ nonlinear plant's oscillation about a rest pose decays.
 
 The soft edge of the workspace is the test: at tilt 16 deg, yaw 39 deg the joint's softest
 mode (drums locked) is 14 Hz instead of 30 Hz at home, and a servo whose sqrt(Kp/Ti) lies
-above a mode's frequency feeds it negative damping (docs/plant.md, "Servo tuning")."""
+above a mode's frequency feeds it negative damping (docs/plant.md, "Servo tuning against the load")."""
 
 from __future__ import annotations
 
@@ -13,14 +13,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from plant_linear import RestLinearisation
 
 from controller.config import load_config, model_from_joint
 from controller.model.kinematics import Pose
 from controller.model.statics import PretensionError, auto_lift, solve_statics, stability
 from controller.sim_truth import truth_from_config
 from drivers.sim.plant import Plant
-
-from plant_linear import RestLinearisation
 
 CFG = load_config()
 MODEL = model_from_joint(CFG.joint)
