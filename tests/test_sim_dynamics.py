@@ -62,7 +62,9 @@ def test_truth_file_overrides_only_what_it_names_and_refuses_bad_keys(tmp_path):
                      ({"joint": {"platfrom": {}}}, "joint.platfrom"),
                      ({"plant": {"cables": [{"name": "9"}]}}, "plant.cables[0].name"),
                      ({"plant": {"cables": [{"name": "1", "hole_friction": 0.2}]}}, "hole_friction"),
-                     ({"plant": {"step": "1 ms"}}, "plant.step")):
+                     ({"plant": {"step": "1 ms"}}, "plant.step"),
+                     ({"plant": {"time_scale": 0.5}}, "plant.time_scale"),
+                     ({"plant": {"time_scale": "10 s"}}, "plant.time_scale")):
         with pytest.raises(TruthError, match=key.replace("[", r"\[").replace("]", r"\]")):
             apply_overlay(TRUTH, bad)
 
@@ -340,3 +342,33 @@ def test_step_is_fixed_and_the_remainder_carries_over():
     assert p.step(0.0003) == 1 and p.step(0.0001) == 1
     assert p.time_s == pytest.approx(0.0024)
     assert p.step(5.0) == round(TRUTH.max_advance_s / TRUTH.step_s) and p.clipped_steps == 1
+
+
+def test_time_dilation_is_the_same_motion_in_slow_motion():
+    """plant.time_scale k (the emulated HIL guest): k wall seconds per plant second. A move
+    streamed every k * 2 ms of wall time with the interpolation period 0x60C2 = k * 2 ms must be
+    the real-time plant's move streamed every 2 ms, step for step (the oracle: the plant at
+    k = 1, whose physics the tests above check), including the demand reaching each target at
+    the next SYNC and the stepping's remainder."""
+    k = 5.0
+    slow = Plant(replace(TRUTH, time_scale=k))
+    real = Plant(TRUTH)
+    assert apply_overlay(TRUTH, {"plant": {"time_scale": k}}).time_scale == k
+    c0 = [real.counts(i) for i in range(4)]
+    cpm = [d.direction * d.counts_per_rev / (2 * math.pi * 0.010) for d in TRUTH.drives]
+    for n in range(1, 121):
+        s = 0.5 - 0.5 * math.cos(math.pi * min(n, 60) / 60)
+        for p, per in ((real, 0.002), (slow, 0.002 * k)):
+            for i in range(4):
+                p.set_target_counts(i, c0[i] + round(2e-3 * s * cpm[i]), per)
+                p.set_torque_offset(i, -TRUTH.drives[i].direction * p.tensions_n[i] * 0.010)
+        assert slow.step(0.002 * k) == real.step(0.002) == 10
+        for i in range(4):
+            assert slow.counts(i) == real.counts(i)
+            assert slow.following_error_counts(i) == real.following_error_counts(i)
+            assert slow.torque_actual_nm(i) == pytest.approx(real.torque_actual_nm(i), rel=1e-9, abs=1e-12)
+    assert slow.time_s == pytest.approx(real.time_s) == pytest.approx(0.24)
+    assert max(abs(slow.counts(i) - c0[i]) for i in range(4)) > 1000       # it did move
+    # the clip is in plant time: k * max_advance of wall time is one full advance
+    assert slow.step(k * TRUTH.max_advance_s) == round(TRUTH.max_advance_s / TRUTH.step_s)
+    assert slow.clipped_steps == 0

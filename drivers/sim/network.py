@@ -74,7 +74,9 @@ class SimNetwork:
         self.tx_suppressed = 0      # not sent: the 'silent' fault
         self.tx_errors = 0
         self.foreign_frames = 0     # extended ids, error frames, ids no drive listens to
-        self.step_s_max = 0.0
+        self.step_s_max = 0.0       # longest plant advance (s of CPU)
+        self.step_s_total = 0.0     # CPU spent in the plant (s) since power-on ...
+        self._power_on_s: float | None = None   # ... against the wall time since then
         self.bus_error: str | None = None   # thread mode: why the thread ended on its own
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -99,6 +101,7 @@ class SimNetwork:
         now = self.clock() if now_s is None else now_s
         self._last_plant_s = now
         self._last_tick_s = now
+        self._power_on_s = now
         for s in self.slaves:
             s.power_on(now)
 
@@ -150,6 +153,7 @@ class SimNetwork:
             t0 = time.perf_counter()
             self.plant.step(dt)
             cost = time.perf_counter() - t0
+            self.step_s_total += cost
             if cost > self.step_s_max:
                 self.step_s_max = cost
             self._last_plant_s = now_s
@@ -253,10 +257,13 @@ class SimNetwork:
                     f"hb={s.heartbeats_sent} garbage={s.garbage_frames} "
                     f"emcy={','.join(f'0x{c:04X}' for c in s.emcy_sent[-4:]) or '-'}")
             pose = p.pose
+            wall = (self._last_plant_s or 0.0) - (self._power_on_s or 0.0)
+            load = self.step_s_total / wall if wall > 0.0 else 0.0
             out.append(
                 f"plant: pose roll={pose.roll_rad:.6f} pitch={pose.pitch_rad:.6f} "
                 f"yaw={pose.yaw_rad:.6f} lift={pose.lift_m * 1e3:.4f}mm status={p.pose_status} "
-                f"step_max={self.step_s_max * 1e3:.3f}ms")
+                f"step_max={self.step_s_max * 1e3:.3f}ms load={load:.3f} time_scale={p.time_scale:g} "
+                f"plant_time={p.time_s:.3f}s")
             out.append(f"bus: rx={self.rx_frames} tx={self.tx_frames} suppressed={self.tx_suppressed} "
                        f"tx_errors={self.tx_errors} foreign={self.foreign_frames}")
             return out

@@ -2,7 +2,15 @@
 
 No I/O, no clock: the owner calls :meth:`Plant.step` with the elapsed (SYNC) time, which is
 integrated in fixed internal steps ``truth.step_s`` (>= 5 kHz; the remainder carries over to
-the next call). Per internal step each drive's :class:`~drivers.sim.servo.Servo` reads its
+the next call).
+
+Time dilation (``truth.time_scale`` = k >= 1, for a host too slow for real time, e.g. the
+emulated HIL guest): the elapsed wall time dt advances the plant by dt / k, and the
+interpolation period 0x60C2 (wall time between two SYNCs) becomes a ramp of 0x60C2 / k plant
+seconds, so the demand still reaches each target at the next SYNC. Everything physical (the
+internal step, servo, filters, dynamics) runs in plant time: the physics is unchanged, only
+slower against the wall clock. The protocol (heartbeats, SDO, consumer timeouts) stays in wall
+time, in the slave. Per internal step each drive's :class:`~drivers.sim.servo.Servo` reads its
 quantised encoder and sets its motor torque, then :class:`~drivers.sim.dynamics.Dynamics`
 advances platform, cables and drums. The plant knows only its :class:`~drivers.sim.truth.Truth`
 (never the controller's model): static equilibrium is where the dynamics come to rest.
@@ -56,6 +64,7 @@ class Plant:
     def __init__(self, truth: Truth) -> None:
         self.truth = truth
         self.h = truth.step_s
+        self.time_scale = truth.time_scale
         self.dyn = Dynamics(truth)
         self.dirs = [d.direction for d in truth.drives]
         self.cpr = [d.counts_per_rev for d in truth.drives]
@@ -71,7 +80,7 @@ class Plant:
         self.snapped = [False] * 4
         self.saturated_steps = 0
         self.clipped_steps = 0
-        self.time_s = 0.0
+        self.time_s = 0.0                  # plant time (s)
         self._carry = 0.0
 
     # ------------------------------------------------------------------ drive frame
@@ -80,8 +89,9 @@ class Plant:
         return math.floor(self.dyn.th[i] * self.count_per_rad[i] + 0.5)
 
     def set_target_counts(self, i: int, counts: int, ramp_s: float = 0.0) -> None:
-        """Drive i's new position target (counts), interpolated over ``ramp_s`` (0x60C2)."""
-        self.servos[i].set_target(counts, ramp_s)
+        """Drive i's new position target (counts), interpolated over ``ramp_s`` (0x60C2, wall
+        seconds: ``ramp_s / time_scale`` of plant time)."""
+        self.servos[i].set_target(counts, ramp_s / self.time_scale)
 
     def set_torque_offset(self, i: int, torque_nm: float) -> None:
         """Torque offset 0x60B2 of drive i (N*m at the motor, + toward increasing counts)."""
@@ -145,10 +155,11 @@ class Plant:
 
     # ------------------------------------------------------------------ time
     def step(self, dt_s: float) -> int:
-        """Advance by ``dt_s`` seconds (clipped to ``truth.max_advance_s``) in fixed internal
-        steps; returns the number of internal steps taken."""
+        """Advance by ``dt_s`` wall seconds, i.e. ``dt_s / time_scale`` plant seconds (clipped
+        to ``truth.max_advance_s``), in fixed internal steps; returns the number taken."""
         if not dt_s > 0.0:
             return 0
+        dt_s /= self.time_scale
         if dt_s > self.truth.max_advance_s:
             dt_s = self.truth.max_advance_s
             self.clipped_steps += 1

@@ -170,13 +170,17 @@ class DriveTruth:
 
 @dataclass(frozen=True, slots=True)
 class Truth:
-    """Everything the plant is. ``step_s``: the fixed internal step (s)."""
+    """Everything the plant is. ``step_s``: the fixed internal step (s, plant time);
+    ``max_advance_s``: the longest advance of one SYNC (s, plant time); ``time_scale``: wall
+    (SYNC) seconds per plant second, >= 1 (1: real time; k: the physics in slow motion, for a
+    host too slow to integrate it in real time, e.g. the emulated HIL guest)."""
 
     joint: JointTruth
     cables: tuple[CableTruth, CableTruth, CableTruth, CableTruth]
     drives: tuple[DriveTruth, DriveTruth, DriveTruth, DriveTruth]
     step_s: float = 2.0e-4
     max_advance_s: float = 0.25
+    time_scale: float = 1.0
     source: str = ""
 
     @property
@@ -237,6 +241,9 @@ def validate(t: Truth) -> Truth:
     if not 1e-6 <= t.step_s <= 2.0e-4:
         raise TruthError("plant.step", t.step_s, "an internal step in [1 us, 200 us] (>= 5 kHz)")
     _pos("plant.max_advance", t.max_advance_s, hi=10.0)
+    if not (math.isfinite(t.time_scale) and 1.0 <= t.time_scale <= 1000.0):
+        raise TruthError("plant.time_scale", t.time_scale,
+                         "a number in [1, 1000] (wall seconds per plant second; 1 = real time)")
     return t
 
 
@@ -386,14 +393,16 @@ def _merge_yaml(truth: Truth, data: Any, base_dir: Path, *, is_config: bool) -> 
         units.only({"gear_ratio", "rated_torque", "counts_per_rev", "zero_length"})
     step, adv = truth.step_s, truth.max_advance_s
     psec = root.sub("plant")
+    scale = truth.time_scale
     if psec.data:
         joint, cables, drives, step, adv = _plant(psec, joint, cables, drives, step, adv)
+        scale = psec.get("time_scale", "number", scale)
     return Truth(joint=joint, cables=tuple(cables), drives=tuple(drives), step_s=step,  # type: ignore[arg-type]
-                 max_advance_s=adv, source=truth.source)
+                 max_advance_s=adv, time_scale=scale, source=truth.source)
 
 
 def _plant(sec: _Sec, joint, cables, drives, step, adv):
-    sec.only({"step", "max_advance", "platform", "spring", "stops", "cables", "drives"})
+    sec.only({"step", "max_advance", "time_scale", "platform", "spring", "stops", "cables", "drives"})
     step = sec.get("step", "time", step)
     adv = sec.get("max_advance", "time", adv)
     pl = sec.sub("platform")

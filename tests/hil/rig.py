@@ -30,10 +30,19 @@ import yaml
 from controller.config import Config, load_config
 from controller.service.client import Client
 
-from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, REPO_ROOT, TIME_SCALE, HilProcess
+from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
 
-__all__ = ["write_config", "popen_python", "SimProcess", "Daemon", "BusRecorder", "write_candump",
+__all__ = ["PLANT_TIME_SCALE", "write_config", "write_truth", "popen_python", "SimProcess", "Daemon", "BusRecorder", "write_candump",
            "wait_for", "Feedback", "tpdo_feedback", "rpdo_frames", "TRACE_ROOT", "TRAJECTORY_AXES"]
+
+PLANT_TIME_SCALE = 10.0 if IN_GUEST else 1.0
+"""Wall seconds per plant second of the sim process (truth ``plant.time_scale``). The dynamic
+plant costs ~80 ms of host CPU per plant second (5 kHz internal step); the emulated guest is
+15-30x slower, ~1.6 s of CPU per plant second: it cannot keep real time next to the daemon on
+the guest's 2 CPUs. Slowed 10x it needs ~0.16 CPU, and the HIL control rate (25-50 Hz wall) is
+250-500 Hz in plant time, the rates the controller runs at on hardware. :func:`write_config`
+divides the controller's trajectory limits and pretension settle by the same factor, so in
+plant time the motions have their real speeds."""
 
 TRACE_ROOT = Path(os.environ.get("CDPS_HIL_TRACE_ROOT", REPO_ROOT / "out" / "hil-traces"))
 """Where per-test and per-module trace directories go (as conftest.hil_trace_dir)."""
@@ -47,21 +56,45 @@ def _ms(seconds: float) -> str:
 TRAJECTORY_AXES = ("roll", "pitch", "yaw", "lift")
 
 
+def parse_time(text: Any) -> float:
+    """``"30 s"`` / ``"40 ms"`` -> seconds."""
+    num, unit = str(text).split(" ", 1)
+    return float(num) * {"s": 1.0, "ms": 1e-3, "us": 1e-6}[unit.strip()]
+
+
 def _scale_quantity(text: Any, factor: float) -> str:
     """``"30 deg/s"`` x 2 -> ``"60 deg/s"`` (a YAML quantity: number, space, unit)."""
     num, unit = str(text).split(" ", 1)
     return f"{float(num) * factor:g} {unit}"
 
 
+def write_truth(path: Path, time_scale: float = PLANT_TIME_SCALE,
+                overrides: dict[str, Any] | None = None) -> Path:
+    """The sim's ``--truth`` file: ``plant.time_scale`` and ``overrides`` (the truth's nested
+    keys, e.g. ``{"joint": {"payload": {"mass": "0.3 kg"}}}``), checked by the sim's loader."""
+    from drivers.sim.truth import apply_overlay, load_truth
+    data: dict[str, Any] = dict(overrides or {})
+    data["plant"] = dict(data.get("plant", {}), time_scale=float(time_scale))
+    apply_overlay(load_truth(REPO_ROOT / "config" / "joint.yaml"), data)  # refuse a bad file here
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
 def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeout_extra: float = 1.0,
-                 limits_scale: float = 1.0,
+                 limits_scale: float = 1.0, plant_time_scale: float = PLANT_TIME_SCALE,
                  tpdo_timeout_cycles: int | None = None, miss_limit: int | None = None,
                  pretension_timeout_s: float | None = None, postmortem_dir: Path | None = None,
                  channel: str = CHANNEL, overrides: dict[str, Any] | None = None) -> Path:
     """config/joint.yaml for SocketCAN ``channel`` at ``rate_hz``, heartbeat periods/timeouts
     multiplied by ``hb_scale`` (the drive heartbeat timeout by ``hb_scale * hb_timeout_extra``),
     boot/SDO timeouts by TIME_SCALE, state timeouts by min(TIME_SCALE, 5), every trajectory
-    axis's velocity/acceleration/jerk limit by ``limits_scale``, absolute EDS/post-mortem paths;
+    axis's velocity/acceleration/jerk limit by ``limits_scale`` and by the sim's time dilation
+    (velocity / k, acceleration / k^2, jerk / k^3 with k = ``plant_time_scale``: a move then
+    has its shape in plant time), the pretension settle (the plant's settling, physics) and the
+    planned-move check's sample steps by k, the pretension timeout to at least k times the
+    configuration's,
+    absolute EDS/post-mortem paths;
     ``overrides``: dotted keys of the YAML (e.g. ``{"trajectory.check_step": "40 ms"}``) set
     last. Validated by the loader before use."""
     src = REPO_ROOT / "config" / "joint.yaml"
@@ -80,11 +113,14 @@ def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeou
         "state_timeout": _ms(d.state_timeout_s * min(TIME_SCALE, 5.0)),
     })
     data["control"]["rate"] = f"{rate_hz:g} Hz"
-    if limits_scale != 1.0:
+    ks = plant_time_scale
+    if limits_scale != 1.0 or ks != 1.0:
         for ax in TRAJECTORY_AXES:
             lim = data["trajectory"][ax]
-            for k in ("velocity", "acceleration", "jerk"):
-                lim[k] = _scale_quantity(lim[k], limits_scale)
+            for n, key in enumerate(("velocity", "acceleration", "jerk"), start=1):
+                lim[key] = _scale_quantity(lim[key], limits_scale / ks ** n)
+    if ks != 1.0:
+        data["interlocks"]["pretension_settle"] = _ms(base.interlocks.pretension_settle_s * ks)
     if miss_limit is not None:
         data["control"]["deadline_miss_limit"] = int(miss_limit)
     if tpdo_timeout_cycles is not None:
@@ -101,6 +137,14 @@ def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeou
         if leaf not in node:
             raise KeyError(f"write_config override {key!r}: no such key in config/joint.yaml")
         node[leaf] = value
+    if ks != 1.0:
+        # the planned-move check samples along the move's time, dilated by k: the same samples
+        tr = data["trajectory"]
+        for key in ("check_step", "stability_step"):
+            tr[key] = _scale_quantity(tr[key], ks)
+        # the procedure's moves and settles take k times longer against the wall clock
+        it = data["interlocks"]
+        it["pretension_timeout"] = f"{max(parse_time(it['pretension_timeout']), base.interlocks.pretension_timeout_s * ks):g} s"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     load_config(path)  # refuse a bad test configuration here, with the loader's message
@@ -127,10 +171,17 @@ class SimProcess:
     Construct (starts the process, returns at once), then :meth:`wait_ready`."""
 
     def __init__(self, config_path: Path, log_dir: Path, name: str = "sim", channel: str = CHANNEL,
-                 cmd_timeout_s: float = 10.0 * TIME_SCALE) -> None:
+                 cmd_timeout_s: float = 10.0 * TIME_SCALE, truth_path: Path | None = None) -> None:
+        """``truth_path``: the sim's --truth file (default: :func:`write_truth` with
+        PLANT_TIME_SCALE in ``log_dir`` when that is not 1, else none)."""
         self.cmd_timeout_s = cmd_timeout_s
-        self.proc = popen_python(["-m", "drivers.sim", "--channel", channel, "--config", str(config_path)],
-                                 name, log_dir, stdin=subprocess.PIPE)
+        if truth_path is None and PLANT_TIME_SCALE != 1.0:
+            truth_path = write_truth(log_dir / f"{name}-truth.yaml")
+        self.truth_path = truth_path
+        args = ["-m", "drivers.sim", "--channel", channel, "--config", str(config_path)]
+        if truth_path is not None:
+            args += ["--truth", str(truth_path)]
+        self.proc = popen_python(args, name, log_dir, stdin=subprocess.PIPE)
 
     def wait_ready(self, timeout_s: float = DEFAULT_READY_TIMEOUT_S, nodes: Sequence[int] | None = None) -> str:
         """The sim's ``READY nodes=...`` line; with ``nodes``, exactly those node ids."""
@@ -157,6 +208,14 @@ class SimProcess:
                 head, rest = line[len("STATUS node "):].split(":", 1)
                 out[int(head)] = dict(kv.split("=", 1) for kv in rest.split() if "=" in kv)
         return out
+
+    def plant(self) -> dict[str, str]:
+        """``status``: the sim's plant line as {key: value} (pose, step_max, load = the plant's
+        share of one CPU since power-on, time_scale, plant_time)."""
+        for line in self.command("status"):
+            if line.startswith("STATUS plant:"):
+                return dict(kv.split("=", 1) for kv in line.split() if "=" in kv)
+        raise AssertionError("sim status has no plant line")
 
     def stop(self) -> int | None:
         return self.proc.stop(grace_s=10.0)

@@ -35,6 +35,7 @@ from controller.service.client import CommandFailed
 
 from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE
 from .rig import (
+    PLANT_TIME_SCALE,
     TRACE_ROOT,
     BusRecorder,
     Daemon,
@@ -75,7 +76,8 @@ PRETENSION_TOL_N = CFG.interlocks.pretension_tolerance_n
 # one per mille of rated torque at the drum: the resolution of a reported tension (0.21 N)
 TENSION_LSB_N = max(s.tension_from_permille(1) for s in SCALES.values())
 ENABLED_CW = 0x0F                          # controlword bits of "enable operation"
-RESULTS: dict = {"guest": IN_GUEST, "rate_hz": RATE_HZ, "time_scale": TIME_SCALE}
+RESULTS: dict = {"guest": IN_GUEST, "rate_hz": RATE_HZ, "time_scale": TIME_SCALE,
+                 "plant_time_scale": PLANT_TIME_SCALE}
 
 
 # ----------------------------------------------------------------------------- the rig
@@ -113,6 +115,10 @@ def rig(can_channel: str):
         assert "start-up fault" not in line, f"daemon start-up fault: {line}\n{daemon.proc.tail()}"
         yield Rig(bus, sim, daemon)
     finally:
+        try:
+            RESULTS["sim_plant"] = sim.plant()     # its CPU load and time dilation, for the README
+        except Exception as exc:                   # the sim died: say so, keep the teardown going
+            RESULTS["sim_plant"] = repr(exc)
         RESULTS["daemon_exit"] = daemon.stop()
         RESULTS["sim_exit"] = sim.stop()
         bus.close()
