@@ -32,17 +32,24 @@ from controller.service.client import Client
 
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
 
-__all__ = ["PLANT_TIME_SCALE", "write_config", "write_truth", "popen_python", "SimProcess", "Daemon", "BusRecorder", "write_candump",
+__all__ = ["PLANT_TIME_SCALE", "PLANT_MAX_ADVANCE_S", "write_config", "write_truth", "popen_python", "SimProcess", "Daemon", "BusRecorder", "write_candump",
            "wait_for", "Feedback", "tpdo_feedback", "rpdo_frames", "TRACE_ROOT", "TRAJECTORY_AXES"]
 
-PLANT_TIME_SCALE = 10.0 if IN_GUEST else 1.0
+PLANT_TIME_SCALE = 20.0 if IN_GUEST else 1.0
 """Wall seconds per plant second of the sim process (truth ``plant.time_scale``). The dynamic
-plant costs ~80 ms of host CPU per plant second (5 kHz internal step); the emulated guest is
-15-30x slower, ~1.6 s of CPU per plant second: it cannot keep real time next to the daemon on
-the guest's 2 CPUs. Slowed 10x it needs ~0.16 CPU, and the HIL control rate (25-50 Hz wall) is
-250-500 Hz in plant time, the rates the controller runs at on hardware. :func:`write_config`
-divides the controller's trajectory limits and pretension settle by the same factor, so in
-plant time the motions have their real speeds."""
+plant (5 kHz internal step) needs ~1.7 s of CPU per plant second in the emulated guest (measured
+there, quiet; 15-20x the host's): it cannot keep real time next to the daemon on the guest's 2
+emulated CPUs, which the shared host often gives much less than 2 cores. Slowed 20x it needs
+~0.09 of a CPU, and the HIL control rates (25-50 Hz wall) are 500-1000 Hz in plant time (the
+rate the controller runs at on hardware, and above). :func:`write_config` divides the
+controller's trajectory limits, planned-move sample steps and pretension settle by the same
+factor, so in plant time the motions have their real speeds."""
+
+PLANT_MAX_ADVANCE_S = 0.02
+"""Truth ``plant.max_advance`` (plant seconds) of the HIL sim: a sim thread that fell behind (a
+starved guest) drops the rest of the backlog instead of integrating it in one long step (0.25 s
+of plant time, ~0.4 s of guest CPU, would hold off the drives' TPDOs and heartbeat checks);
+20 ms of plant time is 100 internal steps, above one SYNC period (2 ms at 25 Hz, k = 20)."""
 
 TRACE_ROOT = Path(os.environ.get("CDPS_HIL_TRACE_ROOT", REPO_ROOT / "out" / "hil-traces"))
 """Where per-test and per-module trace directories go (as conftest.hil_trace_dir)."""
@@ -70,11 +77,13 @@ def _scale_quantity(text: Any, factor: float) -> str:
 
 def write_truth(path: Path, time_scale: float = PLANT_TIME_SCALE,
                 overrides: dict[str, Any] | None = None) -> Path:
-    """The sim's ``--truth`` file: ``plant.time_scale`` and ``overrides`` (the truth's nested
-    keys, e.g. ``{"joint": {"payload": {"mass": "0.3 kg"}}}``), checked by the sim's loader."""
+    """The sim's ``--truth`` file: ``plant.time_scale``, ``plant.max_advance`` (PLANT_MAX_ADVANCE_S)
+    and ``overrides`` (the truth's nested keys, e.g. ``{"joint": {"payload": {"mass": "0.3 kg"}}}``),
+    checked by the sim's loader."""
     from drivers.sim.truth import apply_overlay, load_truth
     data: dict[str, Any] = dict(overrides or {})
-    data["plant"] = dict(data.get("plant", {}), time_scale=float(time_scale))
+    data["plant"] = dict(data.get("plant", {}), time_scale=float(time_scale),
+                         max_advance=_ms(PLANT_MAX_ADVANCE_S))
     apply_overlay(load_truth(REPO_ROOT / "config" / "joint.yaml"), data)  # refuse a bad file here
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(yaml.safe_dump(data, sort_keys=False))

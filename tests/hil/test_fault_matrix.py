@@ -20,7 +20,12 @@ CPUs), the checks are:
     against a bound derived from the configuration:
       heartbeat_stop   drive_heartbeat_timeout + T + S    (and >= timeout - heartbeat period)
       emcy             2T + S       (EMCY and the Fault statusword are read in the next cycle)
-      snap, spike      2T + S       (the TPDO of the next SYNC carries the tension)
+      spike            2T + S       (the TPDO of the next SYNC carries the added torque)
+      snap             2T + k t_r + S: the drive reports its motor torque, which after the snap
+                       decays through the unloaded drum's velocity loop (J / Kv), the velocity
+                       filter and the torque-actual filter; t_r = (J/Kv + 1/(2 pi f_v) +
+                       1/(2 pi f_t)) ln(T0 / floor), from the sim's truth (= the configuration),
+                       T0 = the cable's pretension, in plant time: x k = PLANT_TIME_SCALE
       stall            t_fe + 3T + S, t_fe = first time along the planned trajectory (ruckig,
                        plan_offline, IK + statics) at which the stalled cable's rest length has
                        moved interlocks.following_error away from where it stalled
@@ -68,10 +73,20 @@ from controller.model.kinematics import Pose
 from controller.model.statics import solve_statics
 from controller.runtime.telemetry import read_csv
 from drivers.sim.faults import FAULT_NAMES
+from drivers.sim.truth import load_truth
 
 from . import rig as hil
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
-from .rig import CAN_RAW_FILTER, SOL_CAN_RAW, BusRecorder, Daemon, SimProcess, popen_python, rpdo_frames
+from .rig import (
+    CAN_RAW_FILTER,
+    PLANT_TIME_SCALE,
+    SOL_CAN_RAW,
+    BusRecorder,
+    Daemon,
+    SimProcess,
+    popen_python,
+    rpdo_frames,
+)
 
 OUT = REPO_ROOT / "out" / "fault-matrix"
 RESULTS = Path(os.environ.get("CDPS_FAULT_RESULTS", OUT / "results"))
@@ -84,8 +99,11 @@ S = 0.5 if IN_GUEST else 0.1               # scheduling allowance (see the modul
 HB_SCALE = 5.0 if IN_GUEST else 1.0        # heartbeat periods/timeouts stretched in the guest
 HB_TIMEOUT_EXTRA = 1.5 if IN_GUEST else 1.0  # drive heartbeat timeout 6 periods there: the sim
                                            # process is slow (emulated) and shares 2 CPUs
-VEL_SCALE = 0.25 if IN_GUEST else 1.0      # trajectory limits: the CSP pipeline lags ~3 cycles
-FE_M = 3e-3 if IN_GUEST else 1e-3          # interlocks.following_error at that lag
+# trajectory limits beyond the sim's time dilation (rig.write_config divides them by
+# PLANT_TIME_SCALE k: real speeds in plant time, 1/k of them in wall time, where the CSP
+# pipeline lags ~3 cycles): none
+VEL_SCALE = 1.0
+FE_M = 3e-3 if IN_GUEST else 1e-3          # interlocks.following_error: guest stalls of 100+ ms
 TPDO_TIMEOUT_CYCLES = 10 if IN_GUEST else 5
 MISS_LIMIT = 25 if IN_GUEST else 10        # consecutive deadline misses -> soft fault
 MISS_LIMIT_B = 8                           # the restarted daemon (after SIGKILL), for the CPU hog
@@ -93,7 +111,8 @@ MISS_LIMIT_B = 8                           # the restarted daemon (after SIGKILL
 OBSERVE_S = 3.0 if IN_GUEST else 1.5       # no-fault scenarios: watched this long
 CMD_TIMEOUT_S = 10.0 * TIME_SCALE
 MOVE_ROLL_RAD = math.radians(10.0)
-MOVE_SPEED = 0.6 if IN_GUEST else 0.15     # of the (scaled) limits: 4.5 deg/s, a 2.6 s move
+MOVE_SPEED = 1.0 if IN_GUEST else 0.15     # of the limits: guest 30 deg/s in plant time (a 14 s
+                                           # move in wall time at k = 20), host 4.5 deg/s
 SPIKE_N = 150.0                            # 23.5 N + 150 N > limits.tension_ceiling 150 N
 FLOOD_ID = 0x010                           # above NMT, below SYNC: wins every arbitration
 
@@ -134,6 +153,16 @@ SCALES = drive_scales(CFG)
 BOUNDS = output_bounds(CFG, MODEL, T)
 DRV = CFG.drives
 SIM_TPDO_STOP = "tpdo_stop" in FAULT_NAMES
+
+
+def snap_response_s(drive_index: int) -> float:
+    """t_r of the snap bound (module docstring), plant seconds: the reported motor torque's
+    decay from the pretension to limits.tension_floor once the drum is unloaded, bounded by the
+    sum of the chain's time constants (drum on the velocity loop, velocity and torque filters)."""
+    d = load_truth(CONFIG_PATH).drives[drive_index]
+    tau = (d.inertia_kg_m2 / d.servo.velocity_gain_nm_s + 1.0 / (2 * math.pi * d.servo.velocity_filter_hz)
+           + 1.0 / (2 * math.pi * d.servo.torque_filter_hz))
+    return tau * math.log(CFG.joint.pretension_n / CFG.limits.tension_floor_n)
 
 
 # ----------------------------------------------------------------------------- setpoint check
@@ -373,8 +402,11 @@ def detection_bound(fault: str, extra: float = 0.0) -> tuple[float, str]:
     hb_t = DRV.drive_heartbeat_timeout_s
     if fault == "heartbeat_stop":
         return hb_t + T + S, f"hb_timeout {hb_t:g} + T {T:g} + S {S:g}"
-    if fault in ("emcy", "snap", "spike"):
+    if fault in ("emcy", "spike"):
         return 2 * T + S, f"2T {2 * T:g} + S {S:g}"
+    if fault == "snap":
+        tr = PLANT_TIME_SCALE * snap_response_s(NODE_IDS.index(DRIVE))
+        return 2 * T + tr + S, f"2T {2 * T:g} + k t_r {tr:.3f} + S {S:g}"
     if fault == "stall":
         return extra + 3 * T + S, f"t_fe {extra:.3f} + 3T {3 * T:g} + S {S:g}"
     if fault == "tpdo_stop":
