@@ -34,10 +34,54 @@ log = logging.getLogger("cdpsd")
 
 
 # ----------------------------------------------------------------------------- wiring
-def sim_config(cfg: Config, channel: str | None = None) -> Config:
-    """The configuration with the bus forced to an in-process virtual bus (cdpsd --sim)."""
+# cdpsd --sim on an ordinary desktop (no SCHED_FIFO, no mlockall, other programs running): the
+# embedded drives are stepped by the loop, so a late cycle delays the simulation but does not
+# harm it. These bounds tolerate the scheduling stalls of a loaded desktop (up to ~1 s) while
+# still catching a loop that stops; the configuration's (hardware) values stay as they are
+# unless they are already looser.
+SIM_TIMING = {"deadline_miss_limit": 500,          # 1 s of consecutive late cycles at 500 Hz
+              "drive_consumer_timeout_s": 2.0,     # drives: master heartbeat silent this long
+              "drive_heartbeat_timeout_s": 1.0,    # master: a drive heartbeat this late
+              "tpdo_timeout_cycles": 250}          # consecutive missing TPDOs (0.5 s at 500 Hz)
+
+
+def sim_config(cfg: Config, channel: str | None = None, *, desktop_timing: bool = True) -> Config:
+    """The configuration with the bus forced to an in-process virtual bus (cdpsd --sim) and,
+    with ``desktop_timing``, the timing bounds of SIM_TIMING (a desktop without real-time
+    privileges must not fault by itself)."""
     ch = channel or f"cdps-sim-{os.getpid()}"
-    return replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=ch))
+    cfg = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=ch))
+    if not desktop_timing:
+        return cfg
+    t = SIM_TIMING
+    return replace(
+        cfg,
+        control=replace(cfg.control, deadline_miss_limit=max(cfg.control.deadline_miss_limit,
+                                                             t["deadline_miss_limit"])),
+        drives=replace(cfg.drives,
+                       drive_consumer_timeout_s=max(cfg.drives.drive_consumer_timeout_s, t["drive_consumer_timeout_s"]),
+                       drive_heartbeat_timeout_s=max(cfg.drives.drive_heartbeat_timeout_s,
+                                                     t["drive_heartbeat_timeout_s"])),
+        interlocks=replace(cfg.interlocks, tpdo_timeout_cycles=max(cfg.interlocks.tpdo_timeout_cycles,
+                                                                   t["tpdo_timeout_cycles"])))
+
+
+def sim_timing_text(cfg: Config) -> str:
+    """The timing bounds in force, for the start-up log."""
+    return (f"control.deadline_miss_limit {cfg.control.deadline_miss_limit} cycles, "
+            f"drives.drive_consumer_timeout {cfg.drives.drive_consumer_timeout_s * 1e3:g} ms, "
+            f"drives.drive_heartbeat_timeout {cfg.drives.drive_heartbeat_timeout_s * 1e3:g} ms, "
+            f"interlocks.tpdo_timeout_cycles {cfg.interlocks.tpdo_timeout_cycles} cycles")
+
+
+def check_socket_dir(path: Path, default: Path) -> str | None:
+    """Why cdpsd may not create ``path``'s directory (None: it exists, or it is the default
+    runtime directory, the one directory cdpsd creates)."""
+    parent = Path(path).parent
+    if parent.is_dir() or parent == Path(default).parent:
+        return None
+    return (f"--socket/daemon.socket {path}: directory {parent} does not exist (cdpsd creates only its "
+            f"runtime directory {Path(default).parent}); create it first or choose another path")
 
 
 class _SimHandle:
@@ -80,8 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="validate FILE (default: as --config) and print it resolved, then exit 0 (2: refused)")
     ap.add_argument("--channel", metavar="IFACE", help="CAN interface, overriding bus.channel (cdpsd@IFACE.service)")
     add_version_option(ap, "cdpsd", protocol=api.PROTOCOL_VERSION)
-    ap.add_argument("--socket", metavar="PATH", help="API socket (default: daemon.socket of the "
-                    f"configuration, else {api.default_socket_path()})")
+    ap.add_argument("--socket", metavar="PATH", help="API socket (default: $CDPS_SOCKET, else daemon.socket of "
+                    f"the configuration, else {api.default_socket_path()}); its directory must exist unless it is "
+                    f"that default's")
+    ap.add_argument("--sim-strict-timing", action="store_true",
+                    help="with --sim: keep the configuration's (hardware) timing bounds instead of the desktop "
+                         "ones (deadline misses, heartbeat and TPDO timeouts)")
     ap.add_argument("--ros", action="store_true",
                     help="publish on ROS 2 over Zenoh (the ros.* settings, enabled; README 'Use from ROS 2')")
     ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
@@ -135,7 +183,9 @@ def run(argv: list[str] | None = None) -> int:
         log.error("--truth %s: needs --sim (it describes the simulated joint)", args.truth)
         return EXIT_USAGE
     if args.sim:
-        cfg = sim_config(cfg)
+        cfg = sim_config(cfg, desktop_timing=not args.sim_strict_timing)
+        log.info("--sim timing bounds%s: %s", " (configuration's, --sim-strict-timing)" if args.sim_strict_timing
+                 else " for a desktop without real-time privileges", sim_timing_text(cfg))
         from drivers.sim.truth import TruthError
 
         from .sim_truth import truth_from_config
@@ -154,6 +204,11 @@ def run(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, stop)
 
     sock_path = api.resolve_socket_path(args.socket, cfg.daemon.socket_path)
+    why = check_socket_dir(sock_path, api.default_socket_path({k: v for k, v in os.environ.items()
+                                                              if k != "CDPS_SOCKET"}))
+    if why is not None:
+        log.error("%s", why)
+        return EXIT_USAGE
     sim = None
     sim_faults: tuple[str, ...] = ()
     try:
@@ -206,6 +261,7 @@ def run(argv: list[str] | None = None) -> int:
         end = time.monotonic() + cfg.drives.boot_timeout_s * 4 + 10.0
         while not stop.event.is_set() and time.monotonic() < end and state not in ("DISABLED", "FAULT"):
             state = ctl.wait_state({"DISABLED", "FAULT"}, 0.2)
+        _say_realtime(ctl, args.sim)
         if state == "FAULT":
             af = ctl.status().to_dict().get("active_fault") or {}
             log.error("start-up fault: %s (the daemon keeps serving; `cdpsctl status`)", af.get("cause"))
@@ -235,6 +291,22 @@ def run(argv: list[str] | None = None) -> int:
     ok = _cleanup(server, ctl, drives, sim)
     log.info("cdpsd stopped%s", "" if ok else " (the loop did not end in time)")
     return EXIT_OK if ok and not loop_died else EXIT_FAILED
+
+
+def _say_realtime(ctl, sim: bool) -> None:
+    """Say at start which real-time settings the loop did not get, and what that means."""
+    text = str(getattr(ctl, "realtime_text", "") or "")
+    if "not permitted" not in text and "no real-time" not in text:
+        return
+    if sim:
+        log.warning("real time: %s. The loop's timing now depends on this computer's load; --sim uses "
+                    "desktop timing bounds so that it does not fault by itself (--sim-strict-timing: the "
+                    "hardware ones). Grant CAP_SYS_NICE and CAP_IPC_LOCK (the systemd unit does) for real drives.",
+                    text)
+    else:
+        log.warning("real time: %s. With real drives late cycles fault the joint "
+                    "(control.deadline_miss_limit); grant CAP_SYS_NICE and CAP_IPC_LOCK (config/cdpsd@.service "
+                    "does) or run on a quiet, isolated CPU.", text)
 
 
 def _stop_ros(p) -> None:

@@ -237,7 +237,9 @@ def test_daemon_not_running_through_the_entry_point(tmp_path):
 def test_move_beyond_tilt_limit_exits_nonzero_naming_the_limit(sim, capsys):
     ctl, sock = sim
     rc, out, err = run(capsys, "move", "--roll", "40deg", "--socket", sock)
-    assert rc == 2 and "--roll" in err and "tilt limit" in err and "18 deg" in err
+    # a limit is a refusal (1), the same code as the loop's refusal of the same limit
+    assert rc == 1 and "--roll" in err and "limits.max_tilt" in err and "18 deg" in err and "40 deg" in err
+    assert "roll_rad" not in err
     assert not any(isinstance(c, C.Move) for c in ctl.submitted)  # never reached the loop
 
 
@@ -272,9 +274,8 @@ def test_relative_move_refused_by_the_loop_names_the_limit(sim, capsys):
 ])
 def test_bad_command_lines_exit_2(sim, capsys, argv):
     ctl, sock = sim
-    with pytest.raises(SystemExit) as ei:
-        cli.main(argv + ["--socket", sock] if argv != ["sim"] else argv)
-    assert ei.value.code == 2
+    rc, out, err = run(capsys, *(argv + ["--socket", sock] if argv != ["sim"] else argv))
+    assert rc == 2 and "error:" in err
     assert not ctl.submitted
 
 
@@ -357,7 +358,7 @@ def test_faults_and_sim_inject(sim, capsys):
     rc, out, _ = run(capsys, "sim", "clear", "--socket", sock)
     assert rc == 0 and calls[-1] == ("clear", None, None)
     rc, out, err = run(capsys, "sim", "inject", "meteor", "--socket", sock)
-    assert rc == 2 and "FAULT" in err and "snap" in err
+    assert rc == 2 and "FAULT" in err and "snap" in err and "args." not in err
 
 
 def test_watch_prints_live_lines(sim, capsys):

@@ -126,7 +126,7 @@ def test_fk_bad_lengths(capsys, arg, msg):
 
 def test_fk_inconsistent(capsys):
     rc, out, _ = run(capsys, "fk", "--lengths", "300mm,50mm,144mm,144mm", "--json")
-    assert rc == 1 and "inconsistent" in json.loads(out)["error"]
+    assert rc == 1 and "inconsistent" in json.loads(out)["error"]["message"]
 
 
 def test_workspace_plot(capsys, tmp_path):

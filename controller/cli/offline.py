@@ -3,7 +3,8 @@ daemon commands (status, move, ...) are registered from controller.cli.online.
 
 Units are parsed here (``5deg``, ``50mm``, ``0.5kg``) and printed by controller.cli.text;
 everything passed inward is SI. Exit codes (controller.service.codes): 0 success, 1 computed but
-refused/infeasible, 2 bad input.
+refused/infeasible, 2 bad input, 3 daemon not running; every error goes through
+controller.cli.errors (one shape, JSON with --json, argparse errors included).
 """
 
 from __future__ import annotations
@@ -16,34 +17,47 @@ import re
 import sys
 from collections.abc import Sequence
 
-from controller.cli import text
+from controller.cli import helptext, text
+from controller.cli.errors import CliError, in_unit, quantity, report
 from controller.config import Config, ConfigError, Payload, drive_scales, load_config_from, model_from_joint
 from controller.control.interlocks import workspace_violation
 from controller.model.joint import rest_length_m
 from controller.model.kinematics import FKError, Pose, forward_kinematics, paper_from_pose
 from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics, stability
-from controller.service.codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
-from controller.units import UnitError, parse_quantity, quantity_type
+from controller.service.codes import EXIT_FAILED, EXIT_OK
+from controller.units import UnitError, parse_quantity
 from controller.version import add_version_option
 
 __all__ = ["main", "build_parser", "CliError"]
 
+# The model's own range of an offline pose (beyond it the formulas lose meaning or overflow);
+# the joint's limits (limits.*) are narrower and reported as infeasible, not refused.
+_MODEL_TILT_RAD = math.pi / 2
+_MODEL_YAW_RAD = math.pi
+_MODEL_LIFT_M = (0.0, 1.0)
+_MODEL_PAYLOAD_KG = 100.0
 
 
-class CliError(Exception):
-    """Bad command-line input: printed as 'cdpsctl: error: ...', exit 2."""
+class _UsageError(Exception):
+    def __init__(self, prog: str, message: str, usage: str):
+        super().__init__(message)
+        self.prog, self.message, self.usage = prog, message, usage
 
 
-def quantity(dim: str, *more: str):
-    """argparse type: a quantity with a unit of the given dimension(s), returned in SI."""
-    return quantity_type(dim, *more)
+class _Formatter(argparse.HelpFormatter):
+    """Wraps each paragraph of a description or epilog on its own (argparse joins them)."""
+
+    def _fill_text(self, text, width, indent):
+        return "\n\n".join(super(_Formatter, self)._fill_text(p, width, indent) for p in text.split("\n\n"))
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # argparse hook: usage + message, exit 2
-        self.print_usage(sys.stderr)
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(EXIT_USAGE)
+    def __init__(self, *a, **kw):
+        kw.setdefault("formatter_class", _Formatter)
+        super().__init__(*a, **kw)
+
+    def error(self, message: str):  # argparse hook: reported by main (text or JSON), exit 2
+        raise _UsageError(self.prog, message, self.format_usage())
 
 
 def _load(args) -> Config:
@@ -61,8 +75,10 @@ def _ik(args) -> int:
     payload = Payload(args.payload if args.payload is not None else cfg.joint.payload.mass_kg,
                       args.payload_com if args.payload_com is not None
                       else cfg.joint.payload.com_along_shaft_m)
-    if payload.mass_kg < 0:
-        raise CliError(f"--payload {payload.mass_kg:g} kg: expected a mass >= 0 kg")
+    if not 0 <= payload.mass_kg <= _MODEL_PAYLOAD_KG:
+        raise CliError(f"--payload {in_unit(args.payload, args.payload, 'kg')}: expected a mass in "
+                       f"0..{_MODEL_PAYLOAD_KG:g} kg", option="--payload")
+    _check_model_range(args)
     model = model_from_joint(cfg.joint, payload)
     lim = cfg.limits
     if args.auto_lift:
@@ -75,9 +91,11 @@ def _ik(args) -> int:
     else:
         lift = args.lift if args.lift is not None else cfg.joint.home_lift_m
         lift_note = "given" if args.lift is not None else "home"
-    if not lift > 0:
-        raise CliError(f"--lift {lift * 1e3:g} mm: expected a lift > 0 mm "
-                       f"(workspace {lim.lift_min_m*1e3:g}..{lim.lift_max_m*1e3:g} mm)")
+    if not _MODEL_LIFT_M[0] < lift <= _MODEL_LIFT_M[1]:
+        raise CliError(f"--lift {in_unit(lift, args.lift, 'm')}: expected a lift in "
+                       f"({in_unit(_MODEL_LIFT_M[0], args.lift, 'm')}, {in_unit(_MODEL_LIFT_M[1], args.lift, 'm')}] "
+                       f"(the joint's workspace: {lim.lift_min_m*1e3:g}..{lim.lift_max_m*1e3:g} mm, limits.lift)",
+                       option="--lift")
     pose = Pose(args.roll, args.pitch, args.yaw, lift)
     res = solve_statics(model, pose)
     verdict = check_tensions(res, lim.tension_floor_n, lim.tension_ceiling_n, lim.max_condition)
@@ -108,15 +126,33 @@ def _ik(args) -> int:
         "feasible": feasible, "reasons": reasons,
     }
     if args.json:
+        out["ok"] = feasible
+        if not feasible:
+            out["error"] = {"code": "refused", "message": "not feasible: " + "; ".join(reasons)}
         print(json.dumps(out))
     else:
         print(text.ik_text(out, [c.name for c in cfg.joint.cables], lim))
     return EXIT_OK if feasible else EXIT_FAILED
 
 
+def _check_model_range(args) -> None:
+    """Refuse an offline pose outside the model's own range, naming the option and the range
+    in the unit the user wrote (inside it, the joint's limits make a pose infeasible)."""
+    for opt, v, bound in (("--roll", args.roll, _MODEL_TILT_RAD), ("--pitch", args.pitch, _MODEL_TILT_RAD),
+                          ("--yaw", args.yaw, _MODEL_YAW_RAD)):
+        if not -bound <= v <= bound:
+            raise CliError(f"{opt} {in_unit(v, v, 'rad')}: expected {in_unit(-bound, v, 'rad')}.."
+                           f"{in_unit(bound, v, 'rad')} (the model's range; the joint's limits are narrower: "
+                           f"`cdpsctl ik --help`)", option=opt)
+    if math.hypot(args.roll, args.pitch) > _MODEL_TILT_RAD:
+        raise CliError(f"--roll/--pitch: tilt hypot(roll, pitch) = {in_unit(math.hypot(args.roll, args.pitch), args.roll, 'rad')} "
+                       f"beyond the model's {in_unit(_MODEL_TILT_RAD, args.roll, 'rad')}", option="--roll")
+
+
 def _print_refusal(args, text: str) -> int:
     if args.json:
-        print(json.dumps({"feasible": False, "reasons": [text]}))
+        print(json.dumps({"ok": False, "feasible": False, "reasons": [text],
+                          "error": {"code": "refused", "message": text}}))
     else:
         print(f"verdict   NOT FEASIBLE: {text}")
     return EXIT_FAILED
@@ -147,11 +183,7 @@ def _fk(args) -> int:
     try:
         r = forward_kinematics(model.geo, args.lengths)
     except FKError as e:
-        if args.json:
-            print(json.dumps({"ok": False, "error": str(e)}))
-        else:
-            print(f"fk: {e}", file=sys.stderr)
-        return EXIT_FAILED
+        return report("fk", {"code": "failed", "message": f"no pose for these lengths: {e}"}, args.json)
     p = r.pose
     if args.json:
         print(json.dumps({"ok": True, "roll_rad": p.roll_rad, "pitch_rad": p.pitch_rad,
@@ -169,7 +201,18 @@ def _workspace(args) -> int:
     cfg = _load(args)
     model = model_from_joint(cfg.joint)
     if args.grid < 5 or args.grid > 401:
-        raise CliError(f"--grid {args.grid}: expected 5..401 points per axis")
+        raise CliError(f"--grid {args.grid}: expected 5..401 points per axis", option="--grid")
+    if not -_MODEL_YAW_RAD <= args.yaw <= _MODEL_YAW_RAD:
+        raise CliError(f"--yaw {in_unit(args.yaw, args.yaw, 'rad')}: expected {in_unit(-_MODEL_YAW_RAD, args.yaw, 'rad')}"
+                       f"..{in_unit(_MODEL_YAW_RAD, args.yaw, 'rad')}", option="--yaw")
+    if args.lift is not None and not _MODEL_LIFT_M[0] < args.lift <= _MODEL_LIFT_M[1]:
+        raise CliError(f"--lift {in_unit(args.lift, args.lift, 'm')}: expected a lift in (0, 1000] mm", option="--lift")
+    if args.plot:
+        from controller.cli.plots import PlotError, check_image_path
+        try:
+            check_image_path(args.plot, "--plot")
+        except PlotError as e:
+            raise CliError(str(e), option="--plot") from None
     wm = feasibility_map(model, cfg.limits, yaw_rad=args.yaw,
                          lift_m=args.lift, n=args.grid,
                          pretension_n=cfg.joint.pretension_n if args.auto_lift else None)
@@ -178,10 +221,13 @@ def _workspace(args) -> int:
         for c in row:
             counts[REASONS[c]] += 1
     if args.plot:
-        from controller.cli.plots import plot_workspace  # matplotlib only when drawing
-        plot_workspace(wm, cfg, args.plot)
+        from controller.cli.plots import PlotError, plot_workspace  # matplotlib only when drawing
+        try:
+            plot_workspace(wm, cfg, args.plot)
+        except PlotError as e:
+            raise CliError(str(e), code="failed", option="--plot") from None
     if args.json:
-        print(json.dumps({"yaw_rad": wm.yaw_rad, "auto_lift": wm.auto_lift,
+        print(json.dumps({"ok": True, "yaw_rad": wm.yaw_rad, "auto_lift": wm.auto_lift,
                           "feasible_fraction": wm.feasible_fraction, "counts": counts,
                           "plot": args.plot}))
     else:
@@ -194,7 +240,7 @@ def _workspace(args) -> int:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE", help="configuration file (default: $CDPS_CONFIG, "
                    "else /etc/cdps/joint.yaml, else the packaged default)")
-    p.add_argument("--json", action="store_true", help="print one JSON object (SI keys)")
+    p.add_argument("--json", action="store_true", help="print one JSON object (SI keys); errors too")
 
 
 def _protocol() -> int:
@@ -202,52 +248,59 @@ def _protocol() -> int:
     return PROTOCOL_VERSION
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="cdpsctl", description="Command line of the CDPS wrist joint controller.")
-    ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+def build_parser(cfg=None) -> argparse.ArgumentParser:
+    """cdpsctl's parser; ``cfg`` (a Config, optional) puts its ranges into the help texts."""
+    ranges = helptext.ranges_text(cfg)
+    ap = _Parser(prog="cdpsctl", description="Command line of the CDPS wrist joint controller: offline model "
+                 "commands (ik, fk, workspace, plot, urdf) and the commands of the daemon cdpsd.",
+                 epilog=helptext.epilog(helptext.UNITS_TEXT, ranges, online=True))
+    ap.add_argument("-v", "--verbose", action="store_true", help="debug logging (and a traceback on an internal error)")
     add_version_option(ap, "cdpsctl", protocol=_protocol())
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     ang, length = quantity("angle"), quantity("length")
 
-    p = sub.add_parser("ik", help="inverse kinematics + statics of one pose (offline)")
-    p.add_argument("--roll", type=ang, default=0.0, help="e.g. 5deg, 0.1rad")
-    p.add_argument("--pitch", type=ang, default=0.0)
-    p.add_argument("--yaw", type=ang, default=0.0)
+    p = sub.add_parser("ik", help="inverse kinematics + statics of one pose (offline)",
+                       description="Cable lengths, tensions and motor set-points of one pose, and whether the "
+                       "joint may go there (workspace, tensions, stability). Offline: no daemon.",
+                       epilog=helptext.epilog(ranges))
+    p.add_argument("--roll", type=ang, default=0.0, help="roll, e.g. 5deg, 0.1rad (default 0)")
+    p.add_argument("--pitch", type=ang, default=0.0, help="pitch, e.g. -3deg (default 0)")
+    p.add_argument("--yaw", type=ang, default=0.0, help="yaw, e.g. 10deg (default 0)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--lift", type=length, help="d2, e.g. 50mm (default: home lift)")
     g.add_argument("--auto-lift", action="store_true", help="lift that keeps min tension at the pretension")
-    p.add_argument("--payload", type=quantity("mass"), help="payload mass, e.g. 0.5kg")
-    p.add_argument("--payload-com", type=length, help="payload centre of mass above o along the shaft")
+    p.add_argument("--payload", type=quantity("mass"), help="payload mass, e.g. 0.5kg (default: configured)")
+    p.add_argument("--payload-com", type=length, help="payload centre of mass above o along the shaft, e.g. 20mm")
     _common(p)
     p.set_defaults(func=_ik)
 
-    p = sub.add_parser("fk", help="forward kinematics: four cable lengths -> pose (offline)")
+    p = sub.add_parser("fk", help="forward kinematics: four cable lengths -> pose (offline)",
+                       description="The pose whose cable lengths are the four given ones. Offline: no daemon.",
+                       epilog=helptext.epilog())
     p.add_argument("--lengths", type=_lengths, required=True, metavar="L1,L2,L3,L4",
                    help="e.g. 144.7mm,144.7mm,144.7mm,144.7mm")
     _common(p)
     p.set_defaults(func=_fk)
 
-    p = sub.add_parser("workspace", help="feasibility map over roll/pitch (offline)")
-    p.add_argument("--yaw", type=ang, default=0.0)
+    p = sub.add_parser("workspace", help="feasibility map over roll/pitch (offline)",
+                       description="Which roll/pitch poses are feasible at one yaw and lift, and why the others "
+                       "are not; optionally drawn as an image. Offline: no daemon.",
+                       epilog=helptext.epilog(ranges))
+    p.add_argument("--yaw", type=ang, default=0.0, help="yaw of the map, e.g. 10deg (default 0)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--lift", type=length)
-    g.add_argument("--auto-lift", action="store_true")
-    p.add_argument("--grid", type=int, default=41, help="points per axis (5..401)")
-    p.add_argument("--plot", metavar="PNG", help="write the map as a PNG")
+    g.add_argument("--lift", type=length, help="lift of the map, e.g. 50mm (default: home lift)")
+    g.add_argument("--auto-lift", action="store_true", help="each pose at the lift that keeps the pretension")
+    p.add_argument("--grid", type=int, default=41, help="points per axis (5..401, default 41)")
+    p.add_argument("--plot", metavar="IMAGE", help="write the map as an image (.png, .svg, .pdf, ...)")
     _common(p)
     p.set_defaults(func=_workspace)
 
     from controller.service.ros.cli import register as register_ros  # urdf, mcap
     register_ros(sub)
 
-    # --- daemon commands hook: controller.cli.online.register(sub) adds status/move/... ---
-    try:
-        from controller.cli import online as cli_daemon
-    except ImportError:  # pragma: no cover - during bring-up only
-        cli_daemon = None
-    if cli_daemon is not None and hasattr(cli_daemon, "register"):
-        cli_daemon.register(sub)
+    from controller.cli import online  # status, move, ... (the daemon's commands)
+    online.register(sub, ranges=ranges)
     return ap
 
 
@@ -270,18 +323,42 @@ def join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def _command_name(argv: Sequence[str]) -> str:
+    """The command (``sim inject``) the arguments name, for messages before parsing ended."""
+    words = [a for a in argv if not a.startswith("-")]
+    if words[:1] == ["sim"] and len(words) > 1:
+        return f"sim {words[1]}"
+    return words[0] if words else ""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    argv = join_negative_values(list(sys.argv[1:] if argv is None else argv))
+    as_json = "--json" in argv
+    want_help = any(a in ("-h", "--help") for a in argv)
+    ap = build_parser(helptext.config_for_help(argv) if want_help else None)
+    try:
+        args = ap.parse_args(argv)
+    except _UsageError as e:
+        if not as_json:
+            sys.stderr.write(e.usage)
+        name = e.prog[len("cdpsctl "):] if e.prog.startswith("cdpsctl ") else _command_name(argv)
+        return report(name or "", {"code": "invalid", "message": e.message, "usage": e.usage.strip()}, as_json)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    name = args.command if args.command != "sim" else f"sim {args.sim_command}"
     try:
         return int(args.func(args) or 0)
     except CliError as e:
-        sys.stderr.write(f"cdpsctl {args.command}: error: {e}\n")
-        return EXIT_USAGE
+        return report(name, e.error(), as_json)
     except BrokenPipeError:  # pragma: no cover
         return EXIT_OK
+    except KeyboardInterrupt:
+        return EXIT_FAILED
+    except Exception as e:  # a bug, not the user's input: say so without a traceback unless -v
+        if args.verbose:
+            logging.getLogger("cdpsctl").exception("internal error")
+        return report(name, {"code": "internal", "message": f"internal error ({type(e).__name__}: {e}); "
+                             f"run with -v for the traceback and report it"}, as_json)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -19,8 +19,7 @@ from controller.config import Config, ConfigError, load_config  # noqa: E402
 from controller.control.workspace import REASONS, WorkspaceMap  # noqa: E402
 from controller.runtime.telemetry import STATE_CODES, read_csv  # noqa: E402
 
-__all__ = ["PlotError", "plot_recording", "plot_workspace"]
-
+__all__ = ["PlotError", "check_image_path", "plot_recording", "plot_workspace"]
 
 def plot_workspace(wm: WorkspaceMap, cfg: Config, path: str) -> None:
     """Write the feasibility map (reason per cell) and the min/max tension maps as a PNG."""
@@ -62,18 +61,38 @@ def plot_workspace(wm: WorkspaceMap, cfg: Config, path: str) -> None:
         ax.set_aspect("equal")
         ax.set_title(label + ("; red: " + ", ".join(f"{x:g} N" for x in lv) if lv else ""), fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as e:
+        raise PlotError(f"--plot {path}: cannot write ({e.strerror})") from None
+    finally:
+        plt.close(fig)
 
 
 class PlotError(ValueError):
     """A recording that cannot be plotted (missing file/columns, bad configuration)."""
 
 
+def check_image_path(path: str, option: str) -> None:
+    """Refuse, before any work, an output path whose directory does not exist or whose
+    extension is not an image format matplotlib writes (its own list). Raises PlotError."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    ext = os.path.splitext(path)[1].lstrip(".").lower()
+    if ext not in formats:
+        raise PlotError(f"{option} {path}: {'no extension' if not ext else repr('.' + ext)}; expected an image "
+                        f"file ending in one of: {', '.join('.' + f for f in sorted(formats))} (e.g. map.png)")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise PlotError(f"{option} {path}: directory {parent} does not exist")
+
+
 def plot_recording(path: str, out: str, config_path: str | None = None) -> dict:
     """Plot a telemetry CSV (controller.runtime.telemetry format): pose (deg), lift (mm), cable lengths
     (mm) and planned vs measured tensions (N) against time, with the configured limits drawn.
     Returns {out, rows, duration_s}. Raises PlotError naming what is wrong."""
+    check_image_path(out, "--out")
     try:
         cfg = load_config(config_path)
     except ConfigError as e:

@@ -88,9 +88,13 @@ class RequestError(Exception):
     """A request refused before it reached the loop: protocol code, field path, message."""
 
     def __init__(self, code: str, message: str, field: str | None = None,
-                 request_id: Any = None):
+                 request_id: Any = None, **details: Any):
         super().__init__(message)
         self.code, self.message, self.field, self.request_id = code, message, field, request_id
+        # structured facts for clients that word their own message (cdpsctl, in the user's
+        # unit): value (SI), allowed [lo, hi] (SI, None: unbounded), unit (SI), limit (the
+        # configuration key, when the bound is a configured limit)
+        self.details: dict[str, Any] = details
 
 
 @dataclass(frozen=True, slots=True)
@@ -268,8 +272,11 @@ def _check_field(path: str, v: Any, spec: FieldSpec) -> Any:
         lo, hi = spec.lo, spec.hi
         bad = (lo is not None and (x <= lo if spec.lo_open else x < lo)) or (hi is not None and x > hi)
         if bad:
+            # the configuration key ends the limit's name ("the tilt limit limits.max_tilt")
+            limit = spec.limit_name.split()[-1] if "." in spec.limit_name else None
             raise RequestError("invalid", f"{path}: {_fmt(float(x), spec)} is outside the allowed range "
-                               f"{_range_text(spec)}", path)
+                               f"{_range_text(spec)}", path, value=x, allowed=[lo, hi], unit=spec.unit,
+                               limit=limit)
         return x
     if k == "bool":
         if not isinstance(v, bool):
@@ -291,7 +298,8 @@ def _check_field(path: str, v: Any, spec: FieldSpec) -> Any:
         if not isinstance(v, str):
             raise RequestError("invalid", f"{path}: expected a string, got {_type_name(v)}", path)
         if k == "enum" and v not in spec.choices:
-            raise RequestError("invalid", f"{path}: {v[:64]!r} is not one of: {', '.join(spec.choices)}", path)
+            raise RequestError("invalid", f"{path}: {v[:64]!r} is not one of: {', '.join(spec.choices)}", path,
+                               value=v[:64], choices=list(spec.choices))
         if not 0 < len(v) <= spec.max_length:
             raise RequestError("invalid", f"{path}: expected 1..{spec.max_length} characters, got {len(v)}", path)
         return v
@@ -367,7 +375,8 @@ def _cross_checks(cmd: str, args: dict, spec: CommandSpec) -> None:
                 raise RequestError(
                     "invalid", f"args.roll_rad/args.pitch_rad: tilt hypot(roll, pitch) = {tilt:.6g} rad "
                     f"({math.degrees(tilt):.4g} deg) exceeds the tilt limit limits.max_tilt = "
-                    f"{tilt_max:.6g} rad ({math.degrees(tilt_max):.4g} deg)", "args.roll_rad")
+                    f"{tilt_max:.6g} rad ({math.degrees(tilt_max):.4g} deg)", "args.roll_rad",
+                    value=tilt, allowed=[None, tilt_max], unit="rad", limit="limits.max_tilt", quantity="tilt")
 
 
 def parse_request(line: bytes, schema: Mapping[str, CommandSpec],
@@ -474,12 +483,15 @@ def client_socket_candidates(env: Mapping[str, str] | None = None, euid: int | N
 def resolve_socket_path(explicit: str | os.PathLike | None = None, configured: str | None = None,
                         env: Mapping[str, str] | None = None, euid: int | None = None,
                         *, client: bool = False) -> Path:
-    """The socket path: an explicit ``--socket`` wins, then the configuration's
-    ``daemon.socket`` (unless "default"), then the default — for the daemon
-    :func:`default_socket_path`; for a client (``client=True``) the first of
-    :func:`client_socket_candidates` that exists (the first one when none does)."""
+    """The socket path, the order README and ``--help`` state: an explicit ``--socket`` wins,
+    then ``$CDPS_SOCKET``, then the configuration's ``daemon.socket`` (unless "default"), then
+    the default — for the daemon :func:`default_socket_path`; for a client (``client=True``)
+    the first of :func:`client_socket_candidates` that exists (the first one when none does)."""
     if explicit:
         return Path(explicit)
+    env_now = os.environ if env is None else env
+    if env_now.get("CDPS_SOCKET"):
+        return Path(env_now["CDPS_SOCKET"])
     if configured and configured != "default":
         return Path(configured)
     if not client:

@@ -11,6 +11,7 @@ import errno
 import itertools
 import os
 import socket
+import stat
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -18,7 +19,7 @@ from typing import Any
 
 from controller.service import api
 
-__all__ = ["Client", "ClientError", "DaemonNotRunning", "CommandFailed", "ProtocolError",
+__all__ = ["Client", "ClientError", "DaemonNotRunning", "BadSocketPath", "CommandFailed", "ProtocolError",
            "MAX_REPLY_BYTES"]
 
 MAX_REPLY_BYTES = 16 * 1024 * 1024
@@ -37,6 +38,15 @@ class DaemonNotRunning(ClientError):
             f"cdpsd is not running (no daemon on {path}: {why}). Start it with `cdpsd --sim` "
             f"(simulated drives, no hardware) or `cdpsd --config FILE` (real drives); "
             f"give cdpsctl the same --socket/--config if the daemon uses another socket.")
+
+
+class BadSocketPath(ClientError):
+    """The socket path names something that is not a socket (a regular file, a directory)."""
+
+    def __init__(self, path: Path, what: str):
+        self.path = path
+        super().__init__(f"{path} is {what}, not cdpsd's socket; give the socket cdpsd listens on "
+                         f"(its start-up log names it; see `cdpsctl --help` for the lookup order)")
 
 
 class ProtocolError(ClientError):
@@ -68,6 +78,13 @@ class Client:
     def connect(self) -> Client:
         if self._sock is not None:
             return self
+        try:
+            mode = os.stat(self.path).st_mode
+        except OSError:
+            mode = None  # missing or unreachable: connect() below says which
+        if mode is not None and not stat.S_ISSOCK(mode):
+            raise BadSocketPath(self.path, "a directory" if stat.S_ISDIR(mode) else
+                                "a regular file" if stat.S_ISREG(mode) else "not a socket")
         s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         s.settimeout(self.timeout_s)
         try:
@@ -77,7 +94,8 @@ class Client:
             raise DaemonNotRunning(self.path, "the socket does not exist") from None
         except ConnectionRefusedError:
             s.close()
-            raise DaemonNotRunning(self.path, "connection refused (stale socket)") from None
+            raise DaemonNotRunning(self.path, "connection refused: a socket left by a daemon that "
+                                   "is no longer running") from None
         except PermissionError:
             s.close()
             raise ClientError(f"permission denied on {self.path}: add your user to the daemon's "
@@ -111,7 +129,10 @@ class Client:
         self.connect()
         assert self._sock is not None
         rid = next(self._ids)
-        line = api.encode_request(cmd, args, rid)
+        try:
+            line = api.encode_request(cmd, args, rid)
+        except (TypeError, ValueError) as e:  # NaN/inf or a non-JSON value: never sent
+            raise ClientError(f"{cmd}: arguments are not valid JSON ({e})") from None
         try:
             self._sock.sendall(line)
         except (BrokenPipeError, ConnectionResetError) as e:

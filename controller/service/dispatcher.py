@@ -60,6 +60,7 @@ class ControllerDispatcher:
                  spool_dir: str | os.PathLike | None = None, clock=time.monotonic):
         self.ctl, self.cfg, self.sim = ctl, cfg, sim
         self.sim_mode = sim is not None
+        self._sim_faults = tuple(sim_faults)
         self.schema = api.build_schema(cfg.limits, sim_faults=sim_faults,
                                        telemetry_max_s=cfg.telemetry.ring_s)
         self._clock = clock
@@ -95,6 +96,8 @@ class ControllerDispatcher:
             "limits": {"tension_floor_n": lim.tension_floor_n, "tension_ceiling_n": lim.tension_ceiling_n,
                        "max_tilt_rad": lim.max_tilt_rad, "yaw_rad": [lim.yaw_min_rad, lim.yaw_max_rad],
                        "lift_m": [lim.lift_min_m, lim.lift_max_m]},
+            "telemetry_ring_s": cfg.telemetry.ring_s,
+            "sim_faults": list(self._sim_faults),
             "commands": sorted(self.schema),
         }
 

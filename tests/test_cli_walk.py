@@ -1,0 +1,206 @@
+"""A scripted walk through every cdpsctl command with good and bad input, as a user types it
+(the installed entry point's module in a subprocess), offline and against a real `cdpsd --sim`:
+each step asserts the exit code of the one contract (0 ok, 1 refused/failed, 2 bad input,
+3 daemon not running), that no traceback is printed, and with --json that every line of stdout
+is a JSON object, an error being {"ok": false, "error": {"code", "message"}}."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from controller.service.client import Client, ClientError
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _env(sock: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("CDPS_CONFIG",)}
+    env["CDPS_SOCKET"] = str(sock)
+    return env
+
+
+def cli(env, *argv, timeout=90):
+    p = subprocess.run([sys.executable, "-m", "controller.cli.offline", *argv], capture_output=True, text=True,
+                       env=env, cwd=env.get("_CWD", ROOT), timeout=timeout)
+    assert "Traceback" not in p.stderr and "Traceback" not in p.stdout, (argv, p.stderr)
+    return p
+
+
+def step(env, rc, *argv, json_too=True):
+    """Run argv (and argv + --json): exit code ``rc`` both times; JSON output parses."""
+    p = cli(env, *argv)
+    assert p.returncode == rc, (argv, p.returncode, p.stdout, p.stderr)
+    if rc != 0:
+        assert p.stderr.startswith(("cdpsctl", "usage:")) and "error:" in p.stderr, (argv, p.stderr)
+    if not json_too:
+        return p, None
+    pj = cli(env, *argv, "--json")
+    assert pj.returncode == rc, (argv, "--json", pj.returncode, pj.stdout, pj.stderr)
+    objs = [json.loads(line) for line in pj.stdout.splitlines() if line.strip()]
+    assert objs, (argv, "no JSON on stdout", pj.stderr)
+    if rc != 0:
+        err = objs[-1]
+        assert err["ok"] is False and {"code", "message"} <= set(err["error"]), (argv, err)
+        assert "args." not in err["error"]["message"] and "_rad" not in err["error"]["message"], err
+    return p, objs
+
+
+# ----------------------------------------------------------------------------- offline
+OFFLINE = [
+    (0, ["ik", "--roll", "5deg"]),
+    (0, ["ik", "--roll", "-3deg", "--pitch", "2deg", "--lift", "52mm", "--payload", "0.2kg"]),
+    (1, ["ik", "--roll", "30deg"]),                    # beyond limits.max_tilt: infeasible
+    (2, ["ik", "--roll", "5"]),                        # no unit
+    (2, ["ik", "--roll", "5mm"]),                      # wrong dimension
+    (2, ["ik", "--roll", "1e300deg"]),                 # beyond the model's range (was a math domain error)
+    (2, ["ik", "--payload", "-1kg"]),
+    (2, ["ik", "--lift", "0mm"]),
+    (2, ["ik", "--bogus"]),
+    (0, ["fk", "--lengths", "144.7mm,144.7mm,144.7mm,144.7mm"]),
+    (2, ["fk", "--lengths", "1mm"]),
+    (2, ["fk"]),
+    (0, ["workspace", "--grid", "5"]),
+    (2, ["workspace", "--grid", "3"]),
+    (2, ["workspace", "--grid", "5", "--plot", "x.txt"]),
+    (2, ["workspace", "--grid", "5", "--plot", "/nonexistent/ws.png"]),
+    (2, ["workspace", "--yaw", "1e300deg"]),
+    (2, ["plot", "missing.csv", "--out", "x.png"]),
+    (2, ["plot", "missing.csv", "--out", "x.txt"]),
+    (2, ["mcap", "missing.csv", "--out", "x.mcap"]),
+    (2, ["nonsense"]),
+    (2, []),
+]
+
+
+@pytest.mark.parametrize("rc,argv", OFFLINE, ids=[" ".join(a) or "(none)" for _, a in OFFLINE])
+def test_offline_walk(rc, argv, tmp_path):
+    env = _env(tmp_path / "none.sock")
+    env["_CWD"] = str(tmp_path)
+    step(env, rc, *argv)
+
+
+def test_offline_good_plot_and_urdf(tmp_path):
+    env = _env(tmp_path / "none.sock")
+    env["_CWD"] = str(tmp_path)
+    p, objs = step(env, 0, "workspace", "--grid", "5", "--plot", str(tmp_path / "ws.png"))
+    assert (tmp_path / "ws.png").stat().st_size > 1000 and objs[0]["ok"] is True
+    p, _ = step(env, 0, "urdf", json_too=False)
+    assert "<robot" in p.stdout
+
+
+def test_help_of_every_command_has_ranges_exit_codes_and_option_help(tmp_path):
+    env = _env(tmp_path / "none.sock")
+    from controller.cli.offline import build_parser
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    for name, parser in sub.choices.items():
+        p = cli(env, name, "--help") if name != "sim" else cli(env, "sim", "inject", "--help")
+        assert p.returncode == 0 and "exit codes:" in p.stdout, name
+        for act in parser._actions:
+            assert act.help, (name, act.dest)  # help text for every option
+    p = cli(env, "move", "--help")
+    assert "18 deg (limits.max_tilt)" in p.stdout and "-45..45 deg" in p.stdout and "30..70 mm" in p.stdout
+    assert "$CDPS_SOCKET" in p.stdout
+
+
+# ----------------------------------------------------------------------------- online
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory):
+    d = tmp_path_factory.mktemp("walk")
+    sock = d / "cdpsd.sock"
+    env = _env(sock)
+    log = open(d / "cdpsd.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "controller.daemon", "--sim", "--socket", str(sock)],
+                            stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+    end = time.monotonic() + 60
+    state = None
+    while time.monotonic() < end and state != "DISABLED":
+        time.sleep(0.2)
+        try:
+            with Client(sock, timeout_s=2) as c:
+                state = c.call("status")["state"]
+        except ClientError:
+            pass
+        assert proc.poll() is None, (d / "cdpsd.log").read_text()
+    assert state == "DISABLED", (d / "cdpsd.log").read_text()
+    env["_CWD"] = str(d)
+    yield env, d, sock
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=30)
+    log.close()
+
+
+def test_online_walk(daemon):
+    env, d, sock = daemon
+    _, objs = step(env, 0, "info")
+    info = objs[0]["result"]
+    assert os.path.isabs(info["config"]) and info["config_origin"] and info["mode"] == "sim"
+    assert info["rate_hz"] > 0 and info["nodes"] == [1, 2, 3, 4] and info["version"]
+    p, _ = step(env, 0, "info", json_too=False)
+    assert "limits       tilt <= 18 deg" in p.stdout and "Hz" in p.stdout
+    step(env, 0, "status")
+    step(env, 0, "faults")
+    step(env, 0, "watch", "--count", "2", "--rate", "20")
+    step(env, 1, "move", "--roll", "5deg")                     # not pretensioned
+    p, _ = step(env, 0, "pretension", json_too=False)
+    assert "pretensioning:" in p.stdout and "READY" in p.stdout   # says what it does while doing it
+    step(env, 0, "pretension", "--json", json_too=False)
+    # the same limit, the same exit code, whether the schema or the loop finds it
+    p, objs = step(env, 1, "move", "--roll", "40deg")
+    assert "limits.max_tilt" in p.stderr and "18 deg" in p.stderr and "40 deg" in p.stderr
+    assert "args." not in p.stderr and "roll_rad" not in p.stderr
+    assert objs[-1]["error"]["code"] == "refused" and objs[-1]["error"]["option"] == "--roll"
+    p, _ = step(env, 1, "move", "--roll", "0.7rad", json_too=False)
+    assert "0.3142 rad" in p.stderr  # the limit in the unit the user wrote
+    p, _ = step(env, 0, "move", "--roll", "10deg", "--wait", json_too=False)
+    assert "arrived" in p.stdout
+    p, _ = step(env, 1, "move", "--roll", "10deg", "--relative", "--wait")
+    assert "limits.max_tilt" in p.stderr
+    step(env, 2, "move", "--roll", "5")
+    step(env, 2, "move", "--roll", "5deg", "--speed", "150%")
+    step(env, 2, "move", "--speed", "50%")                      # no axis
+    p, objs = step(env, 0, "move", "--roll", "0deg", "--speed", "50%", "--wait")
+    assert objs[-1]["result"]["outcome"] == "arrived"
+    # record
+    out = d / "rec.csv"
+    p, _ = step(env, 0, "record", "--seconds", "3", str(out), json_too=False)
+    from controller.runtime.telemetry import read_csv
+    _, cols = read_csv(str(out))
+    span = cols["t_s"][-1] - cols["t_s"][0]
+    assert span == pytest.approx(3.0, abs=0.05), span
+    step(env, 0, "record", "--seconds", "500ms", str(d / "rec2.csv"))
+    step(env, 2, "record", "--seconds", "0", str(out))
+    step(env, 1, "record", "--seconds", "1000", str(out))       # beyond telemetry.ring
+    step(env, 2, "record", "--seconds", "1", "/nonexistent/x.csv")
+    step(env, 0, "plot", str(out), "--out", str(d / "rec.png"))
+    step(env, 2, "plot", str(out), "--out", str(d / "rec.txt"))
+    # sim faults
+    for bad in ("nan", "inf", "-inf", "30", "x"):
+        step(env, 2, "sim", "inject", "spike", "--value", bad)
+    step(env, 2, "sim", "inject", "nosuchfault")
+    step(env, 2, "sim", "inject", "snap", "--drive", "500")
+    step(env, 0, "sim", "inject", "snap", "--drive", "2", json_too=False)
+    time.sleep(0.5)
+    p, _ = step(env, 0, "status", json_too=False)
+    assert "FAULT" in p.stdout
+    step(env, 0, "sim", "clear")
+    p, _ = step(env, 0, "reset", json_too=False)
+    assert "reset:" in p.stdout
+    for cmd in ("enable", "stop", "disable"):
+        step(env, 0, cmd)
+    # socket errors
+    p, _ = step(env, 2, "status", "--socket", str(out))          # a regular file
+    assert "regular file" in p.stderr and "stale" not in p.stderr
+    p, _ = step(env, 2, "status", "--socket", str(d))            # a directory
+    assert "directory" in p.stderr
+    step(env, 3, "status", "--socket", str(d / "none.sock"))
+    step(env, 2, "status", "--timeout", "0")
+    step(env, 0, "status", "--timeout", "5s")
