@@ -7,7 +7,6 @@ is a JSON object, an error being {"ok": false, "error": {"code", "message"}}."""
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import subprocess
@@ -39,7 +38,7 @@ def step(env, rc, *argv, json_too=True):
     """Run argv (and argv + --json): exit code ``rc`` both times; JSON output parses."""
     p = cli(env, *argv)
     assert p.returncode == rc, (argv, p.returncode, p.stdout, p.stderr)
-    if rc != 0:
+    if rc != 0 and "NOT FEASIBLE" not in p.stdout:  # ik's verdict is its answer (stdout), exit 1
         assert p.stderr.startswith(("cdpsctl", "usage:")) and "error:" in p.stderr, (argv, p.stderr)
     if not json_too:
         return p, None
@@ -204,3 +203,77 @@ def test_online_walk(daemon):
     step(env, 3, "status", "--socket", str(d / "none.sock"))
     step(env, 2, "status", "--timeout", "0")
     step(env, 0, "status", "--timeout", "5s")
+
+
+# ----------------------------------------------------------------------------- daemon edges
+def test_cdpsd_does_not_create_directories_outside_its_runtime_dir(tmp_path):
+    target = tmp_path / "nonexistent-dir" / "x.sock"
+    p = subprocess.run([sys.executable, "-m", "controller.daemon", "--sim", "--socket", str(target)],
+                       capture_output=True, text=True, timeout=60, env=_env(tmp_path / "unused.sock") | {"CDPS_SOCKET": ""})
+    assert p.returncode == 2 and "does not exist" in p.stderr and "--socket" in p.stderr
+    assert not target.parent.exists()
+
+
+def test_error_codes_map_to_one_exit_code_table():
+    from controller.service import api
+    from controller.service.codes import EXIT_FOR_CODE, exit_code_for
+    assert set(api.ERROR_CODES) <= set(EXIT_FOR_CODE)  # every API code has its exit code
+    assert exit_code_for({"code": "invalid"}) == 2
+    assert exit_code_for({"code": "invalid", "limit": "limits.max_tilt"}) == 1
+    assert exit_code_for({"code": "refused"}) == 1 and exit_code_for({"code": "not_running"}) == 3
+    assert exit_code_for({"code": "something new"}) == 1
+
+
+def test_sim_desktop_timing_is_looser_and_strict_keeps_the_hardware_bounds():
+    from controller.config import load_config
+    from controller.daemon import SIM_TIMING, sim_config
+    cfg = load_config()
+    loose, strict = sim_config(cfg), sim_config(cfg, desktop_timing=False)
+    assert loose.control.deadline_miss_limit == SIM_TIMING["deadline_miss_limit"] > cfg.control.deadline_miss_limit
+    assert loose.drives.drive_consumer_timeout_s == 2.0 > cfg.drives.drive_consumer_timeout_s
+    assert loose.drives.drive_heartbeat_timeout_s > loose.drives.drive_heartbeat_period_s
+    assert loose.drives.drive_consumer_timeout_s > loose.drives.master_heartbeat_period_s
+    assert strict.control == cfg.control and strict.drives == cfg.drives and strict.interlocks == cfg.interlocks
+
+
+def test_idle_sim_without_realtime_under_cpu_load_stays_out_of_fault(tmp_path):
+    """cdpsd --sim with every real-time setting off (an ordinary desktop) and a CPU hog beside
+    it, idle for 30 s: no FAULT (before: deadline misses faulted it within seconds)."""
+    import yaml
+
+    from controller.config import DEFAULT_CONFIG_PATH
+    raw = yaml.safe_load(DEFAULT_CONFIG_PATH.read_text())
+    raw["control"]["realtime"] = {"sched_fifo_priority": 0, "lock_memory": False, "cpus": [],
+                                  "cpu_wakeup_latency": "off"}
+    raw["drives"]["units"]["eds"] = str(DEFAULT_CONFIG_PATH.parent / raw["drives"]["units"]["eds"])
+    cfgp = tmp_path / "desktop.yaml"
+    cfgp.write_text(yaml.safe_dump(raw))
+    sock = tmp_path / "d.sock"
+    log = open(tmp_path / "cdpsd.log", "w")
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    d = subprocess.Popen([sys.executable, "-m", "controller.daemon", "--sim", "--config", str(cfgp), "--socket",
+                          str(sock)], stdout=log, stderr=subprocess.STDOUT, env=_env(sock), cwd=ROOT)
+    try:
+        end, states = time.monotonic() + 90, []
+        t_disabled = None
+        while time.monotonic() < end:
+            time.sleep(0.5)
+            try:
+                with Client(sock, timeout_s=5) as c:
+                    st = c.call("status")
+            except ClientError:
+                continue
+            states.append(st["state"])
+            assert st["state"] != "FAULT", (st.get("active_fault"), (tmp_path / "cdpsd.log").read_text()[-3000:])
+            if st["state"] == "DISABLED" and t_disabled is None:
+                t_disabled = time.monotonic()
+            if t_disabled is not None and time.monotonic() - t_disabled > 30:
+                break
+        assert t_disabled is not None and time.monotonic() - t_disabled > 30, states[-5:]
+    finally:
+        hog.kill()
+        d.send_signal(signal.SIGTERM)
+        d.wait(timeout=30)
+        log.close()
+    text = (tmp_path / "cdpsd.log").read_text()
+    assert "real time: no real-time settings" in text and "desktop timing bounds" in text

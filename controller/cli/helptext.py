@@ -31,7 +31,8 @@ def ranges_text(cfg: Any) -> str:
         return "ranges: the configuration could not be loaded (run `cdpsd --check-config`)"
     lim = cfg.limits
     d = math.degrees
-    return (f"ranges ({cfg.source}): tilt hypot(roll, pitch) <= {d(lim.max_tilt_rad):g} deg "
+    return (f"ranges (configuration: {cfg.origin or 'the default'}): "
+            f"tilt hypot(roll, pitch) <= {d(lim.max_tilt_rad):g} deg "
             f"(limits.max_tilt), yaw {d(lim.yaw_min_rad):g}..{d(lim.yaw_max_rad):g} deg (limits.yaw), "
             f"lift {lim.lift_min_m * 1e3:g}..{lim.lift_max_m * 1e3:g} mm (limits.lift), "
             f"tension {lim.tension_floor_n:g}..{lim.tension_ceiling_n:g} N.")

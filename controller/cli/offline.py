@@ -145,7 +145,8 @@ def _check_model_range(args) -> None:
                            f"{in_unit(bound, v, 'rad')} (the model's range; the joint's limits are narrower: "
                            f"`cdpsctl ik --help`)", option=opt)
     if math.hypot(args.roll, args.pitch) > _MODEL_TILT_RAD:
-        raise CliError(f"--roll/--pitch: tilt hypot(roll, pitch) = {in_unit(math.hypot(args.roll, args.pitch), args.roll, 'rad')} "
+        tilt = math.hypot(args.roll, args.pitch)
+        raise CliError(f"--roll/--pitch: tilt hypot(roll, pitch) = {in_unit(tilt, args.roll, 'rad')} "
                        f"beyond the model's {in_unit(_MODEL_TILT_RAD, args.roll, 'rad')}", option="--roll")
 
 
@@ -203,7 +204,8 @@ def _workspace(args) -> int:
     if args.grid < 5 or args.grid > 401:
         raise CliError(f"--grid {args.grid}: expected 5..401 points per axis", option="--grid")
     if not -_MODEL_YAW_RAD <= args.yaw <= _MODEL_YAW_RAD:
-        raise CliError(f"--yaw {in_unit(args.yaw, args.yaw, 'rad')}: expected {in_unit(-_MODEL_YAW_RAD, args.yaw, 'rad')}"
+        raise CliError(f"--yaw {in_unit(args.yaw, args.yaw, 'rad')}: expected "
+                       f"{in_unit(-_MODEL_YAW_RAD, args.yaw, 'rad')}"
                        f"..{in_unit(_MODEL_YAW_RAD, args.yaw, 'rad')}", option="--yaw")
     if args.lift is not None and not _MODEL_LIFT_M[0] < args.lift <= _MODEL_LIFT_M[1]:
         raise CliError(f"--lift {in_unit(args.lift, args.lift, 'm')}: expected a lift in (0, 1000] mm", option="--lift")
@@ -301,7 +303,20 @@ def build_parser(cfg=None) -> argparse.ArgumentParser:
 
     from controller.cli import online  # status, move, ... (the daemon's commands)
     online.register(sub, ranges=ranges)
+
+    p = sub.add_parser("completion", help="print a shell completion script (bash or zsh)",
+                       description="Print the completion script of cdpsctl for a shell, generated from this "
+                       "parser: `cdpsctl completion bash > /etc/bash_completion.d/cdpsctl`, or "
+                       "`eval \"$(cdpsctl completion zsh)\"` in ~/.zshrc.", epilog=helptext.epilog())
+    p.add_argument("shell", choices=("bash", "zsh"), help="the shell")
+    p.set_defaults(func=lambda a, _ap=ap: _completion(a, _ap))
     return ap
+
+
+def _completion(args, ap) -> int:
+    from controller.cli.completion import bash_script, zsh_script
+    sys.stdout.write(bash_script(ap) if args.shell == "bash" else zsh_script(ap))
+    return EXIT_OK
 
 
 _NEG_VALUE = re.compile(r"^-(\d|\.\d)")

@@ -18,17 +18,15 @@ import os
 import sys
 import time
 from collections.abc import Callable
-from typing import Any
-
 from types import SimpleNamespace
+from typing import Any
 
 from controller.cli import helptext
 from controller.cli.errors import CliError, error_object, in_unit, quantity, report
 from controller.cli.progress import call_with_progress, info_text
 from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_text, tensions_text
 from controller.service import api
-from controller.service.client import (BadSocketPath, Client, ClientError, CommandFailed, DaemonNotRunning,
-                                       ProtocolError)
+from controller.service.client import BadSocketPath, Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
 from controller.service.codes import EXIT_FAILED, EXIT_OK
 from controller.units import UnitError, parse_quantity
 
@@ -50,7 +48,8 @@ def _q(*dims: str) -> Callable[[str], float]:
     return quantity(*dims)
 
 
-_SPEED_TEXT = "expected a fraction in (0, 1] or a percentage in (0, 100] % of the configured velocity/acceleration/jerk limits"
+_SPEED_TEXT = ("expected a fraction in (0, 1] or a percentage in (0, 100] % of the configured "
+               "velocity/acceleration/jerk limits")
 
 
 def _fraction(text: str) -> float:
@@ -493,8 +492,8 @@ def _common(p: argparse.ArgumentParser, online: bool = True) -> None:
     p.add_argument("--config", metavar="FILE", help="configuration (its daemon.socket; plot: its limits)")
     if online:
         p.add_argument("--socket", metavar="PATH",
-                       help=f"cdpsd's socket (default: $CDPS_SOCKET, daemon.socket of --config, "
-                            f"or {api.default_socket_path()})")
+                       help="cdpsd's socket (default: $CDPS_SOCKET, else daemon.socket of --config, else the "
+                            "user's or the system daemon's socket: the lookup order below)")
         p.add_argument("--timeout", type=_positive_seconds, default=10.0, metavar="DURATION",
                        help="how long to wait for the daemon's answer, e.g. 10s (a bare number is seconds; "
                             "default 10 s)")

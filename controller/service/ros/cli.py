@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import sys
 
+from controller.cli.errors import CliError
+
 __all__ = ["register"]
 
 
@@ -14,24 +16,20 @@ def _config(args):
     try:
         return load_config(args.config)
     except ConfigError as e:
-        sys.stderr.write(f"cdpsctl {args.command}: error: bad configuration "
-                         f"{args.config or 'config/joint.yaml'}: {e}\n")
-        return None
+        raise CliError(f"--config {args.config or 'config/joint.yaml'}: bad configuration: {e}",
+                       option="--config") from None
 
 
 def _urdf(args) -> int:
     from .urdf import urdf_xml
     cfg = _config(args)
-    if cfg is None:
-        return 2
     text = urdf_xml(cfg)
     if args.out:
         try:
             with open(args.out, "w", encoding="utf-8") as f:
                 f.write(text)
         except OSError as e:
-            sys.stderr.write(f"cdpsctl urdf: error: --out {args.out}: cannot write ({e.strerror})\n")
-            return 2
+            raise CliError(f"--out {args.out}: cannot write ({e.strerror})", option="--out") from None
     else:
         sys.stdout.write(text)
     return 0
@@ -42,11 +40,9 @@ def _mcap(args) -> int:
     try:
         rows = csv_to_mcap(args.file, args.out)
     except FileNotFoundError:
-        sys.stderr.write(f"cdpsctl mcap: error: FILE {args.file}: no such file\n")
-        return 2
+        raise CliError(f"FILE {args.file}: no such file", option="FILE") from None
     except (McapError, ValueError, OSError) as e:
-        sys.stderr.write(f"cdpsctl mcap: error: FILE {args.file}: {e}\n")
-        return 2
+        raise CliError(f"FILE {args.file}: {e}", option="FILE") from None
     if args.json:
         print(json.dumps({"ok": True, "result": {"path": args.out, "rows": rows}}))
     else:
@@ -61,6 +57,6 @@ def register(sub) -> None:
     p.set_defaults(func=_urdf)
     p = sub.add_parser("mcap", help="convert a telemetry CSV (recording, post-mortem) to MCAP (offline)")
     p.add_argument("file", metavar="FILE", help="a CSV of `cdpsctl record` or a post-mortem")
-    p.add_argument("--out", required=True, metavar="MCAP")
+    p.add_argument("--out", required=True, metavar="MCAP", help="the MCAP file to write")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_mcap)
