@@ -397,3 +397,29 @@ def test_plot_refuses_bad_files(tmp_path, capsys):
     rc, _, err = run(capsys, "plot", str(junk), "--out", str(tmp_path / "x.png"))
     assert rc == 2 and "not a cdpsctl recording" in err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_move_wait_says_when_the_daemon_goes_away_mid_move(tmp_path, capsys, monkeypatch):
+    import threading
+    ctl, srv = _serve(tmp_path, True)
+    monkeypatch.setattr(ctl, "MOVE_S", 30.0)
+    run(capsys, "pretension", "--socket", str(srv.path))
+    box = {}
+    th = threading.Thread(target=lambda: box.update(rc=cli.main(["move", "--roll", "5deg", "--wait",
+                                                                 "--socket", str(srv.path)])))
+    th.start()
+    time.sleep(1.0)
+    srv.close()  # the daemon shuts down mid-move
+    th.join(30)
+    out, err = capsys.readouterr()
+    assert box["rc"] == 1 and "went away during move #1" in err and "Traceback" not in err
+    # progress counted from the start of the move, in seconds
+    assert "moving" in out and " s " in out
+
+
+def test_progress_lines_show_state_and_time_while_a_command_runs(sim, capsys):
+    from controller.cli.progress import progress_line
+    line = progress_line({"state": "PRETENSIONING", "state_reason": "trimming", "drives": [
+        {"node_id": 1, "cia402_state": "Operation enabled"}], "tensions_measured_n": [20.0, 21.0, 22.0, 23.0]}, 1.25)
+    assert "1.2 s" in line and "PRETENSIONING (trimming)" in line and "1:Operation enabled" in line
+    assert "20.00" in line and line.rstrip().endswith("N")

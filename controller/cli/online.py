@@ -434,14 +434,16 @@ def _record(c: Client, args) -> int:
     finally:
         if os.path.exists(part):
             os.unlink(part)
-    got_s = res.get("seconds_recorded")
+    rate = c.call("info").get("rate_hz")
+    got_s = res["rows"] / rate if isinstance(res.get("rows"), int) and rate else None
     out = {"path": path, "rows": res.get("rows"), "bytes": offset, "seconds": args.seconds,
            "seconds_recorded": got_s}
     if args.json:
         _print_json({"ok": True, "result": out})
     else:
-        span = f"{got_s:.2f} s of the {args.seconds:g} s asked" if isinstance(got_s, (int, float)) else \
-            f"{args.seconds:g} s"
+        span = f"{args.seconds:g} s"
+        if isinstance(got_s, float) and got_s < args.seconds - 0.01:  # the ring holds only what has run
+            span = f"{got_s:.2f} s: the daemon has recorded only that much so far; {args.seconds:g} s asked"
         print(f"recorded {res.get('rows', '?')} cycles ({span}, {offset} bytes) to {path}")
     return EXIT_OK
 
@@ -569,7 +571,7 @@ def register(subparsers, ranges: str = "") -> None:
     p = subparsers.add_parser("sim", help="simulator faults on demand (cdpsd --sim only)",
                               description="Rehearse faults on the simulated drives of `cdpsd --sim`.",
                               epilog=helptext.epilog(online=True))
-    ss = p.add_subparsers(dest="sim_command", metavar="SIMCOMMAND")
+    ss = p.add_subparsers(dest="sim_command", metavar="SIMCOMMAND", help="inject or clear")
     ss.required = True
     # The fault names are the simulator's: cdpsd --sim checks them and names them when refused.
     q = ss.add_parser("inject", help="inject a simulator fault (cdpsd --sim names them)",

@@ -51,11 +51,16 @@ def _mcap(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("urdf", help="the wrist's URDF from the configuration (offline)")
+    from controller.cli.helptext import epilog
+    p = sub.add_parser("urdf", help="the wrist's URDF from the configuration (offline)",
+                       description="The wrist's URDF (links, joints, limits) from the configuration. Offline.",
+                       epilog=epilog())
     p.add_argument("--config", metavar="FILE", help="configuration file (default config/joint.yaml)")
     p.add_argument("--out", metavar="FILE", help="write here instead of standard output")
     p.set_defaults(func=_urdf)
-    p = sub.add_parser("mcap", help="convert a telemetry CSV (recording, post-mortem) to MCAP (offline)")
+    p = sub.add_parser("mcap", help="convert a telemetry CSV (recording, post-mortem) to MCAP (offline)",
+                       description="Convert a telemetry CSV (a recording or a post-mortem) to MCAP with ROS 2 "
+                       "schemas (Foxglove, PlotJuggler, ros2 bag). Offline.", epilog=epilog())
     p.add_argument("file", metavar="FILE", help="a CSV of `cdpsctl record` or a post-mortem")
     p.add_argument("--out", required=True, metavar="MCAP", help="the MCAP file to write")
     p.add_argument("--json", action="store_true", help="print one JSON object")
