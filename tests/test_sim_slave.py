@@ -553,6 +553,7 @@ def test_cli_refuses_bad_arguments() -> None:
     bad = subprocess.run([sys.executable, "-m", "drivers.sim", "--channel", "x", "--config", "/nonexistent.yaml"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stdout.startswith("ERROR config")
+    assert bad.stderr.startswith("cdps-drive-sim: ERROR config")  # errors on stderr too (issue 12)
 
 
 # ---------------------------------------------------------------------------- with the real master

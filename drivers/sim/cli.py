@@ -56,6 +56,14 @@ def _say(line: str) -> None:
     sys.stdout.flush()
 
 
+def _fatal(line: str) -> None:
+    """A start-up or bus error: the protocol line on stdout (for a supervisor reading it) and
+    the same on stderr (for the person at the terminal)."""
+    _say(line)
+    sys.stderr.write(f"cdps-drive-sim: {line}\n")
+    sys.stderr.flush()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, stream=sys.stderr, format="sim %(levelname)s %(name)s: %(message)s")
@@ -70,13 +78,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         truth = load_truth(str(find_config(args.config).path))
     except (TruthError, OSError) as exc:
-        _say(f"ERROR config: {exc}")
+        _fatal(f"ERROR config: {exc}")
         return 2
     if args.truth is not None:
         try:
             truth = overlay_file(truth, args.truth)
         except TruthError as exc:
-            _say(f"ERROR truth: {exc}")
+            _fatal(f"ERROR truth: {exc}")
             return 2
     node_ids = truth.node_ids
     faults = FaultSwitches(node_ids)
@@ -84,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             faults.execute(f"inject {spec}")
         except CommandError as exc:
-            _say(f"ERROR --fault {spec!r}: {exc}")
+            _fatal(f"ERROR --fault {spec!r}: {exc}")
             return 2
     try:
         if args.interface == "pair":
@@ -96,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, can.CanError, ValueError) as exc:
         hint = (f"; create it with: ip link add dev {args.channel} type vcan && ip link set up {args.channel}"
                 if args.interface == "socketcan" else "")
-        _say(f"ERROR cannot open {args.interface} channel {args.channel!r}: {exc}{hint}")
+        _fatal(f"ERROR cannot open {args.interface} channel {args.channel!r}: {exc}{hint}")
         return 3
     net = SimNetwork(truth, bus, faults=faults)
     stop = threading.Event()
@@ -135,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         while not stop.wait(0.5):
             if not net.thread_running:       # the bus went away: nothing left to simulate
-                _say(f"ERROR bus: {net.bus_error or 'the drives thread ended'}")
+                _fatal(f"ERROR bus: {net.bus_error or 'the drives thread ended'}")
                 break
     finally:
         net.stop_thread()
