@@ -106,6 +106,7 @@ def test_help_of_every_command_has_ranges_exit_codes_and_option_help(tmp_path):
         for act in parser._actions:
             assert act.help, (name, act.dest)  # help text for every option
     p = cli(env, "move", "--help")
+    p.stdout = " ".join(p.stdout.split())  # argparse wraps lines
     assert "18 deg (limits.max_tilt)" in p.stdout and "-45..45 deg" in p.stdout and "30..70 mm" in p.stdout
     assert "$CDPS_SOCKET" in p.stdout
 

@@ -18,13 +18,14 @@ import sys
 from collections.abc import Sequence
 
 from controller.cli import helptext, text
-from controller.cli.errors import CliError, in_unit, quantity, report
+from controller.cli.errors import CliError, error_object, in_unit, quantity, report
 from controller.config import Config, ConfigError, Payload, drive_scales, load_config_from, model_from_joint
 from controller.control.interlocks import workspace_violation
 from controller.model.joint import rest_length_m
 from controller.model.kinematics import FKError, Pose, forward_kinematics, paper_from_pose
 from controller.model.statics import PretensionError, auto_lift, check_tensions, solve_statics, stability
 from controller.service.codes import EXIT_FAILED, EXIT_OK
+from controller.service.ros.cli import CliError as RosCliError
 from controller.units import UnitError, parse_quantity
 from controller.version import add_version_option
 
@@ -299,7 +300,7 @@ def build_parser(cfg=None) -> argparse.ArgumentParser:
     p.set_defaults(func=_workspace)
 
     from controller.service.ros.cli import register as register_ros  # urdf, mcap
-    register_ros(sub)
+    register_ros(sub, epilog=helptext.epilog())
 
     from controller.cli import online  # status, move, ... (the daemon's commands)
     online.register(sub, ranges=ranges)
@@ -365,6 +366,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except CliError as e:
         return report(name, e.error(), as_json)
+    except RosCliError as e:
+        return report(name, error_object("invalid", e.message, option=e.option), as_json)
     except BrokenPipeError:  # pragma: no cover
         return EXIT_OK
     except KeyboardInterrupt:

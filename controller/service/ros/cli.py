@@ -6,9 +6,15 @@ from __future__ import annotations
 import json
 import sys
 
-from controller.cli.errors import CliError
+__all__ = ["register", "CliError"]
 
-__all__ = ["register"]
+
+class CliError(Exception):
+    """Bad input of urdf/mcap: cdpsctl reports it in its one error shape (exit 2)."""
+
+    def __init__(self, message: str, option: str | None = None):
+        super().__init__(message)
+        self.message, self.option = message, option
 
 
 def _config(args):
@@ -50,17 +56,17 @@ def _mcap(args) -> int:
     return 0
 
 
-def register(sub) -> None:
-    from controller.cli.helptext import epilog
+def register(sub, epilog: str = "") -> None:
+    """Add urdf and mcap to cdpsctl's subparsers; ``epilog``: cdpsctl's help epilog."""
     p = sub.add_parser("urdf", help="the wrist's URDF from the configuration (offline)",
                        description="The wrist's URDF (links, joints, limits) from the configuration. Offline.",
-                       epilog=epilog())
+                       epilog=epilog)
     p.add_argument("--config", metavar="FILE", help="configuration file (default config/joint.yaml)")
     p.add_argument("--out", metavar="FILE", help="write here instead of standard output")
     p.set_defaults(func=_urdf)
     p = sub.add_parser("mcap", help="convert a telemetry CSV (recording, post-mortem) to MCAP (offline)",
                        description="Convert a telemetry CSV (a recording or a post-mortem) to MCAP with ROS 2 "
-                       "schemas (Foxglove, PlotJuggler, ros2 bag). Offline.", epilog=epilog())
+                       "schemas (Foxglove, PlotJuggler, ros2 bag). Offline.", epilog=epilog)
     p.add_argument("file", metavar="FILE", help="a CSV of `cdpsctl record` or a post-mortem")
     p.add_argument("--out", required=True, metavar="MCAP", help="the MCAP file to write")
     p.add_argument("--json", action="store_true", help="print one JSON object")
