@@ -176,6 +176,11 @@ def run(argv: list[str] | None = None) -> int:
         log.error("bad configuration: %s", e)
         return EXIT_USAGE
     log.info("configuration %s (%s)", cfg.source, cfg.origin)
+    try:
+        cfg = _calibrated(cfg)
+    except ConfigError as e:
+        log.error("calibration refused: %s (cdpsctl calibrate --revert removes it)", e)
+        return EXIT_USAGE
     if args.channel:
         cfg = replace(cfg, bus=replace(cfg.bus, channel=args.channel))
     truth = None
@@ -307,6 +312,16 @@ def _say_realtime(ctl, sim: bool) -> None:
         log.warning("real time: %s. With real drives late cycles fault the joint "
                     "(control.deadline_miss_limit); grant CAP_SYS_NICE and CAP_IPC_LOCK (config/cdpsd@.service "
                     "does) or run on a quiet, isolated CPU.", text)
+
+
+def _calibrated(cfg: Config) -> Config:
+    """The configuration with its calibration file applied (controller.calibration_file)."""
+    from controller.calibration_file import load_applied
+    out = load_applied(cfg)
+    a = out.calibration.applied
+    if a is not None:
+        log.info("calibration %s (%s) applied", a["file"], a.get("date"))
+    return out
 
 
 def _stop_ros(p) -> None:

@@ -304,6 +304,8 @@ def build_parser(cfg=None) -> argparse.ArgumentParser:
 
     from controller.cli import online  # status, move, ... (the daemon's commands)
     online.register(sub, ranges=ranges)
+    from controller.cli.calibrate import register as register_calibrate
+    register_calibrate(sub)
 
     p = sub.add_parser("completion", help="print a shell completion script (bash or zsh)",
                        description="Print the completion script of cdpsctl for a shell, generated from this "
