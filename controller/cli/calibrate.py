@@ -257,8 +257,8 @@ def _poses(text: str) -> int:
 
 
 def register(subparsers) -> None:
-    from controller.cli.online import _common
     from controller.cli.helptext import epilog
+    from controller.cli.online import _common
     p = subparsers.add_parser("calibrate", help="identify the joint from its own measurements (daemon)",
                               description="Identify the joint from its own measurements (daemon): visit a plan "
                               "of poses, fit the model, and optionally write the calibration file cdpsd applies "
