@@ -80,6 +80,8 @@ daemon:
   group: none                      # owner group of the socket (e.g. cdps) or none (the daemon's group)
   max_clients: 8                   # further connections are refused with an error
   max_message: 65536               # bytes per request line; longer requests are refused
+  idle_timeout: 30 s               # a client silent this long is dropped (1 s .. 1 h); stop, disable
+                                   # and status get through even when max_clients are connected
 
 control:
   # The fixed-rate cycle (controller/loop.py).
@@ -90,6 +92,8 @@ control:
                                    # whose timer wake-ups come late (tools/bench_loop shows it as
                                    # wake lateness) 1.5 ms removed them at 500 Hz: 0 misses/10k
   status_rate: 50 Hz               # status snapshots published to the API (and on every state change)
+  max_stall: 20 ms                 # a gap between two cycles longer than this (the process stopped,
+                                   # a host stall) is a fault: the drives held their setpoint meanwhile
   realtime:                        # each applied only when permitted; a log line says what was not
     sched_fifo_priority: 80        # SCHED_FIFO priority of the loop thread (0: off)
     lock_memory: true              # mlockall(MCL_CURRENT | MCL_FUTURE)

@@ -358,10 +358,11 @@ def _daemon(sec: _Section) -> DaemonConfig:
     group = sec.string("group")
     clients = sec.number("max_clients", lo=1, hi=256, integer=True)
     message = sec.number("max_message", lo=1024, hi=16 * 1024 * 1024, integer=True)
+    idle = sec.q("idle_timeout", "time", lo=1.0, lo_open=False, hi=3600.0)
     sec.done()
     return DaemonConfig(socket_path=None if sock == "default" else sock,
                         group=None if group == "none" else group,
-                        max_clients=int(clients), max_message_bytes=int(message))
+                        max_clients=int(clients), max_message_bytes=int(message), idle_timeout_s=idle)
 
 
 def _is_off(v: Any) -> bool:
@@ -385,6 +386,10 @@ def _control(sec: _Section) -> ControlConfig:
         raise ConfigError(sec.key("busy_wait"), sec.data["busy_wait"],
                           f"a busy-wait shorter than the cycle period {1e6 / rate:g} us")
     status = sec.q("status_rate", "frequency", lo=0.0, hi=rate)
+    stall = sec.q("max_stall", "time", lo=0.0, hi=1.0)
+    if stall < 2.0 / rate:
+        raise ConfigError(sec.key("max_stall"), sec.data["max_stall"],
+                          f"at least two cycle periods ({2e3 / rate:g} ms)")
     rt = sec.sub("realtime")
     prio = rt.number("sched_fifo_priority", lo=0, hi=99, integer=True)
     lock = _flag(rt, "lock_memory")
@@ -400,7 +405,7 @@ def _control(sec: _Section) -> ControlConfig:
     rt.done()
     sec.done()
     return ControlConfig(rate_hz=rate, deadline_miss_limit=int(misses), command_queue=int(queue),
-                         busy_wait_s=busy, status_rate_hz=status,
+                         busy_wait_s=busy, status_rate_hz=status, max_stall_s=stall,
                          realtime=RealtimeConfig(int(prio), lock, tuple(cpus_raw), wake))
 
 

@@ -121,12 +121,14 @@ class DrivesConfig:
 @dataclass(frozen=True, slots=True)
 class DaemonConfig:
     """cdpsd's local API: Unix socket path (None: the default path shared with cdpsctl),
-    owner group (None: the daemon's own), client count and request size bounds (bytes)."""
+    owner group (None: the daemon's own), client count and request size bounds (bytes), the
+    time (s) after which an idle client is dropped."""
 
     socket_path: str | None = None
     group: str | None = None
     max_clients: int = 8
     max_message_bytes: int = 65536
+    idle_timeout_s: float = 30.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,10 +148,12 @@ class RealtimeConfig:
 @dataclass(frozen=True, slots=True)
 class ControlConfig:
     """The fixed-rate cycle: rate (Hz), consecutive deadline misses that fault, command queue
-    capacity, the busy-wait before each deadline (s) and the status publication rate (Hz)."""
+    capacity, the busy-wait before each deadline (s), the status publication rate (Hz) and the
+    longest gap between two cycles (s) that is not a fault (a stall)."""
 
     rate_hz: float = 500.0
     deadline_miss_limit: int = 5
+    max_stall_s: float = 0.02
     command_queue: int = 32
     busy_wait_s: float = 200e-6
     status_rate_hz: float = 50.0

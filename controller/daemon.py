@@ -180,6 +180,7 @@ def run(argv: list[str] | None = None) -> int:
 
         rt = cfg.control.realtime.sched_fifo_priority
         server = ApiServer(sock_path, _Starting(), max_clients=cfg.daemon.max_clients,
+                           idle_timeout_s=cfg.daemon.idle_timeout_s,
                            max_message_bytes=cfg.daemon.max_message_bytes, group=cfg.daemon.group,
                            rt_priority=max(1, rt // 8) if rt else 0)  # below the loop: no GIL inversion
         server.bind()

@@ -91,7 +91,7 @@ def test_retarget_is_continuous_from_planned_state():
 def test_stop_brakes_jerk_limited_to_rest():
     pl = Planner(TR, DT, HOME)
     pl.set_target(Pose(math.radians(15), 0.0, 0.0, 0.05))
-    for _ in range(150):
+    for _ in range(120):
         pl.step()
     v0 = pl.state.velocity[0]
     assert v0 > 0.2
@@ -101,10 +101,16 @@ def test_stop_brakes_jerk_limited_to_rest():
     end = states[-1]
     assert end.at_rest_now and pl.mode == "idle"
     assert end.pose[0] < math.radians(15)          # stopped short of the target
+    # braking along the path: continuous, acceleration and jerk within twice the limits
+    # (trajectory.Planner.stop), the speed never above the move's own limit
     for a, b in zip([prev] + states, states):
-        assert abs(b.acceleration[0] - a.acceleration[0]) <= TR.roll.jerk * DT * 1.01
-    # stops no later than a braking from v0 at the acceleration limit would need, plus jerk phases
-    assert (len(states) - 1) * DT < v0 / TR.roll.acceleration + 2 * TR.roll.acceleration / TR.roll.jerk + 0.05
+        assert abs(b.acceleration[0] - a.acceleration[0]) <= 2 * TR.roll.jerk * DT * 1.01
+        assert abs(b.acceleration[0]) <= 2 * TR.roll.acceleration * 1.01
+        assert abs(b.velocity[0]) <= TR.roll.velocity + 1e-12
+    # and the poses are those of the move itself: roll only, between the start and the target
+    assert all(s.pose[1] == s.pose[2] == 0.0 and prev.pose[0] <= s.pose[0] for s in states)
+    # stops within twice the time a braking from v0 at the acceleration limit needs, plus jerk phases
+    assert (len(states) - 1) * DT < 2 * (v0 / TR.roll.acceleration + 2 * TR.roll.acceleration / TR.roll.jerk)
 
 
 def test_predicted_state_and_sampling():
@@ -112,10 +118,10 @@ def test_predicted_state_and_sampling():
     target = Pose(math.radians(5), 0.0, 0.0, 0.05)
     pl.set_target(target)
     pl.step()
-    pred = pl.predicted(20 * DT)
+    pred = pl.predicted(20)
     for _ in range(20):
         pl.step()
-    assert max(abs(a - b) for a, b in zip(pred.pose, pl.state.pose)) < 1e-9
+    assert pred == pl.state            # exactly the state the steps reach
     traj = plan_offline(TR, MotionState.at_rest(HOME), target)
     s = sample_poses(traj, 0.01)
     assert s[0][0] == 0.0 and s[-1][0] == pytest.approx(traj.duration)

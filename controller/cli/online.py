@@ -21,9 +21,10 @@ from collections.abc import Callable
 from typing import Any
 
 from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_text, tensions_text
+from controller.control.commands import MOVE_BASE_RULE
 from controller.service import api
 from controller.service.client import Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
-from controller.service.codes import EXIT_FAILED, EXIT_NOT_RUNNING, EXIT_OK, EXIT_USAGE
+from controller.service.codes import EXIT_BUSY, EXIT_FAILED, EXIT_NOT_RUNNING, EXIT_OK, EXIT_USAGE
 from controller.units import UnitError, parse_quantity, quantity_type
 
 __all__ = ["register", "socket_path_for"]
@@ -128,6 +129,8 @@ def _run(args: argparse.Namespace, body: Callable[[Client, argparse.Namespace], 
         return EXIT_NOT_RUNNING
     except CommandFailed as e:
         _say_error(args, name, e.code, _fail_text(e), e.error)
+        if e.code == "too_many_clients":
+            return EXIT_BUSY
         return EXIT_USAGE if e.code in ("invalid", "bad_json", "bad_version", "too_large") else EXIT_FAILED
     except (ProtocolError, ClientError) as e:
         _say_error(args, name, "client", str(e))
@@ -163,7 +166,7 @@ def _simple(cmd: str, done_text: str) -> Callable[[Client, Any], int]:
         if args.json:
             _print_json({"ok": True, "result": res})
         else:
-            print(done_text)
+            print(done_text if done_text is not None else (res or {}).get("text", "stopped"))
             if cmd == "pretension" and isinstance(res, dict) and res.get("tensions_n"):
                 print(f"tensions     {tensions_text(res['tensions_n'])}")
                 if res.get("lift_m") is not None:
@@ -182,6 +185,8 @@ def _move(c: Client, args) -> int:
         raise _Usage("give at least one of --roll, --pitch, --yaw, --lift")
     if args.relative:
         a["relative"] = True
+    if args.replace:
+        a["replace"] = True
     if args.speed is not None:
         a["speed"] = args.speed
     res = c.call("move", a)
@@ -397,16 +402,18 @@ def register(subparsers) -> None:
     _common(add("disable", "stop any motion and disable the drives (daemon)", _simple("disable", "drives disabled")))
     _common(add("pretension", "bring every cable to the pretension at home (daemon)",
                 _simple("pretension", "pretensioned: READY")))
-    _common(add("stop", "jerk-limited stop, hold position (daemon)", _simple("stop", "stopping: holding position")))
+    _common(add("stop", "jerk-limited stop, hold position (daemon)", _simple("stop", None)))
     _common(add("reset", "acknowledge a fault: FAULT -> DISABLED (daemon)",
                 _simple("reset", "reset: DISABLED; run `cdpsctl pretension` before moving")))
 
     p = add("move", "jerk-limited move of the joint (daemon)", _move)
+    p.epilog = f"During a move: {MOVE_BASE_RULE}."
     p.add_argument("--roll", type=ang, help="e.g. 5deg, 0.05rad")
     p.add_argument("--pitch", type=ang)
     p.add_argument("--yaw", type=ang)
     p.add_argument("--lift", type=length, help="e.g. 52mm (default: keep, or auto-lift)")
-    p.add_argument("--relative", action="store_true", help="targets are increments")
+    p.add_argument("--relative", action="store_true", help="targets are increments (of the move in flight's target)")
+    p.add_argument("--replace", action="store_true", help="take over a move another client has in flight")
     p.add_argument("--speed", type=_fraction, help="fraction (0, 1] of the configured limits")
     p.add_argument("--wait", action="store_true", help="wait for the end; print the final pose and tensions")
     _common(p)

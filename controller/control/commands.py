@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 __all__ = ["Result", "Reply", "Enable", "Disable", "Pretension", "Move", "Stop", "Reset",
-           "Record", "Command", "COMMANDS", "CODES", "validate", "refused", "busy", "bad_request"]
+           "Record", "Command", "COMMANDS", "CODES", "MOVE_BASE_RULE", "validate", "refused", "busy", "bad_request"]
 
 # machine codes of a failed Result
 CODES = ("refused", "busy", "bad_request", "timeout", "internal")
@@ -110,7 +110,10 @@ class Pretension:
 @dataclass(frozen=True, slots=True)
 class Move:
     """Move to a pose (rad, rad, rad, m); None keeps that axis (relative: +0). lift None with
-    trajectory.auto_lift: the lift keeping min tension at the pretension. 0 < speed <= 1."""
+    trajectory.auto_lift: the lift keeping min tension at the pretension. 0 < speed <= 1.
+    The base of omitted axes and of ``relative`` is MOVE_BASE_RULE. ``client`` names the
+    requester (the daemon sets it); a move while another client's move is in flight is
+    refused unless ``replace``."""
 
     roll_rad: float | None = None
     pitch_rad: float | None = None
@@ -118,6 +121,14 @@ class Move:
     lift_m: float | None = None
     relative: bool = False
     speed: float = 1.0
+    client: str = ""
+    replace: bool = False
+
+
+# the one rule for omitted axes and --relative, the same for every client (move --help says it)
+MOVE_BASE_RULE = ("omitted axes keep, and --relative adds to, the target of the move in flight "
+                  "(the planned pose when none is); a move while another client's move is in "
+                  "flight is refused unless --replace; stop works from any client")
 
 
 @dataclass(frozen=True, slots=True)
@@ -159,6 +170,10 @@ def validate(cmd: Any) -> str | None:
                 return f"move {k} must be a finite number or omitted, got {v!r}"
         if not isinstance(cmd.relative, bool):
             return f"move relative must be true/false, got {cmd.relative!r}"
+        if not isinstance(cmd.replace, bool):
+            return f"move replace must be true/false, got {cmd.replace!r}"
+        if not isinstance(cmd.client, str):
+            return f"move client must be a string, got {cmd.client!r}"
         if not _num(cmd.speed) or not 0.0 < cmd.speed <= 1.0:
             return f"move speed {cmd.speed!r} outside (0, 1]"
         return None

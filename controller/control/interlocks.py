@@ -112,11 +112,27 @@ def auto_lift_target(model: JointModel, roll: float, pitch: float, yaw: float,
                                             f"yaw {_deg(yaw)}: {e}")
 
 
+def workspace_excess(pose: Sequence[float], limits: LimitsConfig) -> tuple[float, float, float]:
+    """How far the pose is outside the workspace: (tilt rad, yaw rad, lift m), 0 inside (with
+    workspace_violation's tolerance)."""
+    roll, pitch, yaw, lift = pose
+    tol = 1e-12
+    return (max(0.0, math.hypot(roll, pitch) - limits.max_tilt_rad - tol),
+            max(0.0, limits.yaw_min_rad - tol - yaw, yaw - limits.yaw_max_rad - tol),
+            max(0.0, limits.lift_min_m - tol - lift, lift - limits.lift_max_m - tol))
+
+
+_RETURN_TOL = 1e-12
+
+
 def check_sample(model: JointModel, t_s: float, pose: Pose, limits: LimitsConfig,
-                 names: Sequence[str], *, check_stability: bool = False) -> Violation | None:
+                 names: Sequence[str], *, check_stability: bool = False,
+                 returning: bool = False) -> Violation | None:
     """One sample of a planned move: workspace, condition, tension window and (optionally)
-    elastic stability. The violation's message ends with the time along the move."""
-    v = workspace_violation(pose, limits)
+    elastic stability. The violation's message ends with the time along the move.
+    ``returning``: the sample lies on a move's way back into the workspace (the workspace is
+    not checked, the tension window is)."""
+    v = None if returning else workspace_violation(pose, limits)
     if v is None:
         v, res = _tension_violation(model, pose, limits, names, limits.planning_margin_n)
         if v is None and check_stability:
@@ -142,14 +158,35 @@ def at_move_time(v: Violation | None, t_s: float) -> Violation | None:
 def check_move(model: JointModel, samples: Iterable[tuple[float, Pose]], end_s: float,
                limits: LimitsConfig, names: Sequence[str], stability_every_s: float | None):
     """Generator over the (t, pose) samples of a move ending at ``end_s`` (s); returns the
-    first Violation (its message ends with the time along the move) or None."""
+    first Violation (its message ends with the time along the move) or None.
+
+    A move that starts outside the workspace (a joint pushed out while disabled, or left there
+    for any reason) is its way back: while outside, no axis may get further out (tilt, yaw and
+    lift excess never grow), and once inside it stays inside; the tension window holds
+    throughout. A refusal then says what to do."""
     next_stab = 0.0
+    excess = None                # the workspace excess of the last sample while returning
     for t, pose in samples:
         last = t >= end_s
         stab = stability_every_s is not None and (t >= next_stab or last)
         if stab:
             next_stab = t + stability_every_s
-        v = check_sample(model, t, pose, limits, names)
+        returning = False
+        ex = workspace_excess(pose, limits)
+        if excess is None and t <= 0.0 and any(ex):
+            excess = ex
+        if excess:
+            if not any(ex):
+                excess = ()          # back inside: from here on the workspace is checked
+            elif all(ex[i] <= excess[i] + _RETURN_TOL for i in range(3)):
+                excess, returning = ex, True
+            else:
+                v = workspace_violation(pose, limits)
+                return at_move_time(Violation(v.code, f"{v.message}: the joint is outside the workspace, "
+                                              "only a move back toward it is accepted (e.g. toward home: "
+                                              "`cdpsctl move --roll 0 --pitch 0 --yaw 0`)",
+                                              value=v.value, limit=v.limit, axis=v.axis), t)
+        v = check_sample(model, t, pose, limits, names, returning=returning)
         if v is None and stab:
             yield
             st = yield from stability_steps(model, pose)

@@ -42,7 +42,7 @@ class PlanApproach(NamedTuple):
 
 
 class Retarget(NamedTuple):
-    """Move (already within the validated home region) to ``target`` at full speed."""
+    """Start the validated move to ``target`` (the answer to a PlanApproach)."""
     target: Pose
 
 
@@ -120,6 +120,16 @@ class PretensionProcedure:
         self.trim_target = list(d.trims_m)
         self.phase, self.phase_s = "approach", now_s
         if abs(d.lift_m - self.lift_m) > 1e-9:
+            # a lift correction is a move like any other: validated before it starts
             self.lift_m = d.lift_m
-            return Retarget(Pose(0.0, 0.0, 0.0, self.lift_m))
+            self.phase = "plan"
+            return PlanApproach(Pose(0.0, 0.0, 0.0, self.lift_m))
         return None
+
+    def progress(self, now_s: float) -> str:
+        """What the procedure is doing, for the status (operator text)."""
+        t = now_s - self.started_s
+        what = {"power": "enabling the drives", "plan": f"checking the move home (lift {self.lift_m * 1e3:.1f} mm)",
+                "approach": f"moving home / trimming (lift {self.lift_m * 1e3:.1f} mm)",
+                "settle": "settling", "measure": "measuring tensions"}.get(self.phase, self.phase)
+        return f"{what}, measurement {self.iterations}, {t:.1f} s of {self.p.timeout_s:g} s"

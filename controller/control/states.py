@@ -1,7 +1,8 @@
 """The joint's state machine, fault classes and fault history (pure, no I/O).
 
-States: OFF -> CONNECTING -> DISABLED -> PRETENSIONING -> READY <-> MOVING; any -> FAULT ->
-(reset) -> DISABLED. ``transition`` is a pure function (state, event) -> verdict with reason;
+States: OFF -> CONNECTING -> DISABLED [-> HOLDING] -> PRETENSIONING -> READY <-> MOVING; any ->
+FAULT -> (reset) -> DISABLED. HOLDING: the drives are enabled and hold position, the cables are
+not pretensioned (``enable``); DISABLED: the drives are not powered. ``transition`` is a pure function (state, event) -> verdict with reason;
 the loop applies it and logs every transition. A fault never clears itself: the only way out
 of FAULT is the ``reset`` event (an operator command).
 
@@ -27,6 +28,7 @@ class State(str, Enum):
     OFF = "OFF"
     CONNECTING = "CONNECTING"
     DISABLED = "DISABLED"
+    HOLDING = "HOLDING"
     PRETENSIONING = "PRETENSIONING"
     READY = "READY"
     MOVING = "MOVING"
@@ -44,6 +46,7 @@ _RANK = {FaultClass.SOFT: 0, FaultClass.HARD: 1, FaultClass.DISABLE: 2}
 # fault code -> class (the fault matrix of issue 5 asserts these)
 FAULT_CLASSES: dict[str, FaultClass] = {
     "deadline_misses": FaultClass.SOFT,     # the loop still works: stop smoothly, hold
+    "stall": FaultClass.SOFT,               # the loop stopped for longer than control.max_stall
     "plan_error": FaultClass.SOFT,          # ruckig failed: hold where we are
     "tension_low": FaultClass.HARD,         # slack or snapped cable
     "tension_high": FaultClass.HARD,        # spike above the ceiling
@@ -60,14 +63,17 @@ FAULT_CLASSES: dict[str, FaultClass] = {
     "internal": FaultClass.HARD,            # an exception in the cycle
 }
 
-EVENTS = ("connect", "connected", "pretension_start", "pretension_done", "pretension_failed",
+EVENTS = ("connect", "connected", "enabled", "pretension_start", "pretension_done", "pretension_failed",
           "move_start", "move_end", "disable", "fault", "reset", "shutdown")
 
 S = State
 _TABLE: dict[tuple[State, str], State] = {
     (S.OFF, "connect"): S.CONNECTING,
     (S.CONNECTING, "connected"): S.DISABLED,
+    (S.DISABLED, "enabled"): S.HOLDING,
     (S.DISABLED, "pretension_start"): S.PRETENSIONING,
+    (S.HOLDING, "pretension_start"): S.PRETENSIONING,
+    (S.HOLDING, "disable"): S.DISABLED,
     (S.READY, "pretension_start"): S.PRETENSIONING,
     (S.PRETENSIONING, "pretension_done"): S.READY,
     (S.PRETENSIONING, "pretension_failed"): S.DISABLED,
@@ -127,7 +133,7 @@ def transition(state: State, event: str, reason: str = "") -> Transition:
 # operator command -> the event it starts (its admission is that event's transition), or the
 # states it is admitted in; commands not listed (stop, disable, record) are admitted in every state
 _COMMAND_EVENTS = {"pretension": "pretension_start", "move": "move_start", "reset": "reset"}
-_COMMAND_STATES = {"enable": ((S.DISABLED, S.PRETENSIONING, S.READY, S.MOVING), "drives not connected")}
+_COMMAND_STATES = {"enable": ((S.DISABLED, S.HOLDING, S.PRETENSIONING, S.READY, S.MOVING), "drives not connected")}
 
 
 def admit(state: State, command: str) -> str | None:

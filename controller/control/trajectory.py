@@ -1,11 +1,11 @@
 """Jerk-limited trajectories in (roll, pitch, yaw, lift) with ruckig (community edition).
 
 Units: rad, rad/s, rad/s^2, rad/s^3 for the three angles; m, m/s, m/s^2, m/s^3 for lift.
-``Planner`` is the online generator stepped once per control cycle (constant time step = the
-cycle period, ``pass_to_input`` after every step): retargeting starts from the current planned
-state (position, velocity, acceleration), and ``stop`` brakes to rest through ruckig's velocity
-interface (target velocity 0). ``plan_offline`` computes the same trajectory as a whole
-(``ruckig.Trajectory``) so it can be validated by sampling ``at_time`` before it starts.
+``plan_offline`` computes a whole time-optimal trajectory (``ruckig.Trajectory``) from a
+start state (position, velocity, acceleration) to rest at a target, so it can be validated by
+sampling ``at_time`` before it starts; ``Planner`` (stepped once per control cycle) executes
+exactly that plan at k periods, retargets by switching to another validated plan whose start
+is a predicted state of the current one, and stops by braking along the current plan's path.
 
 A speed scale 0 < s <= 1 stretches time: velocity limits x s, acceleration x s^2, jerk x s^3,
 so a scaled move has the same path and 1/s of the speed. ruckig's community edition has no
@@ -18,7 +18,7 @@ import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
-from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Trajectory
 
 from controller.config_types import TrajectoryConfig
 from controller.model.kinematics import Pose
@@ -175,105 +175,143 @@ def sample_poses(traj: OfflinePlan, step_s: float, t0_s: float = 0.0):
 
 
 class Planner:
-    """Online 4-DoF ruckig generator stepped once per cycle of ``period_s`` seconds.
+    """The online generator stepped once per cycle of ``period_s`` seconds: it executes whole
+    trajectories (``OfflinePlan``), sampled at k periods, so that a move runs exactly the
+    trajectory that was validated (``follow``), and the state k periods ahead is known from the
+    first cycle on (``predicted``).
 
-    Modes: "idle" (holding ``state``), "move" (position interface to a target), "stop"
-    (velocity interface braking to rest, jerk-limited, full limits). No allocation beyond
-    ruckig's own per step.
+    Modes: "idle" (holding ``state``), "move" (along a plan), "stop" (braking along the plan's
+    path: the pose stays on the path the move was validated over, the time along it slows to
+    rest, see ``stop``).
     """
 
     def __init__(self, cfg: TrajectoryConfig, period_s: float, start: Sequence[float]):
         self.cfg = cfg
         self.period_s = period_s
-        self._otg = Ruckig(4, period_s)
-        self._inp = InputParameter(4)
-        self._out = OutputParameter(4)
         self.mode = "idle"
         self.target: Pose | None = None
         self.speed = 1.0
         self.state = MotionState.at_rest(start)
         self.elapsed_s = 0.0
         self.duration_s = 0.0
+        self.plan: OfflinePlan | None = None
+        self._k = 0                  # periods since the plan (or the braking) started
+        self._brake_t0 = 0.0         # time along the plan where braking started (s)
+        self._brake_s = 0.0          # braking duration (s)
 
     # ------------------------------------------------------------------ commands
     def reset(self, pose: Sequence[float]) -> None:
         """Hold at rest at ``pose`` (no motion): used while disabled to follow the measured pose."""
         self.mode = "idle"
         self.target = None
+        self.plan = None
         self.state = MotionState.at_rest(pose)
         self.elapsed_s = self.duration_s = 0.0
+        self._k = 0
 
     def set_target(self, target: Sequence[float], speed: float = 1.0) -> None:
-        """Move to rest at ``target`` from the current planned state (retarget while moving)."""
+        """Move to rest at ``target`` from the current planned state (an unvalidated plan:
+        tools and tests; the controller only ``follow``s validated ones). Raises PlanError."""
+        self.follow(plan_offline(self.cfg, self.state, target, speed), target, speed)
+
+    def follow(self, plan: OfflinePlan, target: Sequence[float], speed: float = 1.0) -> None:
+        """Execute ``plan`` (which starts at the current state) to rest at ``target``."""
         check_speed(speed)
-        _fill(self._inp, self.cfg, self.state, target, speed)
-        self._otg.reset()
+        self.plan = plan
         self.mode = "move"
         self.target = Pose(*(float(x) for x in target))
         self.speed = speed
         self.elapsed_s = 0.0
-        self.duration_s = math.nan
+        self.duration_s = plan.duration
+        self._k = 0
 
     def stop(self) -> None:
-        """Jerk-limited deceleration to rest from the current planned state (full limits)."""
-        if self.mode == "idle" and self.state.at_rest_now:
+        """Brake to rest along the current plan's path (so the poses stay on the validated
+        path: inside the workspace and the tension window). The time along the path advances
+        at the rate r(x) = 1 - (10x^3 - 15x^4 + 6x^5), x = t / T (r' and r'' are 0 at the start:
+        acceleration and jerk are continuous), covering T/2 of the plan; T is the shortest time
+        for which the braking term v*r' (<= 1.875 v/T) stays within each axis' acceleration
+        limit and v*r'' (<= 5.78 v/T^2) within its jerk limit, lengthened until the sampled
+        braking keeps acceleration and jerk within twice the limits (velocity never exceeds
+        the move's, and its poses are the validated ones). When the plan ends sooner, it runs
+        to its end (the move's own, validated deceleration)."""
+        if self.mode != "move" or self.plan is None:
+            if self.mode == "idle":
+                return
+            if self.plan is None:          # nothing to brake along: hold (cannot happen in use)
+                self.reset(self.state.pose)
             return
-        inp = self._inp
-        v, a, j = _ruckig_limits(self.cfg, 1.0)
-        inp.control_interface = ControlInterface.Velocity
-        inp.current_position = _sc(self.state.pose)
-        inp.current_velocity = _sc(self.state.velocity)
-        inp.current_acceleration = _sc(self.state.acceleration)
-        inp.target_velocity = list(_ZERO4)
-        inp.target_acceleration = list(_ZERO4)
-        inp.max_velocity, inp.max_acceleration, inp.max_jerk = v, a, j
-        self._otg.reset()
-        self.mode = "stop"
+        t0 = self._k * self.period_s
+        v, _a = self.state.velocity, self.state.acceleration
+        T = 2.0 * self.period_s
+        for i, ax in enumerate(self.cfg.axes):
+            T = max(T, 1.875 * abs(v[i]) / ax.acceleration, math.sqrt(5.78 * abs(v[i]) / ax.jerk))
+        T = math.ceil(T / self.period_s) * self.period_s
+        self.mode, self._brake_t0 = "stop", t0
+        for _ in range(8):
+            if t0 + 0.5 * T >= self.plan.duration:
+                self.mode = "move"
+                return
+            self._brake_s = T
+            if self._brake_bounded():
+                break
+            T = math.ceil(1.3 * T / self.period_s) * self.period_s
         self.target = None
         self.elapsed_s = 0.0
-        self.duration_s = math.nan
+        self.duration_s = T
+        self._k = 0
+
+    def _brake_bounded(self) -> bool:
+        """Whether the braking of ``_brake_s`` keeps acceleration and jerk (finite differences
+        over two periods) within twice each axis' limits."""
+        axes, dt = self.cfg.axes, 2 * self.period_s
+        n = int(round(self._brake_s / dt))
+        prev = self.state.acceleration
+        for k in range(1, n + 1):
+            acc = self._state_at(2 * k)[0].acceleration
+            for i, ax in enumerate(axes):
+                if abs(acc[i]) > 2.0 * ax.acceleration or abs(acc[i] - prev[i]) > 2.0 * ax.jerk * dt:
+                    return False
+            prev = acc
+        return True
 
     # ------------------------------------------------------------------ cycle
+    def _state_at(self, k: int) -> tuple[MotionState, bool]:
+        """(the state k periods into the current plan or braking, whether it is the end)."""
+        plan = self.plan
+        if self.mode == "move":
+            t = k * self.period_s
+            if t >= plan.duration:
+                return MotionState.at_rest(self.target), True
+            p, v, a = plan.at_time(t)
+            return MotionState(Pose(*p), v, a), False
+        T = self._brake_s
+        x = min(k * self.period_s / T, 1.0)
+        x2, x3 = x * x, x ** 3
+        tau = self._brake_t0 + T * (x - 2.5 * x3 * x + 3.0 * x3 * x2 - x3 * x3)
+        p, v, a = plan.at_time(tau)
+        if x >= 1.0:
+            return MotionState.at_rest(p), True
+        r = 1.0 - (10.0 * x3 - 15.0 * x3 * x + 6.0 * x3 * x2)
+        dr = -(30.0 * x2 - 60.0 * x3 + 30.0 * x3 * x) / T
+        return MotionState(Pose(*p), tuple(v[i] * r for i in range(4)),
+                           tuple(a[i] * r * r + v[i] * dr for i in range(4))), False
+
     def step(self) -> MotionState:
-        """Advance one period; returns the new planned state. Raises PlanError on ruckig errors
-        (the caller treats it as a fault: the state stays at the last good one)."""
+        """Advance one period; returns the new planned state."""
         if self.mode == "idle":
             return self.state
-        try:
-            res = self._otg.update(self._inp, self._out)
-        except RuntimeError as e:
+        self._k += 1
+        self.state, end = self._state_at(self._k)
+        self.elapsed_s = self._k * self.period_s
+        if end:
             self.mode = "idle"
-            raise PlanError(f"ruckig step failed: {str(e).strip().splitlines()[0]}") from None
-        except ValueError as e:  # a result code the binding's enum lacks (e.g. -101)
-            self.mode = "idle"
-            raise PlanError(f"ruckig step failed ({_result_text(e)})") from None
-        if res is not Result.Working and res is not Result.Finished:
-            self.mode = "idle"
-            raise PlanError(f"ruckig step failed ({res.name})")
-        out = self._out
-        if out.new_calculation:
-            self.duration_s = out.trajectory.duration
-        out.pass_to_input(self._inp)
-        p, v, a = out.new_position, out.new_velocity, out.new_acceleration
-        self.state = MotionState(Pose(p[0], p[1], p[2], p[3] * 1e-3), (v[0], v[1], v[2], v[3] * 1e-3),
-                                 (a[0], a[1], a[2], a[3] * 1e-3))
-        self.elapsed_s = out.time
-        if res is Result.Finished:
-            if self.mode == "move" and self.target is not None:
-                self.state = MotionState.at_rest(self.target)  # land exactly
-            else:
-                self.state = MotionState.at_rest(self.state.pose)
-            self.mode = "idle"
+            self.plan = None
         return self.state
 
-    def predicted(self, ahead_s: float) -> MotionState:
-        """The planned state ``ahead_s`` seconds from now along the current trajectory (for
-        validating a retarget that will start then)."""
-        if self.mode == "idle" or math.isnan(self.duration_s):
+    def predicted(self, ahead_cycles: int) -> MotionState:
+        """The planned state ``ahead_cycles`` periods from now (exactly the state ``step``
+        will reach then): the start state of a retarget switching in then."""
+        if self.mode == "idle" or ahead_cycles <= 0:
             return self.state
-        traj = self._out.trajectory
-        t = min(self.elapsed_s + ahead_s, traj.duration)
-        p, v, a = (_un(x) for x in traj.at_time(t))
-        if t >= traj.duration:
-            return MotionState.at_rest(p if self.mode == "stop" or self.target is None else self.target)
-        return MotionState(Pose(*p), tuple(v), tuple(a))  # type: ignore[arg-type]
+        return self._state_at(self._k + ahead_cycles)[0]

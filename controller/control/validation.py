@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 from controller.config_types import Config
 from controller.control.interlocks import Violation, auto_lift_target, check_move
-from controller.control.trajectory import MotionState, PlanError, iter_poses, plan_offline
+from controller.control.trajectory import MotionState, OfflinePlan, PlanError, iter_poses, plan_offline
 from controller.model.joint import JointModel
 from controller.model.kinematics import Pose
 
@@ -22,11 +22,12 @@ __all__ = ["Checked", "check_move", "validate_move", "drain", "steps_estimate"]
 
 class Checked(NamedTuple):
     """A validated move: the violation that refuses it (None: accepted), the target (with the
-    auto-lift solved) and the duration (s)."""
+    auto-lift solved), the duration (s) and the plan itself (what the move executes)."""
 
     violation: Violation | None
     target: Pose | None = None
     duration_s: float = 0.0
+    plan: OfflinePlan | None = None
 
 
 def validate_move(model: JointModel, cfg: Config, names: Sequence[str], start: MotionState,
@@ -51,7 +52,7 @@ def validate_move(model: JointModel, cfg: Config, names: Sequence[str], start: M
                               cfg.limits, names, stab)
     if v is not None:
         return Checked(v)
-    return Checked(None, pose, traj.duration)
+    return Checked(None, pose, traj.duration, traj)
 
 
 def drain(gen):

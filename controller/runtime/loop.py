@@ -102,6 +102,7 @@ class Controller(LoopShell, Operations):
         self.pretensioned = False
         self.realtime_text = "not applied"
         self._now = 0.0
+        self._prev_now: float | None = None
         self._t_cycle0 = 0.0
         self._heartbeat_grace_until = 0.0
         # commands
@@ -125,9 +126,10 @@ class Controller(LoopShell, Operations):
         # procedures and moves
         self._reset: FaultReset | None = None
         self._pt: PretensionProcedure | None = None
+        self._pt_job: MoveJob | None = None
         self._job_seq = 0
         self._pending: MoveJob | None = None
-        self._move = {"id": 0, "active": False, "result": None, "duration_s": 0.0,
+        self._move = {"id": 0, "active": False, "owner": "", "result": None, "duration_s": 0.0,
                       "elapsed_s": 0.0, "target": None}
         # thread
         self._thread: threading.Thread | None = None
@@ -273,9 +275,12 @@ class Controller(LoopShell, Operations):
             self._in_cycle = False
 
     def _cycle_body(self, now: float, late: float) -> None:
+        prev, self._prev_now = self._prev_now, now
         fb = self._read(now)
         self._estimate(now, fb)
         self._check_measured()
+        if prev is not None:
+            self._check_stall(now - prev)
         self._commands(now)
         self._procedures(now)
         if self._follow and self._hold is None:
@@ -317,6 +322,20 @@ class Controller(LoopShell, Operations):
                             fk_residual_m=ist.fk_residual_m, names=self.names)
         for v in vs or ():
             self._fault_v(v)
+
+    def _check_stall(self, gap_s: float) -> None:
+        """A gap between two cycles longer than control.max_stall is a fault. The drives held
+        the last setpoint meanwhile, so the joint is at rest there: the plan continues from
+        there (at rest), never from where the trajectory would be by now nor at its old speed."""
+        lost = gap_s - self.period_s
+        limit = self.cfg.control.max_stall_s
+        if lost <= limit or self.state in (State.OFF, State.CONNECTING):
+            return
+        if self.planner.mode != "idle":
+            self.planner.reset(self.planner.state.pose)
+        self._fault("stall", f"the control loop stalled {lost * 1e3:.0f} ms ({int(round(lost / self.period_s))} "
+                             f"periods lost) > control.max_stall {limit * 1e3:g} ms; the drives held their last "
+                             f"setpoint meanwhile")
 
     # ---------------------------------------------------------------- plan, map, send / hold
     def _plan_map_send(self, now: float) -> None:
@@ -418,11 +437,16 @@ class Controller(LoopShell, Operations):
                                 else C.Result(False, w.error, {"path": w.path, "rows": w.rows}, "internal"))
 
     def _move_due(self) -> None:
-        """A validated retarget starts at its switch cycle."""
+        """A validated retarget starts at its switch cycle, never later (its start state is the
+        planned state of that cycle)."""
         pj = self._pending
         if pj is not None and pj.switch_cycle is not None and pj.result is not None \
                 and pj.result.violation is None and self.cycle_count >= pj.switch_cycle \
                 and self.state in (State.READY, State.MOVING) and self._follow and self._hold is None:
+            if self.cycle_count > pj.switch_cycle:
+                self._pending = None
+                return pj.reply.resolve(C.refused("move refused: its switch cycle passed; the current "
+                                                  "move continues"))
             self._start_move(pj)
 
     def _validated(self, job: MoveJob) -> None:
@@ -430,7 +454,7 @@ class Controller(LoopShell, Operations):
         res = job.result
         if job.purpose == "pretension":
             pt = self._pt
-            if pt is None or pt.phase != "plan":
+            if pt is None or pt.phase != "plan" or job is not self._pt_job:
                 return
             msg = None if res.violation is None else res.violation.message
             return self._apply_pretension(pt.planned(self._now, msg, res.target))
@@ -447,7 +471,9 @@ class Controller(LoopShell, Operations):
                 self._pending = None
                 return job.reply.resolve(C.refused("move refused: the joint moved while the move was checked"))
             self._start_move(job)
-        elif self.cycle_count > job.switch_cycle:
+        elif self.cycle_count >= job.switch_cycle:
+            # this cycle's start phase (_move_due) has passed: starting in the next one would
+            # start from a state the retarget was not validated from
             self._pending = None
             job.reply.resolve(C.refused(f"move refused: validating the retarget took longer than "
                                         f"its {job.lead_s * 1e3:.0f} ms lead; the current move continues"))
@@ -456,6 +482,11 @@ class Controller(LoopShell, Operations):
     def _start_move(self, job: MoveJob) -> None:
         self._pending = None
         res = job.result
+        if self.planner.state != job.start:
+            # a move executes exactly the trajectory that was validated, or none
+            return job.reply.resolve(C.refused("move refused: the planned state changed while the move "
+                                               "was checked (it was validated from another start); "
+                                               "send it again"))
         # settle the answer first (a requester that gave up meanwhile cancels the move), make
         # the move visible in the status, then wake the requester: whoever reads the status
         # after an accepted move sees it MOVING, never the READY of before
@@ -464,15 +495,16 @@ class Controller(LoopShell, Operations):
             log.warning("move %s not started: its requester gave up waiting (%s)", job.job_id,
                         job.reply.wait(0).error if job.reply.wait(0) else "answered")
             return
-        self._begin_motion(res.target, job.speed)
-        self._move = {"id": job.job_id, "active": True, "result": None, "duration_s": res.duration_s,
+        self._begin_motion(res, job.speed)
+        self._move = {"id": job.job_id, "active": True, "owner": job.owner, "result": None, "duration_s": res.duration_s,
                       "elapsed_s": 0.0, "target": pose_dict(res.target)}
         self._event("move_start", f"move {job.job_id}")    # publishes the status
         job.reply.deliver()
 
-    def _begin_motion(self, target: Pose, speed: float) -> None:
-        """The one place a motion starts: a validated target handed to the planner."""
-        self.planner.set_target(target, speed)
+    def _begin_motion(self, checked, speed: float) -> None:
+        """The one place a motion starts: a validated plan (validation.Checked) handed to the
+        planner, which executes exactly that trajectory."""
+        self.planner.follow(checked.plan, checked.target, speed)
 
     def _motion_ended(self) -> None:
         mv = self._move
@@ -504,6 +536,8 @@ class Controller(LoopShell, Operations):
                 self._fault("fk_failed", f"cannot enable: no pose from the drives' positions ({self._meas.fk_error})")
                 return
             self._hold_here()
+            if self._pt is None:
+                self._event("enabled", "drives enabled, holding position (not pretensioned)")
         self.power.answer_waiters()
 
     def _hold_here(self) -> None:
@@ -548,8 +582,11 @@ class Controller(LoopShell, Operations):
         mv = dict(self._move)
         if mv["active"]:
             mv["elapsed_s"] = self.planner.elapsed_s
+        reason = self.state_reason
+        if self._pt is not None and self.state is State.PRETENSIONING:
+            reason = f"pretension: {self._pt.progress(self._now)}"     # its progress, as it goes
         return Status(
-            state=self.state.value, state_reason=self.state_reason, pretensioned=self.pretensioned,
+            state=self.state.value, state_reason=reason, pretensioned=self.pretensioned,
             time_s=self._now, pose_planned=tuple(self.planner.state.pose),
             pose_measured=None if self.pose_measured is None else tuple(self.pose_measured),
             tensions_planned_n=tuple(self._tensions_planned),

@@ -51,10 +51,14 @@ class Operations:
         self._cancel_pending("cancelled by stop")
         if self._pt is not None:
             self._pretension_fail("stopped by the operator")
-        if self.planner.mode != "idle":
+        moving = self.planner.mode != "idle"
+        if moving:
             self.planner.stop()
             self._move["result"] = "stopped"
-        reply.resolve(C.Result(True, "", {"state": self.state.value}))
+        text = ("stopping: braking along the move's path, then holding" if moving and self._follow else
+                "nothing moving: holding position" if self._follow else
+                f"nothing moving: the drives are not enabled (state {self.state.value})")
+        reply.resolve(C.Result(True, "", {"state": self.state.value, "moving": moving, "text": text}))
 
     def _cmd_disable(self, cmd: C.Disable, reply: C.Reply, now: float) -> None:
         self._cancel_pending("cancelled by disable")
@@ -121,6 +125,9 @@ class Operations:
         if why:
             return reply.resolve(C.refused(why))
         pl = self.planner
+        owner_why = self._ownership(cmd)
+        if owner_why:
+            return reply.resolve(C.refused(owner_why))
         base = pl.target if (pl.mode == "move" and pl.target) else pl.state.pose
         vals = (cmd.roll_rad, cmd.pitch_rad, cmd.yaw_rad, cmd.lift_m)
         if cmd.relative:
@@ -138,14 +145,28 @@ class Operations:
         else:
             given = [x if x is not None else pl.state.pose[3] for x in tgt]
             lead = self.validator.retarget_lead(pl.predicted, given, cmd.speed)
-            start, switch = pl.predicted(lead * self.period_s), self.cycle_count + lead
+            start, switch = pl.predicted(lead), self.cycle_count + lead
         self._cancel_pending("superseded by a newer move")
         self._job_seq += 1
-        job = MoveJob(self._job_seq, start, tuple(tgt), cmd.speed, switch, reply)
+        job = MoveJob(self._job_seq, start, tuple(tgt), cmd.speed, switch, reply, owner=cmd.client)
         if switch is not None:
             job.lead_s = (switch - self.cycle_count) * self.period_s
         self._pending = job
         self._enqueue(job)
+
+    def _ownership(self, cmd: C.Move) -> str | None:
+        """The refusal of a move while another client's move is in flight (or being checked)."""
+        if cmd.replace:
+            return None
+        mv, pj = self._move, self._pending
+        if pj is not None and pj.purpose == "move" and pj.owner != cmd.client:
+            mid, owner = pj.job_id, pj.owner
+        elif mv["active"] and self.planner.mode == "move" and mv.get("owner", "") != cmd.client:
+            mid, owner = mv["id"], mv.get("owner", "")
+        else:
+            return None
+        return (f"move refused: move {mid} of {owner or 'another client'} is in flight; wait for it, "
+                f"stop it (`cdpsctl stop`), or send this move with --replace")
 
     def _enqueue(self, job: MoveJob) -> None:
         old = self.validator.submit(job)
@@ -186,11 +207,19 @@ class Operations:
         if intent is None or pt is None:
             return
         if isinstance(intent, PlanApproach):
+            # every motion of the procedure is validated like any move (the approach home and
+            # each lift correction), from the state it will start from (the planner is idle)
             self._job_seq += 1
-            self._enqueue(MoveJob(self._job_seq, self.planner.state, tuple(intent.target), 1.0, None, None,
-                                  "pretension"))
+            self._pt_job = MoveJob(self._job_seq, self.planner.state, tuple(intent.target), 1.0, None, None,
+                                   "pretension")
+            self._enqueue(self._pt_job)
         elif isinstance(intent, Retarget):
-            self._begin_motion(intent.target, 1.0)
+            job = self._pt_job
+            if job is None or job.result is None or self.planner.mode != "idle" \
+                    or self.planner.state != job.start:
+                return self._pretension_fail("the joint moved while its pretension move was checked")
+            log.info("pretension: moving to %s (%.2f s)", intent.target, job.result.duration_s)
+            self._begin_motion(job.result, 1.0)
         elif isinstance(intent, Finished):
             self.pretensioned = True
             self._pt = None
@@ -198,7 +227,11 @@ class Operations:
             if pt.reply is not None:
                 pt.reply.resolve(C.Result(True, "", intent.data))
         elif isinstance(intent, Failed):
-            self._pretension_fail(intent.why, intent.to_disabled)
+            why = intent.why
+            f = self.history.active
+            if not intent.to_disabled and f is not None:
+                why = f"{why}: {f.code} ({f.cause})"
+            self._pretension_fail(why, intent.to_disabled)
 
     def _pretension_fail(self, why: str, to_disabled: bool = True) -> None:
         pt = self._pt

@@ -44,6 +44,7 @@ class MoveJob:
     switch_cycle: int | None
     reply: C.Reply | None
     purpose: str = "move"    # "move" | "pretension" | "warm-up"
+    owner: str = ""          # the requesting client ("" unnamed)
     lead_s: float = 0.0      # a retarget: time from its submission to its switch cycle (s)
     result: Checked | None = None
 
@@ -124,13 +125,13 @@ class Validator:
                 done(job)
         return steps, True
 
-    def retarget_lead(self, start_in: Callable[[float], MotionState], target, speed: float) -> int:
+    def retarget_lead(self, start_in: Callable[[int], MotionState], target, speed: float) -> int:
         """Cycles until a retarget starts: at least RETARGET_LEAD_S, longer when the new move
-        is long enough that its validation needs more cycles of slack. ``start_in(dt)``: the
-        planned state ``dt`` s from now; ``target`` with its lift given."""
+        is long enough that its validation needs more cycles of slack. ``start_in(n)``: the
+        planned state ``n`` cycles from now; ``target`` with its lift given."""
         lead = int(math.ceil(RETARGET_LEAD_S / self.period_s))
         try:
-            dur = plan_offline(self.cfg.trajectory, start_in(lead * self.period_s), target, speed).duration
+            dur = plan_offline(self.cfg.trajectory, start_in(lead), target, speed).duration
         except PlanError:
             return lead
         steps = steps_estimate(dur, self.cfg)

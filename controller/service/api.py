@@ -178,6 +178,8 @@ def build_schema(limits: Any = None, *, sim_faults: tuple[str, ...] = (),
         "yaw_rad": FieldSpec("number", lo=yaw_lo, hi=yaw_hi, unit="rad", display="deg", limit_name=yname),
         "lift_m": FieldSpec("number", lo=lift_lo, hi=lift_hi, unit="m", display="mm", limit_name=lname),
         "relative": FieldSpec("bool", default=False, doc="targets are increments of the current target"),
+        "replace": FieldSpec("bool", default=False,
+                             doc="take over a move another client has in flight (else it is refused)"),
         "speed": FieldSpec("number", lo=0.0, hi=1.0, lo_open=True, default=1.0,
                            doc="fraction of the configured velocity/acceleration/jerk limits"),
     }

@@ -115,7 +115,14 @@ class Client:
         try:
             self._sock.sendall(line)
         except (BrokenPipeError, ConnectionResetError) as e:
+            # the daemon may have said why before it closed (too_many_clients): report that
+            try:
+                said = self._read_reply(0.5)
+            except ProtocolError:
+                said = None
             self.close()
+            if said is not None and not said.get("ok", True):
+                return said
             raise ProtocolError(f"connection to cdpsd lost while sending ({e})") from None
         reply = self._read_reply(timeout_s if timeout_s is not None else self.timeout_s)
         if reply.get("id") not in (rid, None):

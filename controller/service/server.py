@@ -39,6 +39,16 @@ __all__ = ["ApiServer", "Dispatcher", "Pending", "ServerError", "prepare_socket_
 log = logging.getLogger(__name__)
 
 
+def _peer_pid(s: socket.socket) -> str:
+    """" (pid P)" of a Unix socket's peer (SO_PEERCRED), "" where unavailable."""
+    try:
+        import struct
+        pid, _, _ = struct.unpack("3i", s.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i")))
+        return f" (pid {pid})"
+    except (OSError, AttributeError):
+        return ""
+
+
 class ServerError(RuntimeError):
     """The socket could not be set up (path in use by a running daemon, bad group, ...)."""
 
@@ -73,6 +83,7 @@ class _Client:
     tokens: float = 0.0
     tokens_t: float = 0.0
     events: int = 0
+    name: str = ""                 # "client N (pid P)": the owner of its moves
 
 
 def prepare_socket_path(path: Path, gid: int = -1) -> None:
@@ -291,6 +302,21 @@ class ApiServer:
                 return
             s.setblocking(False)
             if len(self._clients) >= self.max_clients:
+                # stop, disable and status must always get through: the oldest idle client
+                # (nothing pending, nothing to send) makes room for the new one
+                idle = [c for c in self._clients.values() if c.pending is None and not c.outbuf and not c.inbuf]
+                if idle:
+                    old = min(idle, key=lambda c: c.last_activity_s)
+                    self.stats["evicted"] = self.stats.get("evicted", 0) + 1
+                    try:
+                        old.sock.send(api.encode_reply(api.error_reply(
+                            None, "too_many_clients", f"closed to make room for a new client: cdpsd serves at "
+                            f"most {self.max_clients} clients (daemon.max_clients) and this one was the "
+                            f"longest idle")))
+                    except OSError:
+                        pass
+                    self._drop(old, "evicted (oldest idle, max_clients reached)")
+            if len(self._clients) >= self.max_clients:
                 self.stats["refused_clients"] += 1
                 try:
                     s.send(api.encode_reply(api.error_reply(
@@ -302,6 +328,8 @@ class ApiServer:
                 continue
             now = self._clock()
             c = _Client(s, s.fileno(), last_activity_s=now, tokens=self.burst, tokens_t=now)
+            self._seq = getattr(self, "_seq", 0) + 1
+            c.name = f"client {self._seq}{_peer_pid(s)}"
             self._clients[c.fd] = c
             self.stats["accepted"] += 1
             self._set_events(c)
@@ -421,6 +449,8 @@ class ApiServer:
             if e.code == "too_large":
                 c.closing = True
             return
+        if req.cmd == "move":      # the move's owner (controller: ownership of moves in flight)
+            req = api.Request(req.id, req.cmd, {**req.args, "client": c.name})
         try:
             out = self.dispatcher.handle(req)
         except api.RequestError as e:
