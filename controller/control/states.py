@@ -2,7 +2,8 @@
 
 States: OFF -> CONNECTING -> DISABLED [-> HOLDING] -> PRETENSIONING -> READY <-> MOVING; any ->
 FAULT -> (reset) -> DISABLED. HOLDING: the drives are enabled and hold position, the cables are
-not pretensioned (``enable``); DISABLED: the drives are not powered. ``transition`` is a pure function (state, event) -> verdict with reason;
+not pretensioned (``enable``); DISABLED: the drives are not powered.
+``transition`` is a pure function (state, event) -> verdict with reason;
 the loop applies it and logs every transition. A fault never clears itself: the only way out
 of FAULT is the ``reset`` event (an operator command).
 

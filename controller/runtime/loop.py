@@ -324,9 +324,8 @@ class Controller(LoopShell, Operations):
             self._fault_v(v)
 
     def _check_stall(self, gap_s: float) -> None:
-        """A gap between two cycles longer than control.max_stall is a fault. The drives held
-        the last setpoint meanwhile, so the joint is at rest there: the plan continues from
-        there (at rest), never from where the trajectory would be by now nor at its old speed."""
+        """A gap between cycles over control.max_stall is a fault. The drives held the last
+        setpoint: the plan rests there, never resumes at its old speed or time."""
         lost = gap_s - self.period_s
         limit = self.cfg.control.max_stall_s
         if lost <= limit or self.state in (State.OFF, State.CONNECTING):
@@ -496,7 +495,8 @@ class Controller(LoopShell, Operations):
                         job.reply.wait(0).error if job.reply.wait(0) else "answered")
             return
         self._begin_motion(res, job.speed)
-        self._move = {"id": job.job_id, "active": True, "owner": job.owner, "result": None, "duration_s": res.duration_s,
+        self._move = {"id": job.job_id, "active": True, "owner": job.owner, "result": None,
+                      "duration_s": res.duration_s,
                       "elapsed_s": 0.0, "target": pose_dict(res.target)}
         self._event("move_start", f"move {job.job_id}")    # publishes the status
         job.reply.deliver()
