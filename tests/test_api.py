@@ -43,7 +43,8 @@ def err(line: bytes) -> api.RequestError:
 def test_valid_move_fills_defaults_and_keeps_si():
     r = api.parse_request(req("move", {"roll_rad": math.radians(5)}), SCHEMA)
     assert r.cmd == "move" and r.id == 1
-    assert r.args == {"roll_rad": pytest.approx(math.radians(5)), "relative": False, "speed": 1.0}
+    assert r.args == {"roll_rad": pytest.approx(math.radians(5)), "relative": False, "replace": False,
+                      "speed": 1.0}
 
 
 def test_commands_without_args_accept_missing_or_empty_args():
@@ -359,8 +360,11 @@ def test_client_count_is_bounded(server):
     for s in socks:  # make sure all three are accepted
         s.sendall(req("status") + b"\n")
         assert readline(s)["ok"]
+    # a fourth gets through (stop/status must): the longest idle one is told why and closed
     extra = raw(server.path)
-    r = readline(extra)
+    extra.sendall(req("status") + b"\n")
+    assert readline(extra)["ok"]
+    r = readline(socks[0])
     assert r["error"]["code"] == "too_many_clients" and "3" in r["error"]["message"]
     extra.close()
     socks[0].close()

@@ -36,6 +36,7 @@ def e2e_config(directory: Path) -> Path:
     data["drives"]["units"]["eds"] = str(ROOT / "config" / data["drives"]["units"]["eds"])
     data["telemetry"]["postmortem_dir"] = str(directory / "postmortem")
     data["control"]["deadline_miss_limit"] = 50
+    data["control"]["max_stall"] = "150 ms"   # a loaded host's 20-30 ms hiccups (a 250 ms SIGSTOP still trips it)
     path = directory / "joint-e2e.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
@@ -174,7 +175,7 @@ def test_enable_holds_but_motion_still_needs_pretension(c):
             break
         time.sleep(0.01)
     assert all(d["cia402_state"] == "Operation enabled" for d in st["drives"]), st["drives"]
-    assert st["state"] == "DISABLED" and not st["pretensioned"]
+    assert st["state"] == "HOLDING" and not st["pretensioned"]   # enabled, holding, not pretensioned
     e = refused(c, "move", {"roll_rad": math.radians(5)})
     assert "cdpsctl pretension" in e.message
 

@@ -221,7 +221,7 @@ def test_a_joint_outside_the_workspace_has_a_way_back(cfg):
     rig.until(lambda: ctl.planner.mode == "idle")
     assert rig.wait(ctl.submit(C.Disable())).ok
     rig.cycles(5)
-    out = (lim + D(0.5), 0.0, 0.0, ctl.planner.state.pose[3])
+    out = (lim + D(1.0), 0.0, 0.0, ctl.planner.state.pose[3])
     res = solve_statics(rig.model, out)
     ea = rig.model.axial_rigidity_n
     rig.drives.rest = [res.lengths_m[i] / (1 + res.tensions_n[i] / ea[i]) for i in range(4)]

@@ -277,10 +277,10 @@ class Controller(LoopShell, Operations):
     def _cycle_body(self, now: float, late: float) -> None:
         prev, self._prev_now = self._prev_now, now
         fb = self._read(now)
+        if prev is not None:          # first: a stall is the cause of what the drives report
+            self._check_stall(now - prev)
         self._estimate(now, fb)
         self._check_measured()
-        if prev is not None:
-            self._check_stall(now - prev)
         self._commands(now)
         self._procedures(now)
         if self._follow and self._hold is None:

@@ -84,6 +84,7 @@ class _Client:
     tokens_t: float = 0.0
     events: int = 0
     name: str = ""                 # "client N (pid P)": the owner of its moves
+    served: int = 0                # requests answered or handed to the loop
 
 
 def prepare_socket_path(path: Path, gid: int = -1) -> None:
@@ -306,7 +307,10 @@ class ApiServer:
                 # (nothing pending, nothing to send) makes room for the new one
                 idle = [c for c in self._clients.values() if c.pending is None and not c.outbuf and not c.inbuf]
                 if idle:
-                    old = min(idle, key=lambda c: c.last_activity_s)
+                    # a connection that never sent a request first, the newest of those (a flood
+                    # of idle connections replaces itself, not the clients before it); else the
+                    # longest idle
+                    old = min(idle, key=lambda c: (1, c.last_activity_s) if c.served else (0, -c.last_activity_s))
                     self.stats["evicted"] = self.stats.get("evicted", 0) + 1
                     try:
                         old.sock.send(api.encode_reply(api.error_reply(
@@ -439,6 +443,7 @@ class ApiServer:
 
     def _handle_line(self, c: _Client, line: bytes) -> None:
         self.stats["requests"] += 1
+        c.served += 1
         if line.endswith(b"\r"):
             line = line[:-1]
         try:
