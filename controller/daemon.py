@@ -43,21 +43,41 @@ SIM_TIMING = {"deadline_miss_limit": 500,          # 1 s of consecutive late cyc
               "drive_consumer_timeout_s": 2.0,     # drives: master heartbeat silent this long
               "drive_heartbeat_timeout_s": 1.0,    # master: a drive heartbeat this late
               "tpdo_timeout_cycles": 250}          # consecutive missing TPDOs (0.5 s at 500 Hz)
+# Without real-time scheduling a desktop's scheduler can hold the loop thread for hundreds of ms;
+# the simulated drives wait with it (they are stepped by the loop), so a long gap is harmless
+# there. With SCHED_FIFO granted the configured control.max_stall stays in force.
+SIM_DESKTOP_MAX_STALL_S = 2.0
+
+
+def realtime_grantable(cfg: Config) -> bool:
+    """Whether the configured SCHED_FIFO priority can be had by this process (root, or an
+    RLIMIT_RTPRIO that allows it); decided before the loop thread applies it."""
+    prio = cfg.control.realtime.sched_fifo_priority
+    if prio <= 0:
+        return False
+    if os.geteuid() == 0:
+        return True
+    import resource
+    soft, _hard = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    return soft == resource.RLIM_INFINITY or soft >= prio
 
 
 def sim_config(cfg: Config, channel: str | None = None, *, desktop_timing: bool = True) -> Config:
     """The configuration with the bus forced to an in-process virtual bus (cdpsd --sim) and,
     with ``desktop_timing``, the timing bounds of SIM_TIMING (a desktop without real-time
-    privileges must not fault by itself)."""
+    privileges must not fault by itself; without SCHED_FIFO also SIM_DESKTOP_MAX_STALL_S)."""
     ch = channel or f"cdps-sim-{os.getpid()}"
     cfg = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=ch))
     if not desktop_timing:
         return cfg
     t = SIM_TIMING
+    stall = cfg.control.max_stall_s if realtime_grantable(cfg) else max(cfg.control.max_stall_s,
+                                                                          SIM_DESKTOP_MAX_STALL_S)
     return replace(
         cfg,
         control=replace(cfg.control, deadline_miss_limit=max(cfg.control.deadline_miss_limit,
-                                                             t["deadline_miss_limit"])),
+                                                             t["deadline_miss_limit"]),
+                        max_stall_s=stall),
         drives=replace(cfg.drives,
                        drive_consumer_timeout_s=max(cfg.drives.drive_consumer_timeout_s, t["drive_consumer_timeout_s"]),
                        drive_heartbeat_timeout_s=max(cfg.drives.drive_heartbeat_timeout_s,
@@ -69,6 +89,7 @@ def sim_config(cfg: Config, channel: str | None = None, *, desktop_timing: bool 
 def sim_timing_text(cfg: Config) -> str:
     """The timing bounds in force, for the start-up log."""
     return (f"control.deadline_miss_limit {cfg.control.deadline_miss_limit} cycles, "
+            f"control.max_stall {cfg.control.max_stall_s * 1e3:g} ms, "
             f"drives.drive_consumer_timeout {cfg.drives.drive_consumer_timeout_s * 1e3:g} ms, "
             f"drives.drive_heartbeat_timeout {cfg.drives.drive_heartbeat_timeout_s * 1e3:g} ms, "
             f"interlocks.tpdo_timeout_cycles {cfg.interlocks.tpdo_timeout_cycles} cycles")
@@ -240,6 +261,7 @@ def run(argv: list[str] | None = None) -> int:
 
         rt = cfg.control.realtime.sched_fifo_priority
         server = ApiServer(sock_path, _Starting(), max_clients=cfg.daemon.max_clients,
+                           idle_timeout_s=cfg.daemon.idle_timeout_s,
                            max_message_bytes=cfg.daemon.max_message_bytes, group=cfg.daemon.group,
                            rt_priority=max(1, rt // 8) if rt else 0)  # below the loop: no GIL inversion
         server.bind()

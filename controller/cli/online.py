@@ -25,6 +25,7 @@ from controller.cli import helptext
 from controller.cli.errors import CliError, error_object, in_unit, quantity, report
 from controller.cli.progress import call_with_progress, info_text
 from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_text, tensions_text
+from controller.control.commands import MOVE_BASE_RULE
 from controller.service import api
 from controller.service.client import BadSocketPath, Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
 from controller.service.codes import EXIT_FAILED, EXIT_OK
@@ -250,7 +251,7 @@ def _simple(cmd: str, done_text: str) -> Callable[[Client, Any], int]:
         if args.json:
             _print_json({"ok": True, "result": res})
         else:
-            print(done_text)
+            print(done_text if done_text is not None else (res or {}).get("text", "stopped"))
             if cmd == "pretension" and isinstance(res, dict) and res.get("tensions_n"):
                 print(f"tensions     {tensions_text(res['tensions_n'])}")
                 if res.get("lift_m") is not None:
@@ -269,6 +270,8 @@ def _move(c: Client, args) -> int:
         raise CliError("give at least one of --roll, --pitch, --yaw, --lift", option="--roll")
     if args.relative:
         a["relative"] = True
+    if args.replace:
+        a["replace"] = True
     if args.speed is not None:
         a["speed"] = args.speed
     _check(c, "move", a, args)
@@ -523,19 +526,21 @@ def register(subparsers, ranges: str = "") -> None:
                 _simple("pretension", "pretensioned: READY"),
                 "Enable the drives if needed, go to the home pose and trim every cable to the configured "
                 "pretension (joint.pretension); required before any move. Shows the state while it runs."))
-    _common(add("stop", "jerk-limited stop, hold position (daemon)", _simple("stop", "stopping: holding position")))
+    _common(add("stop", "jerk-limited stop, hold position (daemon)", _simple("stop", None)))
     _common(add("reset", "acknowledge a fault: FAULT -> DISABLED (daemon)",
                 _simple("reset", "reset: DISABLED; run `cdpsctl pretension` before moving")))
 
     p = add("move", "jerk-limited move of the joint (daemon)", _move,
             "Plan and start a jerk-limited move to the given targets (absolute, or increments with "
             "--relative); axes not given keep their target. Refused beyond the configured limits, "
-            "naming the limit.", ranges)
+            f"naming the limit. During a move: {MOVE_BASE_RULE}.", ranges)
     p.add_argument("--roll", type=ang, help="roll target, e.g. 5deg, 0.05rad")
     p.add_argument("--pitch", type=ang, help="pitch target, e.g. -3deg")
     p.add_argument("--yaw", type=ang, help="yaw target, e.g. 10deg")
     p.add_argument("--lift", type=length, help="lift target, e.g. 52mm (default: keep, or auto-lift)")
-    p.add_argument("--relative", action="store_true", help="targets are increments of the current target")
+    p.add_argument("--relative", action="store_true",
+                   help="targets are increments of the current target (of the move in flight's target)")
+    p.add_argument("--replace", action="store_true", help="take over a move another client has in flight")
     p.add_argument("--speed", type=_fraction, help="0.5 or 50%%: fraction of the configured velocity/"
                                                    "acceleration/jerk limits (default 1)")
     p.add_argument("--wait", action="store_true", help="wait for the end; print the final pose and tensions")

@@ -11,6 +11,7 @@ EXIT_OK = 0            # success
 EXIT_FAILED = 1        # refused or failed: the message names the limit or the cause
 EXIT_USAGE = 2         # bad input or configuration: the message names the option and the allowed values
 EXIT_NOT_RUNNING = 3   # cdpsctl: the daemon is not running (the message says how to start it)
+EXIT_BUSY = 4          # cdpsctl: the daemon refused the connection (too_many_clients): retry later
 
 # error.code -> exit code. API codes (controller.service.api.ERROR_CODES) plus cdpsctl's own:
 # "failed" (a client-side failure: lost connection, no answer, a file not written) and
@@ -19,7 +20,7 @@ EXIT_FOR_CODE: Mapping[str, int] = {
     "bad_json": EXIT_USAGE, "too_large": EXIT_USAGE, "bad_version": EXIT_USAGE, "invalid": EXIT_USAGE,
     "bad_request": EXIT_USAGE,
     "refused": EXIT_FAILED, "busy": EXIT_FAILED, "timeout": EXIT_FAILED, "unavailable": EXIT_FAILED,
-    "too_many_clients": EXIT_FAILED, "shutting_down": EXIT_FAILED, "internal": EXIT_FAILED,
+    "too_many_clients": EXIT_BUSY, "shutting_down": EXIT_FAILED, "internal": EXIT_FAILED,
     "failed": EXIT_FAILED,
     "not_running": EXIT_NOT_RUNNING,
 }
@@ -36,4 +37,4 @@ def exit_code_for(error: Mapping[str, Any]) -> int:
     return EXIT_FOR_CODE.get(code, EXIT_FAILED)
 
 
-__all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_NOT_RUNNING", "EXIT_FOR_CODE", "exit_code_for"]
+__all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_NOT_RUNNING", "EXIT_BUSY", "EXIT_FOR_CODE", "exit_code_for"]
