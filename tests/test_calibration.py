@@ -37,7 +37,8 @@ def _samples(model, plan, truth, noise=0.06, seed=1):
 
 
 def test_recovers_known_parameters_within_3_sigma(model):
-    specs = [s for s in K.param_specs(model) if not s.name.startswith("tension_bias")]
+    specs = [s for s in K.param_specs(model)
+             if not s.name.startswith("tension_bias") and s.name not in ("drive_friction", "routing_length")]
     truth = K.prior_values(model, specs)
     truth.update(spring_free_length=model.free_length_m - 0.004, spring_rate=model.spring_rate_n_per_m * 1.1,
                  mass=0.8, com_along_shaft=0.02, axial_rigidity_1=4000.0, axial_rigidity_2=3500.0,
@@ -108,3 +109,24 @@ def test_calibration_of_other_drives_or_geometry_is_refused_naming_what_differs(
     with pytest.raises(ConfigError, match=r"calibration.parameters.spring_rate.*N/m"):
         apply_calibration(cfg, doc)
     assert identity(cfg) == doc["identity"]
+
+
+def _row(lift, v, rest, ten):
+    return {"velocity_planned": [0.0, 0.0, 0.0, v], "rest_lengths_measured_m": list(rest),
+            "tensions_measured_n": list(ten),
+            "pose_planned": {"roll_rad": 0.0, "pitch_rad": 0.0, "yaw_rad": 0.0, "lift_m": lift}}
+
+
+def test_sweep_samples_are_the_cruise_past_the_skip_averaged_with_the_motion_sign():
+    from controller.cli.calibrate import _windows
+    rows = [_row(0.040 + 1e-4 * k, 0.004 if 5 <= k <= 95 else 0.001, [0.15 + 1e-5 * k] * 4, [20.0 + 0.01 * k] * 4)
+            for k in range(101)]
+    got = _windows(rows, 2, 1e-3)
+    # cruise k = 5..95, skip 1 mm (10 rows): k = 15..95, two windows 15..55 and 56..95
+    assert len(got) == 2 and all(s.moving and s.signs == (-1, -1, -1, -1) for s in got)
+    assert got[0].tensions_n[0] == pytest.approx(20.0 + 0.01 * 35.0)
+    assert got[1].pose[3] == pytest.approx(0.040 + 1e-4 * 75.5)
+    down = [_row(r["pose_planned"]["lift_m"], -r["velocity_planned"][3], r["rest_lengths_measured_m"],
+                 r["tensions_measured_n"]) for r in reversed(rows)]
+    assert all(s.signs == (1, 1, 1, 1) for s in _windows(down, 2, 1e-3))
+    assert _windows(rows[:12], 2, 1e-3) == []          # too short a cruise: nothing, not a guess

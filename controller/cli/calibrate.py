@@ -20,17 +20,22 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from controller.control.calibration import Sample, approach_signs, default_plan, fit, param_specs
 from controller.model.kinematics import Pose
 from controller.service.codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
 
-__all__ = ["register", "run_excitation", "ClientPort", "read_plan", "calibrate"]
+__all__ = ["register", "run_excitation", "settle", "ClientPort", "read_plan", "calibrate"]
 
-SETTLE_S = 0.4      # after arrival, before sampling: the structure's transients decay in ~50 ms
-SAMPLES = 5         # status snapshots averaged per pose
-DEFAULT_POSES = 20
+SETTLE_RATE_N_S = 1.0   # at rest: every tension changes by less than this (the servo settles in ~0.5-1 s)
+SETTLE_TIMEOUT_S = 1.5
+SWEEP_SPEED = 0.25      # of the lift velocity limit: slow enough to be quasi-static, fast enough
+                        # that the motors run beyond their friction's linear zone
+WINDOWS = 4             # averaged samples per sweep
+SKIP_M = 1.0e-3         # lift after the cruise begins before sampling
+DEFAULT_POSES = 12
 
 
 class ClientPort:
@@ -39,12 +44,14 @@ class ClientPort:
     def __init__(self, client, sleep: Callable[[float], None] = time.sleep):
         self.c, self.sleep = client, sleep
 
-    def move(self, pose: Sequence[float]) -> str | None:
-        """Move to ``pose`` (absolute, every axis) and wait; None on arrival, else why not."""
+    def move(self, pose: Sequence[float], speed: float = 1.0,
+             on_status: Callable[[dict], None] | None = None) -> str | None:
+        """Move to ``pose`` (absolute, every axis) and wait; None on arrival, else why not.
+        ``on_status``: called with every status polled while the move runs."""
         from controller.service.client import CommandFailed
         try:
             res = self.c.call("move", {"roll_rad": pose[0], "pitch_rad": pose[1], "yaw_rad": pose[2],
-                                       "lift_m": pose[3]})
+                                       "lift_m": pose[3], "speed": speed})
         except CommandFailed as e:
             return e.message
         mid = res.get("move_id")
@@ -56,7 +63,9 @@ class ClientPort:
                 return f"fault: {(st.get('active_fault') or {}).get('cause')}"
             if mv.get("id") == mid and not mv.get("active"):
                 return None if mv.get("result") == "arrived" else f"move {mv.get('result')}"
-            self.sleep(0.02)
+            if on_status is not None and mv.get("id") == mid:
+                on_status(st)
+            self.sleep(0.0 if on_status is not None else 0.02)
         return "the move did not finish in time"
 
     def status(self) -> dict:
@@ -66,41 +75,82 @@ class ClientPort:
         self.sleep(seconds)
 
 
-def _average(port, n: int, every_s: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    rest, ten = [0.0] * 4, [0.0] * 4
-    for k in range(n):
-        if k:
-            port.wait(every_s)
-        st = port.status()
-        for i in range(4):
-            rest[i] += st["rest_lengths_cmd_m"][i] / n
-            ten[i] += st["tensions_measured_n"][i] / n
-    return tuple(rest), tuple(ten)
+def settle(port, *, rate_n_per_s: float = SETTLE_RATE_N_S, window_s: float = 0.1,
+           timeout_s: float = SETTLE_TIMEOUT_S) -> float:
+    """Wait until every measured tension changes by less than ``rate_n_per_s`` over
+    ``window_s`` (the servo and the structure have come to rest); the time waited (s)."""
+    last = port.status()["tensions_measured_n"]
+    waited = 0.0
+    while waited < timeout_s:
+        port.wait(window_s)
+        waited += window_s
+        now = port.status()["tensions_measured_n"]
+        if max(abs(a - b) for a, b in zip(now, last)) <= rate_n_per_s * window_s:
+            break
+        last = now
+    return waited
 
 
-def run_excitation(port, plan: Sequence[tuple[Pose, Pose, Pose]], *, settle_s: float = SETTLE_S,
-                   samples: int = SAMPLES, log: Callable[[str], None] | None = None):
-    """Visit every pose of ``plan`` from above and from below; (samples, refused) where refused
-    lists {"pose", "reason"} of the poses the daemon did not reach."""
+def _windows(rows: list[dict], n: int, skip_m: float) -> list[Sample]:
+    """Cruise samples of one sweep averaged in ``n`` windows: kept are the statuses at the
+    sweep's cruise speed, past ``skip_m`` of lift from where the cruise began (the capstan
+    reaches its bound and the servo its steady lag there)."""
+    if not rows:
+        return []
+    vmax = max(abs(r["velocity_planned"][3]) for r in rows)
+    cruise = [r for r in rows if abs(r["velocity_planned"][3]) >= 0.98 * vmax
+              and None not in r["rest_lengths_measured_m"]]
+    if len(cruise) < 2 * n:
+        return []
+    z0 = cruise[0]["pose_planned"]["lift_m"]
+    cruise = [r for r in cruise if abs(r["pose_planned"]["lift_m"] - z0) >= skip_m]
+    if len(cruise) < 2 * n:
+        return []
+    first, last = cruise[0]["rest_lengths_measured_m"], cruise[-1]["rest_lengths_measured_m"]
+    signs = approach_signs(first, last)
+    if 0 in signs:
+        return []
+    out = []
+    for w in np.array_split(np.arange(len(cruise)), n):
+        sel = [cruise[k] for k in w]
+        pose = [float(np.mean([r["pose_planned"][a] for r in sel])) for a in _AXES]
+        rest = [float(np.mean([r["rest_lengths_measured_m"][i] for r in sel])) for i in range(4)]
+        ten = [float(np.mean([r["tensions_measured_n"][i] for r in sel])) for i in range(4)]
+        out.append(Sample(tuple(pose), tuple(rest), tuple(ten), signs, True))  # type: ignore[arg-type]
+    return out
+
+
+_AXES = ("roll_rad", "pitch_rad", "yaw_rad", "lift_m")
+
+
+def run_excitation(port, plan: Sequence[tuple[Pose, Pose, Pose]], *, sweep_speed: float = SWEEP_SPEED,
+                   windows: int = WINDOWS, skip_m: float = SKIP_M, log: Callable[[str], None] | None = None):
+    """Sweep every pose of ``plan`` in lift, from below to above (every cable paid out) and
+    back (wound in), at a slow constant speed, and sample on the way: with the drums turning
+    the hole friction sits on its bound of known sign; a drum at rest may hold any tension
+    inside the friction band (its final few micrometres of servo settling decide), so static
+    samples do not separate friction from load. (samples, refused) where refused lists
+    {"pose", "reason"} of the poses the daemon did not reach."""
     out: list[Sample] = []
     refused: list[dict] = []
     for k, (target, above, below) in enumerate(plan):
-        for via in (above, below):
-            why = port.move(via)
-            if why is None:
-                port.wait(0.05)
-                before = tuple(port.status()["rest_lengths_cmd_m"])
-                why = port.move(target)
+        why = port.move(below)
+        got: list[Sample] = []
+        for b in (above, below):
             if why is not None:
-                refused.append({"pose": list(target), "via": list(via), "reason": why})
-                if log:
-                    log(f"pose {k + 1}: skipped ({why})")
                 break
-            port.wait(settle_s)
-            rest, ten = _average(port, samples, 0.02)
-            out.append(Sample(tuple(target), rest, ten, approach_signs(before, rest)))  # type: ignore[arg-type]
+            settle(port)
+            rows: list[dict] = []
+            why = port.move(b, sweep_speed, rows.append)
+            got += _windows(rows, windows, skip_m)
+        if why is not None:
+            refused.append({"pose": list(target), "reason": why})
+            if log:
+                log(f"pose {k + 1}: skipped ({why})")
+            continue
+        out += got
         if log:
-            log(f"pose {k + 1}/{len(plan)} measured")
+            log(f"pose {k + 1}/{len(plan)} measured ({len(got)} samples)")
     return out, refused
 
 
@@ -144,7 +194,8 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True) -> dict:
     t1 = time.monotonic()
     if len(samples) < 4:
         raise RuntimeError(f"only {len(samples)} poses measured ({len(refused)} refused): too few to fit")
-    res = fit(model, samples, specs=param_specs(model, per_cable_ea=per_cable_ea))
+    res = fit(model, samples, specs=param_specs(model, per_cable_ea=per_cable_ea),
+              pretension_n=cfg.joint.pretension_n)
     summary = res.summary()
     base = _base_offsets(cfg)
     for p in summary["parameters"]:

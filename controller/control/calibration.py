@@ -39,23 +39,26 @@ _NO_EQUILIBRIUM_N = 1e3    # predicted tension where the model has no equilibriu
 
 @dataclass(frozen=True, slots=True)
 class Sample:
-    """One settled measurement: commanded pose (rad, m), the four rest lengths read from the
-    drives (m, configured zero), measured tensions (N) and approach signs (+1 wound in, -1
-    paid out, 0 unknown)."""
+    """One measurement: commanded pose (rad, m; the equilibrium's starting guess), the four
+    rest lengths measured by the drives (m, configured zero), measured drum tensions (N),
+    approach signs (+1 wound in, -1 paid out, 0 unknown) and whether the drums were turning
+    (a sweep sample: the capstan slips on its bound and the motor's Coulomb friction acts)."""
 
     pose: tuple[float, float, float, float]
     rest_m: tuple[float, float, float, float]
     tensions_n: tuple[float, float, float, float]
     signs: tuple[int, int, int, int] = (0, 0, 0, 0)
+    moving: bool = False
 
     def to_dict(self) -> dict:
         return {"pose": list(self.pose), "rest_m": list(self.rest_m),
-                "tensions_n": list(self.tensions_n), "signs": list(self.signs)}
+                "tensions_n": list(self.tensions_n), "signs": list(self.signs), "moving": self.moving}
 
     @classmethod
     def from_dict(cls, d: dict) -> Sample:
         return cls(tuple(float(x) for x in d["pose"]), tuple(float(x) for x in d["rest_m"]),  # type: ignore[arg-type]
-                   tuple(float(x) for x in d["tensions_n"]), tuple(int(x) for x in d.get("signs", (0,) * 4)))  # type: ignore[arg-type]
+                   tuple(float(x) for x in d["tensions_n"]), tuple(int(x) for x in d.get("signs", (0,) * 4)),  # type: ignore[arg-type]
+                   bool(d.get("moving", False)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,6 +87,8 @@ def param_specs(model: JointModel, *, per_cable_ea: bool = True) -> tuple[ParamS
         out.append(ParamSpec("axial_rigidity", "N", 0.05 * ea0, 0.8 * ea0, 50))
     out += [ParamSpec(f"zero_offset_{i + 1}", "m", 1e-4, 3e-3, 85) for i in range(4)]
     out.append(ParamSpec("hole_friction", "1", 0.01, 0.5, 40))
+    out.append(ParamSpec("drive_friction", "N", 0.1, 3.0, 35))
+    out.append(ParamSpec("routing_length", "m", 5e-3, 0.5, 45))
     out += [ParamSpec(f"tension_bias_{i + 1}", "N", 0.1, 3.0, 10) for i in range(4)]
     return tuple(out)
 
@@ -115,7 +120,7 @@ def apply_values(model: JointModel, values: dict[str, float]) -> JointModel:
     """``model`` with the physical parameters of ``values`` (offsets, friction and biases are
     not part of the model; the caller applies them to the drives)."""
     ea = list(model.axial_rigidity_n)
-    if "axial_rigidity" in values:
+    if values.get("axial_rigidity") is not None:
         ea = [values["axial_rigidity"]] * 4
     for i in range(4):
         ea[i] = values.get(f"axial_rigidity_{i + 1}", ea[i])
@@ -145,7 +150,7 @@ def approach_signs(rest_before_m: Sequence[float], rest_after_m: Sequence[float]
 # ----------------------------------------------------------------------------- plan
 def default_plan(model: JointModel, n_poses: int, *, pretension_n: float, lift_min_m: float,
                  lift_max_m: float, max_tilt_rad: float = math.radians(12.0),
-                 max_yaw_rad: float = math.radians(25.0), approach_m: float = 0.003,
+                 max_yaw_rad: float = math.radians(25.0), approach_m: float = 0.004,
                  seed: int = 15, lift_offsets_m: Sequence[float] = (-0.010, 0.0, -0.005, 0.003),
                  lift_margin_m: float = 0.008) -> list[tuple[Pose, Pose, Pose]]:
     """``n_poses`` static poses over tilt, yaw and lift, each as (target, from-above,
@@ -176,30 +181,45 @@ def default_plan(model: JointModel, n_poses: int, *, pretension_n: float, lift_m
 
 # ----------------------------------------------------------------------------- model
 def predict(model: JointModel, values: dict[str, float], samples: Sequence[Sample],
-            guesses: list | None = None) -> np.ndarray:
+            guesses: list | None = None, *, pretension_n: float = 0.0) -> np.ndarray:
     """Predicted drum tensions (N), shape (len(samples), 4). ``guesses``: per-sample starting
-    poses, updated in place with the solutions (warm start)."""
+    poses, updated in place with the solutions (warm start). ``pretension_n``: the tension at
+    which the encoders were zeroed (the routing's stretch there is inside the zero)."""
     m = apply_values(model, values)
     off = [values.get(f"zero_offset_{i + 1}", 0.0) for i in range(4)]
     bias = [values.get(f"tension_bias_{i + 1}", 0.0) for i in range(4)]
     mu = values.get("hole_friction", 0.0)
+    fd = values.get("drive_friction", 0.0)
+    lr = values.get("routing_length", 0.0)
+    ea = m.axial_rigidity_n
     out = np.empty((len(samples), 4))
     for j, s in enumerate(samples):
         u = [s.rest_m[i] + off[i] for i in range(4)]
         g = guesses[j] if guesses is not None else Pose(*s.pose)
-        try:
-            pose, T, _ = elastic_equilibrium(m, u, g)
-        except RuntimeError:
+        k, T, pose = (1.0,) * 4, (pretension_n,) * 4, g
+        # the routing (drum to base hole) stretches too: its material moves into the span as
+        # the drum tension k T rises above the zeroing tension (fixed point; the coupling is
+        # the routing's share of the compliance, a few per cent, so three passes converge)
+        for _pass in range(3 if lr else 1):
+            ue = [u[i] + lr * (1.0 / (1.0 + pretension_n / ea[i]) - 1.0 / (1.0 + max(k[i] * T[i], 0.0) / ea[i]))
+                  for i in range(4)] if lr else u
             try:
-                pose, T, _ = elastic_equilibrium(m, u, Pose(*s.pose), max_iter=80)
-            except RuntimeError:  # no equilibrium for these values: far from the data
-                out[j, :] = _NO_EQUILIBRIUM_N
-                continue
+                pose, T, _n = elastic_equilibrium(m, ue, pose)
+            except RuntimeError:
+                try:
+                    pose, T, _n = elastic_equilibrium(m, ue, Pose(*s.pose), max_iter=80)
+                except RuntimeError:  # no equilibrium for these values: far from the data
+                    T = None
+                    break
+            beta = wrap_angles(m, pose) if mu else (0.0,) * 4
+            k = tuple(math.exp(s.signs[i] * mu * beta[i]) for i in range(4))
+        if T is None:
+            out[j, :] = _NO_EQUILIBRIUM_N
+            continue
         if guesses is not None:
             guesses[j] = pose
-        beta = wrap_angles(m, pose) if mu else (0.0,) * 4
         for i in range(4):
-            out[j, i] = T[i] * math.exp(s.signs[i] * mu * beta[i]) + bias[i]
+            out[j, i] = T[i] * k[i] + bias[i] + (s.signs[i] * fd if s.moving else 0.0)
     return out
 
 
@@ -245,7 +265,7 @@ class FitResult:
                 "residual_std_n": self.rms_n}
 
 
-def _solve(model, specs, free, fixed_vals, samples, meas, x0):
+def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0):
     from scipy.optimize import least_squares
 
     names = [specs[k].name for k in free]
@@ -259,7 +279,7 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0):
         return v
 
     def fun(x):
-        return (meas - predict(model, values_of(x), samples, guesses)).ravel()
+        return (meas - predict(model, values_of(x), samples, guesses, pretension_n=pretension_n)).ravel()
 
     bound = np.array([specs[k].plausible / specs[k].scale for k in free])
     r = least_squares(fun, x0, method="trf", bounds=(-bound, bound), x_scale=1.0, diff_step=1e-5,
@@ -268,17 +288,20 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0):
 
 
 def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSpec] | None = None,
-        hold: dict[str, str] | None = None, correlation_limit: float = CORRELATION_LIMIT) -> FitResult:
+        hold: dict[str, str] | None = None, correlation_limit: float = CORRELATION_LIMIT,
+        pretension_n: float = 0.0) -> FitResult:
     """Fit the parameters of ``specs`` (default: all of :func:`param_specs`) to ``samples``.
     ``hold``: names held at their prior from the start, with the reason. Parameters the data
     cannot separate are held too (the lower priority of a correlated pair), one at a time."""
     specs = tuple(specs) if specs is not None else param_specs(model)
     prior = prior_values(model, specs)
     meas = np.array([s.tensions_n for s in samples], dtype=float)
-    before = meas - predict(model, prior, samples)
+    before = meas - predict(model, prior, samples, pretension_n=pretension_n)
     held: dict[str, str] = dict(hold or {})
     if not any(s.signs[i] for s in samples for i in range(4)) and "hole_friction" not in held:
         held["hole_friction"] = "no sample was approached from a known side"
+    if not any(s.moving for s in samples):
+        held.setdefault("drive_friction", "no sample was taken with the drums turning")
     while True:
         free = [k for k, s in enumerate(specs) if s.name not in held]
         n_res = meas.size
@@ -286,10 +309,10 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
             for k in free:
                 held.setdefault(specs[k].name, f"{n_res} residuals cannot fit {len(free)} parameters")
             vals, sig, corr_names, corr = dict(prior), {}, [], np.zeros((0, 0))
-            after = meas - predict(model, vals, samples)
+            after = meas - predict(model, vals, samples, pretension_n=pretension_n)
             s2 = float(np.mean(after ** 2))
             break
-        r, vals, scale = _solve(model, specs, free, prior, samples, meas, np.zeros(len(free)))
+        r, vals, scale = _solve(model, specs, free, prior, samples, meas, np.zeros(len(free)), pretension_n)
         J = r.jac
         dof = max(1, n_res - len(free))
         s2 = float(np.sum(r.fun ** 2) / dof)
@@ -332,7 +355,7 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
             held[specs[k].name] = (f"sigma {sig[specs[k].name]:.3g} {specs[k].unit} beyond its plausible "
                                    f"range {specs[k].plausible:.3g} {specs[k].unit}")
             continue
-        after = meas - predict(model, vals, samples)
+        after = meas - predict(model, vals, samples, pretension_n=pretension_n)
         break
     params = tuple(FitParameter(s.name, float(vals[s.name]), s.unit,
                                 math.nan if s.name in held else sig.get(s.name, math.nan),

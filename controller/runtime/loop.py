@@ -557,7 +557,8 @@ class Controller(LoopShell, Operations):
             lengths_planned_m=tuple(self._lengths_planned), rest_lengths_cmd_m=tuple(self._cmd_rest),
             move=mv, faults=self.history.snapshot(), active_fault=self.history.active,
             drives=drives_status(self.drives), cycle=self._stats, trims_m=tuple(self.trims),
-            velocity_planned=tuple(self.planner.state.velocity))
+            velocity_planned=tuple(self.planner.state.velocity),
+            rest_lengths_measured_m=tuple(self._meas.rest_m))
 
     def _publish(self) -> None:
         self._status = self._make_status()

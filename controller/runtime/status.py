@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -53,6 +54,7 @@ class Status:
     cycle: CycleStats
     trims_m: tuple = (0.0, 0.0, 0.0, 0.0)
     velocity_planned: tuple = (0.0, 0.0, 0.0, 0.0)  # rad/s, rad/s, rad/s, m/s (chart order)
+    rest_lengths_measured_m: tuple = (math.nan,) * 4  # from the drives' positions, same cycle as the tensions
 
     def to_dict(self) -> dict:
         return {
@@ -66,6 +68,7 @@ class Status:
             "rest_lengths_cmd_m": [float(x) for x in self.rest_lengths_cmd_m],
             "trims_m": [float(x) for x in self.trims_m],
             "velocity_planned": [float(x) for x in self.velocity_planned],
+            "rest_lengths_measured_m": [None if x != x else float(x) for x in self.rest_lengths_measured_m],
             "move": dict(self.move),
             "faults": [f.to_dict() for f in self.faults],
             "active_fault": None if self.active_fault is None else self.active_fault.to_dict(),
