@@ -308,8 +308,12 @@ def _poses(text: str) -> int:
 
 
 def register(subparsers) -> None:
+    from controller.cli.helptext import epilog
     from controller.cli.online import _common
-    p = subparsers.add_parser("calibrate", help="identify the joint from its own measurements (daemon)")
+    p = subparsers.add_parser("calibrate", help="identify the joint from its own measurements (daemon)",
+                              description="Identify the joint from its own measurements (daemon): visit a plan "
+                              "of poses, fit the model, and optionally write the calibration file cdpsd applies "
+                              "at start.", epilog=epilog(online=True))
     p.add_argument("--poses", type=_poses, default=DEFAULT_POSES,
                    help=f"poses of the default plan (default {DEFAULT_POSES})")
     p.add_argument("--plan", metavar="FILE", help="YAML list of poses {roll, pitch, yaw, lift} with units")
