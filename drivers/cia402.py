@@ -495,8 +495,9 @@ class Cia402Master(DriveSet):
         out = list(self._events)
         self._events.clear()
         if self._events_dropped:
-            out.insert(0, DriveEvent(self._clock(), None, "overflow",
-                                     f"{self._events_dropped} older events dropped (queue full)"))
+            text = f"{self._events_dropped} older events dropped (queue full)"
+            log.warning("%s", text)
+            out.insert(0, DriveEvent(self._clock(), None, "overflow", text))
             self._events_dropped = 0
         return out
 

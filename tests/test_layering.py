@@ -44,9 +44,12 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     "controller.config_types": ("controller.model", "controller.units"),
     # YAML -> config_types, and the builders from a config to the model and to the drivers' settings.
     "controller.config": ("controller.config_types", "controller.model", "controller.units",
-                          "controller.config_paths", "controller.config_yaml", "drivers.pdo", "drivers.settings",
+                          "controller.config_paths", "controller.config_yaml", "controller.model_build",
+                          "drivers.pdo", "drivers.settings",
                           # the ROS bridge owns its naming rules (namespace, endpoints); the loader applies them
                           "controller.service.ros.config", "controller.service.ros.keys"),
+    # The joint model from the configuration (the load-time glue to the physics).
+    "controller.model_build": ("controller.config_types", "controller.model"),
     # cdpsd --check-config: the configuration resolved, with derived values and the bus budget.
     "controller.check_config": ("controller.config", "controller.config_types", "controller.model",
                                 "controller.units", "drivers.busload"),

@@ -155,6 +155,9 @@ def test_realtime_thread_counts_overruns_and_faults(cfg, tmp_path):
     control.deadline_miss_limit (5) consecutive misses fault."""
     from controller.runtime.loop import Controller
     c = _loop_cfg(cfg, tmp_path, rate_hz=50.0)
+    # a 50 ms cycle is also a stall beyond the default control.max_stall (20 ms): raised here so
+    # that the deadline accounting, not the stall check, is what faults
+    c = replace(c, control=replace(c.control, max_stall_s=1.0))
     period = 1.0 / 50.0
     drives = _OverrunDrives(c, model_from_joint(c.joint))
     ctl = Controller(c, drives, realtime=False)

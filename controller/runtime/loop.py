@@ -296,8 +296,7 @@ class Controller(LoopShell, Operations):
         # the validation budget is the controller's: the drive I/O (or a simulator standing
         # in for the drives) does not count against it
         self._t_cycle0 = time.perf_counter()
-        for ev in self.drives.events():
-            log.info("drive %s %s: %s", ev.node_id, ev.kind, ev.text)
+        self.drives.events()  # drained: the drive set logs each event once, when it happens
         return fb
 
     def _estimate(self, now: float, fb) -> None:
