@@ -16,18 +16,26 @@ POWER_TARGETS = ("enabled", "disabled", "quick_stop")
 
 
 class DriveError(RuntimeError):
-    """A drive-set failure; the message names the node and the step (boot, SDO, NMT, ...)."""
+    """A drive-set failure; the message names the node and the step (boot, SDO, NMT, ...).
 
-    def __init__(self, message: str, node_id: int | None = None, step: str | None = None) -> None:
+    code: a stable machine-readable code (e.g. E_COMMISSIONING); problems: every finding
+    behind it, one line each naming the node and the object (start-up lists them all)."""
+
+    def __init__(self, message: str, node_id: int | None = None, step: str | None = None, *,
+                 code: str = "E_DRIVE", problems: tuple[str, ...] = ()) -> None:
         super().__init__(message)
         self.node_id = node_id
         self.step = step
+        self.code = code
+        self.problems = tuple(problems)
 
 
 @dataclass(frozen=True, slots=True)
 class DriveEvent:
     """Something worth telling the operator. kind: emcy, heartbeat_lost, heartbeat_back, nmt,
-    transition, refusal, reached, timeout, fault_reset, garbage, tpdo_missed, overflow, info."""
+    transition, refusal, reached, timeout, fault_reset, garbage, tpdo_missed, overflow, info,
+    can_error (an error frame: error-passive, bus-off, restart, ...), send_failed (the bus
+    refused a frame: TX queue full / ENOBUFS, interface down)."""
 
     time_s: float
     node_id: int | None
@@ -78,6 +86,11 @@ class DriveFeedback:
     emcy_count: int = 0
     fault: bool = False                   # statusword in Fault / Fault reaction active
     garbage_frames: int = 0               # frames on this drive's COB-IDs that could not be decoded
+    # capabilities found at start-up (drivers.startup): torque feed-forward 0x60B2 mapped,
+    # how the drive learns the cycle ("0x60C2" | "0x1006" | "SYNC"), limits written in the drive
+    torque_ff: bool = True
+    interpolation: str = "0x60C2"
+    drive_limits: bool = False
 
 
 @dataclass(frozen=True, slots=True)

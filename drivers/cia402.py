@@ -34,7 +34,8 @@ from .heartbeat import ProducerClock, heartbeat_late
 from .pdo import (NMT, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_START,
                   NMT_STATE_NAMES, RPDO, TPDO, DriveScale, SetpointError, emcy_cob_id,
                   heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id)
-from .sdo_setup import apply_plan, config_plan
+from .startup import (DEFAULT_RPDO, DEFAULT_TPDO, NodeResult, commission, node_plan, rpdo_packer,
+                      tpdo_unpacker)
 
 __all__ = ["Cia402Master"]
 
@@ -79,15 +80,10 @@ class Cia402Master(DriveSet):
         self.cycle_period_s = cycle_period_s
         self._clock = clock
         self._scales = tuple(DriveScale.from_config(d) for d in self._nodes)
-        try:
-            self._plans = tuple(config_plan(
-                d.node_id, s.rated_torque_mnm, cycle_period_s,
-                master_node_id=drives_cfg.master_node_id,
-                consumer_timeout_s=drives_cfg.drive_consumer_timeout_s,
-                producer_period_s=drives_cfg.drive_heartbeat_period_s)
-                for d, s in zip(self._nodes, self._scales))
-        except ValueError as e:
-            raise DriveError(str(e), step="config") from None
+        self._limits_counts: list[tuple[int, int] | None] = [None] * self._n
+        self._max_torque_permille: list[int | None] = [None] * self._n
+        self._plans = self._make_plans()
+        self.commissioning: tuple[NodeResult, ...] = ()
         self._owns_bus = bus is None
         self._bus = bus if bus is not None else open_bus(bus_cfg, ids, trace_path=trace_path)
         self._hb_timeout_s = drives_cfg.drive_heartbeat_timeout_s
@@ -98,6 +94,9 @@ class Cia402Master(DriveSet):
         self._seq = tuple(pw.PowerSequencer(d.node_id, drives_cfg.state_timeout_s) for d in self._nodes)
         self._sync = _msg(0x080, b"")
         self._rpdo = tuple(_msg(rpdo_cob_id(d.node_id), bytes(8)) for d in self._nodes)
+        self._rpdo_pack = [rpdo_packer(DEFAULT_RPDO)] * self._n
+        self._tpdo_unpack = [tpdo_unpacker(DEFAULT_TPDO)] * self._n
+        self._tpdo_len = [8] * self._n
         self._master_hb = _msg(heartbeat_cob_id(drives_cfg.master_node_id), bytes([0x05]))
         self._hb_clock = ProducerClock(drives_cfg.master_heartbeat_period_s)
         self._targets = [0] * self._n
@@ -119,6 +118,45 @@ class Cia402Master(DriveSet):
         self.cycles = 0
         self.frames_rx = 0
         self.frames_ignored = 0           # frames of other devices (no kernel filter, virtual bus)
+
+    # ------------------------------------------------------------------ plans
+    def _make_plans(self):
+        cfg = self._drives_cfg
+        try:
+            return tuple(node_plan(
+                d.node_id, d.cable, self.cycle_period_s, rated_torque_mnm=s.rated_torque_mnm,
+                master_node_id=cfg.master_node_id, consumer_timeout_s=cfg.drive_consumer_timeout_s,
+                producer_period_s=cfg.drive_heartbeat_period_s,
+                extra=tuple(getattr(d, "sdo_writes", ())),
+                position_limits_counts=self._limits_counts[i],
+                max_torque_permille=self._max_torque_permille[i])
+                for i, (d, s) in enumerate(zip(self._nodes, self._scales)))
+        except ValueError as e:
+            raise DriveError(str(e), step="config", code="E_CONFIG") from None
+
+    def set_drive_limits(self, rest_ranges_m: Sequence[tuple[float, float]], max_tension_n: float) -> None:
+        """Defence in depth, before start(): per drive the allowed rest-length range (m) becomes
+        software position limits 0x607D (counts, in the drive's direction) and the tension ceiling
+        (N) becomes max torque 0x6072 (per mille of rated torque); both read back at start-up."""
+        if self.started:
+            raise DriveError("set_drive_limits(): call before start()", step="config", code="E_CONFIG")
+        if len(rest_ranges_m) != self._n or not max_tension_n > 0:
+            raise DriveError(f"set_drive_limits(): need {self._n} (min, max) rest lengths and a "
+                             f"tension > 0 N, got {len(rest_ranges_m)} and {max_tension_n!r}",
+                             step="config", code="E_CONFIG")
+        for i, ((lo, hi), sc) in enumerate(zip(rest_ranges_m, self._scales)):
+            if not lo < hi:
+                raise DriveError(f"set_drive_limits(): {self._who(i)}: need min < max rest length, "
+                                 f"got {lo!r}..{hi!r} m", self._nodes[i].node_id, "config", code="E_CONFIG")
+            try:
+                a, b = sc.counts_from_length(lo), sc.counts_from_length(hi)
+            except SetpointError as e:
+                raise DriveError(f"set_drive_limits(): {e}", self._nodes[i].node_id, "config",
+                                 code="E_CONFIG") from None
+            self._limits_counts[i] = (min(a, b), max(a, b))
+            self._max_torque_permille[i] = min(0xFFFF, max(1, round(
+                sc.torque_from_tension(max_tension_n) * 1000.0 / sc.rated_torque_nm)))
+        self._plans = self._make_plans()
 
     # ------------------------------------------------------------------ helpers
     def _who(self, i: int) -> str:
@@ -183,8 +221,25 @@ class Cia402Master(DriveSet):
         # (SocketCAN only: software filters on other buses would stall recv(0), see bus.py.)
         raw = self._bus.inner if isinstance(self._bus, TracedBus) else self._bus
         if type(raw).__name__ == "SocketcanBus":
-            raw.set_filters(drive_filters([d.node_id for d in self._nodes], sdo=False))
+            extra = [{"can_id": c, "can_mask": 0x7FF, "extended": False} for c, (k, i) in
+                     self._dispatch.items() if k == _K_TPDO and c != tpdo_cob_id(self._nodes[i].node_id)]
+            raw.set_filters(drive_filters([d.node_id for d in self._nodes], sdo=False) + extra)
         self.started = True
+
+    def _apply_layout(self, i: int, r: NodeResult) -> None:
+        """Cyclic codecs, COB-IDs and capabilities of node i as commissioned."""
+        old_tpdo = next(c for c, v in self._dispatch.items() if v == (_K_TPDO, i))
+        del self._dispatch[old_tpdo]
+        self._dispatch[r.tpdo.cob_id] = (_K_TPDO, i)
+        rp = _msg(r.rpdo.cob_id, bytes(r.rpdo.size))
+        self._rpdo = self._rpdo[:i] + (rp,) + self._rpdo[i + 1:]
+        self._rpdo_pack[i] = rpdo_packer(r.rpdo)
+        self._tpdo_unpack[i] = tpdo_unpacker(r.tpdo)
+        self._tpdo_len[i] = r.tpdo.size
+        fb = self.feedback[i]
+        fb.torque_ff, fb.interpolation, fb.drive_limits = r.torque_ff, r.interpolation, r.drive_limits
+        log.debug("%s: RPDO 0x%03X %s, TPDO 0x%03X %s", self._who(i), r.rpdo.cob_id, r.rpdo.fmt,
+                  r.tpdo.cob_id, r.tpdo.fmt)
 
     def _drain_startup(self, inbox: queue.SimpleQueue, on_hb) -> None:
         while True:
@@ -247,9 +302,24 @@ class Cia402Master(DriveSet):
                              self._nodes[first].node_id, "boot-up")
         # 2. SDO configuration and read-back.
         between = lambda: (self._send_heartbeat_if_due(clock()), self._drain_startup(inbox, on_hb))
-        for i, node in enumerate(remotes):
-            apply_plan(node.sdo, node.id, self._plans[i], cable=self._nodes[i].cable, between=between)
-            self._event(clock(), node.id, "info", f"{self._who(i)}: SDO configuration verified")
+        results = tuple(commission(node.sdo, node.object_dictionary, self._plans[i], between)
+                        for i, node in enumerate(remotes))
+        self.commissioning = results
+        problems = tuple(p for r in results for p in r.problems)
+        for r in results:
+            for note in r.notes:
+                self._event(clock(), r.node_id, "info", note, logging.WARNING)
+        if problems:
+            bad = [r.node_id for r in results if r.problems]
+            raise DriveError(f"start-up step 'commissioning': {len(problems)} finding(s) on node(s) "
+                             f"{bad}:\n  " + "\n  ".join(problems), bad[0], "commissioning",
+                             code="E_COMMISSIONING", problems=problems)
+        for i, r in enumerate(results):
+            self._apply_layout(i, r)
+            self._event(clock(), r.node_id, "info", f"{self._who(i)}: commissioned ({len(r.written)} "
+                        f"written, {len(r.kept)} already held); torque feed-forward "
+                        f"{'on' if r.torque_ff else 'OFF (no 0x60B2)'}; cycle from {r.interpolation}; "
+                        f"drive limits {'set' if r.drive_limits else 'not set'}")
         self._force_heartbeat(clock())          # arms every drive's consumer heartbeat
         # 3. NMT start, wait for the operational heartbeat.
         t_start = clock()
@@ -308,7 +378,8 @@ class Cia402Master(DriveSet):
         recv = self._bus.recv
         dispatch = self._dispatch
         fbs = self.feedback
-        unpack = TPDO.unpack_from
+        unpacks = self._tpdo_unpack
+        lens = self._tpdo_len
         for _ in range(_MAX_FRAMES_PER_POLL):
             msg = recv(0.0)
             if msg is None:
@@ -324,10 +395,10 @@ class Cia402Master(DriveSet):
                 self._garbage(now_s, i, "remote or error frame")
                 continue
             if kind == _K_TPDO:
-                if len(data) != 8:
-                    self._garbage(now_s, i, f"TPDO with {len(data)} data bytes, expected 8")
+                if len(data) != lens[i]:
+                    self._garbage(now_s, i, f"TPDO with {len(data)} data bytes, expected {lens[i]}")
                     continue
-                sw, pos, tq = unpack(data)
+                sw, pos, tq = unpacks[i](data)
                 fb = fbs[i]
                 if sw != fb.statusword:
                     fb.statusword = sw
@@ -434,12 +505,12 @@ class Cia402Master(DriveSet):
                 got[i] = False
         send = self._bus.send
         send(self._sync)
-        pack = RPDO.pack_into
+        packs = self._rpdo_pack
         for i in range(n):
             if fbs[i].tpdo_count == 0:
                 continue  # actual position not known yet: never command a target we cannot hold
             msg = self._rpdo[i]
-            pack(msg.data, 0, cws[i], targets[i], torques[i])
+            packs[i](msg.data, cws[i], targets[i], torques[i])
             send(msg)
         self._sync_outstanding = True
         self.cycles += 1
@@ -496,7 +567,7 @@ class Cia402Master(DriveSet):
             if self.started:
                 for _ in range(2):
                     for i, msg in enumerate(self._rpdo):
-                        RPDO.pack_into(msg.data, 0, pw.CW_DISABLE_VOLTAGE, self.feedback[i].position_counts, 0)
+                        self._rpdo_pack[i](msg.data, pw.CW_DISABLE_VOLTAGE, self.feedback[i].position_counts, 0)
                         self._bus.send(msg)
                     self._bus.send(self._sync)
                 for d in self._nodes:

@@ -230,6 +230,10 @@ def enable(m, fakes, n=20):
 
 def test_startup_sequence_configures_and_starts(rig):
     cfg, fakes, make = rig
+    # node 2 holds a different RPDO mapping and a TPDO disabled: remapped; the others hold the
+    # wanted mapping already: read before write, so no PDO object of theirs is written
+    fakes.nodes[2].values.update({(0x1600, 0): 2, (0x1600, 2): 0x60FF0020})
+    fakes.nodes[2].values[(0x1800, 1)] |= 0x80000000
     m = make()
     m.start()
     nmt = fakes.nmt_log
@@ -245,9 +249,14 @@ def test_startup_sequence_configures_and_starts(rig):
         assert v[(0x1400, 1)] == 0x200 + d.node_id and v[(0x1800, 1)] == 0x180 + d.node_id
         assert [v[(0x1600, k)] for k in range(4)] == [3, 0x60400010, 0x607A0020, 0x60B20010]
         assert [v[(0x1A00, k)] for k in range(4)] == [3, 0x60410010, 0x60640020, 0x60770010]
-        # PDO disabled (bit 31) before its mapping was changed
+        pdo_writes = [w for w in nd.writes if 0x1400 <= w[0] < 0x1C00]
+        if d.node_id != 2:
+            assert pdo_writes == []
+            continue
+        # PDO disabled (bit 31) before its mapping was changed, enabled after
         idx = [i for i, w in enumerate(nd.writes) if w[:2] == (0x1400, 1)]
         assert nd.writes[idx[0]][2] & 0x80000000 and not nd.writes[idx[-1]][2] & 0x80000000
+        assert (0x1800, 1, 0x182) in nd.writes and not any(w[0] == 0x1A00 for w in nd.writes)
     assert all(fb.heartbeat_ok and fb.nmt_state == "operational" for fb in m.feedback)
     ev = [e.text for e in m.events()]
     assert any("operational" in t for t in ev)
@@ -259,8 +268,25 @@ def test_sdo_verify_failure_names_node_and_object(rig):
     m = make()
     with pytest.raises(DriveError) as e:
         m.start()
-    assert "drive node 3" in str(e.value) and "0x1600:02" in str(e.value) and "SDO verify" in str(e.value)
-    assert e.value.node_id == 3 and e.value.step == "SDO verify"
+    assert "drive node 3" in str(e.value) and "0x1600" in str(e.value) and "read back" in str(e.value)
+    assert e.value.node_id == 3 and e.value.step == "commissioning" and e.value.code == "E_COMMISSIONING"
+    assert len(e.value.problems) == 1
+
+
+def test_every_finding_on_every_node_in_one_error(rig):
+    cfg, fakes, make = rig
+    fakes.nodes[1].read_override[(0x6060, 0)] = 0           # mode never reads back as CSP
+    fakes.nodes[4].read_override[(0x1A00, 3)] = 0x606C0020  # TPDO read back with velocity actual
+    fakes.nodes[4].read_override[(0x1017, 0)] = 7
+    with pytest.raises(DriveError) as e:
+        make().start()
+    probs = e.value.problems
+    assert e.value.code == "E_COMMISSIONING"
+    assert [p.split(":")[0] for p in probs] == ["drive node 1 (cable 1)", "drive node 4 (cable 4)",
+                                                "drive node 4 (cable 4)"], probs
+    assert "0x6060:00" in probs[0] and "0x1A00" in probs[1] and "0x1017:00" in probs[2]
+    assert all(p in str(e.value) for p in probs)
+    assert all(fakes.nodes[n].nmt == "pre-operational" for n in fakes.nodes)   # never started
 
 
 def test_not_a_cia402_device_refused(rig):
