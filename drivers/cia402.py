@@ -29,13 +29,14 @@ from . import power as pw
 from .base import DriveError, DriveEvent, DriveFeedback, DriveSet, POWER_TARGETS, PowerStatus
 from .bus import TracedBus, drive_filters, open_bus
 from .busload import BusLoadError, check_cycle_rate
+from .canlink import LinkMonitor, check_link, read_link
 from .emcy import decode_emcy
 from .heartbeat import ProducerClock, heartbeat_late
 from .pdo import (NMT, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_START,
                   NMT_STATE_NAMES, RPDO, TPDO, DriveScale, SetpointError, emcy_cob_id,
                   heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id)
-from .startup import (DEFAULT_RPDO, DEFAULT_TPDO, NodeResult, commission, node_plan, rpdo_packer,
-                      tpdo_unpacker)
+from .pdo_layout import DEFAULT_RPDO, DEFAULT_TPDO, drive_limits, rpdo_packer, tpdo_unpacker
+from .startup import NodeResult, commission, node_plan
 
 __all__ = ["Cia402Master"]
 
@@ -86,6 +87,7 @@ class Cia402Master(DriveSet):
         self.commissioning: tuple[NodeResult, ...] = ()
         self._owns_bus = bus is None
         self._bus = bus if bus is not None else open_bus(bus_cfg, ids, trace_path=trace_path)
+        self._bus_cfg, self.link = bus_cfg, LinkMonitor()
         self._hb_timeout_s = drives_cfg.drive_heartbeat_timeout_s
 
         # Preallocated cyclic state.
@@ -140,22 +142,15 @@ class Cia402Master(DriveSet):
         (N) becomes max torque 0x6072 (per mille of rated torque); both read back at start-up."""
         if self.started:
             raise DriveError("set_drive_limits(): call before start()", step="config", code="E_CONFIG")
-        if len(rest_ranges_m) != self._n or not max_tension_n > 0:
-            raise DriveError(f"set_drive_limits(): need {self._n} (min, max) rest lengths and a "
-                             f"tension > 0 N, got {len(rest_ranges_m)} and {max_tension_n!r}",
-                             step="config", code="E_CONFIG")
-        for i, ((lo, hi), sc) in enumerate(zip(rest_ranges_m, self._scales)):
-            if not lo < hi:
-                raise DriveError(f"set_drive_limits(): {self._who(i)}: need min < max rest length, "
-                                 f"got {lo!r}..{hi!r} m", self._nodes[i].node_id, "config", code="E_CONFIG")
+        if len(rest_ranges_m) != self._n:
+            raise DriveError(f"set_drive_limits(): need {self._n} (min, max) rest lengths, got "
+                             f"{len(rest_ranges_m)}", step="config", code="E_CONFIG")
+        for i, (rng, sc) in enumerate(zip(rest_ranges_m, self._scales)):
             try:
-                a, b = sc.counts_from_length(lo), sc.counts_from_length(hi)
-            except SetpointError as e:
+                self._limits_counts[i], self._max_torque_permille[i] = drive_limits(sc, rng, max_tension_n)
+            except ValueError as e:
                 raise DriveError(f"set_drive_limits(): {e}", self._nodes[i].node_id, "config",
                                  code="E_CONFIG") from None
-            self._limits_counts[i] = (min(a, b), max(a, b))
-            self._max_torque_permille[i] = min(0xFFFF, max(1, round(
-                sc.torque_from_tension(max_tension_n) * 1000.0 / sc.rated_torque_nm)))
         self._plans = self._make_plans()
 
     # ------------------------------------------------------------------ helpers
@@ -238,8 +233,6 @@ class Cia402Master(DriveSet):
         self._tpdo_len[i] = r.tpdo.size
         fb = self.feedback[i]
         fb.torque_ff, fb.interpolation, fb.drive_limits = r.torque_ff, r.interpolation, r.drive_limits
-        log.debug("%s: RPDO 0x%03X %s, TPDO 0x%03X %s", self._who(i), r.rpdo.cob_id, r.rpdo.fmt,
-                  r.tpdo.cob_id, r.tpdo.fmt)
 
     def _drain_startup(self, inbox: queue.SimpleQueue, on_hb) -> None:
         while True:
@@ -287,6 +280,10 @@ class Cia402Master(DriveSet):
             elif state == 0x05 and booted[i]:
                 operational[i] = True
 
+        # 0. the link itself: the interface's real bitrate and state
+        if getattr(self._bus_cfg, "interface", None) == "socketcan":
+            self._event(clock(), None, "info", check_link(read_link(self._bus_cfg.channel),
+                                                          self._bus_cfg.bitrate_bps))
         # 1. NMT reset communication, boot-up per node.
         self._drain_startup(inbox, lambda *a: None)
         t_reset = clock()
@@ -385,6 +382,11 @@ class Cia402Master(DriveSet):
             if msg is None:
                 break
             self.frames_rx += 1
+            if msg.is_error_frame:            # before dispatch: its class bits may look like a COB-ID
+                said = self.link.error_frame(now_s, msg.arbitration_id, msg.data)
+                if said is not None:
+                    self._event(now_s, None, "can_error", said[0], logging.ERROR if said[1] else logging.WARNING)
+                continue
             kind_i = dispatch.get(msg.arbitration_id)
             if kind_i is None or msg.is_extended_id:
                 self.frames_ignored += 1      # another device's frame (no kernel filter here)
@@ -436,7 +438,13 @@ class Cia402Master(DriveSet):
                 age = now_s - fb.last_heartbeat_s if fb.last_heartbeat_s is not None else float("inf")
                 self._event(now_s, fb.node_id, "heartbeat_lost", f"{self._who(i)}: heartbeat lost "
                             f"(last {age:.3f} s ago, timeout {timeout:g} s)", logging.ERROR)
-        self._send_heartbeat_if_due(now_s)
+        try:
+            self._send_heartbeat_if_due(now_s)
+        except (can.CanError, OSError) as e:
+            self._link_fault(now_s, self.link.tx_failed(now_s, e, "the master heartbeat"), "E_CAN_TX")
+        if self.link.bus_off:
+            raise DriveError(f"CAN bus-off: {self.link.last}; the drives get no setpoints (their "
+                             f"consumer heartbeat stops them)", step="bus", code="E_CAN_BUS_OFF")
         return fbs
 
     def _handle_heartbeat(self, now_s: float, i: int, state: int) -> None:
@@ -504,17 +512,28 @@ class Cia402Master(DriveSet):
                                     f"{self._who(i)}: no TPDO for the last SYNC", logging.WARNING)
                 got[i] = False
         send = self._bus.send
-        send(self._sync)
         packs = self._rpdo_pack
-        for i in range(n):
-            if fbs[i].tpdo_count == 0:
-                continue  # actual position not known yet: never command a target we cannot hold
-            msg = self._rpdo[i]
-            packs[i](msg.data, cws[i], targets[i], torques[i])
-            send(msg)
+        what = "SYNC"
+        try:
+            send(self._sync)
+            for i in range(n):
+                if fbs[i].tpdo_count == 0:
+                    continue  # actual position not known yet: never command a target we cannot hold
+                msg = self._rpdo[i]
+                packs[i](msg.data, cws[i], targets[i], torques[i])
+                what = f"the RPDO of {self._who(i)}"
+                send(msg)
+            what = "the master heartbeat"
+            self._send_heartbeat_if_due(now_s)
+        except (can.CanError, OSError) as e:
+            self._link_fault(now_s, self.link.tx_failed(now_s, e, what), "E_CAN_TX")
         self._sync_outstanding = True
         self.cycles += 1
-        self._send_heartbeat_if_due(now_s)
+
+    def _link_fault(self, now_s: float, text: str, code: str) -> None:
+        self._event(now_s, None, "send_failed" if code == "E_CAN_TX" else "can_error", text, logging.ERROR)
+        raise DriveError(text + "; the rest of this cycle's frames were not sent" if code == "E_CAN_TX"
+                         else text, step="bus", code=code)
 
     # ------------------------------------------------------------------ power
     def request_power(self, target: str) -> None:

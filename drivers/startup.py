@@ -565,36 +565,3 @@ def commission(sdo, od, plan: NodePlan, between: Callable[[], None] | None = Non
     return NodeResult(plan.node_id, plan.cable, rpdo if ok else None, tpdo if ok else None,
                       torque_ff, interp, limits, tuple(n.written), tuple(n.kept), tuple(n.notes),
                       tuple(n.problems))
-
-
-# ------------------------------------------------------------------------------ cyclic codecs
-DEFAULT_RPDO = PdoLayout(0, (0x6040, 0x607A, 0x60B2), "<Hih", TRANSMISSION_SYNC)
-DEFAULT_TPDO = PdoLayout(0, (0x6041, 0x6064, 0x6077), "<Hih", TRANSMISSION_SYNC)
-_RPDO_ARG = {0x6040: 0, 0x607A: 1, 0x60B2: 2}
-_TPDO_OUT = {0x6041: 0, 0x6064: 1, 0x6077: 2}
-
-
-def rpdo_packer(layout: PdoLayout) -> Callable[[bytearray, int, int, int], None]:
-    """pack(buf, controlword, target_counts, torque_permille) for the commissioned RPDO
-    (objects the RPDO does not carry are dropped); precompiled, no allocation for the usual orders."""
-    st = struct.Struct(layout.fmt)
-    idx = tuple(_RPDO_ARG[o] for o in layout.objects)
-    p = st.pack_into
-    if idx == (0, 1, 2):
-        return lambda buf, c, t, q: p(buf, 0, c, t, q)
-    if idx == (0, 1):
-        return lambda buf, c, t, q: p(buf, 0, c, t)
-    import operator
-    get = operator.itemgetter(*idx)
-    return lambda buf, c, t, q: p(buf, 0, *get((c, t, q)))
-
-
-def tpdo_unpacker(layout: PdoLayout) -> Callable[[bytes], tuple[int, int, int]]:
-    """unpack(data) -> (statusword, position_counts, torque_permille) for the commissioned TPDO."""
-    st = struct.Struct(layout.fmt)
-    where = tuple(layout.objects.index(o) for o in (0x6041, 0x6064, 0x6077))
-    if where == (0, 1, 2):
-        return st.unpack_from
-    import operator
-    get = operator.itemgetter(*where)
-    return lambda data: get(st.unpack_from(data))

@@ -231,7 +231,7 @@ def test_sdo_writes_are_validated_and_applied(m: Master) -> None:
     assert m.sdo_write(3, 0x1600, 1, 0x60400010, 4) != 0            # sub0 must be 0 first
     assert m.sdo_write(3, 0x1400, 1, 0x80000203, 4) == 0
     assert m.sdo_write(3, 0x1600, 0, 0, 1) == 0
-    assert m.sdo_write(3, 0x1600, 2, 0x60640020, 4) == ABORT_INCOMPATIBLE  # not the contract's
+    assert m.sdo_write(3, 0x1600, 2, 0x60640020, 4) == 0x06040041   # not an RPDO object
     for k, v in enumerate((0x60400010, 0x607A0020, 0x60B20010), 1):
         assert m.sdo_write(3, 0x1600, k, v, 4) == 0
     assert m.sdo_write(3, 0x1600, 0, 3, 1) == 0

@@ -1,7 +1,10 @@
 """Process entry of the simulated drives: ``cdps-drive-sim`` (or ``python -m drivers.sim``).
 
     cdps-drive-sim --channel vcan0 [--config config/joint.yaml] [--interface socketcan]
-                   [--fault "snap 2"]... [--log-level WARNING]
+                   [--profile FILE] [--fault "snap 2"]... [--log-level WARNING]
+
+``--profile FILE``: a drive profile (drivers.sim.profile: fixed/limited PDO mapping, absent
+0x60C2/0x60B2, boot delay, encoder offset) for every drive.
 
 ``--interface pair --channel FD`` uses an inherited Unix socket pair (drivers.pairbus) instead
 of a CAN interface: the benchmark runs the drives in their own process that way.
@@ -35,6 +38,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--interface", default="socketcan", choices=("socketcan", "virtual", "pair"),
                    help="python-can interface (default socketcan; pair: the channel is an inherited "
                         "socket-pair file descriptor)")
+    p.add_argument("--profile", default=None, metavar="FILE",
+                   help="drive profile YAML (fixed/limited PDO mapping, absent objects, boot delay, ...)")
     p.add_argument("--fault", action="append", default=[], metavar="'FAULT NODE [VALUE]'",
                    help="fault active from the start, as after 'inject', e.g. --fault 'snap 2' (repeatable)")
     p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
@@ -61,6 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, OSError) as exc:
         _say(f"ERROR config: {exc}")
         return 2
+    from .profile import ProfileError, load_profile
+    try:
+        profile = load_profile(args.profile) if args.profile else None
+    except ProfileError as exc:
+        _say(f"ERROR --profile: {exc}")
+        return 2
     node_ids = tuple(d.node_id for d in cfg.drives.nodes)
     faults = FaultSwitches(node_ids)
     for spec in args.fault:
@@ -81,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
                 if args.interface == "socketcan" else "")
         _say(f"ERROR cannot open {args.interface} channel {args.channel!r}: {exc}{hint}")
         return 3
-    net = SimNetwork(cfg, bus, faults=faults)
+    net = SimNetwork(cfg, bus, faults=faults, profile=profile)
     stop = threading.Event()
 
     def on_signal(signum, frame):  # noqa: ARG001
@@ -112,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
 
     net.start_thread()
     _say(f"READY nodes={','.join(map(str, node_ids))} channel={args.channel} interface={args.interface} "
-         f"pid={os.getpid()} {faults.describe()}")
+         f"pid={os.getpid()} profile={profile.name if profile else 'default'} {faults.describe()}")
     if sys.stdin is not None and not sys.stdin.closed:
         threading.Thread(target=read_commands, name="sim-stdin", daemon=True).start()
     try:

@@ -234,3 +234,14 @@ class FaultSwitches:
             d = self.drives[node_id]
             code, d.emcy_pending = d.emcy_pending, None
             return code
+
+
+def garbage_frame(turn: int, cob_tpdo: int, cob_emcy: int, cob_hb: int, cob_sdo_tx: int) -> tuple[int, bytes]:
+    """Fault 'garbage', turn 0..3: a malformed frame (COB-ID, data) on one of a drive's COB-IDs."""
+    if turn == 0:
+        return cob_tpdo, b"\x37\x02\x00"          # TPDO of 3 bytes
+    if turn == 1:
+        return cob_emcy, b"\x30\x81"              # EMCY of 2 bytes
+    if turn == 2:
+        return cob_hb, b"\x05\x05\x05\x05"        # heartbeat of 4 bytes
+    return cob_sdo_tx, b"\xff\xff\xff"            # unsolicited, short SDO answer

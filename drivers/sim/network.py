@@ -52,7 +52,8 @@ class SimNetwork:
 
     def __init__(self, cfg, bus: can.BusABC, *, plant: Plant | None = None,
                  plant_config: PlantConfig = PlantConfig(), faults: FaultSwitches | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, profile=None) -> None:
+        """profile: a drivers.sim.profile.DriveProfile for every drive (None: the default)."""
         self.cfg = cfg
         self.bus = bus
         self.clock = clock
@@ -61,7 +62,7 @@ class SimNetwork:
         self.faults = faults if faults is not None else FaultSwitches(self.node_ids)
         self.slaves = [
             SimSlave(d, i, self.plant, self._send, self.faults.drive(d.node_id),
-                     take_emcy=(lambda n=d.node_id: self.faults.take_emcy(n)))
+                     take_emcy=(lambda n=d.node_id: self.faults.take_emcy(n)), profile=profile)
             for i, d in enumerate(cfg.drives.nodes)
         ]
         self._by_rpdo = {s.cob_rpdo: s for s in self.slaves}

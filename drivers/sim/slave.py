@@ -33,8 +33,12 @@ sends through a ``send(can_id, data)`` callable. Its motor is motor ``index`` of
 - Malformed frames on the drive's COB-IDs (wrong length, remote frames, undecodable SDO) are
   ignored and counted in ``garbage_frames`` (no EMCY flood).
 
-Limitations (documented, refused by SDO abort): only the contract's PDO mapping and
-transmission type 1; PDO COB-IDs can only toggle their valid bit (bit 31); only CSP (8).
+- A drive profile (drivers.sim.profile) chooses the PDO mapping (fixed, limited), absent
+  objects, a boot delay, an encoder offset; PDOs are coded after the mapping; RPDO type 255
+  acts on receipt; without 0x60C2 the setpoint is interpolated over 0x1006 or the SYNC period.
+
+Limitations (documented, refused by SDO abort): PDO COB-IDs can only toggle their valid bit
+(bit 31); TPDO transmission type 1 only; only CSP (8).
 """
 
 from __future__ import annotations
@@ -46,8 +50,10 @@ from typing import Callable
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
-from .faults import DriveFaults
+from .faults import DriveFaults, garbage_frame
 from .plant import Plant, counts_from_theta, theta_from_counts
+from .profile import (DEFAULT_PROFILE, SIM_RPDO_OBJECTS, SIM_TPDO_OBJECTS, DriveProfile, mapping_write_abort,
+                      pdo_layout, shape_dictionary)
 
 __all__ = ["SimSlave", "STATUSWORD", "NOT_READY", "SWITCH_ON_DISABLED", "READY_TO_SWITCH_ON",
            "SWITCHED_ON", "OPERATION_ENABLED", "QUICK_STOP_ACTIVE", "FAULT_REACTION_ACTIVE",
@@ -55,8 +61,6 @@ __all__ = ["SimSlave", "STATUSWORD", "NOT_READY", "SWITCH_ON_DISABLED", "READY_T
 
 log = logging.getLogger(__name__)
 
-RPDO_STRUCT = struct.Struct("<Hih")
-TPDO_STRUCT = struct.Struct("<Hih")
 EMCY_STRUCT = struct.Struct("<HBH3x")
 HB_BOOT = b"\x00"
 
@@ -100,19 +104,15 @@ ABORT_VALUE_RANGE = 0x06090030
 ABORT_PARAM_INCOMPATIBLE = 0x06040043
 ABORT_STATE = 0x08000022  # data cannot be transferred because of the present device state
 
-CONTRACT_RPDO_MAP = (0x60400010, 0x607A0020, 0x60B20010)
-CONTRACT_TPDO_MAP = (0x60410010, 0x60640020, 0x60770010)
 INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
 
 
 def _clamp16(x: float) -> int:
-    v = round(x)
-    return -32768 if v < -32768 else (32767 if v > 32767 else v)
+    return min(32767, max(-32768, round(x)))
 
 
 def _clamp32(x: float) -> int:
-    v = round(x)
-    return INT32_MIN if v < INT32_MIN else (INT32_MAX if v > INT32_MAX else v)
+    return min(INT32_MAX, max(INT32_MIN, round(x)))
 
 
 class SimSlave:
@@ -121,7 +121,7 @@ class SimSlave:
     def __init__(self, drive, index: int, plant: Plant, send: Callable[[int, bytes], None],
                  faults: DriveFaults | None = None,
                  take_emcy: Callable[[], int | None] | None = None,
-                 eds_path: str | None = None) -> None:
+                 eds_path: str | None = None, profile: DriveProfile | None = None) -> None:
         self.drive = drive                  # controller.config.DriveConfig
         self.node_id = drive.node_id
         self.index = index
@@ -138,6 +138,16 @@ class SimSlave:
         self.node.add_write_callback(self._on_sdo_write)
         self.node.sdo.network = self  # SdoServer answers through send_message below
         self.od = self.node.object_dictionary
+        self.profile = profile if profile is not None else DEFAULT_PROFILE
+        shape_dictionary(self.od, self.profile)
+        self.encoder_offset_counts = self.profile.encoder_offset_counts
+        self._boot_at_s: float | None = None
+        self._live = {0x6041: self.statusword, 0x6064: self.position_counts, 0x6077: self.torque_permille,
+                      0x6061: lambda: self.mode if self.mode == 8 else 0, 0x603F: lambda: self.error_code,
+                      0x1001: lambda: self.error_register, 0x6040: lambda: self.controlword,
+                      0x607A: lambda: self.target_counts, 0x60B2: lambda: self.torque_offset_permille}
+        self._last_sync_s: float | None = None
+        self.sync_period_s: float | None = None
         self.cob_rpdo = 0x200 + self.node_id
         self.cob_tpdo = 0x180 + self.node_id
         self.cob_sdo_rx = 0x600 + self.node_id
@@ -158,6 +168,13 @@ class SimSlave:
         self._reset_application()
         self._reset_communication()
         self.nmt_state = NMT_BOOT
+
+    # ------------------------------------------------------------------ dictionary (profile)
+    def _build_codecs(self) -> None:
+        """The PDO frame layouts after the current mapping (0x1600 / 0x1A00)."""
+        self.rpdo_objects, self._rpdo_struct = pdo_layout(self._od_value, 0x1600, SIM_RPDO_OBJECTS)
+        self.tpdo_objects, self._tpdo_struct = pdo_layout(self._od_value, 0x1A00, SIM_TPDO_OBJECTS)
+        self.rpdo_on_receipt = self._od_value(0x1400, 2) == 255
 
     # ------------------------------------------------------------------ helpers
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
@@ -194,7 +211,7 @@ class SimSlave:
 
     def position_counts(self) -> int:
         return _clamp32(counts_from_theta(self.plant.theta_rad[self.index], self.drive.counts_per_rev,
-                                          self.drive.direction))
+                                          self.drive.direction) + self.encoder_offset_counts)
 
     def torque_permille(self) -> int:
         return _clamp16(self.plant.reported_torque_nm(self.index) * 1000.0 / self.rated_torque_nm)
@@ -237,20 +254,32 @@ class SimSlave:
         self.consumer_timeout_s = (v & 0xFFFF) / 1000.0
         self.rpdo_valid = not (self._od_value(0x1400, 1) & 0x80000000)
         self.tpdo_valid = not (self._od_value(0x1800, 1) & 0x80000000)
+        self._build_codecs()
 
     def _cache_profile(self) -> None:
         self.mode = self._od_value(0x6060)
         self.following_window = self._od_value(0x6065)
         self.rated_torque_nm = self._od_value(0x6076) / 1000.0
         self.max_torque_permille = self._od_value(0x6072)
-        per = self._od_value(0x60C2, 1)
-        exp = self._od_value(0x60C2, 2)
-        self.interpolation_s = per * 10.0 ** exp
+        if 0x60C2 in self.od:
+            self.interpolation_s = self._od_value(0x60C2, 1) * 10.0 ** self._od_value(0x60C2, 2)
+        elif 0x1006 in self.od and self._od_value(0x1006):
+            self.interpolation_s = self._od_value(0x1006) * 1e-6
+        else:
+            self.interpolation_s = None     # the measured SYNC period (sync_period_s)
+        if 0x607D in self.od:
+            self.position_limits = (self._od_value(0x607D, 1), self._od_value(0x607D, 2))
+        else:
+            self.position_limits = (INT32_MIN, INT32_MAX)
         self.plant.set_torque_limit(self.index, self.max_torque_permille / 1000.0 * self.rated_torque_nm)
 
     def power_on(self, now_s: float) -> None:
-        """Switch the drive on: boot-up message, Pre-operational."""
+        """Switch the drive on: boot-up message (after the profile's boot delay), Pre-operational.
+        A profile that loses the zero restarts the position counter at 0 here."""
         self.powered = True
+        if self.profile.lose_zero_on_power_cycle:
+            self.encoder_offset_counts = 0
+            self.encoder_offset_counts = self.profile.encoder_offset_counts - self.position_counts()
         self._nmt_reset(now_s, node=True)
 
     def _nmt_reset(self, now_s: float, node: bool) -> None:
@@ -258,6 +287,13 @@ class SimSlave:
             self._reset_application()
         self._reset_communication()
         self.nmt_state = NMT_BOOT
+        self._hb_next_s = None
+        self._boot_at_s = now_s + self.profile.boot_delay_s
+        if self.profile.boot_delay_s <= 0.0:
+            self._boot(now_s)
+
+    def _boot(self, now_s: float) -> None:
+        self._boot_at_s = None
         self._send(self.cob_hb, HB_BOOT)  # boot-up message, sent even under heartbeat_stop
         self.nmt_state = NMT_PREOP
         self._hb_next_s = now_s + self.heartbeat_period_s if self.heartbeat_period_s > 0 else None
@@ -270,6 +306,8 @@ class SimSlave:
         cs, node = data[0], data[1]
         if node not in (0, self.node_id):
             return
+        if self._boot_at_s is not None and cs in (0x01, 0x02, 0x80):
+            return                                   # still initialising (boot delay)
         if cs == 0x01:
             self.nmt_state = NMT_OPERATIONAL
         elif cs == 0x02:
@@ -289,33 +327,47 @@ class SimSlave:
             return
         if self.nmt_state != NMT_OPERATIONAL:
             return
+        if self._last_sync_s is not None and now_s > self._last_sync_s:
+            self.sync_period_s = now_s - self._last_sync_s
+        self._last_sync_s = now_s
         self.sync_count += 1
         pending = self._pending_rpdo
         if pending is not None:
             self._pending_rpdo = None
-            cw, target, offset = pending
-            self.target_counts = target
-            self.torque_offset_permille = offset
-            self._controlword(now_s, cw)
-            if self.state == OPERATION_ENABLED and self.mode == 8:
-                d = self.drive
-                self.plant.set_setpoint(self.index, theta_from_counts(target, d.counts_per_rev, d.direction),
-                                        self.interpolation_s)
+            self._actuate(now_s, pending)
         if self.tpdo_valid and not self.faults.tpdo_stop:
-            self._send(self.cob_tpdo, TPDO_STRUCT.pack(self.statusword(), self.position_counts(),
-                                                       self.torque_permille()))
+            self._send(self.cob_tpdo, self._tpdo_struct.pack(*[self._live[o]() for o in self.tpdo_objects]))
             self.tpdo_count += 1
         if self.faults.garbage:
             self._send_garbage()
 
     def on_rpdo(self, now_s: float, data: bytes, remote: bool = False) -> None:
-        if remote or len(data) != 8:
+        if remote or len(data) != self._rpdo_struct.size:
             self.garbage_frames += 1
             return
         if self.nmt_state != NMT_OPERATIONAL or not self.rpdo_valid:
             return
         self.rpdo_count += 1
-        self._pending_rpdo = RPDO_STRUCT.unpack(data)
+        vals = dict(zip(self.rpdo_objects, self._rpdo_struct.unpack(data)))
+        rx = (vals.get(0x6040, self.controlword), vals.get(0x607A, self.target_counts),
+              vals.get(0x60B2, 0))
+        if self.rpdo_on_receipt:
+            self._actuate(now_s, rx)        # transmission type 255: applied on receipt
+        else:
+            self._pending_rpdo = rx
+
+    def _actuate(self, now_s: float, rx: tuple[int, int, int]) -> None:
+        cw, target, offset = rx
+        lo, hi = self.position_limits       # 0x607D: the drive never goes past its limits
+        target = lo if target < lo else (hi if target > hi else target)
+        self.target_counts = target
+        self.torque_offset_permille = offset
+        self._controlword(now_s, cw)
+        if self.state == OPERATION_ENABLED and self.mode == 8:
+            d = self.drive
+            period = self.interpolation_s if self.interpolation_s is not None else (self.sync_period_s or 0.0)
+            self.plant.set_setpoint(self.index, theta_from_counts(target - self.encoder_offset_counts,
+                                                                  d.counts_per_rev, d.direction), period)
 
     def on_sdo(self, now_s: float, data: bytes, remote: bool = False) -> None:
         if remote or len(data) != 8:
@@ -352,6 +404,10 @@ class SimSlave:
     def tick(self, now_s: float) -> None:
         """Periodic duties after the plant was advanced to ``now_s``."""
         if not self.powered:
+            return
+        if self._boot_at_s is not None:
+            if now_s >= self._boot_at_s:
+                self._boot(now_s)
             return
         f = self.faults
         self.plant.set_snapped(self.index, f.snap)
@@ -394,7 +450,7 @@ class SimSlave:
 
     def next_deadline_s(self) -> float | None:
         """When :meth:`tick` has something to do next (for a blocking receive timeout)."""
-        t = self._hb_next_s
+        t = self._hb_next_s if self._boot_at_s is None else self._boot_at_s
         if self.consumer_timeout_s > 0 and self._consumer_last_s is not None and not self._consumer_expired:
             c = self._consumer_last_s + self.consumer_timeout_s
             t = c if t is None or c < t else t
@@ -468,38 +524,13 @@ class SimSlave:
 
     def _send_garbage(self) -> None:
         """Fault 'garbage': a malformed frame on one of this drive's COB-IDs."""
-        turn = self._garbage_turn
-        self._garbage_turn = (turn + 1) % 4
-        if turn == 0:
-            self._send(self.cob_tpdo, b"\x37\x02\x00")          # TPDO of 3 bytes
-        elif turn == 1:
-            self._send(self.cob_emcy, b"\x30\x81")              # EMCY of 2 bytes
-        elif turn == 2:
-            self._send(self.cob_hb, b"\x05\x05\x05\x05")        # heartbeat of 4 bytes
-        else:
-            self._send(self.cob_sdo_tx, b"\xff\xff\xff")        # unsolicited, short SDO answer
+        turn, self._garbage_turn = self._garbage_turn, (self._garbage_turn + 1) % 4
+        self._send(*garbage_frame(turn, self.cob_tpdo, self.cob_emcy, self.cob_hb, self.cob_sdo_tx))
 
     # ------------------------------------------------------------------ SDO callbacks
     def _on_sdo_read(self, index: int, subindex: int, od):
-        if index == 0x6041:
-            return self.statusword()
-        if index == 0x6064:
-            return self.position_counts()
-        if index == 0x6077:
-            return self.torque_permille()
-        if index == 0x6061:
-            return self.mode if self.mode == 8 else 0
-        if index == 0x603F:
-            return self.error_code
-        if index == 0x1001:
-            return self.error_register
-        if index == 0x6040:
-            return self.controlword
-        if index == 0x607A:
-            return self.target_counts
-        if index == 0x60B2:
-            return self.torque_offset_permille
-        return None
+        live = self._live.get(index)          # objects served from the drive's state
+        return live() if live is not None else None
 
     def _on_sdo_write(self, index: int, subindex: int, od, data: bytes) -> None:
         """Validate a configuration write (SdoAbortedError refuses it, nothing changes); the
@@ -515,27 +546,13 @@ class SimSlave:
             if value & 0x7FFFFFFF != base:
                 raise SdoAbortedError(ABORT_VALUE_RANGE)
         elif index in (0x1400, 0x1800) and subindex == 2:
-            if value != 1:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)  # synchronous, every SYNC, only
+            if value != 1 and not (index == 0x1400 and value == 255):
+                raise SdoAbortedError(ABORT_VALUE_RANGE)  # RPDO: 1 or 255; TPDO: every SYNC only
         elif index in (0x1600, 0x1A00):
-            contract = CONTRACT_RPDO_MAP if index == 0x1600 else CONTRACT_TPDO_MAP
-            comm = 0x1400 if index == 0x1600 else 0x1800
-            if not self._od_value(comm, 1) & 0x80000000 and self.nmt_state == NMT_OPERATIONAL:
-                raise SdoAbortedError(ABORT_STATE)
-            if subindex == 0:
-                if value not in (0, 3):
-                    raise SdoAbortedError(ABORT_PARAM_INCOMPATIBLE)
-                if value == 3:
-                    mapped = tuple(self._od_value(index, k) for k in (1, 2, 3))
-                    if mapped != contract:
-                        raise SdoAbortedError(ABORT_PARAM_INCOMPATIBLE)
-            elif subindex <= 3:
-                if self._od_value(index, 0) != 0:
-                    raise SdoAbortedError(ABORT_STATE)  # CiA 301: set sub0 = 0 first
-                if value != contract[subindex - 1]:
-                    raise SdoAbortedError(ABORT_PARAM_INCOMPATIBLE)
-            elif value != 0:
-                raise SdoAbortedError(ABORT_PARAM_INCOMPATIBLE)
+            code = mapping_write_abort(self._od_value, self.od, self.profile, index, subindex, value,
+                                       self.nmt_state == NMT_OPERATIONAL)
+            if code is not None:
+                raise SdoAbortedError(code)
         elif index == 0x60C2:
             if subindex == 2 and not -6 <= value <= 0:
                 raise SdoAbortedError(ABORT_VALUE_RANGE)
@@ -570,6 +587,8 @@ class SimSlave:
             self._hb_next_s = now_s + self.heartbeat_period_s if self.heartbeat_period_s > 0 else None
         elif index < 0x2000:
             self._cache_comm()
+            if index == 0x1006:
+                self._cache_profile()
         else:
             self._cache_profile()
         cw = getattr(self, "_deferred_cw", None)
