@@ -1,0 +1,210 @@
+"""HIL tests of commissioning (issue 13): the daemon ``cdpsd --config`` on the real kernel's vcan
+against simulated drives started with a drive profile (``python -m drivers.sim --profile F``):
+
+(i)   a fixed PDO mapping equal to the wanted one: commissioned without a PDO write;
+(ii)  a fixed mapping that differs (no target position, no torque actual): refused at start-up,
+      the daemon's error listing every difference on every node;
+(iii) no 0x60C2: the cycle period goes to 0x1006;
+(iv)  no 0x60B2: no torque feed-forward on those drives (6-byte RPDOs on the bus);
+each commissioned case followed by pretension and a 5 deg roll that must land within 0.05 deg
+by the simulator's OWN pose (its plant's ``status`` line), not by the master's account. Plus error
+frames written on vcan by a raw socket reaching the master as named events, bus-off as a fault.
+
+One sim + one daemon per case (started concurrently). Figures go to
+``out/hil-commissioning/results.json``; logs and bus traces under the trace root.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import socket
+import struct
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE
+from .rig import TRACE_ROOT, BusRecorder, Daemon, SimProcess, popen_python, rpdo_frames, wait_for, write_config
+
+OUT = REPO_ROOT / "out" / "hil-commissioning"
+MODULE_TRACE = TRACE_ROOT / "test_commissioning_hil"
+RATE_HZ = 50.0 if IN_GUEST else 100.0
+HB_SCALE = 5.0 if IN_GUEST else 1.0
+CMD_S = 10.0 * TIME_SCALE
+TOL_DEG = 0.05
+NODE_IDS = (1, 2, 3, 4)
+RESULTS: dict = {"guest": IN_GUEST, "rate_hz": RATE_HZ}
+
+PROFILES = {
+    "fixed_equal": {"name": "fixed-equal", "rpdo": {"mapping": [0x6040, 0x607A, 0x60B2], "fixed": True},
+                    "tpdo": {"mapping": [0x6041, 0x6064, 0x6077], "fixed": True}},
+    "fixed_differs": {"name": "fixed-differs", "rpdo": {"mapping": [0x6040, 0x60B2], "fixed": True},
+                      "tpdo": {"mapping": [0x6041, 0x6064], "fixed": True}},
+    "no_60c2": {"name": "no-60C2", "absent": [0x60C2]},
+    "no_60b2": {"name": "no-60B2", "absent": [0x60B2]},
+}
+
+
+def _config() -> Path:
+    return write_config(
+        OUT / "joint-hil-commissioning.yaml", rate_hz=RATE_HZ, hb_scale=HB_SCALE,
+        tpdo_timeout_cycles=10 if IN_GUEST else 5, miss_limit=250 if IN_GUEST else 10,
+        pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
+        overrides={"trajectory.check_step": "40 ms", "trajectory.stability_step": "200 ms",
+                   "interlocks.following_error": "4 mm"} if IN_GUEST else None)
+
+
+class ProfiledSim(SimProcess):
+    """SimProcess with ``--profile FILE``."""
+
+    def __init__(self, config_path: Path, profile_path: Path, log_dir: Path, name: str) -> None:
+        self.cmd_timeout_s = 10.0 * TIME_SCALE
+        self.proc = popen_python(["-m", "drivers.sim", "--channel", "vcan0", "--config", str(config_path),
+                                  "--profile", str(profile_path)], name, log_dir, stdin=subprocess.PIPE)
+
+    def pose_deg(self) -> dict[str, float]:
+        """The simulator's own plant pose (its ``status`` plant line), in degrees."""
+        line = next(x for x in self.command("status") if x.startswith("STATUS plant:"))
+        kv = dict(m.groups() for m in re.finditer(r"(\w+)=(-?[\d.]+)", line))
+        return {k: math.degrees(float(kv[k])) for k in ("roll", "pitch", "yaw")}
+
+
+def _start(case: str):
+    OUT.mkdir(parents=True, exist_ok=True)
+    cfg_path = _config()
+    prof = OUT / f"profile-{case}.yaml"
+    prof.write_text(yaml.safe_dump(PROFILES[case]))
+    log_dir = MODULE_TRACE / case
+    sock = Path(tempfile.mkdtemp(prefix=f"cdps-hil-com-{case}-")) / "cdpsd.sock"
+    sim = ProfiledSim(cfg_path, prof, log_dir, f"sim-{case}")
+    daemon = Daemon(cfg_path, sock, log_dir, name=f"cdpsd-{case}")
+    return sim, daemon
+
+
+def _stop(sim, daemon) -> None:
+    daemon.stop()
+    sim.stop()
+
+
+def _commission_pretension_roll(case: str, bus: BusRecorder) -> dict:
+    sim, daemon = _start(case)
+    out: dict = {}
+    try:
+        ready = sim.wait_ready()
+        assert f"profile={PROFILES[case]['name']}" in ready, ready
+        line = daemon.wait_ready()
+        assert "start-up fault" not in line, f"{case}: {line}\n{daemon.proc.tail()}"
+        daemon.wait_serving(("DISABLED",))
+        log = "\n".join(daemon.proc.lines())
+        out["commissioned"] = [x for x in daemon.proc.lines() if "commissioned (" in x]
+        assert len(out["commissioned"]) == 4, log[-3000:]
+        daemon.call("enable", timeout_s=CMD_S)
+        wait_for(lambda: all(d["cia402_state"] == "Operation enabled" for d in daemon.status()["drives"]),
+                 5 * TIME_SCALE, "drives enabled")
+        mark = bus.mark()
+        res = daemon.call("pretension", timeout_s=CMD_S * 3)
+        out["pretension_n"] = res["tensions_n"]
+        wait_for(lambda: daemon.status()["state"] == "READY", 5 * TIME_SCALE, "READY")
+        mv = daemon.call("move", {"roll_rad": math.radians(5.0)}, timeout_s=CMD_S)
+        st = wait_for(lambda: (s := daemon.status())["move"]["id"] == mv["move_id"] and not s["move"]["active"]
+                      and s, mv["duration_s"] + 10 * TIME_SCALE, "move end")
+        assert st["move"]["result"] == "arrived" and st["state"] == "READY", st["move"]
+        time.sleep(1.0 * max(1.0, TIME_SCALE / 10))            # settle
+        pose = sim.pose_deg()
+        out["pose_sim_deg"] = pose
+        assert abs(pose["roll"] - 5.0) <= TOL_DEG, (case, pose)
+        assert abs(pose["pitch"]) <= TOL_DEG and abs(pose["yaw"]) <= TOL_DEG, (case, pose)
+        out["rpdo_lengths"] = sorted({len(d) for t, cid, d in bus.since(mark) if 0x201 <= cid <= 0x204})
+        out["log"] = log
+        return out
+    finally:
+        _stop(sim, daemon)
+
+
+@pytest.fixture(scope="module")
+def bus(can_channel: str):
+    MODULE_TRACE.mkdir(parents=True, exist_ok=True)
+    b = BusRecorder(can_channel)
+    yield b
+    b.close()
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / "results.json").write_text(json.dumps(RESULTS, indent=1, default=str))
+
+
+def test_i_fixed_mapping_equal_to_the_wanted_one(bus: BusRecorder) -> None:
+    r = _commission_pretension_roll("fixed_equal", bus)
+    # read before write: "0 written" is impossible (mode etc. differ), but no PDO object is named
+    assert "RPDO1 mapping [" not in r["log"] and "TPDO1 mapping [" not in r["log"]
+    assert r["rpdo_lengths"] == [8]
+    RESULTS["fixed_equal"] = {k: v for k, v in r.items() if k != "log"}
+
+
+def test_ii_fixed_mapping_that_differs_is_refused_listing_every_node(bus: BusRecorder) -> None:
+    sim, daemon = _start("fixed_differs")
+    try:
+        sim.wait_ready()
+        line = daemon.wait_ready()
+        assert "start-up fault" in line, line
+        time.sleep(0.5)
+        log = "\n".join(daemon.proc.lines())
+        for n in NODE_IDS:
+            assert re.search(rf"drive node {n} \(cable {n}\): RPDO1 .*read-only.*missing 0x607A target position", log), log[-4000:]
+            assert re.search(rf"drive node {n} \(cable {n}\): TPDO1 .*missing 0x6077 torque actual", log), log[-4000:]
+        assert "8 finding(s)" in log
+        # nothing was started: no RPDO ever on the bus from this daemon
+        assert all(s["nmt"] == "pre-operational" for s in sim.states().values())
+        RESULTS["fixed_differs"] = [x for x in daemon.proc.lines() if "drive node" in x][:12]
+    finally:
+        _stop(sim, daemon)
+
+
+def test_iii_no_60c2_uses_1006(bus: BusRecorder) -> None:
+    r = _commission_pretension_roll("no_60c2", bus)
+    assert all("cycle from 0x1006" in x for x in r["commissioned"]), r["commissioned"]
+    RESULTS["no_60c2"] = {k: v for k, v in r.items() if k != "log"}
+
+
+def test_iv_no_60b2_means_no_torque_feed_forward(bus: BusRecorder) -> None:
+    r = _commission_pretension_roll("no_60b2", bus)
+    assert all("torque feed-forward OFF (no 0x60B2)" in x for x in r["commissioned"]), r["commissioned"]
+    assert r["rpdo_lengths"] == [6], r["rpdo_lengths"]
+    RESULTS["no_60b2"] = {k: v for k, v in r.items() if k != "log"}
+
+
+def test_error_frames_on_vcan_reach_the_master_named(can_channel: str) -> None:
+    import can
+
+    from controller.config import load_config
+    from drivers.base import DriveError
+    from drivers.cia402 import Cia402Master
+
+    cfg = load_config(_config())
+    m = Cia402Master(cfg.drives, cfg.bus, 1.0 / RATE_HZ)        # opens vcan0 with kernel filters
+    raw = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    raw.bind((can_channel,))
+    try:
+        m._start_unconfigured(time.monotonic())
+
+        def inject(class_bits: int, data: bytes) -> None:
+            raw.send(struct.pack("=IB3x8s", 0x20000000 | class_bits, 8, data))
+        inject(0x004, bytes([0, 0x20, 0, 0, 0, 0, 0, 0]))           # controller: TX error-passive
+        ev = wait_for(lambda: (m.poll(time.monotonic()), [e for e in m.events() if e.kind == "can_error"])[1],
+                      5 * TIME_SCALE, "error-passive event")
+        assert "TX error-passive" in ev[0].text, ev
+        inject(0x040, bytes(8))                                     # bus-off
+        end = time.monotonic() + 5 * TIME_SCALE
+        with pytest.raises(DriveError) as ei:
+            while time.monotonic() < end:
+                m.poll(time.monotonic())
+                time.sleep(0.01)
+        assert ei.value.code == "E_CAN_BUS_OFF" and "bus-off" in str(ei.value)
+        RESULTS["error_frames"] = {"passive": ev[0].text, "bus_off": str(ei.value)}
+        assert isinstance(m.bus, can.BusABC)
+    finally:
+        raw.close()
+        m.close()
