@@ -65,6 +65,9 @@ drives:
     rated_torque: 2.12 N*m         # 0x6076; torque offset/actual are per mille of this (at the motor)
     zero_length: home              # cable length at count 0: "home" (the home pose's length) or e.g. "144.7 mm"
   nodes:                           # cable order of MODEL.md
+    # optional per node (docs/commissioning.md): torque_polarity (1 | -1), sdo_writes
+    #   [{index: 0x6085, sub: 0, value: 200000, name: quick-stop deceleration}, ...], each
+    #   written only if the drive differs, then read back
     - {cable: "1", node_id: 1, direction: 1}
     - {cable: "2", node_id: 2, direction: -1}
     - {cable: "3", node_id: 3, direction: 1}

@@ -117,6 +117,10 @@ class DriveConfig:
     rated_torque_nm: float    # 0x6076 at the motor; torque objects are per mille of it
     zero_length_m: float      # cable length at which the drive reads 0 counts
     drum_radius_m: float      # copied from the cable
+    # start-up extras (drivers.startup): (index, sub, value, name) written if they differ and
+    # read back; an explicit torque polarity for a drive wired the other way (None: default)
+    sdo_writes: tuple[tuple[int, int, int, str], ...] = ()
+    torque_polarity: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -476,9 +480,10 @@ def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
         direction = ns.number("direction", integer=True)
         if direction not in (1, -1):
             raise ConfigError(ns.key("direction"), direction, "1 or -1")
+        extras = _node_extras(ns)
         ns.done()
         ci = by_name[cable]
-        nodes.append(DriveConfig(
+        nodes.append(DriveConfig(**extras,
             cable=cable, node_id=int(node_id), eds_path=str(eds), counts_per_rev=int(cpr),
             gear_ratio=float(gear), direction=int(direction), rated_torque_nm=rated,
             zero_length_m=home_lengths[ci] if zero_home else zero_len,
@@ -495,6 +500,32 @@ def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
                         drive_heartbeat_timeout_s=t["drive_heartbeat_timeout"],
                         boot_timeout_s=t["boot_timeout"], sdo_timeout_s=t["sdo_timeout"],
                         state_timeout_s=t["state_timeout"])
+
+
+def _node_extras(ns: _Section) -> dict:
+    """One node's start-up extras: torque_polarity (1 | -1) and sdo_writes (list of
+    {index, sub, value, name}, each written only if the drive differs, then read back)."""
+    out: dict = {"sdo_writes": (), "torque_polarity": None}
+    if ns.has("torque_polarity"):
+        tp = ns.number("torque_polarity", integer=True)
+        if tp not in (1, -1):
+            raise ConfigError(ns.key("torque_polarity"), tp, "1 or -1")
+        out["torque_polarity"] = int(tp)
+    if ns.has("sdo_writes"):
+        items = ns.raw("sdo_writes")
+        if not isinstance(items, list):
+            raise ConfigError(ns.key("sdo_writes"), items, "a list of {index, sub, value, name}")
+        writes = []
+        for k, item in enumerate(items):
+            w = _Section(f"{ns.key('sdo_writes')}[{k}]", item)
+            index = w.number("index", lo=0x1000, hi=0xFFFF, integer=True)
+            sub = w.number("sub", lo=0, hi=255, integer=True)
+            value = w.number("value", lo=-(2**31), hi=2**32 - 1, integer=True)
+            name = w.string("name")
+            w.done()
+            writes.append((int(index), int(sub), int(value), name))
+        out["sdo_writes"] = tuple(writes)
+    return out
 
 
 def _daemon(sec: _Section) -> DaemonConfig:

@@ -36,10 +36,11 @@ ODD = {"name": "odd", "rpdo": {"mapping": [0x607A, 0x6040], "fixed": True, "tran
        "absent": [0x60C2, 0x60B2], "boot_delay": "0.3 s", "encoder_offset": 4096}
 
 
-def make_rig(profile_data, bus_wrapper=None):
+def make_rig(profile_data, bus_wrapper=None, sdo_writes=()):
     c = load_config()
+    nodes = tuple(replace(n, sdo_writes=tuple(sdo_writes)) for n in c.drives.nodes)
     cfg = replace(c, bus=replace(c.bus, interface="virtual", channel=f"cm{next(_chan)}"),
-                  drives=replace(c.drives, boot_timeout_s=2.0, state_timeout_s=0.5))
+                  drives=replace(c.drives, boot_timeout_s=2.0, state_timeout_s=0.5, nodes=nodes))
     sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
     sim = SimNetwork(cfg, sim_bus, profile=parse_profile(profile_data) if profile_data else None)
     sim.start_thread()
@@ -54,8 +55,8 @@ def make_rig(profile_data, bus_wrapper=None):
 def rig_factory():
     made = []
 
-    def make(profile_data=None, bus_wrapper=None):
-        r = make_rig(profile_data, bus_wrapper)
+    def make(profile_data=None, bus_wrapper=None, sdo_writes=()):
+        r = make_rig(profile_data, bus_wrapper, sdo_writes)
         made.append(r)
         return r[:3]
     yield make
@@ -203,6 +204,23 @@ def test_drive_limits_written_verified_and_enforced_by_the_drive(rig_factory):
     for i, s in enumerate(sim.slaves):
         assert s.target_counts in s.position_limits
         assert min(s.position_limits) - 2 <= s.position_counts() <= max(s.position_limits) + 2
+
+
+def test_extra_sdo_writes_are_written_once_and_verified(rig_factory):
+    cfg, sim, m = rig_factory(sdo_writes=[(0x6085, 0, 123456, "quick-stop deceleration"),
+                                          (0x605A, 0, 2, "quick-stop option code")])   # 2 = the default
+    m.start()
+    for s, r in zip(sim.slaves, m.commissioning):
+        assert s._od_value(0x6085) == 123456
+        assert 0x605A not in s.node.data_store                       # already held: not written
+        assert any("0x6085:00" in w for w in r.written) and any("0x605A:00" in k for k in r.kept)
+    cfg, sim, m = rig_factory({"absent": [0x6085]}, sdo_writes=[(0x6085, 0, 1, "quick-stop deceleration"),
+                                                                (0x2345, 0, 1, "vendor gain")])
+    with pytest.raises(DriveError) as ei:
+        m.start()
+    p = ei.value.problems
+    assert len(p) == 8 and sum("0x6085:00" in x and "cannot be read" in x for x in p) == 4
+    assert sum("0x2345:00 (vendor gain) is not in the drive's EDS/DCF" in x for x in p) == 4, p
 
 
 def test_bad_profiles_name_the_key():

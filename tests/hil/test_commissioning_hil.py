@@ -101,7 +101,7 @@ def _commission_pretension_roll(case: str, bus: BusRecorder) -> dict:
         assert "start-up fault" not in line, f"{case}: {line}\n{daemon.proc.tail()}"
         daemon.wait_serving(("DISABLED",))
         log = "\n".join(daemon.proc.lines())
-        out["commissioned"] = [x for x in daemon.proc.lines() if "commissioned (" in x]
+        out["commissioned"] = [x for x in daemon.proc.lines() if "commissioned (" in x and "drivers.cia402" in x]
         assert len(out["commissioned"]) == 4, log[-3000:]
         daemon.call("enable", timeout_s=CMD_S)
         wait_for(lambda: all(d["cia402_state"] == "Operation enabled" for d in daemon.status()["drives"]),
