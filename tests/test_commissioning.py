@@ -16,6 +16,7 @@ import can
 import pytest
 
 from controller.config import load_config
+from controller.sim_truth import truth_from_config
 from drivers.base import DriveError
 from drivers.canlink import check_link, decode_error_frame, parse_link, LinkInfo
 from drivers.cia402 import Cia402Master
@@ -42,7 +43,7 @@ def make_rig(profile_data, bus_wrapper=None, sdo_writes=()):
     cfg = replace(c, bus=replace(c.bus, interface="virtual", channel=f"cm{next(_chan)}"),
                   drives=replace(c.drives, boot_timeout_s=2.0, state_timeout_s=0.5, nodes=nodes))
     sim_bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
-    sim = SimNetwork(cfg, sim_bus, profile=parse_profile(profile_data) if profile_data else None)
+    sim = SimNetwork(truth_from_config(cfg), sim_bus, profile=parse_profile(profile_data) if profile_data else None)
     sim.start_thread()
     bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
     if bus_wrapper is not None:
