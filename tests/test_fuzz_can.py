@@ -2,8 +2,10 @@
 virtual bus, after a successful start-up against the simulated drives.
 
 Properties: no exception escapes poll(); every frame is counted (frames_rx; frames of other
-devices and extended ids in frames_ignored; remote/error/wrong-length/undecodable frames on a
-drive's COB-IDs in that drive's garbage_frames); a frame that is not a valid TPDO/heartbeat/EMCY
+devices and extended ids in frames_ignored; remote/wrong-length/undecodable frames on a
+drive's COB-IDs in that drive's garbage_frames; error frames are the bus's, never a drive's,
+whatever their class bits look like: counted by the link monitor, bus-off (class 0x040, until a
+"restarted" 0x100) raised as DriveError E_CAN_BUS_OFF after the whole poll); a frame that is not a valid TPDO/heartbeat/EMCY
 changes none of the decoded state; a valid one updates exactly what it carries. The oracle below
 is written from docs/drives.md (frame layouts), independently of the master's code.
 """
@@ -22,6 +24,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from controller.config import load_config
 from controller.sim_truth import truth_from_config
+from drivers.base import DriveError
 from drivers.cia402 import Cia402Master
 from drivers.sim.network import SimNetwork, sim_can_filters
 
@@ -121,7 +124,15 @@ def expected_after(before, msgs, now):
     """The oracle: the master's feedback after reading ``msgs`` (docs/drives.md layouts)."""
     exp = [dict(b) for b in before]
     ignored = 0
+    errors, bus_off = 0, False
     for m in msgs:
+        if m.is_error_frame:           # linux/can/error.h: the id carries error class bits
+            errors += 1
+            if m.arbitration_id & 0x100:
+                bus_off = False
+            if m.arbitration_id & 0x040:
+                bus_off = True
+            continue
         k = MASTER_IDS.get(m.arbitration_id)
         if k is None or m.is_extended_id:
             ignored += 1
@@ -129,7 +140,7 @@ def expected_after(before, msgs, now):
         kind, i = k
         e = exp[i]
         d = bytes(m.data)
-        if m.is_remote_frame or m.is_error_frame:
+        if m.is_remote_frame:
             e["garbage_frames"] += 1
         elif kind == "tpdo":
             if len(d) != 8:
@@ -149,7 +160,7 @@ def expected_after(before, msgs, now):
             else:
                 e["emcy_count"] += 1
                 e["_emcy"] = struct.unpack("<HBH", d[:5])
-    return exp, ignored
+    return exp, ignored, errors, bus_off
 
 
 def _state_of(sw: int) -> str:
@@ -170,9 +181,15 @@ def same(x, y) -> bool:
 def inject_and_poll(rig, msgs):
     for m in msgs:
         rig.injector.send(m)
-    rx0, ign0 = rig.master.frames_rx, rig.master.frames_ignored
-    rig.master.poll(rig.now)          # fixed time: no heartbeat timeout interferes
-    return rig.master.frames_rx - rx0, rig.master.frames_ignored - ign0
+    rx0, ign0, err0 = rig.master.frames_rx, rig.master.frames_ignored, rig.master.link.error_frames
+    raised = None
+    try:
+        rig.master.poll(rig.now)          # fixed time: no heartbeat timeout interferes
+    except DriveError as e:
+        raised = e.code
+    rig.master.link.bus_off = False       # the next example starts on a working bus
+    return (rig.master.frames_rx - rx0, rig.master.frames_ignored - ign0,
+            rig.master.link.error_frames - err0, raised)
 
 
 # ----------------------------------------------------------------------------- properties
@@ -180,10 +197,11 @@ def inject_and_poll(rig, msgs):
 @given(st.lists(frames(), min_size=1, max_size=25))
 def test_random_frames_are_counted_and_decoded_exactly(rig, msgs):
     before = snapshot(rig.master)
-    exp, ignored = expected_after(before, msgs, rig.now)
-    rx, ign = inject_and_poll(rig, msgs)
+    exp, ignored, errors, bus_off = expected_after(before, msgs, rig.now)
+    rx, ign, err, raised = inject_and_poll(rig, msgs)
     assert rx == len(msgs)
     assert ign == ignored
+    assert err == errors and raised == ("E_CAN_BUS_OFF" if bus_off else None)
     after = snapshot(rig.master)
     for i, (a, e, b) in enumerate(zip(after, exp, before)):
         who = f"node {NODES[i]}"
@@ -282,6 +300,8 @@ def test_bad_frames_between_cycles_never_corrupt_the_feedback(live_rig, script):
             r.injector.send(msg)
             if msg.is_extended_id:
                 want_ign += 1
+            elif msg.is_error_frame:
+                pass                               # the bus's, not the drive's (link monitor)
             else:
                 want_g[MASTER_IDS[msg.arbitration_id][1]] += 1
         r.cycles_with_sim(1)
