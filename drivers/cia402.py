@@ -36,7 +36,7 @@ from .pdo import (NMT, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_START,
                   NMT_STATE_NAMES, RPDO, TPDO, DriveScale, SetpointError, emcy_cob_id,
                   heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id)
 from .pdo_layout import DEFAULT_RPDO, DEFAULT_TPDO, drive_limits, rpdo_packer, tpdo_unpacker
-from .startup import NodeResult, commission, node_plan
+from .startup import NodeResult, commission, hold_consumer, node_plan
 
 __all__ = ["Cia402Master"]
 
@@ -226,8 +226,7 @@ class Cia402Master(DriveSet):
         old_tpdo = next(c for c, v in self._dispatch.items() if v == (_K_TPDO, i))
         del self._dispatch[old_tpdo]
         self._dispatch[r.tpdo.cob_id] = (_K_TPDO, i)
-        rp = _msg(r.rpdo.cob_id, bytes(r.rpdo.size))
-        self._rpdo = self._rpdo[:i] + (rp,) + self._rpdo[i + 1:]
+        self._rpdo = self._rpdo[:i] + (_msg(r.rpdo.cob_id, bytes(r.rpdo.size)),) + self._rpdo[i + 1:]
         self._rpdo_pack[i] = rpdo_packer(r.rpdo)
         self._tpdo_unpack[i] = tpdo_unpacker(r.tpdo)
         self._tpdo_len[i] = r.tpdo.size
@@ -282,8 +281,7 @@ class Cia402Master(DriveSet):
 
         # 0. the link itself: the interface's real bitrate and state
         if getattr(self._bus_cfg, "interface", None) == "socketcan":
-            self._event(clock(), None, "info", check_link(read_link(self._bus_cfg.channel),
-                                                          self._bus_cfg.bitrate_bps))
+            self._event(clock(), None, "info", check_link(read_link(self._bus_cfg.channel), self._bus_cfg.bitrate_bps))
         # 1. NMT reset communication, boot-up per node.
         self._drain_startup(inbox, lambda *a: None)
         t_reset = clock()
@@ -303,11 +301,14 @@ class Cia402Master(DriveSet):
                         for i, node in enumerate(remotes))
         self.commissioning = results
         problems = tuple(p for r in results for p in r.problems)
+        if not problems:            # the consumer heartbeats last, then at once the master's
+            problems = tuple(p for i, nd in enumerate(remotes)
+                             for p in hold_consumer(nd.sdo, nd.object_dictionary, self._plans[i], between))
         for r in results:
             for note in r.notes:
                 self._event(clock(), r.node_id, "info", note, logging.WARNING)
         if problems:
-            bad = [r.node_id for r in results if r.problems]
+            bad = sorted({int(p.split()[2]) for p in problems})
             raise DriveError(f"start-up step 'commissioning': {len(problems)} finding(s) on node(s) "
                              f"{bad}:\n  " + "\n  ".join(problems), bad[0], "commissioning",
                              code="E_COMMISSIONING", problems=problems)

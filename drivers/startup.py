@@ -31,6 +31,7 @@ from .pdo import rpdo_cob_id, tpdo_cob_id
 from .sdo_setup import CIA402_DEVICE_PROFILE, MODE_CSP, interpolation_period
 
 __all__ = ["PdoWant", "Ensure", "NodePlan", "PdoLayout", "NodeResult", "node_plan", "commission",
+           "hold_consumer",
            "RPDO_OBJECTS", "TPDO_OBJECTS", "map_entry", "entry_text", "ABORT_READ_ONLY",
            "ABORT_NO_OBJECT", "ABORT_NO_SUBINDEX", "TRANSMISSION_SYNC", "TRANSMISSION_EVENT"]
 
@@ -554,8 +555,11 @@ def commission(sdo, od, plan: NodePlan, between: Callable[[], None] | None = Non
             if rpdo is not None and not torque_ff and TORQUE_OFFSET in objects:
                 n.note("the RPDO adopted carries no 0x60B2: no torque feed-forward")
             interp = _interpolation(n)
-            results = [_ensure(n, en) for en in plan.ensures]
-            lim = [r for en, r in zip(plan.ensures, results) if en.index in (0x607D, 0x6072)]
+            # the consumer heartbeat last (hold_consumer): a drive starts watching the master when
+            # it is written, and an SDO transfer to a slow drive can outlast its timeout
+            ens = [en for en in plan.ensures if en.index != 0x1016]
+            results = [_ensure(n, en) for en in ens]
+            lim = [r for en, r in zip(ens, results) if en.index in (0x607D, 0x6072)]
             limits = bool(lim) and all(r in ("kept", "written") for r in lim)
     except _NoAnswer as exc:
         n.problem(f"no SDO answer ({exc}); the rest of this node was not checked")
@@ -565,3 +569,18 @@ def commission(sdo, od, plan: NodePlan, between: Callable[[], None] | None = Non
     return NodeResult(plan.node_id, plan.cable, rpdo if ok else None, tpdo if ok else None,
                       torque_ff, interp, limits, tuple(n.written), tuple(n.kept), tuple(n.notes),
                       tuple(n.problems))
+
+
+def hold_consumer(sdo, od, plan: NodePlan, between: Callable[[], None] | None = None) -> tuple[str, ...]:
+    """The last start-up write of a node: its consumer heartbeat 0x1016 (read before write,
+    verified); the master sends its heartbeat right after. Returns the findings."""
+    n = _Node(sdo, od, plan, between)
+    try:
+        for en in plan.ensures:
+            if en.index == 0x1016:
+                _ensure(n, en)
+    except _NoAnswer as exc:
+        n.problem(f"no SDO answer ({exc}) writing the consumer heartbeat")
+    except _Abort as a:
+        n.problem(f"SDO abort {a} writing the consumer heartbeat")
+    return tuple(n.problems)

@@ -85,13 +85,23 @@ def run(m, n, lengths=None, until=None):
 
 
 def enable_and_step(m, sim, step_m=0.5e-3):
-    """Enable, then command +step_m on every cable; returns (commanded counts, drive counts)."""
+    """Enable, command +step_m on every cable and hold it; returns (wanted target counts,
+    the targets the drives received, their positions). Targets must equal exactly (the codec);
+    the positions follow within FOLLOW_COUNTS (the simulated servo under its load)."""
     m.request_power("enabled")
     assert run(m, 600, until=lambda: m.power_state().reached), m.power_state()
     base = [fb.rest_length_m for fb in m.feedback]
-    run(m, 150, lengths=lambda k, fbs: [b + step_m * min(1.0, k / 50) for b in base])
+    run(m, 250, lengths=lambda k, fbs: [b + step_m * min(1.0, k / 50) for b in base])
     want = [m._scales[i].counts_from_length(base[i] + step_m) for i in range(4)]
-    return want, [s.position_counts() for s in sim.slaves]
+    return want, [s.target_counts for s in sim.slaves], [s.position_counts() for s in sim.slaves]
+
+
+FOLLOW_COUNTS = 100        # 0.1 mm of cable at 65536 counts per 62.8 mm drum turn
+
+
+def followed(res) -> bool:
+    want, targets, pos = res
+    return targets == want and all(abs(p - t) <= FOLLOW_COUNTS for p, t in zip(pos, targets))
 
 
 def pdo_writes(slave) -> list[int]:
@@ -106,8 +116,8 @@ def test_fixed_mapping_equal_to_the_wanted_one_is_not_written(rig_factory):
         assert pdo_writes(s) == [], (s.node_id, s.node.data_store.keys())
         assert r.problems == () and r.torque_ff and r.interpolation == "0x60C2"
         assert s.node.data_store[0x6060][0] == b"\x08"      # what differed was written
-    want, got = enable_and_step(m, sim)
-    assert all(abs(w - g) <= 2 for w, g in zip(want, got)), (want, got)
+    res = enable_and_step(m, sim)
+    assert followed(res), res
 
 
 def test_fixed_mapping_that_differs_is_refused_listing_every_node(rig_factory):
@@ -133,14 +143,14 @@ def test_no_60c2_falls_back_to_1006_then_to_sync(rig_factory):
     assert {r.interpolation for r in m.commissioning} == {"0x1006"}
     assert all(s.interpolation_s == pytest.approx(CYCLE_S) for s in sim.slaves)
     assert all(fb.interpolation == "0x1006" for fb in m.feedback)
-    want, got = enable_and_step(m, sim)
-    assert all(abs(w - g) <= 2 for w, g in zip(want, got)), (want, got)
+    res = enable_and_step(m, sim)
+    assert followed(res), res
     cfg, sim, m = rig_factory({"absent": [0x60C2, 0x1006]})
     m.start()
     assert {r.interpolation for r in m.commissioning} == {"SYNC"}
-    want, got = enable_and_step(m, sim)
+    res = enable_and_step(m, sim)
     assert all(s.sync_period_s == pytest.approx(CYCLE_S, rel=0.9) for s in sim.slaves)
-    assert all(abs(w - g) <= 2 for w, g in zip(want, got)), (want, got)
+    assert followed(res), res
 
 
 def test_no_60b2_means_no_torque_feed_forward_on_that_drive(rig_factory):
@@ -149,8 +159,8 @@ def test_no_60b2_means_no_torque_feed_forward_on_that_drive(rig_factory):
     assert [fb.torque_ff for fb in m.feedback] == [False] * 4
     assert all(len(msg.data) == 6 for msg in m._rpdo)            # controlword + target only
     assert all(s.rpdo_objects == (0x6040, 0x607A) for s in sim.slaves)
-    want, got = enable_and_step(m, sim)
-    assert all(abs(w - g) <= 2 for w, g in zip(want, got)), (want, got)
+    res = enable_and_step(m, sim)
+    assert followed(res), res
     assert all(s.torque_offset_permille == 0 for s in sim.slaves)
     assert all(s.garbage_frames == 0 for s in sim.slaves)
 
@@ -168,10 +178,10 @@ def test_a_profile_matching_none_of_the_defaults(rig_factory):
         assert r.tpdo.objects == (0x6064, 0x6077, 0x6041)
         assert not r.torque_ff and r.interpolation == "0x1006"
         assert any("adopted" in n for n in r.notes)
-    want, got = enable_and_step(m, sim)
-    assert all(abs(w - g) <= 2 for w, g in zip(want, got)), (want, got)
+    res = enable_and_step(m, sim)
+    assert followed(res), res
     # the master decodes the drive's own frame order: what it reports is the drive's position
-    assert [fb.position_counts for fb in m.feedback] == pytest.approx(got, abs=2)
+    assert [fb.position_counts for fb in m.feedback] == pytest.approx(res[2], abs=FOLLOW_COUNTS)
 
 
 def test_limited_mapping_keeps_the_drives_own(rig_factory):
@@ -179,8 +189,8 @@ def test_limited_mapping_keeps_the_drives_own(rig_factory):
     m.start()
     assert all(r.rpdo.objects == (0x6040, 0x607A) and not r.torque_ff for r in m.commissioning)
     assert all(s._od_value(0x1400, 1) == 0x200 + s.node_id for s in sim.slaves)   # valid again
-    want, got = enable_and_step(m, sim)
-    assert all(abs(w - g) <= 2 for w, g in zip(want, got)), (want, got)
+    res = enable_and_step(m, sim)
+    assert followed(res), res
 
 
 def test_drive_limits_written_verified_and_enforced_by_the_drive(rig_factory):
