@@ -21,22 +21,22 @@ import logging
 import queue
 import time
 from collections import deque
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import can
 
+from . import pdo
 from . import power as pw
-from .base import DriveError, DriveEvent, DriveFeedback, DriveSet, POWER_TARGETS, PowerStatus
+from .base import POWER_TARGETS, DriveError, DriveEvent, DriveFeedback, DriveSet, PowerStatus
 from .bus import TracedBus, drive_filters, open_bus
 from .busload import BusLoadError, check_cycle_rate
 from .canlink import LinkMonitor, check_link, read_link
 from .emcy import decode_emcy
 from .heartbeat import ProducerClock, heartbeat_late
-from .pdo import (NMT, NMT_PRE_OPERATIONAL, NMT_RESET_COMMUNICATION, NMT_START,
-                  NMT_STATE_NAMES, RPDO, TPDO, DriveScale, SetpointError, emcy_cob_id,
-                  heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id)
+from .pdo import NMT, NMT_STATE_NAMES, SetpointError, emcy_cob_id, heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id
 from .pdo_layout import DEFAULT_RPDO, DEFAULT_TPDO, drive_limits, rpdo_packer, tpdo_unpacker
-from .startup import NodeResult, commission, hold_consumer, node_plan
+from .settings import MasterSettings
+from .startup import NodeResult, commission, hold_consumer, plans_for
 
 __all__ = ["Cia402Master"]
 
@@ -52,55 +52,57 @@ def _msg(cob_id: int, data: bytes) -> can.Message:
 
 
 class Cia402Master(DriveSet):
-    """The CiA 402 master of docs/drives.md for `drives_cfg.nodes` on `bus_cfg`.
+    """The CiA 402 master of docs/drives.md for the drives of `settings` on its bus.
 
-    cycle_period_s: the SYNC period the controller will run (checked against the bus-load
-    ceiling here, written to 0x60C2). bus: an already open python-can bus (tests, tools);
-    None opens `bus_cfg` with kernel filters for the drives (and a trace if configured).
+    settings: the drives, timing and bus (drivers.settings.MasterSettings; cdpsd builds them
+    with controller.config.master_settings). cycle_period_s: the SYNC period the controller
+    will run (checked against the bus-load ceiling here, written to 0x60C2 or 0x1006). bus: an
+    already open python-can bus (tests, tools); None opens `settings.bus` with kernel filters
+    for the drives (and a trace if configured). Start-up commissioning: drivers.startup.
     """
 
-    def __init__(self, drives_cfg, bus_cfg, cycle_period_s: float, *, bus: can.BusABC | None = None,
+    def __init__(self, settings: MasterSettings, cycle_period_s: float, *, bus: can.BusABC | None = None,
                  clock: Callable[[], float] = time.monotonic, trace_path: str | None = None,
                  event_queue_len: int = 512) -> None:
-        self._drives_cfg = drives_cfg
-        self._nodes = tuple(drives_cfg.nodes)
+        self._settings = settings
+        self._nodes = tuple(settings.nodes)
         self._n = len(self._nodes)
         ids = [d.node_id for d in self._nodes]
-        if len(set(ids)) != self._n or drives_cfg.master_node_id in ids:
+        if len(set(ids)) != self._n or settings.master_node_id in ids:
             raise DriveError(f"drives.nodes: node ids must be unique and differ from master_node_id "
-                             f"{drives_cfg.master_node_id}, got {ids}", step="config")
+                             f"{settings.master_node_id}, got {ids}", step="config")
         if not cycle_period_s > 0:
             raise DriveError(f"cycle period must be > 0 s, got {cycle_period_s!r}", step="config")
         try:
             self.budget = check_cycle_rate(
-                1.0 / cycle_period_s, bus_cfg.bitrate_bps, self._n, bus_cfg.load_ceiling,
-                drive_heartbeat_period_s=drives_cfg.drive_heartbeat_period_s,
-                master_heartbeat_period_s=drives_cfg.master_heartbeat_period_s)
+                1.0 / cycle_period_s, settings.bus.bitrate_bps, self._n, settings.bus.load_ceiling,
+                drive_heartbeat_period_s=settings.drive_heartbeat_period_s,
+                master_heartbeat_period_s=settings.master_heartbeat_period_s)
         except BusLoadError as e:
             raise DriveError(str(e), step="bus load") from None
         self.cycle_period_s = cycle_period_s
         self._clock = clock
-        self._scales = tuple(DriveScale.from_config(d) for d in self._nodes)
+        self._scales = tuple(d.scale for d in self._nodes)
         self._limits_counts: list[tuple[int, int] | None] = [None] * self._n
         self._max_torque_permille: list[int | None] = [None] * self._n
         self._plans = self._make_plans()
         self.commissioning: tuple[NodeResult, ...] = ()
         self._owns_bus = bus is None
-        self._bus = bus if bus is not None else open_bus(bus_cfg, ids, trace_path=trace_path)
-        self._bus_cfg, self.link = bus_cfg, LinkMonitor()
-        self._hb_timeout_s = drives_cfg.drive_heartbeat_timeout_s
+        self._bus = bus if bus is not None else open_bus(settings.bus, ids, trace_path=trace_path)
+        self.link = LinkMonitor()
+        self._hb_timeout_s = settings.drive_heartbeat_timeout_s
 
         # Preallocated cyclic state.
         self.feedback: tuple[DriveFeedback, ...] = tuple(
             DriveFeedback(node_id=d.node_id, cable=d.cable) for d in self._nodes)
-        self._seq = tuple(pw.PowerSequencer(d.node_id, drives_cfg.state_timeout_s) for d in self._nodes)
+        self._seq = tuple(pw.PowerSequencer(d.node_id, settings.state_timeout_s) for d in self._nodes)
         self._sync = _msg(0x080, b"")
         self._rpdo = tuple(_msg(rpdo_cob_id(d.node_id), bytes(8)) for d in self._nodes)
         self._rpdo_pack = [rpdo_packer(DEFAULT_RPDO)] * self._n
         self._tpdo_unpack = [tpdo_unpacker(DEFAULT_TPDO)] * self._n
         self._tpdo_len = [8] * self._n
-        self._master_hb = _msg(heartbeat_cob_id(drives_cfg.master_node_id), bytes([0x05]))
-        self._hb_clock = ProducerClock(drives_cfg.master_heartbeat_period_s)
+        self._master_hb = _msg(heartbeat_cob_id(settings.master_node_id), bytes([0x05]))
+        self._hb_clock = ProducerClock(settings.master_heartbeat_period_s)
         self._targets = [0] * self._n
         self._cws = [0] * self._n
         self._torques = [0] * self._n
@@ -123,16 +125,8 @@ class Cia402Master(DriveSet):
 
     # ------------------------------------------------------------------ plans
     def _make_plans(self):
-        cfg = self._drives_cfg
         try:
-            return tuple(node_plan(
-                d.node_id, d.cable, self.cycle_period_s, rated_torque_mnm=s.rated_torque_mnm,
-                master_node_id=cfg.master_node_id, consumer_timeout_s=cfg.drive_consumer_timeout_s,
-                producer_period_s=cfg.drive_heartbeat_period_s,
-                extra=tuple(getattr(d, "sdo_writes", ())),
-                position_limits_counts=self._limits_counts[i],
-                max_torque_permille=self._max_torque_permille[i])
-                for i, (d, s) in enumerate(zip(self._nodes, self._scales)))
+            return plans_for(self._settings, self.cycle_period_s, self._limits_counts, self._max_torque_permille)
         except ValueError as e:
             raise DriveError(str(e), step="config", code="E_CONFIG") from None
 
@@ -140,11 +134,9 @@ class Cia402Master(DriveSet):
         """Defence in depth, before start(): per drive the allowed rest-length range (m) becomes
         software position limits 0x607D (counts, in the drive's direction) and the tension ceiling
         (N) becomes max torque 0x6072 (per mille of rated torque); both read back at start-up."""
-        if self.started:
-            raise DriveError("set_drive_limits(): call before start()", step="config", code="E_CONFIG")
-        if len(rest_ranges_m) != self._n:
-            raise DriveError(f"set_drive_limits(): need {self._n} (min, max) rest lengths, got "
-                             f"{len(rest_ranges_m)}", step="config", code="E_CONFIG")
+        if self.started or len(rest_ranges_m) != self._n:
+            raise DriveError(f"set_drive_limits(): call before start() with {self._n} (min, max) rest "
+                             f"lengths, got {len(rest_ranges_m)}", step="config", code="E_CONFIG")
         for i, (rng, sc) in enumerate(zip(rest_ranges_m, self._scales)):
             try:
                 self._limits_counts[i], self._max_torque_permille[i] = drive_limits(sc, rng, max_tension_n)
@@ -195,7 +187,7 @@ class Cia402Master(DriveSet):
                                  f"{d.eds_path!r}: {e}", d.node_id, "EDS") from None
             node = canopen.RemoteNode(d.node_id, od)
             net.add_node(node)
-            node.sdo.RESPONSE_TIMEOUT = self._drives_cfg.sdo_timeout_s
+            node.sdo.RESPONSE_TIMEOUT = self._settings.sdo_timeout_s
             remotes.append(node)
             for cob in (heartbeat_cob_id(d.node_id), emcy_cob_id(d.node_id)):
                 net.subscribe(cob, lambda cob_id, data, ts: inbox.put((clock(), cob_id, bytes(data))))
@@ -223,8 +215,7 @@ class Cia402Master(DriveSet):
 
     def _apply_layout(self, i: int, r: NodeResult) -> None:
         """Cyclic codecs, COB-IDs and capabilities of node i as commissioned."""
-        old_tpdo = next(c for c, v in self._dispatch.items() if v == (_K_TPDO, i))
-        del self._dispatch[old_tpdo]
+        del self._dispatch[next(c for c, v in self._dispatch.items() if v == (_K_TPDO, i))]
         self._dispatch[r.tpdo.cob_id] = (_K_TPDO, i)
         self._rpdo = self._rpdo[:i] + (_msg(r.rpdo.cob_id, bytes(r.rpdo.size)),) + self._rpdo[i + 1:]
         self._rpdo_pack[i] = rpdo_packer(r.rpdo)
@@ -264,7 +255,7 @@ class Cia402Master(DriveSet):
             time.sleep(0.001)
 
     def _startup(self, remotes, inbox) -> None:
-        cfg = self._drives_cfg
+        cfg = self._settings
         clock = self._clock
         n = self._n
         booted = [False] * n
@@ -280,13 +271,14 @@ class Cia402Master(DriveSet):
                 operational[i] = True
 
         # 0. the link itself: the interface's real bitrate and state
-        if getattr(self._bus_cfg, "interface", None) == "socketcan":
-            self._event(clock(), None, "info", check_link(read_link(self._bus_cfg.channel), self._bus_cfg.bitrate_bps))
+        b = self._settings.bus
+        if b.interface == "socketcan":
+            self._event(clock(), None, "info", check_link(read_link(b.channel), b.bitrate_bps))
         # 1. NMT reset communication, boot-up per node.
         self._drain_startup(inbox, lambda *a: None)
         t_reset = clock()
         for d in self._nodes:
-            self._nmt(NMT_RESET_COMMUNICATION, d.node_id)
+            self._nmt(pdo.NMT_RESET_COMMUNICATION, d.node_id)
         self._event(t_reset, None, "info", f"NMT reset communication sent to nodes "
                     f"{[d.node_id for d in self._nodes]}")
         if not self._wait(inbox, on_hb, lambda: all(booted), t_reset + cfg.boot_timeout_s):
@@ -296,7 +288,10 @@ class Cia402Master(DriveSet):
                              f"within {cfg.boot_timeout_s:g} s after NMT reset communication",
                              self._nodes[first].node_id, "boot-up")
         # 2. SDO configuration and read-back.
-        between = lambda: (self._send_heartbeat_if_due(clock()), self._drain_startup(inbox, on_hb))
+        def between() -> None:
+            self._send_heartbeat_if_due(clock())
+            self._drain_startup(inbox, on_hb)
+
         results = tuple(commission(node.sdo, node.object_dictionary, self._plans[i], between)
                         for i, node in enumerate(remotes))
         self.commissioning = results
@@ -322,7 +317,7 @@ class Cia402Master(DriveSet):
         # 3. NMT start, wait for the operational heartbeat.
         t_start = clock()
         for d in self._nodes:
-            self._nmt(NMT_START, d.node_id)
+            self._nmt(pdo.NMT_START, d.node_id)
         if not self._wait(inbox, on_hb, lambda: all(operational), t_start + cfg.boot_timeout_s):
             missing = [self._who(i) for i in range(n) if not operational[i]]
             first = next(i for i in range(n) if not operational[i])
@@ -442,10 +437,10 @@ class Cia402Master(DriveSet):
         try:
             self._send_heartbeat_if_due(now_s)
         except (can.CanError, OSError) as e:
-            self._link_fault(now_s, self.link.tx_failed(now_s, e, "the master heartbeat"), "E_CAN_TX")
+            self._tx_fault(now_s, self.link.tx_failed(now_s, e, "the master heartbeat"))
         if self.link.bus_off:
-            raise DriveError(f"CAN bus-off: {self.link.last}; the drives get no setpoints (their "
-                             f"consumer heartbeat stops them)", step="bus", code="E_CAN_BUS_OFF")
+            raise DriveError(f"CAN bus-off: {self.link.last}; no setpoint reaches the drives", step="bus",
+                             code="E_CAN_BUS_OFF")
         return fbs
 
     def _handle_heartbeat(self, now_s: float, i: int, state: int) -> None:
@@ -527,14 +522,13 @@ class Cia402Master(DriveSet):
             what = "the master heartbeat"
             self._send_heartbeat_if_due(now_s)
         except (can.CanError, OSError) as e:
-            self._link_fault(now_s, self.link.tx_failed(now_s, e, what), "E_CAN_TX")
+            self._tx_fault(now_s, self.link.tx_failed(now_s, e, what))
         self._sync_outstanding = True
         self.cycles += 1
 
-    def _link_fault(self, now_s: float, text: str, code: str) -> None:
-        self._event(now_s, None, "send_failed" if code == "E_CAN_TX" else "can_error", text, logging.ERROR)
-        raise DriveError(text + "; the rest of this cycle's frames were not sent" if code == "E_CAN_TX"
-                         else text, step="bus", code=code)
+    def _tx_fault(self, now_s: float, text: str) -> None:
+        self._event(now_s, None, "send_failed", text, logging.ERROR)
+        raise DriveError(text + "; the rest of this cycle's frames were not sent", step="bus", code="E_CAN_TX")
 
     # ------------------------------------------------------------------ power
     def request_power(self, target: str) -> None:
@@ -591,7 +585,7 @@ class Cia402Master(DriveSet):
                         self._bus.send(msg)
                     self._bus.send(self._sync)
                 for d in self._nodes:
-                    self._nmt(NMT_PRE_OPERATIONAL, d.node_id)
+                    self._nmt(pdo.NMT_PRE_OPERATIONAL, d.node_id)
         except Exception:
             log.exception("close(): could not send the disable frames")
         finally:

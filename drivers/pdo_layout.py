@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import operator
 import struct
-from typing import Callable
+from collections.abc import Callable
 
 from .pdo import SetpointError
 from .startup import TRANSMISSION_SYNC, PdoLayout

@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import logging
 import struct
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 from .pdo import rpdo_cob_id, tpdo_cob_id
 from .sdo_setup import CIA402_DEVICE_PROFILE, MODE_CSP, interpolation_period
 
-__all__ = ["PdoWant", "Ensure", "NodePlan", "PdoLayout", "NodeResult", "node_plan", "commission",
+__all__ = ["PdoWant", "Ensure", "NodePlan", "PdoLayout", "NodeResult", "node_plan", "plans_for", "commission",
            "hold_consumer",
            "RPDO_OBJECTS", "TPDO_OBJECTS", "map_entry", "entry_text", "ABORT_READ_ONLY",
            "ABORT_NO_OBJECT", "ABORT_NO_SUBINDEX", "TRANSMISSION_SYNC", "TRANSMISSION_EVENT"]
@@ -239,6 +239,17 @@ def node_plan(node_id: int, cable: str, cycle_period_s: float, *, rated_torque_m
         PdoWant("TPDO", tpdo_number, tpdo_cob if tpdo_cob is not None else tpdo_cob_id(node_id),
                 tuple(tpdo_objects)),
         tuple(ensures), (value, index), round(cycle_period_s * 1e6))
+
+
+def plans_for(settings, cycle_period_s: float, limits_counts: Sequence, max_torque_permille: Sequence
+              ) -> tuple[NodePlan, ...]:
+    """The plans of the master's drives (drivers.settings.MasterSettings; limits per node or None)."""
+    return tuple(node_plan(
+        d.node_id, d.cable, cycle_period_s, rated_torque_mnm=d.scale.rated_torque_mnm,
+        master_node_id=settings.master_node_id, consumer_timeout_s=settings.drive_consumer_timeout_s,
+        producer_period_s=settings.drive_heartbeat_period_s, extra=tuple(getattr(d, "sdo_writes", ())),
+        position_limits_counts=limits_counts[i], max_torque_permille=max_torque_permille[i])
+        for i, d in enumerate(settings.nodes))
 
 
 # ------------------------------------------------------------------------------ SDO access

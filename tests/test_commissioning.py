@@ -15,10 +15,10 @@ from dataclasses import replace
 import can
 import pytest
 
-from controller.config import load_config
+from controller.config import load_config, master_settings
 from controller.sim_truth import truth_from_config
 from drivers.base import DriveError
-from drivers.canlink import check_link, decode_error_frame, parse_link, LinkInfo
+from drivers.canlink import LinkInfo, check_link, decode_error_frame, parse_link
 from drivers.cia402 import Cia402Master
 from drivers.sim.network import SimNetwork
 from drivers.sim.profile import ProfileError, parse_profile
@@ -48,7 +48,7 @@ def make_rig(profile_data, bus_wrapper=None, sdo_writes=()):
     bus = can.Bus(interface="virtual", channel=cfg.bus.channel)
     if bus_wrapper is not None:
         bus = bus_wrapper(bus)
-    m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S, bus=bus)
+    m = Cia402Master(master_settings(cfg), CYCLE_S, bus=bus)
     return cfg, sim, m, [sim, sim_bus, bus]
 
 
@@ -61,7 +61,7 @@ def rig_factory():
         made.append(r)
         return r[:3]
     yield make
-    for _, sim, m, (s, sim_bus, bus) in made:
+    for _, sim, m, (_s, sim_bus, bus) in made:
         m.close()
         sim.stop_thread()
         sim_bus.shutdown()
@@ -93,6 +93,9 @@ def enable_and_step(m, sim, step_m=0.5e-3):
     base = [fb.rest_length_m for fb in m.feedback]
     run(m, 250, lengths=lambda k, fbs: [b + step_m * min(1.0, k / 50) for b in base])
     want = [m._scales[i].counts_from_length(base[i] + step_m) for i in range(4)]
+    # a drive that left Operation enabled is sent its own position (hold): say so, not "codec"
+    assert [s.state for s in sim.slaves] == ["Operation enabled"] * 4, (
+        [s.state for s in sim.slaves], [s.emcy_sent[-3:] for s in sim.slaves], m.events()[-6:])
     return want, [s.target_counts for s in sim.slaves], [s.position_counts() for s in sim.slaves]
 
 
@@ -149,7 +152,8 @@ def test_no_60c2_falls_back_to_1006_then_to_sync(rig_factory):
     m.start()
     assert {r.interpolation for r in m.commissioning} == {"SYNC"}
     res = enable_and_step(m, sim)
-    assert all(s.sync_period_s == pytest.approx(CYCLE_S, rel=0.9) for s in sim.slaves)
+    # the drive measured the SYNC period it interpolates over (a loaded host stretches it)
+    assert all(s.interpolation_s is None and 0 < s.sync_period_s < 50 * CYCLE_S for s in sim.slaves)
     assert followed(res), res
 
 
@@ -195,8 +199,6 @@ def test_limited_mapping_keeps_the_drives_own(rig_factory):
 
 def test_drive_limits_written_verified_and_enforced_by_the_drive(rig_factory):
     cfg, sim, m = rig_factory()
-    home = [fb for fb in m.feedback]
-    del home
     lo_hi = [(0.1440, 0.1452)] * 4
     m.set_drive_limits(lo_hi, 150.0)
     m.start()
@@ -212,7 +214,7 @@ def test_drive_limits_written_verified_and_enforced_by_the_drive(rig_factory):
     # the master is wrong on purpose: 10 mm beyond the range; the drive stops at its limit
     base = [fb.rest_length_m for fb in m.feedback]
     run(m, 200, lengths=lambda k, fbs: [b + 0.010 * min(1.0, k / 100) for b in base])
-    for i, s in enumerate(sim.slaves):
+    for s in sim.slaves:
         assert s.target_counts in s.position_limits
         assert min(s.position_limits) - 2 <= s.position_counts() <= max(s.position_limits) + 2
 

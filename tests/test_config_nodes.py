@@ -3,6 +3,7 @@ start-up). The per-node units overrides (eds, counts_per_rev, ...) are config lo
 from __future__ import annotations
 
 import copy
+
 import pytest
 import yaml
 

@@ -1,12 +1,12 @@
-"""controller.drive_limits: every pose of the workspace box stays inside the drive limits."""
+"""controller.control.drive_limits: every pose of the workspace box stays inside the drive limits."""
 from __future__ import annotations
 
 import math
 import random
 
-from controller.config import load_config
-from controller.drive_limits import rest_length_ranges
-from controller.model.joint import model_from_joint, rest_length_m
+from controller.config import load_config, model_from_joint
+from controller.control.drive_limits import rest_length_ranges
+from controller.model.joint import rest_length_m
 from controller.model.kinematics import Pose, cable_lengths
 from controller.model.statics import solve_statics
 

@@ -18,7 +18,7 @@ import can
 import canopen
 import pytest
 
-from controller.config import load_config
+from controller.config import load_config, master_settings
 from drivers import power as P
 from drivers.base import DriveError
 from drivers.cia402 import Cia402Master
@@ -194,7 +194,7 @@ def rig(cfg):
     masters = []
 
     def make(**kw):
-        m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S, **kw)
+        m = Cia402Master(master_settings(cfg), CYCLE_S, **kw)
         masters.append(m)
         return m
     yield cfg, fakes, make
@@ -317,6 +317,10 @@ def test_enable_stream_and_follow(rig):
     cycle(m, fakes)
     cycle(m, fakes)
     assert all(fakes.nodes[n].target == 1234 for n in fakes.nodes)
+    # CiA 402: torque actual is motor torque, + toward increasing counts; a taut cable pulls
+    # toward paying out, i.e. toward -direction (independent of the master's DriveScale)
+    for d in cfg.drives.nodes:
+        fakes.nodes[d.node_id].torque = -d.direction * 111
     enable(m, fakes)
     assert m.power_state().states == (P.OPERATION_ENABLED,) * 4
     sc = [m._scales[i] for i in range(4)]
@@ -506,7 +510,7 @@ def test_bad_setpoint_refused_and_nothing_sent(rig):
 def test_bus_load_refused_before_opening(cfg):
     fast = replace(cfg, bus=replace(cfg.bus, bitrate_bps=250_000))
     with pytest.raises(DriveError) as e:
-        Cia402Master(fast.drives, fast.bus, 0.002)
+        Cia402Master(master_settings(fast), 0.002)
     assert e.value.step == "bus load" and "exceeds the ceiling 70 %" in str(e.value)
 
 
@@ -540,7 +544,7 @@ class _NullBus(can.BusABC):
 def test_cyclic_path_allocates_nothing_that_stays(cfg):
     import tracemalloc
     bus = _NullBus()
-    m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S, bus=bus)
+    m = Cia402Master(master_settings(cfg), CYCLE_S, bus=bus)
     m._start_unconfigured(0.0)
     m.request_power("enabled")
     frames = [can.Message(arbitration_id=0x180 + n, data=TPDO.pack(0x0237, 100 * n, 111),
@@ -570,7 +574,7 @@ def test_cyclic_path_allocates_nothing_that_stays(cfg):
 def test_poll_before_start_reads_nothing(cfg):
     bus = _NullBus()
     bus.rx = [can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)]
-    m = Cia402Master(cfg.drives, cfg.bus, CYCLE_S, bus=bus)
+    m = Cia402Master(master_settings(cfg), CYCLE_S, bus=bus)
     fbs = m.poll(0.0)
     assert len(bus.rx) == 1 and fbs[0].tpdo_count == 0 and not fbs[0].heartbeat_ok
     m.close()

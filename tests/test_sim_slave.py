@@ -12,12 +12,11 @@ import can
 import canopen
 import pytest
 
-from controller.config import load_config
+from controller.config import load_config, master_settings, model_from_joint
 from controller.model.statics import solve_statics
+from controller.sim_truth import truth_from_config
 from drivers.sim.faults import CommandError, FaultSwitches, parse_command
 from drivers.sim.network import SimNetwork
-from controller.model.joint import model_from_joint
-from controller.sim_truth import truth_from_config
 from drivers.sim.slave import (
     FAULT,
     OPERATION_ENABLED,
@@ -198,7 +197,7 @@ def test_sdo_reads_of_the_contract_objects(m: Master) -> None:
     assert m.sdo_read(1, 0x1A00, 3) == 0x60770010
     assert state_of(m.sdo_read(1, 0x6041)) == SWITCH_ON_DISABLED
     # at power-on the plant holds the home pose at the pretension: rest length L/(1 + T/EA),
-    # L = |(74, -74, -100) mm| the home span (MODEL.md), counts from the zero at L
+    # L = |(74, -74, -100) mm| the home span (docs/model.md), counts from the zero at L
     L = math.sqrt(0.074 ** 2 + 0.074 ** 2 + 0.100 ** 2)
     rest = L / (1.0 + 23.5 / 4700.0)
     expect = round(-(rest - L) / (2 * math.pi * 0.010) * 65536)
@@ -567,7 +566,7 @@ def test_cia402_master_boots_enables_and_streams_against_the_sim() -> None:
     master_bus = can.Bus(interface="virtual", channel=channel)
     net = SimNetwork(TRUTH, sim_bus)
     net.start_thread()
-    m = Cia402Master(CFG.drives, CFG.bus, 0.01, bus=master_bus)
+    m = Cia402Master(master_settings(CFG), 0.01, bus=master_bus)
     try:
         m.start()
         m.request_power("enabled")

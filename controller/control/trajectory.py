@@ -15,15 +15,16 @@ position limits: moves are validated (controller.control.interlocks) before they
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 from ruckig import ControlInterface, InputParameter, OutputParameter, Result, Ruckig, Trajectory
 
-from controller.config import TrajectoryConfig
+from controller.config_types import TrajectoryConfig
 from controller.model.kinematics import Pose
 
-__all__ = ["PlanError", "MotionState", "Planner", "OfflinePlan", "plan_offline", "sample_poses",
-           "scaled_limits", "check_speed"]
+__all__ = ["PlanError", "MotionState", "Planner", "OfflinePlan", "plan_offline", "sample_poses", "sample_times",
+           "iter_poses", "scaled_limits", "check_speed"]
 
 _ZERO4 = (0.0, 0.0, 0.0, 0.0)
 # ruckig works in rad and mm: its absolute tolerances fail on metre-scale lift moves of a few
@@ -66,7 +67,7 @@ class MotionState(NamedTuple):
     acceleration: tuple[float, float, float, float]
 
     @classmethod
-    def at_rest(cls, pose: Sequence[float]) -> "MotionState":
+    def at_rest(cls, pose: Sequence[float]) -> MotionState:
         return cls(Pose(*pose), _ZERO4, _ZERO4)
 
     @property
@@ -142,25 +143,35 @@ def plan_offline(cfg: TrajectoryConfig, start: MotionState, target: Sequence[flo
     except Exception as e:  # ruckig.RuckigError is not a RuntimeError in every binding version
         if isinstance(e, (PlanError, ValueError)):
             raise PlanError(f"ruckig could not plan the move ({_result_text(e)})") from None
-        raise PlanError(f"ruckig could not plan the move: {str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}") from None
+        why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise PlanError(f"ruckig could not plan the move: {why}") from None
     if res not in (Result.Working, Result.Finished):
         raise PlanError(f"ruckig could not plan the move ({res.name})")
     return OfflinePlan(traj)
 
 
-def sample_poses(traj: OfflinePlan, step_s: float, t0_s: float = 0.0):
-    """[(t, Pose)] every ``step_s`` from t0 to the end of ``traj``, the end included (s)."""
+def sample_times(duration_s: float, step_s: float, t0_s: float = 0.0):
+    """The one sampling of a planned move: t0, t0 + step, ... up to ``duration_s``, the end
+    included (s). A generator."""
     if not step_s > 0.0:
         raise ValueError("step_s must be > 0")
-    dur = traj.duration
-    out = []
-    n = max(1, int(math.ceil((dur - t0_s) / step_s - 1e-9)))
+    n = max(1, int(math.ceil((duration_s - t0_s) / step_s - 1e-9)))
     for k in range(n + 1):
-        t = min(t0_s + k * step_s, dur)
-        out.append((t, Pose(*traj.at_time(t)[0])))
-        if t >= dur:
-            break
-    return out
+        t = min(t0_s + k * step_s, duration_s)
+        yield t
+        if t >= duration_s:
+            return
+
+
+def iter_poses(traj: OfflinePlan, step_s: float, t0_s: float = 0.0):
+    """(t, Pose) at ``sample_times`` of ``traj``, computed as they are drawn."""
+    for t in sample_times(traj.duration, step_s, t0_s):
+        yield t, Pose(*traj.at_time(t)[0])
+
+
+def sample_poses(traj: OfflinePlan, step_s: float, t0_s: float = 0.0):
+    """[(t, Pose)] every ``step_s`` from t0 to the end of ``traj``, the end included (s)."""
+    return list(iter_poses(traj, step_s, t0_s))
 
 
 class Planner:

@@ -18,14 +18,14 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import can
 
 from .faults import FaultSwitches
-from .truth import Truth
 from .plant import Plant
 from .slave import SimSlave
+from .truth import Truth
 
 __all__ = ["SimNetwork", "sim_can_filters"]
 

@@ -38,7 +38,7 @@ TWO_PI = 2.0 * math.pi
 
 
 class PlantPose(NamedTuple):
-    """The platform's true pose (rad, rad, rad, m) in MODEL.md's chart."""
+    """The platform's true pose (rad, rad, rad, m) in docs/model.md's chart."""
 
     roll_rad: float
     pitch_rad: float

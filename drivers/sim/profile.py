@@ -102,7 +102,7 @@ def _pdo(key: str, v: Any, objects: dict, transmissions: tuple[int, ...]) -> Pdo
 
 def parse_profile(data: Any) -> DriveProfile:
     """A DriveProfile from the parsed YAML (see the module docstring); ProfileError if bad."""
-    from controller.units import UnitError, parse_quantity
+    from .truth import TruthError, parse_si
 
     if data is None:
         return DEFAULT_PROFILE
@@ -121,8 +121,8 @@ def parse_profile(data: Any) -> DriveProfile:
     tpdo = _pdo("tpdo", data.get("tpdo"), SIM_TPDO_OBJECTS, (1,))
     raw_delay = data.get("boot_delay", "0 s")
     try:
-        delay = parse_quantity(raw_delay, "time")
-    except UnitError as e:
+        delay = parse_si("boot_delay", raw_delay, "time")
+    except TruthError as e:
         raise ProfileError(f"boot_delay: expected a time with a unit (e.g. 0.5 s): {e}") from None
     if not 0.0 <= delay <= 30.0:
         raise ProfileError(f"boot_delay: expected 0..30 s, got {raw_delay!r}")

@@ -48,15 +48,14 @@ from __future__ import annotations
 
 import logging
 import struct
-from typing import Callable
+from collections.abc import Callable
 
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError
 
+from . import profile as prof
 from .faults import DriveFaults, garbage_frame
 from .plant import Plant
-from .profile import (DEFAULT_PROFILE, SIM_RPDO_OBJECTS, SIM_TPDO_OBJECTS, DriveProfile, mapping_write_abort,
-                      pdo_layout, shape_dictionary)
 
 __all__ = ["SimSlave", "STATUSWORD", "NOT_READY", "SWITCH_ON_DISABLED", "READY_TO_SWITCH_ON",
            "SWITCHED_ON", "OPERATION_ENABLED", "QUICK_STOP_ACTIVE", "FAULT_REACTION_ACTIVE",
@@ -124,7 +123,7 @@ class SimSlave:
     def __init__(self, drive, index: int, plant: Plant, send: Callable[[int, bytes], None],
                  faults: DriveFaults | None = None,
                  take_emcy: Callable[[], int | None] | None = None,
-                 eds_path: str | None = None, profile: DriveProfile | None = None) -> None:
+                 eds_path: str | None = None, profile: prof.DriveProfile | None = None) -> None:
         self.drive = drive                  # drivers.sim.truth.DriveTruth
         self.node_id = drive.node_id
         self.index = index
@@ -141,8 +140,8 @@ class SimSlave:
         self.node.add_write_callback(self._on_sdo_write)
         self.node.sdo.network = self  # SdoServer answers through send_message below
         self.od = self.node.object_dictionary
-        self.profile = profile if profile is not None else DEFAULT_PROFILE
-        shape_dictionary(self.od, self.profile)
+        self.profile = profile if profile is not None else prof.DEFAULT_PROFILE
+        prof.shape_dictionary(self.od, self.profile)
         self.encoder_offset_counts = self.profile.encoder_offset_counts
         self._boot_at_s: float | None = None
         self._live = {0x6041: self.statusword, 0x6064: self.position_counts, 0x6077: self.torque_permille,
@@ -175,8 +174,8 @@ class SimSlave:
     # ------------------------------------------------------------------ dictionary (profile)
     def _build_codecs(self) -> None:
         """The PDO frame layouts after the current mapping (0x1600 / 0x1A00)."""
-        self.rpdo_objects, self._rpdo_struct = pdo_layout(self._od_value, 0x1600, SIM_RPDO_OBJECTS)
-        self.tpdo_objects, self._tpdo_struct = pdo_layout(self._od_value, 0x1A00, SIM_TPDO_OBJECTS)
+        self.rpdo_objects, self._rpdo_struct = prof.pdo_layout(self._od_value, 0x1600, prof.SIM_RPDO_OBJECTS)
+        self.tpdo_objects, self._tpdo_struct = prof.pdo_layout(self._od_value, 0x1A00, prof.SIM_TPDO_OBJECTS)
         self.rpdo_on_receipt = self._od_value(0x1400, 2) == 255
 
     # ------------------------------------------------------------------ helpers
@@ -549,7 +548,7 @@ class SimSlave:
             if value != 1 and not (index == 0x1400 and value == 255):
                 raise SdoAbortedError(ABORT_VALUE_RANGE)  # RPDO: 1 or 255; TPDO: every SYNC only
         elif index in (0x1600, 0x1A00):
-            code = mapping_write_abort(self._od_value, self.od, self.profile, index, subindex, value,
+            code = prof.mapping_write_abort(self._od_value, self.od, self.profile, index, subindex, value,
                                        self.nmt_state == NMT_OPERATIONAL)
             if code is not None:
                 raise SdoAbortedError(code)

@@ -82,7 +82,7 @@ def parse_si(key: str, raw: Any, dim: str) -> float:
 # --------------------------------------------------------------------------- parameters
 @dataclass(frozen=True, slots=True)
 class JointTruth:
-    """Geometry (MODEL.md frames), spring and moving masses. The platform is a body of mass
+    """Geometry (docs/model.md frames), spring and moving masses. The platform is a body of mass
     ``platform_mass_kg`` with its centre of mass ``platform_com_m`` above o along the shaft and
     principal inertias about that centre (x = y by symmetry, z along the shaft); the payload a
     point mass ``payload_com_m`` above o."""
@@ -264,7 +264,7 @@ class _Sec:
     def key(self, k: str) -> str:
         return f"{self.path}.{k}" if self.path else k
 
-    def sub(self, k: str) -> "_Sec":
+    def sub(self, k: str) -> _Sec:
         return _Sec(self.key(k), self.data.get(k))
 
     def get(self, k: str, dim: str, default: float) -> float:
@@ -441,7 +441,7 @@ def _plant(sec: _Sec, joint, cables, drives, step, adv):
 
 
 def prototype() -> Truth:
-    """MODEL.md's prototype (used as the base the configuration file overrides)."""
+    """docs/model.md's prototype (used as the base the configuration file overrides)."""
     holes = (("1", "P1", "Q2"), ("2", "P1", "Q1"), ("3", "P2", "Q2"), ("4", "P2", "Q1"))
     j = JointTruth()
     cables = tuple(CableTruth(name=n, base_hole=b, platform_hole=q) for n, b, q in holes)

@@ -29,7 +29,7 @@ import pytest
 import yaml
 
 from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE
-from .rig import TRACE_ROOT, BusRecorder, Daemon, SimProcess, popen_python, rpdo_frames, wait_for, write_config
+from .rig import TRACE_ROOT, BusRecorder, Daemon, SimProcess, popen_python, wait_for, write_config
 
 OUT = REPO_ROOT / "out" / "hil-commissioning"
 MODULE_TRACE = TRACE_ROOT / "test_commissioning_hil"
@@ -179,12 +179,12 @@ def test_iv_no_60b2_means_no_torque_feed_forward(bus: BusRecorder) -> None:
 def test_error_frames_on_vcan_reach_the_master_named(can_channel: str) -> None:
     import can
 
-    from controller.config import load_config
+    from controller.config import load_config, master_settings
     from drivers.base import DriveError
     from drivers.cia402 import Cia402Master
 
     cfg = load_config(_config())
-    m = Cia402Master(cfg.drives, cfg.bus, 1.0 / RATE_HZ)        # opens vcan0 with kernel filters
+    m = Cia402Master(master_settings(cfg), 1.0 / RATE_HZ)        # opens vcan0 with kernel filters
     raw = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
     raw.bind((can_channel,))
     try:

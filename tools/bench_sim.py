@@ -19,21 +19,25 @@ import json
 import math
 import statistics
 import struct
+import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 __all__ = ["main"]
 
 
 def _truth(config: str | None, truth: str | None):
-    from .cli import DEFAULT_CONFIG
-    from .truth import load_truth, overlay_file
+    from controller.config_paths import find_config
+    from drivers.sim.truth import load_truth, overlay_file
 
-    t = load_truth(config or DEFAULT_CONFIG)
+    t = load_truth(str(find_config(config).path))
     return overlay_file(t, truth) if truth else t
 
 
 def _bench_plant(t, rate_hz: float, n: int) -> dict:
-    from .plant import Plant
+    from drivers.sim.plant import Plant
 
     p = Plant(t)
     dt = 1.0 / rate_hz
@@ -56,7 +60,7 @@ def _bench_plant(t, rate_hz: float, n: int) -> dict:
 def _bench_cycle(t, dt_s: float, n: int) -> dict:
     import can
 
-    from .network import SimNetwork
+    from drivers.sim.network import SimNetwork
 
     master = can.Bus(interface="virtual", channel="sim-bench", receive_own_messages=False)
     sim_bus = can.Bus(interface="virtual", channel="sim-bench")
@@ -96,7 +100,7 @@ def _bench_cycle(t, dt_s: float, n: int) -> dict:
 
 def _feed_forward(t, rate_hz: float) -> dict:
     """Following and tension error of a fast pay-out with the right, no and the wrong offset."""
-    from .plant import Plant
+    from drivers.sim.plant import Plant
 
     dt = 1.0 / rate_hz
     # a 30 deg/s roll moves a cable at about q * 30 deg/s; a 4 mm cosine pay-out with that peak
