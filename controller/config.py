@@ -315,10 +315,11 @@ def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
             if not isinstance(own, dict):
                 raise ConfigError(ns.key("units"), own, "a mapping of drives.units keys to override")
             u = _drive_units(_Section(ns.key("units"), {**shared_raw, **own}), base_dir)
+        extras = _node_extras(ns)
         ns.done()
         ci = by_name[cable]
         eds, cpr, gear, rated, zero_len = u
-        nodes.append(DriveConfig(
+        nodes.append(DriveConfig(**extras,
             cable=cable, node_id=int(node_id), eds_path=str(eds), counts_per_rev=int(cpr),
             gear_ratio=float(gear), direction=int(direction), rated_torque_nm=rated,
             zero_length_m=home_lengths[ci] if math.isnan(zero_len) else zero_len,
@@ -351,6 +352,32 @@ def _drive_units(units: _Section, base_dir: Path) -> tuple[Path, int, float, flo
     zero_len = math.nan if zl_raw == "home" else units.q("zero_length", "length", lo=0.0, hi=10.0)
     units.done()
     return eds, int(cpr), float(gear), rated, zero_len
+
+
+def _node_extras(ns: _Section) -> dict:
+    """One node's start-up extras: torque_polarity (1 | -1) and sdo_writes (list of
+    {index, sub, value, name}, each written only if the drive differs, then read back)."""
+    out: dict = {"sdo_writes": (), "torque_polarity": None}
+    if ns.has("torque_polarity"):
+        tp = ns.number("torque_polarity", integer=True)
+        if tp not in (1, -1):
+            raise ConfigError(ns.key("torque_polarity"), tp, "1 or -1")
+        out["torque_polarity"] = int(tp)
+    if ns.has("sdo_writes"):
+        items = ns.raw("sdo_writes")
+        if not isinstance(items, list):
+            raise ConfigError(ns.key("sdo_writes"), items, "a list of {index, sub, value, name}")
+        writes = []
+        for k, item in enumerate(items):
+            w = _Section(f"{ns.key('sdo_writes')}[{k}]", item)
+            index = w.number("index", lo=0x1000, hi=0xFFFF, integer=True)
+            sub = w.number("sub", lo=0, hi=255, integer=True)
+            value = w.number("value", lo=-(2**31), hi=2**32 - 1, integer=True)
+            name = w.string("name")
+            w.done()
+            writes.append((int(index), int(sub), int(value), name))
+        out["sdo_writes"] = tuple(writes)
+    return out
 
 
 def _daemon(sec: _Section) -> DaemonConfig:
@@ -556,7 +583,7 @@ def drive_scales(cfg: Config) -> tuple[DriveScale, ...]:
 def master_settings(cfg: Config) -> MasterSettings:
     """The CiA 402 master's settings (drivers.settings) of a configuration."""
     dr, b = cfg.drives, cfg.bus
-    nodes = tuple(DriveNode(cable=d.cable, eds_path=d.eds_path, scale=s)
+    nodes = tuple(DriveNode(cable=d.cable, eds_path=d.eds_path, scale=s, sdo_writes=d.sdo_writes)
                   for d, s in zip(dr.nodes, drive_scales(cfg)))
     return MasterSettings(
         nodes=nodes, master_node_id=dr.master_node_id,

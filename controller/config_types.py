@@ -103,6 +103,10 @@ class DriveConfig:
     zero_length_m: float      # cable length at which the drive reads 0 counts
     drum_radius_m: float      # copied from the cable
     tension_bias_n: float = 0.0  # subtracted from the measured tension (a calibration sets it)
+    # start-up extras (drivers.startup): (index, sub, value, name) written if they differ and
+    # read back; an explicit torque polarity for a drive wired the other way (None: default)
+    sdo_writes: tuple[tuple[int, int, int, str], ...] = ()
+    torque_polarity: int | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -25,28 +25,18 @@ from collections.abc import Callable, Sequence
 
 import can
 
+from . import pdo
 from . import power as pw
 from .base import POWER_TARGETS, DriveError, DriveEvent, DriveFeedback, DriveSet, PowerStatus
 from .bus import TracedBus, drive_filters, open_bus
 from .busload import BusLoadError, check_cycle_rate
+from .canlink import LinkMonitor, check_link, read_link
 from .emcy import decode_emcy
 from .heartbeat import ProducerClock, heartbeat_late
-from .pdo import (
-    NMT,
-    NMT_PRE_OPERATIONAL,
-    NMT_RESET_COMMUNICATION,
-    NMT_START,
-    NMT_STATE_NAMES,
-    RPDO,
-    TPDO,
-    SetpointError,
-    emcy_cob_id,
-    heartbeat_cob_id,
-    rpdo_cob_id,
-    tpdo_cob_id,
-)
-from .sdo_setup import apply_plan, config_plan
+from .pdo import NMT, NMT_STATE_NAMES, SetpointError, emcy_cob_id, heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id
+from .pdo_layout import DEFAULT_RPDO, DEFAULT_TPDO, drive_limits, rpdo_packer, tpdo_unpacker
 from .settings import MasterSettings
+from .startup import NodeResult, commission, hold_consumer, plans_for
 
 __all__ = ["Cia402Master"]
 
@@ -66,9 +56,9 @@ class Cia402Master(DriveSet):
 
     settings: the drives, timing and bus (drivers.settings.MasterSettings; cdpsd builds them
     with controller.config.master_settings). cycle_period_s: the SYNC period the controller
-    will run (checked against the bus-load ceiling here, written to 0x60C2). bus: an already
-    open python-can bus (tests, tools); None opens `settings.bus` with kernel filters for the
-    drives (and a trace if configured).
+    will run (checked against the bus-load ceiling here, written to 0x60C2 or 0x1006). bus: an
+    already open python-can bus (tests, tools); None opens `settings.bus` with kernel filters
+    for the drives (and a trace if configured). Start-up commissioning: drivers.startup.
     """
 
     def __init__(self, settings: MasterSettings, cycle_period_s: float, *, bus: can.BusABC | None = None,
@@ -93,17 +83,13 @@ class Cia402Master(DriveSet):
         self.cycle_period_s = cycle_period_s
         self._clock = clock
         self._scales = tuple(d.scale for d in self._nodes)
-        try:
-            self._plans = tuple(config_plan(
-                d.node_id, s.rated_torque_mnm, cycle_period_s,
-                master_node_id=settings.master_node_id,
-                consumer_timeout_s=settings.drive_consumer_timeout_s,
-                producer_period_s=settings.drive_heartbeat_period_s)
-                for d, s in zip(self._nodes, self._scales))
-        except ValueError as e:
-            raise DriveError(str(e), step="config") from None
+        self._limits_counts: list[tuple[int, int] | None] = [None] * self._n
+        self._max_torque_permille: list[int | None] = [None] * self._n
+        self._plans = self._make_plans()
+        self.commissioning: tuple[NodeResult, ...] = ()
         self._owns_bus = bus is None
         self._bus = bus if bus is not None else open_bus(settings.bus, ids, trace_path=trace_path)
+        self.link = LinkMonitor()
         self._hb_timeout_s = settings.drive_heartbeat_timeout_s
 
         # Preallocated cyclic state.
@@ -112,6 +98,9 @@ class Cia402Master(DriveSet):
         self._seq = tuple(pw.PowerSequencer(d.node_id, settings.state_timeout_s) for d in self._nodes)
         self._sync = _msg(0x080, b"")
         self._rpdo = tuple(_msg(rpdo_cob_id(d.node_id), bytes(8)) for d in self._nodes)
+        self._rpdo_pack = [rpdo_packer(DEFAULT_RPDO)] * self._n
+        self._tpdo_unpack = [tpdo_unpacker(DEFAULT_TPDO)] * self._n
+        self._tpdo_len = [8] * self._n
         self._master_hb = _msg(heartbeat_cob_id(settings.master_node_id), bytes([0x05]))
         self._hb_clock = ProducerClock(settings.master_heartbeat_period_s)
         self._targets = [0] * self._n
@@ -133,6 +122,28 @@ class Cia402Master(DriveSet):
         self.cycles = 0
         self.frames_rx = 0
         self.frames_ignored = 0           # frames of other devices (no kernel filter, virtual bus)
+
+    # ------------------------------------------------------------------ plans
+    def _make_plans(self):
+        try:
+            return plans_for(self._settings, self.cycle_period_s, self._limits_counts, self._max_torque_permille)
+        except ValueError as e:
+            raise DriveError(str(e), step="config", code="E_CONFIG") from None
+
+    def set_drive_limits(self, rest_ranges_m: Sequence[tuple[float, float]], max_tension_n: float) -> None:
+        """Defence in depth, before start(): per drive the allowed rest-length range (m) becomes
+        software position limits 0x607D (counts, in the drive's direction) and the tension ceiling
+        (N) becomes max torque 0x6072 (per mille of rated torque); both read back at start-up."""
+        if self.started or len(rest_ranges_m) != self._n:
+            raise DriveError(f"set_drive_limits(): call before start() with {self._n} (min, max) rest "
+                             f"lengths, got {len(rest_ranges_m)}", step="config", code="E_CONFIG")
+        for i, (rng, sc) in enumerate(zip(rest_ranges_m, self._scales)):
+            try:
+                self._limits_counts[i], self._max_torque_permille[i] = drive_limits(sc, rng, max_tension_n)
+            except ValueError as e:
+                raise DriveError(f"set_drive_limits(): {e}", self._nodes[i].node_id, "config",
+                                 code="E_CONFIG") from None
+        self._plans = self._make_plans()
 
     # ------------------------------------------------------------------ helpers
     def _who(self, i: int) -> str:
@@ -197,8 +208,21 @@ class Cia402Master(DriveSet):
         # (SocketCAN only: software filters on other buses would stall recv(0), see bus.py.)
         raw = self._bus.inner if isinstance(self._bus, TracedBus) else self._bus
         if type(raw).__name__ == "SocketcanBus":
-            raw.set_filters(drive_filters([d.node_id for d in self._nodes], sdo=False))
+            extra = [{"can_id": c, "can_mask": 0x7FF, "extended": False} for c, (k, i) in
+                     self._dispatch.items() if k == _K_TPDO and c != tpdo_cob_id(self._nodes[i].node_id)]
+            raw.set_filters(drive_filters([d.node_id for d in self._nodes], sdo=False) + extra)
         self.started = True
+
+    def _apply_layout(self, i: int, r: NodeResult) -> None:
+        """Cyclic codecs, COB-IDs and capabilities of node i as commissioned."""
+        del self._dispatch[next(c for c, v in self._dispatch.items() if v == (_K_TPDO, i))]
+        self._dispatch[r.tpdo.cob_id] = (_K_TPDO, i)
+        self._rpdo = self._rpdo[:i] + (_msg(r.rpdo.cob_id, bytes(r.rpdo.size)),) + self._rpdo[i + 1:]
+        self._rpdo_pack[i] = rpdo_packer(r.rpdo)
+        self._tpdo_unpack[i] = tpdo_unpacker(r.tpdo)
+        self._tpdo_len[i] = r.tpdo.size
+        fb = self.feedback[i]
+        fb.torque_ff, fb.interpolation, fb.drive_limits = r.torque_ff, r.interpolation, r.drive_limits
 
     def _drain_startup(self, inbox: queue.SimpleQueue, on_hb) -> None:
         while True:
@@ -246,11 +270,15 @@ class Cia402Master(DriveSet):
             elif state == 0x05 and booted[i]:
                 operational[i] = True
 
+        # 0. the link itself: the interface's real bitrate and state
+        b = self._settings.bus
+        if b.interface == "socketcan":
+            self._event(clock(), None, "info", check_link(read_link(b.channel), b.bitrate_bps))
         # 1. NMT reset communication, boot-up per node.
         self._drain_startup(inbox, lambda *a: None)
         t_reset = clock()
         for d in self._nodes:
-            self._nmt(NMT_RESET_COMMUNICATION, d.node_id)
+            self._nmt(pdo.NMT_RESET_COMMUNICATION, d.node_id)
         self._event(t_reset, None, "info", f"NMT reset communication sent to nodes "
                     f"{[d.node_id for d in self._nodes]}")
         if not self._wait(inbox, on_hb, lambda: all(booted), t_reset + cfg.boot_timeout_s):
@@ -264,14 +292,32 @@ class Cia402Master(DriveSet):
             self._send_heartbeat_if_due(clock())
             self._drain_startup(inbox, on_hb)
 
-        for i, node in enumerate(remotes):
-            apply_plan(node.sdo, node.id, self._plans[i], cable=self._nodes[i].cable, between=between)
-            self._event(clock(), node.id, "info", f"{self._who(i)}: SDO configuration verified")
+        results = tuple(commission(node.sdo, node.object_dictionary, self._plans[i], between)
+                        for i, node in enumerate(remotes))
+        self.commissioning = results
+        problems = tuple(p for r in results for p in r.problems)
+        if not problems:            # the consumer heartbeats last, then at once the master's
+            problems = tuple(p for i, nd in enumerate(remotes)
+                             for p in hold_consumer(nd.sdo, nd.object_dictionary, self._plans[i], between))
+        for r in results:
+            for note in r.notes:
+                self._event(clock(), r.node_id, "info", note, logging.WARNING)
+        if problems:
+            bad = sorted({int(p.split()[2]) for p in problems})
+            raise DriveError(f"start-up step 'commissioning': {len(problems)} finding(s) on node(s) "
+                             f"{bad}:\n  " + "\n  ".join(problems), bad[0], "commissioning",
+                             code="E_COMMISSIONING", problems=problems)
+        for i, r in enumerate(results):
+            self._apply_layout(i, r)
+            self._event(clock(), r.node_id, "info", f"{self._who(i)}: commissioned ({len(r.written)} "
+                        f"written, {len(r.kept)} already held); torque feed-forward "
+                        f"{'on' if r.torque_ff else 'OFF (no 0x60B2)'}; cycle from {r.interpolation}; "
+                        f"drive limits {'set' if r.drive_limits else 'not set'}")
         self._force_heartbeat(clock())          # arms every drive's consumer heartbeat
         # 3. NMT start, wait for the operational heartbeat.
         t_start = clock()
         for d in self._nodes:
-            self._nmt(NMT_START, d.node_id)
+            self._nmt(pdo.NMT_START, d.node_id)
         if not self._wait(inbox, on_hb, lambda: all(operational), t_start + cfg.boot_timeout_s):
             missing = [self._who(i) for i in range(n) if not operational[i]]
             first = next(i for i in range(n) if not operational[i])
@@ -325,12 +371,18 @@ class Cia402Master(DriveSet):
         recv = self._bus.recv
         dispatch = self._dispatch
         fbs = self.feedback
-        unpack = TPDO.unpack_from
+        unpacks = self._tpdo_unpack
+        lens = self._tpdo_len
         for _ in range(_MAX_FRAMES_PER_POLL):
             msg = recv(0.0)
             if msg is None:
                 break
             self.frames_rx += 1
+            if msg.is_error_frame:            # before dispatch: its class bits may look like a COB-ID
+                said = self.link.error_frame(now_s, msg.arbitration_id, msg.data)
+                if said is not None:
+                    self._event(now_s, None, "can_error", said[0], logging.ERROR if said[1] else logging.WARNING)
+                continue
             kind_i = dispatch.get(msg.arbitration_id)
             if kind_i is None or msg.is_extended_id:
                 self.frames_ignored += 1      # another device's frame (no kernel filter here)
@@ -341,10 +393,10 @@ class Cia402Master(DriveSet):
                 self._garbage(now_s, i, "remote or error frame")
                 continue
             if kind == _K_TPDO:
-                if len(data) != 8:
-                    self._garbage(now_s, i, f"TPDO with {len(data)} data bytes, expected 8")
+                if len(data) != lens[i]:
+                    self._garbage(now_s, i, f"TPDO with {len(data)} data bytes, expected {lens[i]}")
                     continue
-                sw, pos, tq = unpack(data)
+                sw, pos, tq = unpacks[i](data)
                 fb = fbs[i]
                 if sw != fb.statusword:
                     fb.statusword = sw
@@ -382,7 +434,13 @@ class Cia402Master(DriveSet):
                 age = now_s - fb.last_heartbeat_s if fb.last_heartbeat_s is not None else float("inf")
                 self._event(now_s, fb.node_id, "heartbeat_lost", f"{self._who(i)}: heartbeat lost "
                             f"(last {age:.3f} s ago, timeout {timeout:g} s)", logging.ERROR)
-        self._send_heartbeat_if_due(now_s)
+        try:
+            self._send_heartbeat_if_due(now_s)
+        except (can.CanError, OSError) as e:
+            self._tx_fault(now_s, self.link.tx_failed(now_s, e, "the master heartbeat"))
+        if self.link.bus_off:
+            raise DriveError(f"CAN bus-off: {self.link.last}; no setpoint reaches the drives", step="bus",
+                             code="E_CAN_BUS_OFF")
         return fbs
 
     def _handle_heartbeat(self, now_s: float, i: int, state: int) -> None:
@@ -450,17 +508,27 @@ class Cia402Master(DriveSet):
                                     f"{self._who(i)}: no TPDO for the last SYNC", logging.WARNING)
                 got[i] = False
         send = self._bus.send
-        send(self._sync)
-        pack = RPDO.pack_into
-        for i in range(n):
-            if fbs[i].tpdo_count == 0:
-                continue  # actual position not known yet: never command a target we cannot hold
-            msg = self._rpdo[i]
-            pack(msg.data, 0, cws[i], targets[i], torques[i])
-            send(msg)
+        packs = self._rpdo_pack
+        what = "SYNC"
+        try:
+            send(self._sync)
+            for i in range(n):
+                if fbs[i].tpdo_count == 0:
+                    continue  # actual position not known yet: never command a target we cannot hold
+                msg = self._rpdo[i]
+                packs[i](msg.data, cws[i], targets[i], torques[i])
+                what = f"the RPDO of {self._who(i)}"
+                send(msg)
+            what = "the master heartbeat"
+            self._send_heartbeat_if_due(now_s)
+        except (can.CanError, OSError) as e:
+            self._tx_fault(now_s, self.link.tx_failed(now_s, e, what))
         self._sync_outstanding = True
         self.cycles += 1
-        self._send_heartbeat_if_due(now_s)
+
+    def _tx_fault(self, now_s: float, text: str) -> None:
+        self._event(now_s, None, "send_failed", text, logging.ERROR)
+        raise DriveError(text + "; the rest of this cycle's frames were not sent", step="bus", code="E_CAN_TX")
 
     # ------------------------------------------------------------------ power
     def request_power(self, target: str) -> None:
@@ -514,11 +582,11 @@ class Cia402Master(DriveSet):
             if self.started:
                 for _ in range(2):
                     for i, msg in enumerate(self._rpdo):
-                        RPDO.pack_into(msg.data, 0, pw.CW_DISABLE_VOLTAGE, self.feedback[i].position_counts, 0)
+                        self._rpdo_pack[i](msg.data, pw.CW_DISABLE_VOLTAGE, self.feedback[i].position_counts, 0)
                         self._bus.send(msg)
                     self._bus.send(self._sync)
                 for d in self._nodes:
-                    self._nmt(NMT_PRE_OPERATIONAL, d.node_id)
+                    self._nmt(pdo.NMT_PRE_OPERATIONAL, d.node_id)
         except Exception:
             log.exception("close(): could not send the disable frames")
         finally:

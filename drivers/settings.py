@@ -29,12 +29,13 @@ class BusSettings:
 
 @dataclass(frozen=True, slots=True)
 class DriveNode:
-    """One CiA 402 drive of the master: its cable name, device description (EDS path) and
-    scaling (which carries the node id)."""
+    """One CiA 402 drive of the master: its cable name, device description (EDS path),
+    scaling (which carries the node id) and the integrator's extra start-up SDO writes."""
 
     cable: str
     eds_path: str
     scale: DriveScale
+    sdo_writes: tuple[tuple[int, int, int, str], ...] = ()   # (index, sub, value, name), drivers.startup
 
     @property
     def node_id(self) -> int:
