@@ -69,6 +69,9 @@ drives:
     rated_torque: 2.12 N*m         # 0x6076; torque offset/actual are per mille of this (at the motor)
     zero_length: home              # cable length at count 0: "home" (the home pose's length) or e.g. "144.7 mm"
   nodes:                           # cable order of docs/model.md
+    # optional per node (docs/commissioning.md): torque_polarity (1 | -1), sdo_writes
+    #   [{index: 0x6085, sub: 0, value: 200000, name: quick-stop deceleration}, ...], each
+    #   written only if the drive differs, then read back
     - {cable: "1", node_id: 1, direction: 1}
     - {cable: "2", node_id: 2, direction: -1}
     - {cable: "3", node_id: 3, direction: 1}
@@ -80,6 +83,8 @@ daemon:
   group: none                      # owner group of the socket (e.g. cdps) or none (the daemon's group)
   max_clients: 8                   # further connections are refused with an error
   max_message: 65536               # bytes per request line; longer requests are refused
+  idle_timeout: 30 s               # a client silent this long is dropped (1 s .. 1 h); stop, disable
+                                   # and status get through even when max_clients are connected
 
 control:
   # The fixed-rate cycle (controller/loop.py).
@@ -90,6 +95,8 @@ control:
                                    # whose timer wake-ups come late (tools/bench_loop shows it as
                                    # wake lateness) 1.5 ms removed them at 500 Hz: 0 misses/10k
   status_rate: 50 Hz               # status snapshots published to the API (and on every state change)
+  max_stall: 20 ms                 # a gap between two cycles longer than this (the process stopped,
+                                   # a host stall) is a fault: the drives held their setpoint meanwhile
   realtime:                        # each applied only when permitted; a log line says what was not
     sched_fifo_priority: 80        # SCHED_FIFO priority of the loop thread (0: off)
     lock_memory: true              # mlockall(MCL_CURRENT | MCL_FUTURE)

@@ -40,9 +40,8 @@ from controller.config_types import (
     TrajectoryConfig,
 )
 from controller.config_yaml import KeyProblem, check_known_keys, load_yaml
-from controller.model.joint import JointModel
-from controller.model.kinematics import Geometry, Pose, cable_vectors
-from controller.model.statics import PretensionError, auto_lift, solve_free_length, solve_statics
+from controller.model.kinematics import Pose, cable_vectors
+from controller.model_build import complete_joint, model_from_joint, with_payload
 from controller.units import UnitError, accepted_units, parse_quantity
 from drivers.pdo import DriveScale
 from drivers.settings import BusSettings, DriveNode, MasterSettings
@@ -316,10 +315,11 @@ def _drives(sec: _Section, cables: tuple[CableConfig, ...], base_dir: Path,
             if not isinstance(own, dict):
                 raise ConfigError(ns.key("units"), own, "a mapping of drives.units keys to override")
             u = _drive_units(_Section(ns.key("units"), {**shared_raw, **own}), base_dir)
+        extras = _node_extras(ns)
         ns.done()
         ci = by_name[cable]
         eds, cpr, gear, rated, zero_len = u
-        nodes.append(DriveConfig(
+        nodes.append(DriveConfig(**extras,
             cable=cable, node_id=int(node_id), eds_path=str(eds), counts_per_rev=int(cpr),
             gear_ratio=float(gear), direction=int(direction), rated_torque_nm=rated,
             zero_length_m=home_lengths[ci] if math.isnan(zero_len) else zero_len,
@@ -354,15 +354,42 @@ def _drive_units(units: _Section, base_dir: Path) -> tuple[Path, int, float, flo
     return eds, int(cpr), float(gear), rated, zero_len
 
 
+def _node_extras(ns: _Section) -> dict:
+    """One node's start-up extras: torque_polarity (1 | -1) and sdo_writes (list of
+    {index, sub, value, name}, each written only if the drive differs, then read back)."""
+    out: dict = {"sdo_writes": (), "torque_polarity": None}
+    if ns.has("torque_polarity"):
+        tp = ns.number("torque_polarity", integer=True)
+        if tp not in (1, -1):
+            raise ConfigError(ns.key("torque_polarity"), tp, "1 or -1")
+        out["torque_polarity"] = int(tp)
+    if ns.has("sdo_writes"):
+        items = ns.raw("sdo_writes")
+        if not isinstance(items, list):
+            raise ConfigError(ns.key("sdo_writes"), items, "a list of {index, sub, value, name}")
+        writes = []
+        for k, item in enumerate(items):
+            w = _Section(f"{ns.key('sdo_writes')}[{k}]", item)
+            index = w.number("index", lo=0x1000, hi=0xFFFF, integer=True)
+            sub = w.number("sub", lo=0, hi=255, integer=True)
+            value = w.number("value", lo=-(2**31), hi=2**32 - 1, integer=True)
+            name = w.string("name")
+            w.done()
+            writes.append((int(index), int(sub), int(value), name))
+        out["sdo_writes"] = tuple(writes)
+    return out
+
+
 def _daemon(sec: _Section) -> DaemonConfig:
     sock = sec.string("socket")
     group = sec.string("group")
     clients = sec.number("max_clients", lo=1, hi=256, integer=True)
     message = sec.number("max_message", lo=1024, hi=16 * 1024 * 1024, integer=True)
+    idle = sec.q("idle_timeout", "time", lo=1.0, lo_open=False, hi=3600.0)
     sec.done()
     return DaemonConfig(socket_path=None if sock == "default" else sock,
                         group=None if group == "none" else group,
-                        max_clients=int(clients), max_message_bytes=int(message))
+                        max_clients=int(clients), max_message_bytes=int(message), idle_timeout_s=idle)
 
 
 def _is_off(v: Any) -> bool:
@@ -386,6 +413,10 @@ def _control(sec: _Section) -> ControlConfig:
         raise ConfigError(sec.key("busy_wait"), sec.data["busy_wait"],
                           f"a busy-wait shorter than the cycle period {1e6 / rate:g} us")
     status = sec.q("status_rate", "frequency", lo=0.0, hi=rate)
+    stall = sec.q("max_stall", "time", lo=0.0, hi=1.0)
+    if stall < 2.0 / rate:
+        raise ConfigError(sec.key("max_stall"), sec.data["max_stall"],
+                          f"at least two cycle periods ({2e3 / rate:g} ms)")
     rt = sec.sub("realtime")
     prio = rt.number("sched_fifo_priority", lo=0, hi=99, integer=True)
     lock = _flag(rt, "lock_memory")
@@ -401,7 +432,7 @@ def _control(sec: _Section) -> ControlConfig:
     rt.done()
     sec.done()
     return ControlConfig(rate_hz=rate, deadline_miss_limit=int(misses), command_queue=int(queue),
-                         busy_wait_s=busy, status_rate_hz=status,
+                         busy_wait_s=busy, status_rate_hz=status, max_stall_s=stall,
                          realtime=RealtimeConfig(int(prio), lock, tuple(cpus_raw), wake))
 
 
@@ -499,8 +530,8 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
             raise ConfigError("limits.tension_ceiling", root.data["limits"]["tension_ceiling"],
                               f"a ceiling the motor can pull: cables[{i}].motor_torque / drum_radius = "
                               f"{c.motor_torque_nm / c.drum_radius_m:g} N")
-    joint = _complete_joint(joint, limits)  # solves l0, checks reachability
-    home_lengths = cable_vectors(model_from_joint(joint, Payload()).geo, _home_pose(joint)).lengths
+    joint = complete_joint(joint, limits)  # solves l0, checks reachability
+    home_lengths = cable_vectors(model_from_joint(joint, Payload()).geo, Pose(0.0, 0.0, 0.0, joint.home_lift_m)).lengths
     bus = _bus(root.sub("bus"), Path(base_dir))
     drives = _drives(root.sub("drives"), cables, Path(base_dir), home_lengths)
     daemon = _daemon(root.sub("daemon")) if root.has("daemon") else DaemonConfig()
@@ -540,67 +571,6 @@ def load_config_from(cli: str | os.PathLike | None = None) -> Config:
     return replace(load_config(src.path), origin=src.origin)
 
 
-def with_payload(cfg: Config, payload: Payload) -> Config:
-    """A copy of ``cfg`` whose default payload is ``payload`` (l0 is not re-solved)."""
-    return replace(cfg, joint=replace(cfg.joint, payload=payload))
-
-
-# --------------------------------------------------------------------------- builders
-def _home_pose(joint: JointConfig) -> Pose:
-    return Pose(0.0, 0.0, 0.0, joint.home_lift_m)
-
-
-def model_from_joint(joint: JointConfig, payload: Payload | None = None) -> JointModel:
-    """The joint model of a validated JointConfig (payload defaults to the configured one)."""
-    geo = Geometry.from_holes(joint.p_m, joint.q_m, joint.d1_m,
-                              [(c.base_hole, c.platform_hole) for c in joint.cables])
-    pl = payload if payload is not None else joint.payload
-    base = JointModel(
-        geo=geo, d1_m=joint.d1_m, spring_rate_n_per_m=joint.spring_rate_n_per_m,
-        free_length_m=joint.free_length_m, mass_kg=joint.platform_mass_kg,
-        com_along_shaft_m=joint.platform_com_m, gravity_m_s2=tuple(joint.gravity_m_s2),  # type: ignore[arg-type]
-        axial_rigidity_n=tuple(c.axial_rigidity_n for c in joint.cables),  # type: ignore[arg-type]
-        home=_home_pose(joint), platform_mass_kg=joint.platform_mass_kg, platform_com_m=joint.platform_com_m)
-    if pl.mass_kg > 0.0:
-        base = base.with_payload(pl.mass_kg, pl.com_along_shaft_m)
-    return base
-
-
-def _complete_joint(joint: JointConfig, limits: LimitsConfig) -> JointConfig:
-    """Solve l0 from the home pretension (or check a given l0 reaches it inside the lift
-    range), and check the home statics are well conditioned. Returns the completed JointConfig."""
-    model = model_from_joint(replace(joint, free_length_m=1.0), Payload())
-    home = _home_pose(joint)
-    if joint.free_length_solved:
-        try:
-            l0 = solve_free_length(model, home, joint.pretension_n)
-        except PretensionError as e:
-            raise ConfigError("joint.pretension", joint.pretension_n, str(e)) from None
-        joint = replace(joint, free_length_m=l0)
-    else:
-        m = model.with_free_length(joint.free_length_m)
-        try:
-            lift = auto_lift(m, 0.0, 0.0, 0.0, joint.pretension_n, limits.lift_min_m, limits.lift_max_m)
-        except PretensionError as e:
-            raise ConfigError("joint.spring.free_length", f"{joint.free_length_m * 1e3:g} mm",
-                              f"a free length whose home pretension is reachable inside "
-                              f"limits.lift [{limits.lift_min_m*1e3:g}, {limits.lift_max_m*1e3:g}] mm "
-                              f"({e})") from None
-        if abs(lift - joint.home_lift_m) > 1e-4:
-            raise ConfigError("joint.spring.free_length", f"{joint.free_length_m * 1e3:g} mm",
-                              f"a free length giving {joint.pretension_n:g} N at joint.home_lift "
-                              f"{joint.home_lift_m*1e3:g} mm (it gives it at {lift*1e3:.2f} mm); "
-                              "or 'solve'")
-    res = solve_statics(model_from_joint(joint, Payload()), home)
-    if not res.condition <= limits.max_condition:
-        raise ConfigError("limits.max_condition", limits.max_condition,
-                          f"a bound above the home pose's condition number {res.condition:.3g}")
-    for i, t in enumerate(res.tensions_n):
-        if not t > 0:
-            raise ConfigError(f"cables[{i}]", joint.cables[i].name, "a topology that is taut at home")
-    return joint
-
-
 def drive_scales(cfg: Config) -> tuple[DriveScale, ...]:
     """The scaling of each drive (counts <-> rest length, per mille <-> torque <-> tension), in
     cable order: the one conversion between the model's cable quantities and a drive's."""
@@ -613,7 +583,7 @@ def drive_scales(cfg: Config) -> tuple[DriveScale, ...]:
 def master_settings(cfg: Config) -> MasterSettings:
     """The CiA 402 master's settings (drivers.settings) of a configuration."""
     dr, b = cfg.drives, cfg.bus
-    nodes = tuple(DriveNode(cable=d.cable, eds_path=d.eds_path, scale=s)
+    nodes = tuple(DriveNode(cable=d.cable, eds_path=d.eds_path, scale=s, sdo_writes=d.sdo_writes)
                   for d, s in zip(dr.nodes, drive_scales(cfg)))
     return MasterSettings(
         nodes=nodes, master_node_id=dr.master_node_id,

@@ -103,6 +103,10 @@ class DriveConfig:
     zero_length_m: float      # cable length at which the drive reads 0 counts
     drum_radius_m: float      # copied from the cable
     tension_bias_n: float = 0.0  # subtracted from the measured tension (a calibration sets it)
+    # start-up extras (drivers.startup): (index, sub, value, name) written if they differ and
+    # read back; an explicit torque polarity for a drive wired the other way (None: default)
+    sdo_writes: tuple[tuple[int, int, int, str], ...] = ()
+    torque_polarity: int | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,12 +127,14 @@ class DrivesConfig:
 @dataclass(frozen=True, slots=True)
 class DaemonConfig:
     """cdpsd's local API: Unix socket path (None: the default path shared with cdpsctl),
-    owner group (None: the daemon's own), client count and request size bounds (bytes)."""
+    owner group (None: the daemon's own), client count and request size bounds (bytes), the
+    time (s) after which an idle client is dropped."""
 
     socket_path: str | None = None
     group: str | None = None
     max_clients: int = 8
     max_message_bytes: int = 65536
+    idle_timeout_s: float = 30.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,10 +154,12 @@ class RealtimeConfig:
 @dataclass(frozen=True, slots=True)
 class ControlConfig:
     """The fixed-rate cycle: rate (Hz), consecutive deadline misses that fault, command queue
-    capacity, the busy-wait before each deadline (s) and the status publication rate (Hz)."""
+    capacity, the busy-wait before each deadline (s), the status publication rate (Hz) and the
+    longest gap between two cycles (s) that is not a fault (a stall)."""
 
     rate_hz: float = 500.0
     deadline_miss_limit: int = 5
+    max_stall_s: float = 0.02
     command_queue: int = 32
     busy_wait_s: float = 200e-6
     status_rate_hz: float = 50.0

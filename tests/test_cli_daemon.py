@@ -237,7 +237,9 @@ def test_daemon_not_running_through_the_entry_point(tmp_path):
 def test_move_beyond_tilt_limit_exits_nonzero_naming_the_limit(sim, capsys):
     ctl, sock = sim
     rc, out, err = run(capsys, "move", "--roll", "40deg", "--socket", sock)
-    assert rc == 2 and "--roll" in err and "tilt limit" in err and "18 deg" in err
+    # a limit is a refusal (1), the same code as the loop's refusal of the same limit
+    assert rc == 1 and "--roll" in err and "limits.max_tilt" in err and "18 deg" in err and "40 deg" in err
+    assert "roll_rad" not in err
     assert not any(isinstance(c, C.Move) for c in ctl.submitted)  # never reached the loop
 
 
@@ -272,9 +274,8 @@ def test_relative_move_refused_by_the_loop_names_the_limit(sim, capsys):
 ])
 def test_bad_command_lines_exit_2(sim, capsys, argv):
     ctl, sock = sim
-    with pytest.raises(SystemExit) as ei:
-        cli.main(argv + ["--socket", sock] if argv != ["sim"] else argv)
-    assert ei.value.code == 2
+    rc, out, err = run(capsys, *(argv + ["--socket", sock] if argv != ["sim"] else argv))
+    assert rc == 2 and "error:" in err
     assert not ctl.submitted
 
 
@@ -357,7 +358,7 @@ def test_faults_and_sim_inject(sim, capsys):
     rc, out, _ = run(capsys, "sim", "clear", "--socket", sock)
     assert rc == 0 and calls[-1] == ("clear", None, None)
     rc, out, err = run(capsys, "sim", "inject", "meteor", "--socket", sock)
-    assert rc == 2 and "FAULT" in err and "snap" in err
+    assert rc == 2 and "FAULT" in err and "snap" in err and "args." not in err
 
 
 def test_watch_prints_live_lines(sim, capsys):
@@ -396,3 +397,29 @@ def test_plot_refuses_bad_files(tmp_path, capsys):
     rc, _, err = run(capsys, "plot", str(junk), "--out", str(tmp_path / "x.png"))
     assert rc == 2 and "not a cdpsctl recording" in err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_move_wait_says_when_the_daemon_goes_away_mid_move(tmp_path, capsys, monkeypatch):
+    import threading
+    ctl, srv = _serve(tmp_path, True)
+    monkeypatch.setattr(ctl, "MOVE_S", 30.0)
+    run(capsys, "pretension", "--socket", str(srv.path))
+    box = {}
+    th = threading.Thread(target=lambda: box.update(rc=cli.main(["move", "--roll", "5deg", "--wait",
+                                                                 "--socket", str(srv.path)])))
+    th.start()
+    time.sleep(1.0)
+    srv.close()  # the daemon shuts down mid-move
+    th.join(30)
+    out, err = capsys.readouterr()
+    assert box["rc"] == 1 and "went away during move #1" in err and "Traceback" not in err
+    # progress counted from the start of the move, in seconds
+    assert "moving" in out and " s " in out
+
+
+def test_progress_lines_show_state_and_time_while_a_command_runs(sim, capsys):
+    from controller.cli.progress import progress_line
+    line = progress_line({"state": "PRETENSIONING", "state_reason": "trimming", "drives": [
+        {"node_id": 1, "cia402_state": "Operation enabled"}], "tensions_measured_n": [20.0, 21.0, 22.0, 23.0]}, 1.25)
+    assert "1.2 s" in line and "PRETENSIONING (trimming)" in line and "1:Operation enabled" in line
+    assert "20.00" in line and line.rstrip().endswith("N")

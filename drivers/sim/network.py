@@ -53,7 +53,8 @@ class SimNetwork:
 
     def __init__(self, truth: Truth, bus: can.BusABC, *, plant: Plant | None = None,
                  faults: FaultSwitches | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, profile=None) -> None:
+        """profile: a drivers.sim.profile.DriveProfile for every drive (None: the default)."""
         self.truth = truth
         self.bus = bus
         self.clock = clock
@@ -62,7 +63,7 @@ class SimNetwork:
         self.faults = faults if faults is not None else FaultSwitches(self.node_ids)
         self.slaves = [
             SimSlave(d, i, self.plant, self._send, self.faults.drive(d.node_id),
-                     take_emcy=(lambda n=d.node_id: self.faults.take_emcy(n)))
+                     take_emcy=(lambda n=d.node_id: self.faults.take_emcy(n)), profile=profile)
             for i, d in enumerate(truth.drives)
         ]
         self._by_rpdo = {s.cob_rpdo: s for s in self.slaves}

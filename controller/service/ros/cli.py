@@ -6,7 +6,15 @@ from __future__ import annotations
 import json
 import sys
 
-__all__ = ["register"]
+__all__ = ["register", "CliError"]
+
+
+class CliError(Exception):
+    """Bad input of urdf/mcap: cdpsctl reports it in its one error shape (exit 2)."""
+
+    def __init__(self, message: str, option: str | None = None):
+        super().__init__(message)
+        self.message, self.option = message, option
 
 
 def _config(args):
@@ -14,24 +22,20 @@ def _config(args):
     try:
         return load_config(args.config)
     except ConfigError as e:
-        sys.stderr.write(f"cdpsctl {args.command}: error: bad configuration "
-                         f"{args.config or 'config/joint.yaml'}: {e}\n")
-        return None
+        raise CliError(f"--config {args.config or 'config/joint.yaml'}: bad configuration: {e}",
+                       option="--config") from None
 
 
 def _urdf(args) -> int:
     from .urdf import urdf_xml
     cfg = _config(args)
-    if cfg is None:
-        return 2
     text = urdf_xml(cfg)
     if args.out:
         try:
             with open(args.out, "w", encoding="utf-8") as f:
                 f.write(text)
         except OSError as e:
-            sys.stderr.write(f"cdpsctl urdf: error: --out {args.out}: cannot write ({e.strerror})\n")
-            return 2
+            raise CliError(f"--out {args.out}: cannot write ({e.strerror})", option="--out") from None
     else:
         sys.stdout.write(text)
     return 0
@@ -42,11 +46,9 @@ def _mcap(args) -> int:
     try:
         rows = csv_to_mcap(args.file, args.out)
     except FileNotFoundError:
-        sys.stderr.write(f"cdpsctl mcap: error: FILE {args.file}: no such file\n")
-        return 2
+        raise CliError(f"FILE {args.file}: no such file", option="FILE") from None
     except (McapError, ValueError, OSError) as e:
-        sys.stderr.write(f"cdpsctl mcap: error: FILE {args.file}: {e}\n")
-        return 2
+        raise CliError(f"FILE {args.file}: {e}", option="FILE") from None
     if args.json:
         print(json.dumps({"ok": True, "result": {"path": args.out, "rows": rows}}))
     else:
@@ -54,13 +56,18 @@ def _mcap(args) -> int:
     return 0
 
 
-def register(sub) -> None:
-    p = sub.add_parser("urdf", help="the wrist's URDF from the configuration (offline)")
+def register(sub, epilog: str = "") -> None:
+    """Add urdf and mcap to cdpsctl's subparsers; ``epilog``: cdpsctl's help epilog."""
+    p = sub.add_parser("urdf", help="the wrist's URDF from the configuration (offline)",
+                       description="The wrist's URDF (links, joints, limits) from the configuration. Offline.",
+                       epilog=epilog)
     p.add_argument("--config", metavar="FILE", help="configuration file (default config/joint.yaml)")
     p.add_argument("--out", metavar="FILE", help="write here instead of standard output")
     p.set_defaults(func=_urdf)
-    p = sub.add_parser("mcap", help="convert a telemetry CSV (recording, post-mortem) to MCAP (offline)")
+    p = sub.add_parser("mcap", help="convert a telemetry CSV (recording, post-mortem) to MCAP (offline)",
+                       description="Convert a telemetry CSV (a recording or a post-mortem) to MCAP with ROS 2 "
+                       "schemas (Foxglove, PlotJuggler, ros2 bag). Offline.", epilog=epilog)
     p.add_argument("file", metavar="FILE", help="a CSV of `cdpsctl record` or a post-mortem")
-    p.add_argument("--out", required=True, metavar="MCAP")
+    p.add_argument("--out", required=True, metavar="MCAP", help="the MCAP file to write")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_mcap)
