@@ -32,7 +32,7 @@ from controller.service.client import Client
 
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
 
-__all__ = ["PLANT_TIME_SCALE", "PLANT_MAX_ADVANCE_S", "write_config", "write_truth", "popen_python", "SimProcess", "Daemon", "BusRecorder", "write_candump",
+__all__ = ["PLANT_TIME_SCALE", "PLANT_MAX_ADVANCE_S", "GUEST_MAX_STALL_S", "write_config", "write_truth", "popen_python", "SimProcess", "Daemon", "BusRecorder", "write_candump",
            "wait_for", "Feedback", "tpdo_feedback", "rpdo_frames", "TRACE_ROOT", "TRAJECTORY_AXES"]
 
 PLANT_TIME_SCALE = 20.0 if IN_GUEST else 1.0
@@ -75,6 +75,13 @@ def _scale_quantity(text: Any, factor: float) -> str:
     return f"{float(num) * factor:g} {unit}"
 
 
+GUEST_MAX_STALL_S = 1.0
+"""``control.max_stall`` in the emulated guest (the configuration's largest): its processes stall
+for 100+ ms at times (2 emulated CPUs on a shared host; the fault matrix's scheduling allowance
+there is 0.5 s), while the default 20 ms is below two cycle periods at the HIL rates (refused).
+On a host: the configuration's, raised to two cycle periods where the rate needs it."""
+
+
 def write_truth(path: Path, time_scale: float = PLANT_TIME_SCALE,
                 overrides: dict[str, Any] | None = None) -> Path:
     """The sim's ``--truth`` file: ``plant.time_scale``, ``plant.max_advance`` (PLANT_MAX_ADVANCE_S)
@@ -92,12 +99,14 @@ def write_truth(path: Path, time_scale: float = PLANT_TIME_SCALE,
 
 def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeout_extra: float = 1.0,
                  limits_scale: float = 1.0, plant_time_scale: float = PLANT_TIME_SCALE,
+                 max_stall_s: float | None = None,
                  tpdo_timeout_cycles: int | None = None, miss_limit: int | None = None,
                  pretension_timeout_s: float | None = None, postmortem_dir: Path | None = None,
                  channel: str = CHANNEL, overrides: dict[str, Any] | None = None) -> Path:
     """config/joint.yaml for SocketCAN ``channel`` at ``rate_hz``, heartbeat periods/timeouts
     multiplied by ``hb_scale`` (the drive heartbeat timeout by ``hb_scale * hb_timeout_extra``),
-    boot/SDO timeouts by TIME_SCALE, state timeouts by min(TIME_SCALE, 5), every trajectory
+    boot/SDO timeouts and the API's idle-client timeout by TIME_SCALE, state timeouts by min(TIME_SCALE, 5), ``control.max_stall``
+    ``max_stall_s`` (default :data:`GUEST_MAX_STALL_S` in the guest), every trajectory
     axis's velocity/acceleration/jerk limit by ``limits_scale`` and by the sim's time dilation
     (velocity / k, acceleration / k^2, jerk / k^3 with k = ``plant_time_scale``: a move then
     has its shape in plant time), the pretension settle (the plant's settling, physics) and the
@@ -122,6 +131,10 @@ def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeou
         "state_timeout": _ms(d.state_timeout_s * min(TIME_SCALE, 5.0)),
     })
     data["control"]["rate"] = f"{rate_hz:g} Hz"
+    if max_stall_s is None:
+        max_stall_s = GUEST_MAX_STALL_S if IN_GUEST else max(base.control.max_stall_s, 2.0 / rate_hz)
+    data["control"]["max_stall"] = _ms(max_stall_s)
+    data["daemon"]["idle_timeout"] = f"{min(3600.0, base.daemon.idle_timeout_s * TIME_SCALE):g} s"
     ks = plant_time_scale
     if limits_scale != 1.0 or ks != 1.0:
         for ax in TRAJECTORY_AXES:
@@ -180,9 +193,11 @@ class SimProcess:
     Construct (starts the process, returns at once), then :meth:`wait_ready`."""
 
     def __init__(self, config_path: Path, log_dir: Path, name: str = "sim", channel: str = CHANNEL,
-                 cmd_timeout_s: float = 10.0 * TIME_SCALE, truth_path: Path | None = None) -> None:
+                 cmd_timeout_s: float = 10.0 * TIME_SCALE, truth_path: Path | None = None,
+                 extra_args: Sequence[str] = ()) -> None:
         """``truth_path``: the sim's --truth file (default: :func:`write_truth` with
-        PLANT_TIME_SCALE in ``log_dir`` when that is not 1, else none)."""
+        PLANT_TIME_SCALE in ``log_dir`` when that is not 1, else none); ``extra_args`` go to
+        the sim's command line (e.g. ``--profile FILE``)."""
         self.cmd_timeout_s = cmd_timeout_s
         if truth_path is None and PLANT_TIME_SCALE != 1.0:
             truth_path = write_truth(log_dir / f"{name}-truth.yaml")
@@ -190,6 +205,7 @@ class SimProcess:
         args = ["-m", "drivers.sim", "--channel", channel, "--config", str(config_path)]
         if truth_path is not None:
             args += ["--truth", str(truth_path)]
+        args += list(extra_args)
         self.proc = popen_python(args, name, log_dir, stdin=subprocess.PIPE)
 
     def wait_ready(self, timeout_s: float = DEFAULT_READY_TIMEOUT_S, nodes: Sequence[int] | None = None) -> str:

@@ -20,7 +20,6 @@ import math
 import re
 import socket
 import struct
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -29,7 +28,7 @@ import pytest
 import yaml
 
 from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE
-from .rig import TRACE_ROOT, BusRecorder, Daemon, SimProcess, popen_python, wait_for, write_config
+from .rig import TRACE_ROOT, BusRecorder, Daemon, SimProcess, wait_for, write_config
 
 OUT = REPO_ROOT / "out" / "hil-commissioning"
 MODULE_TRACE = TRACE_ROOT / "test_commissioning_hil"
@@ -63,9 +62,8 @@ class ProfiledSim(SimProcess):
     """SimProcess with ``--profile FILE``."""
 
     def __init__(self, config_path: Path, profile_path: Path, log_dir: Path, name: str) -> None:
-        self.cmd_timeout_s = 10.0 * TIME_SCALE
-        self.proc = popen_python(["-m", "drivers.sim", "--channel", "vcan0", "--config", str(config_path),
-                                  "--profile", str(profile_path)], name, log_dir, stdin=subprocess.PIPE)
+        super().__init__(config_path, log_dir, name, cmd_timeout_s=10.0 * TIME_SCALE,
+                         extra_args=["--profile", str(profile_path)])
 
     def pose_deg(self) -> dict[str, float]:
         """The simulator's own plant pose (its ``status`` plant line), in degrees."""

@@ -255,7 +255,7 @@ def test_enable_holds_position_but_motion_still_needs_pretension(rig: Rig) -> No
     rig.daemon.call("enable", timeout_s=CMD_S)
     st = wait_for(lambda: (s := rig.status()) and all(d["cia402_state"] == "Operation enabled"
                                                        for d in s["drives"]) and s, 5 * TIME_SCALE, "drives enabled")
-    assert st["state"] == "DISABLED" and not st["pretensioned"]
+    assert st["state"] == "HOLDING" and not st["pretensioned"]
     # enabled drives are sent their own actual positions (hold): RPDO target == TPDO position
     time.sleep(0.5)
     frames = recent(rig, max(0.3, 5.0 / RATE_HZ))
