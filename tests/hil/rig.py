@@ -13,6 +13,7 @@ Everything here is plain functions/classes; no pytest fixtures (the modules own 
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import struct
@@ -32,7 +33,7 @@ from controller.service.client import Client
 
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
 
-__all__ = ["PLANT_TIME_SCALE", "PLANT_MAX_ADVANCE_S", "GUEST_MAX_STALL_S", "write_config", "write_truth", "popen_python", "SimProcess", "Daemon", "BusRecorder", "write_candump",
+__all__ = ["PLANT_TIME_SCALE", "GUEST_SCHED_ALLOWANCE_S", "tpdo_timeout_cycles", "PLANT_MAX_ADVANCE_S", "GUEST_MAX_STALL_S", "write_config", "write_truth", "popen_python", "SimProcess", "Daemon", "BusRecorder", "write_candump",
            "wait_for", "Feedback", "tpdo_feedback", "rpdo_frames", "TRACE_ROOT", "TRAJECTORY_AXES"]
 
 PLANT_TIME_SCALE = 20.0 if IN_GUEST else 1.0
@@ -73,6 +74,18 @@ def _scale_quantity(text: Any, factor: float) -> str:
     """``"30 deg/s"`` x 2 -> ``"60 deg/s"`` (a YAML quantity: number, space, unit)."""
     num, unit = str(text).split(" ", 1)
     return f"{float(num) * factor:g} {unit}"
+
+
+GUEST_SCHED_ALLOWANCE_S = 0.5
+"""How late a process in the emulated guest may be scheduled (2 emulated CPUs on a shared host:
+its processes stall for 100+ ms at times, the sim's answer to a SYNC then comes cycles late)."""
+
+
+def tpdo_timeout_cycles(rate_hz: float) -> int:
+    """``interlocks.tpdo_timeout_cycles`` for the HIL at ``rate_hz``: in the guest the missing
+    TPDOs must outlast :data:`GUEST_SCHED_ALLOWANCE_S` (a late sim is not a lost drive), on a
+    host 5 cycles."""
+    return max(10, math.ceil(GUEST_SCHED_ALLOWANCE_S * rate_hz) + 1) if IN_GUEST else 5
 
 
 GUEST_MAX_STALL_S = 1.0
@@ -131,6 +144,8 @@ def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeou
         "state_timeout": _ms(d.state_timeout_s * min(TIME_SCALE, 5.0)),
     })
     data["control"]["rate"] = f"{rate_hz:g} Hz"
+    if base.control.status_rate_hz > rate_hz:   # no faster than the cycle (the loader's rule)
+        data["control"]["status_rate"] = f"{rate_hz:g} Hz"
     if max_stall_s is None:
         max_stall_s = GUEST_MAX_STALL_S if IN_GUEST else max(base.control.max_stall_s, 2.0 / rate_hz)
     data["control"]["max_stall"] = _ms(max_stall_s)

@@ -28,11 +28,12 @@ import pytest
 import yaml
 
 from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE
-from .rig import TRACE_ROOT, BusRecorder, Daemon, SimProcess, wait_for, write_config
+from .rig import TRACE_ROOT, BusRecorder, Daemon, SimProcess, tpdo_timeout_cycles, wait_for, write_config
 
 OUT = REPO_ROOT / "out" / "hil-commissioning"
 MODULE_TRACE = TRACE_ROOT / "test_commissioning_hil"
-RATE_HZ = 50.0 if IN_GUEST else 100.0
+RATE_HZ = 25.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slower, 5x more when the
+                                           # host is shared): 25 Hz wall = 500 Hz in plant time (rig.PLANT_TIME_SCALE)
 HB_SCALE = 5.0 if IN_GUEST else 1.0
 CMD_S = 10.0 * TIME_SCALE
 TOL_DEG = 0.05
@@ -52,7 +53,7 @@ PROFILES = {
 def _config() -> Path:
     return write_config(
         OUT / "joint-hil-commissioning.yaml", rate_hz=RATE_HZ, hb_scale=HB_SCALE,
-        tpdo_timeout_cycles=10 if IN_GUEST else 5, miss_limit=250 if IN_GUEST else 10,
+        tpdo_timeout_cycles=tpdo_timeout_cycles(RATE_HZ), miss_limit=250 if IN_GUEST else 10,
         pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
         overrides={"trajectory.check_step": "40 ms", "trajectory.stability_step": "200 ms",
                    "interlocks.following_error": "4 mm"} if IN_GUEST else None)

@@ -42,6 +42,7 @@ from .rig import (
     SimProcess,
     rpdo_frames,
     tpdo_feedback,
+    tpdo_timeout_cycles,
     wait_for,
     write_candump,
     write_config,
@@ -50,11 +51,12 @@ from .rig import (
 OUT = REPO_ROOT / "out" / "hil-controller"
 MODULE_TRACE = TRACE_ROOT / "test_controller_hil"
 
-RATE_HZ = 50.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slower)
+RATE_HZ = 25.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slower, 5x more when the
+                                           # host is shared): 25 Hz wall = 500 Hz in plant time (rig.PLANT_TIME_SCALE)      # the guest is emulated (15-30x slower)
 HB_SCALE = 5.0 if IN_GUEST else 1.0        # heartbeat periods/timeouts stretched in the guest
 CONFIG_PATH = write_config(
     OUT / "joint-hil-controller.yaml", rate_hz=RATE_HZ, hb_scale=HB_SCALE,
-    tpdo_timeout_cycles=10 if IN_GUEST else 5,
+    tpdo_timeout_cycles=tpdo_timeout_cycles(RATE_HZ),
     # no deadline-miss tests here: 25 consecutive misses at 50 Hz happened once in the guest (run 2)
     miss_limit=250 if IN_GUEST else 10,
     pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",

@@ -104,7 +104,7 @@ HB_TIMEOUT_EXTRA = 1.5 if IN_GUEST else 1.0  # drive heartbeat timeout 6 periods
 # pipeline lags ~3 cycles): none
 VEL_SCALE = 1.0
 FE_M = 3e-3 if IN_GUEST else 1e-3          # interlocks.following_error: guest stalls of 100+ ms
-TPDO_TIMEOUT_CYCLES = 10 if IN_GUEST else 5
+TPDO_TIMEOUT_CYCLES = hil.tpdo_timeout_cycles(RATE_HZ)
 MISS_LIMIT = 25 if IN_GUEST else 10        # consecutive deadline misses -> soft fault
 MISS_LIMIT_B = 8                           # the restarted daemon (after SIGKILL), for the CPU hog
                                            # (3 tripped without a hog in the guest: bursts of late cycles)
