@@ -32,6 +32,7 @@ import pytest
 from controller.config import drive_scales, load_config, model_from_joint
 from controller.model.kinematics import forward_kinematics
 from controller.service.client import CommandFailed
+from drivers.sim.truth import load_truth
 
 from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE
 from .rig import (
@@ -78,6 +79,9 @@ PRETENSION_TOL_N = CFG.interlocks.pretension_tolerance_n
 # one per mille of rated torque at the drum: the resolution of a reported tension (0.21 N)
 TENSION_LSB_N = max(s.tension_from_permille(1) for s in SCALES.values())
 ENABLED_CW = 0x0F                          # controlword bits of "enable operation"
+# the servo's settling after a load step (plant seconds): 20 integral times of its PI velocity
+# loop (the sim's truth = the configuration)
+SETTLE_S = 20 * max(d.servo.integral_time_s for d in load_truth(CONFIG_PATH).drives)
 RESULTS: dict = {"guest": IN_GUEST, "rate_hz": RATE_HZ, "time_scale": TIME_SCALE,
                  "plant_time_scale": PLANT_TIME_SCALE}
 
@@ -259,13 +263,22 @@ def test_enable_holds_position_but_motion_still_needs_pretension(rig: Rig) -> No
                                                        for d in s["drives"]) and s, 5 * TIME_SCALE, "drives enabled")
     assert st["state"] == "HOLDING" and not st["pretensioned"]
     # enabled drives are sent their own actual positions (hold): RPDO target == TPDO position
-    time.sleep(0.5)
-    frames = recent(rig, max(0.3, 5.0 / RATE_HZ))
-    rp = {r[1]: r for r in enable_frames(frames)}
-    fb = {f.node_id: f for f in tpdo_feedback(frames, NODE_IDS)}
-    assert set(rp) == set(NODE_IDS), f"no enable-operation RPDO from drives {set(NODE_IDS) - set(rp)}"
-    for n in NODE_IDS:
-        assert abs(rp[n][3] - fb[n].counts) <= 2, f"drive {n}: target {rp[n][3]} vs actual {fb[n].counts} counts"
+    # once the enable transient has decayed (the dynamic plant: the drum yields while the servo's
+    # integrator takes the load over), within SETTLE_S of plant time x the time dilation
+    def on_target():
+        frames = recent(rig, max(0.3, 5.0 / RATE_HZ))
+        rp = {r[1]: r for r in enable_frames(frames)}
+        fb = {f.node_id: f for f in tpdo_feedback(frames, NODE_IDS)}
+        if set(rp) != set(NODE_IDS) or set(fb) != set(NODE_IDS):
+            return None
+        off = {n: rp[n][3] - fb[n].counts for n in NODE_IDS}
+        return off if all(abs(v) <= 2 for v in off.values()) else None
+    t0 = time.monotonic()
+    try:
+        off = wait_for(on_target, PLANT_TIME_SCALE * SETTLE_S + 2.0 * TIME_SCALE, "RPDO targets on the TPDO positions")
+    finally:
+        RESULTS["enable_settle_s"] = time.monotonic() - t0
+    assert all(abs(v) <= 2 for v in off.values()), off
     e = rig.refused("move", {"roll_rad": math.radians(5)})
     assert e.code == "refused" and "cdpsctl pretension" in e.message, e
 

@@ -155,6 +155,10 @@ DRV = CFG.drives
 SIM_TPDO_STOP = "tpdo_stop" in FAULT_NAMES
 
 
+# the servo's settling after a load step (plant seconds): 20 integral times of its PI velocity loop
+SETTLE_S = 20 * max(d.servo.integral_time_s for d in load_truth(CONFIG_PATH).drives)
+
+
 def snap_response_s(drive_index: int) -> float:
     """t_r of the snap bound (module docstring), plant seconds: the reported motor torque's
     decay from the pretension to limits.tension_floor once the drum is unloaded, bounded by the
@@ -787,8 +791,9 @@ def _sigkill(rig: Rig, phase: str, res: Result) -> None:
         return {n: s["pos"] for n, s in rig.sim.states().items()}
     seen = [positions()]
 
-    def settled():  # the quick stop decelerates: wait until every motor is at rest
-        time.sleep(0.3)
+    def settled():  # the quick stop decelerates: wait until every motor is at rest (the
+        # plant settles in its servo's settling time, SETTLE_S of plant time x the dilation)
+        time.sleep(max(0.3, PLANT_TIME_SCALE * SETTLE_S))
         seen.append(positions())
         return seen[-1] == seen[-2] and seen[-1]
     pos_before = wait_for(settled, 10 * TIME_SCALE, "motors at rest after the quick stop")
