@@ -106,8 +106,9 @@ class SimNetwork:
         for s in self.slaves:
             s.power_on(now)
 
-    def handle(self, msg: can.Message, now_s: float) -> None:
-        """Dispatch one received frame to the drives it concerns."""
+    def handle(self, msg: can.Message, now_s: float, rx_s: float | None = None) -> None:
+        """Dispatch one received frame to the drives it concerns; ``rx_s``: when it was on the
+        bus (default ``now_s``), what a drive's consumer heartbeat sees."""
         self.rx_frames += 1
         if msg.is_error_frame or msg.is_extended_id or msg.is_fd:
             self.foreign_frames += 1
@@ -134,7 +135,7 @@ class SimNetwork:
             self._by_sdo[cid].on_sdo(now_s, data, remote)
         elif 0x700 < cid <= 0x77F and cid - 0x700 not in self.node_ids:
             for s in self.slaves:
-                s.on_heartbeat(now_s, cid - 0x700, data, remote)
+                s.on_heartbeat(now_s if rx_s is None else rx_s, cid - 0x700, data, remote)
         else:
             self.foreign_frames += 1
 
@@ -208,18 +209,30 @@ class SimNetwork:
             with self._lock:
                 now = clock()
                 while msg is not None:
-                    self.handle(msg, now)
+                    rx = self._rx_time(msg, now)
+                    self.handle(msg, now, rx)
                     msg = self.bus.recv(0.0)
                     if msg is not None:
                         now = clock()
                         # a permanent backlog (a slow host) must not starve the periodic
-                        # duties: heartbeats and the consumer-heartbeat check when due
+                        # duties: heartbeats and the consumer-heartbeat check when due, judged
+                        # at the bus time processed so far (later frames are still queued)
                         if deadline is not None and now >= deadline:
-                            self.advance(now)
+                            self.advance(max(rx, self._last_tick_s or rx))
                             deadline = self.next_deadline_s()
                 if now - (self._last_tick_s or now) >= MIN_TICK_S or \
                         (deadline is not None and now >= deadline):
                     self.advance(now)
+
+    def _rx_time(self, msg: can.Message, now_s: float) -> float:
+        """Thread mode on the monotonic clock: the frame's kernel receive time (python-can's
+        ``timestamp``, wall clock) on that clock, so a sim scheduled late still sees when a
+        heartbeat was on the bus; ``now_s`` for another clock or an implausible stamp."""
+        ts = getattr(msg, "timestamp", 0.0) or 0.0
+        if self.clock is not time.monotonic or ts <= 0.0:
+            return now_s
+        t = ts - (time.time() - time.monotonic())
+        return t if now_s - 10.0 <= t <= now_s else now_s
 
     def start_thread(self) -> None:
         """Run :meth:`run` in a daemon thread (call :meth:`stop_thread` to end it)."""
