@@ -175,7 +175,9 @@ def test_online_walk(daemon):
     from controller.runtime.telemetry import read_csv
     _, cols = read_csv(str(out))
     span = cols["t_s"][-1] - cols["t_s"][0]
-    assert span == pytest.approx(3.0, abs=0.05), span
+    # the last 3 s of cycles: 3 s x rate rows; late cycles (a loaded host) only lengthen the span
+    assert len(cols["t_s"]) == pytest.approx(3.0 * info["rate_hz"], abs=1), len(cols["t_s"])
+    assert span >= 3.0 - 2.0 / info["rate_hz"], span
     step(env, 0, "record", "--seconds", "500ms", str(d / "rec2.csv"))
     step(env, 2, "record", "--seconds", "0", str(out))
     step(env, 1, "record", "--seconds", "1000", str(out))       # beyond telemetry.ring

@@ -358,7 +358,11 @@ def test_master_rpdo_torque_offset_cia402_sign(rig):
     base = [fb.rest_length_m for fb in m.feedback]
 
     def wire(lengths):
+        before = {d.node_id: fakes.nodes[d.node_id].rpdos for d in cfg.drives.nodes}
         cycle(m, fakes, lengths, torques=(0.235,) * 4)
+        deadline = time.monotonic() + 2.0       # the fakes' thread takes the RPDOs off the bus
+        while any(fakes.nodes[n].rpdos <= k for n, k in before.items()) and time.monotonic() < deadline:
+            time.sleep(0.001)
         out = []
         for d in cfg.drives.nodes:
             data = fakes.nodes[d.node_id].last_rpdo

@@ -220,13 +220,14 @@ def test_a_joint_outside_the_workspace_has_a_way_back(cfg):
     assert rig.wait(ctl.submit(C.Move(roll_rad=lim, pitch_rad=0.0))).ok
     rig.until(lambda: ctl.planner.mode == "idle")
     assert rig.wait(ctl.submit(C.Disable())).ok
+    rig.until(lambda: rig.drives.target == "disabled" and ctl.state.value == "DISABLED")
     rig.cycles(5)
     out = (lim + D(1.0), 0.0, 0.0, ctl.planner.state.pose[3])
     res = solve_statics(rig.model, out)
     ea = rig.model.axial_rigidity_n
     rig.drives.rest = [res.lengths_m[i] / (1 + res.tensions_n[i] / ea[i]) for i in range(4)]
     rig.drives._solve()
-    rig.cycles(5)
+    rig.cycles(5 + int(cfg.control.rate_hz / cfg.control.status_rate_hz))  # a status published since
     assert math.hypot(*ctl.status().pose_measured[:2]) > lim
     res = rig.wait(ctl.submit(C.Pretension()))
     assert res.ok, res.error

@@ -160,7 +160,10 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
                                   busy_wait_s=base.control.busy_wait_s if busy_wait_s is None else busy_wait_s,
                                   status_rate_hz=min(base.control.status_rate_hz, rate_hz),
                                   realtime=base.control.realtime if cpus is None else
-                                  replace(base.control.realtime, cpus=cpus)),
+                                  replace(base.control.realtime, cpus=cpus),
+                                  # a host stall is measured (lateness, misses), not a fault that
+                                  # ends the timing run
+                                  max_stall_s=max(base.control.max_stall_s, 0.5)),
                   telemetry=replace(base.telemetry, ring_s=max(10.0, min(60.0, seconds))),
                   # the simulated drives share this host: a host stall of their CPU must not end
                   # the timing run with a TPDO-timeout fault (missing TPDOs are counted instead)
