@@ -24,9 +24,10 @@ from controller.model.kinematics import Pose
 from controller.model.statics import elastic_equilibrium, solve_statics
 from drivers import power as pw
 from drivers.cia402 import Cia402Master
+from drivers.sim.truth import load_truth
 
 from .conftest import DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE
-from .rig import TRACE_ROOT, SimProcess
+from .rig import PLANT_TIME_SCALE, TRACE_ROOT, SimProcess
 
 CONFIG_PATH = REPO_ROOT / "config" / "joint.yaml"
 CFG = load_config(CONFIG_PATH)
@@ -46,6 +47,8 @@ DRIVES = replace(
     state_timeout_s=CFG.drives.state_timeout_s * TIME_SCALE,
 )
 COMMAND_TIMEOUT_S = 10.0 * TIME_SCALE
+# the servo's settling after a load step (plant seconds): 20 integral times of its PI velocity loop
+SETTLE_S = 20 * max(d.servo.integral_time_s for d in load_truth(CONFIG_PATH).drives)
 TENSION_RESOLUTION_N = CFG.drives.nodes[0].rated_torque_nm / 1000 / CFG.drives.nodes[0].drum_radius_m
 
 
@@ -148,10 +151,16 @@ def test_boot_all_four_drives_to_operation_enabled(master: Cia402Master, sim: Si
 def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: SimProcess,
                                                     hil_trace_dir: Path) -> None:
     loop = enable(master)
-    _, fb = loop.cycle()
+    home_rest, home_torque, _ = rest_and_torque(MODEL.home)
+    # the enable transient of the dynamic plant (enabled without a torque offset, the drum yields
+    # until the servo's integrator carries the cable): hold with the feed-forward for the servo's
+    # settling time (plant seconds) x the sim's time dilation before the profile starts
+    settle_end = time.monotonic() + PLANT_TIME_SCALE * SETTLE_S
+    while time.monotonic() < settle_end:
+        _, fb = loop.cycle(None, home_torque)
+    _, fb = loop.cycle(None, home_torque)
     start = [f.rest_length_m for f in fb]
     n_profile, n_hold = 1000, 60
-    home_rest, _, _ = rest_and_torque(MODEL.home)
 
     def pose_at(k: int) -> Pose:  # one smooth loop in roll/pitch, back to home
         s = k / n_profile
