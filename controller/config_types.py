@@ -153,7 +153,8 @@ class RealtimeConfig:
 
 @dataclass(frozen=True, slots=True)
 class ControlConfig:
-    """The fixed-rate cycle: rate (Hz), consecutive deadline misses that fault, command queue
+    """The fixed-rate cycle: rate (Hz), consecutive deadline misses that fault (0: counted only,
+    set by ``cdpsd --sim`` on a desktop; the configuration file needs >= 1), command queue
     capacity, the busy-wait before each deadline (s), the status publication rate (Hz) and the
     longest gap between two cycles (s) that is not a fault (a stall)."""
 

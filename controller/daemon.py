@@ -36,10 +36,13 @@ log = logging.getLogger("cdpsd")
 # ----------------------------------------------------------------------------- wiring
 # cdpsd --sim on an ordinary desktop (no SCHED_FIFO, no mlockall, other programs running): the
 # embedded drives are stepped by the loop, so a late cycle delays the simulation but does not
-# harm it. These bounds tolerate the scheduling stalls of a loaded desktop (up to ~1 s) while
-# still catching a loop that stops; the configuration's (hardware) values stay as they are
-# unless they are already looser.
-SIM_TIMING = {"deadline_miss_limit": 500,          # 1 s of consecutive late cycles at 500 Hz
+# harm it. The stepped plant also runs inside the loop's cycle (several internal steps per
+# period), so on a slow or loaded desktop every cycle can be late for seconds: deadline misses
+# are then counted and reported in the status, not a fault (0 = off). The other bounds tolerate
+# the scheduling stalls of a loaded desktop (up to ~1 s) while still catching a loop that stops
+# (SIM_DESKTOP_MAX_STALL_S); the configuration's (hardware) values stay as they are unless they
+# are already looser. --sim-strict-timing keeps the configured values.
+SIM_TIMING = {"deadline_miss_limit": 0,            # counted, not a fault
               "drive_consumer_timeout_s": 2.0,     # drives: master heartbeat silent this long
               "drive_heartbeat_timeout_s": 1.0,    # master: a drive heartbeat this late
               "tpdo_timeout_cycles": 250}          # consecutive missing TPDOs (0.5 s at 500 Hz)
@@ -75,9 +78,7 @@ def sim_config(cfg: Config, channel: str | None = None, *, desktop_timing: bool 
                                                                           SIM_DESKTOP_MAX_STALL_S)
     return replace(
         cfg,
-        control=replace(cfg.control, deadline_miss_limit=max(cfg.control.deadline_miss_limit,
-                                                             t["deadline_miss_limit"]),
-                        max_stall_s=stall),
+        control=replace(cfg.control, deadline_miss_limit=t["deadline_miss_limit"], max_stall_s=stall),
         drives=replace(cfg.drives,
                        drive_consumer_timeout_s=max(cfg.drives.drive_consumer_timeout_s, t["drive_consumer_timeout_s"]),
                        drive_heartbeat_timeout_s=max(cfg.drives.drive_heartbeat_timeout_s,
@@ -88,7 +89,8 @@ def sim_config(cfg: Config, channel: str | None = None, *, desktop_timing: bool 
 
 def sim_timing_text(cfg: Config) -> str:
     """The timing bounds in force, for the start-up log."""
-    return (f"control.deadline_miss_limit {cfg.control.deadline_miss_limit} cycles, "
+    n = cfg.control.deadline_miss_limit
+    return (f"control.deadline_miss_limit {f'{n} cycles' if n else 'off (misses counted)'}, "
             f"control.max_stall {cfg.control.max_stall_s * 1e3:g} ms, "
             f"drives.drive_consumer_timeout {cfg.drives.drive_consumer_timeout_s * 1e3:g} ms, "
             f"drives.drive_heartbeat_timeout {cfg.drives.drive_heartbeat_timeout_s * 1e3:g} ms, "

@@ -229,10 +229,11 @@ def test_error_codes_map_to_one_exit_code_table():
 
 def test_sim_desktop_timing_is_looser_and_strict_keeps_the_hardware_bounds():
     from controller.config import load_config
-    from controller.daemon import SIM_TIMING, sim_config
+    from controller.daemon import SIM_TIMING, realtime_grantable, sim_config
     cfg = load_config()
     loose, strict = sim_config(cfg), sim_config(cfg, desktop_timing=False)
-    assert loose.control.deadline_miss_limit == SIM_TIMING["deadline_miss_limit"] > cfg.control.deadline_miss_limit
+    assert loose.control.deadline_miss_limit == SIM_TIMING["deadline_miss_limit"] == 0 < cfg.control.deadline_miss_limit
+    assert loose.control.max_stall_s >= 1.0 > cfg.control.max_stall_s or realtime_grantable(cfg)
     assert loose.drives.drive_consumer_timeout_s == 2.0 > cfg.drives.drive_consumer_timeout_s
     assert loose.drives.drive_heartbeat_timeout_s > loose.drives.drive_heartbeat_period_s
     assert loose.drives.drive_consumer_timeout_s > loose.drives.master_heartbeat_period_s
@@ -280,3 +281,4 @@ def test_idle_sim_without_realtime_under_cpu_load_stays_out_of_fault(tmp_path):
         log.close()
     text = (tmp_path / "cdpsd.log").read_text()
     assert "real time: no real-time settings" in text and "desktop timing bounds" in text
+    assert "control.deadline_miss_limit off (misses counted)" in text

@@ -294,3 +294,14 @@ def test_resetting_defers_drive_health_and_reset_blockers_name_the_cause():
     assert reset_blockers(m, 10, kw["names"]) == [
         "drive 2 (cable 2) in CiA 402 Fault", "drive 3 (cable 3) heartbeat lost",
         "drive 4 (cable 4) missed 12 consecutive TPDOs (limit interlocks.tpdo_timeout_cycles 10)"]
+
+
+def test_deadline_miss_limit_zero_counts_without_faulting():
+    """0 (cdpsd --sim on a desktop): any number of consecutive misses is no violation; 1 faults at
+    the first."""
+    kw = dict(following_error_m=CFG.interlocks.following_error_m,
+              tpdo_timeout_cycles=CFG.interlocks.tpdo_timeout_cycles,
+              fk_residual_m=CFG.interlocks.fk_residual_m, names=NAMES)
+    assert check_measured(meas(consecutive_misses=10**6), LIM, deadline_miss_limit=0, **kw) is None
+    out = check_measured(meas(consecutive_misses=1), LIM, deadline_miss_limit=1, **kw)
+    assert out is not None and [v.code for v in out] == ["deadline_misses"]

@@ -322,7 +322,7 @@ def check_measured(m: MeasuredInput, limits: LimitsConfig, *, following_error_m:
                 add(Violation("following_error", f"cable {names[i]} following error {fe * 1e3:.3f} mm "
                               f"beyond interlocks.following_error {following_error_m * 1e3:.3f} mm",
                               cable=i, drive=node, value=fe, limit=following_error_m))
-    if m.consecutive_misses >= deadline_miss_limit:
+    if deadline_miss_limit and m.consecutive_misses >= deadline_miss_limit:
         add(Violation("deadline_misses", f"{m.consecutive_misses} consecutive deadline misses "
                       f"(limit control.deadline_miss_limit {deadline_miss_limit})",
                       value=m.consecutive_misses, limit=deadline_miss_limit))
