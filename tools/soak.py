@@ -141,7 +141,8 @@ class Soak:
         env["CDPS_SOCKET"] = str(self.sock)
         log = open(self.out / "cdpsd.log", "ab")
         self.proc = subprocess.Popen([sys.executable, "-m", "controller.daemon", "--sim", "--socket",
-                                      str(self.sock), "--config", str(cfg), "--log-level", "WARNING"],
+                                      str(self.sock), "--config", str(cfg), "--log-level", "WARNING",
+                                      *(["--sim-strict-timing"] if self.args.strict_timing else [])],
                                      stdout=log, stderr=log, cwd=ROOT, env=env)
         log.close()
         end = time.monotonic() + 60.0
@@ -523,7 +524,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-rss-growth-mb", type=float, default=DEFAULT_MAX_RSS_GROWTH_MB,
                     help=f"fail above this RSS growth after the warm-up (default {DEFAULT_MAX_RSS_GROWTH_MB:g} MB)")
     ap.add_argument("--miss-limit", type=int, default=None,
-                    help="control.deadline_miss_limit of the daemon (default: config/joint.yaml)")
+                    help="control.deadline_miss_limit of the daemon (default: config/joint.yaml); "
+                         "in force with --strict-timing (desktop --sim timing counts misses without faulting)")
+    ap.add_argument("--strict-timing", action="store_true",
+                    help="run cdpsd --sim --sim-strict-timing: the configuration's (hardware) timing bounds")
     ap.add_argument("--stop-on-fault", action="store_true",
                     help="end the run at the first fault (default: reset, pretension again and go on; "
                          "the exit status is non-zero either way)")
