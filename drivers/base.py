@@ -91,6 +91,10 @@ class DriveFeedback:
     torque_ff: bool = True
     interpolation: str = "0x60C2"
     drive_limits: bool = False
+    # 0x1018 read at start-up (drivers.identity.Identity), and the boot-up frames seen after
+    # start-up: a drive that rebooted may have lost its zero (homing required again)
+    identity: tuple | None = None
+    boots: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,6 +139,10 @@ class DriveSet(abc.ABC):
     @abc.abstractmethod
     def events(self) -> list[DriveEvent]:
         """Drain the bounded event queue (oldest first)."""
+
+    def set_zero_lengths(self, zero_lengths_m: Sequence[float]) -> None:
+        """Homing: from now on count 0 of drive i is the rest length zero_lengths_m[i] (m)."""
+        raise DriveError("this drive set cannot be re-zeroed (homing)", step="homing", code="E_CONFIG")
 
     @abc.abstractmethod
     def close(self) -> None:

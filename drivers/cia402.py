@@ -5,8 +5,8 @@ dictionary, fed by a python-can Notifier thread; the notifier is stopped before 
 so during cyclic operation the loop thread is the only reader of the bus (`poll()`).
 
 Cyclic path (loop thread): `poll(now_s)` drains the bus without blocking; `send(now_s, ...)`
-sends SYNC and one RPDO per drive packed with precompiled structs into preallocated messages.
-Times are seconds on `clock` (default time.monotonic); pass the same clock's `now_s`.
+sends SYNC and one RPDO per drive packed with precompiled structs into preallocated messages;
+times are seconds on `clock` (default time.monotonic). Homing: `set_zero_lengths` (the master's own).
 
 Safety rules of this master:
 - A drive that is not in Operation enabled gets its own position actual as target (and zero
@@ -22,6 +22,7 @@ import queue
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 import can
 
@@ -33,6 +34,7 @@ from .busload import BusLoadError, check_cycle_rate
 from .canlink import LinkMonitor, check_link, read_link
 from .emcy import decode_emcy
 from .heartbeat import ProducerClock, heartbeat_late
+from .identity import read_identity
 from .pdo import NMT, NMT_STATE_NAMES, SetpointError, emcy_cob_id, heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id
 from .pdo_layout import DEFAULT_RPDO, DEFAULT_TPDO, drive_limits, rpdo_packer, tpdo_unpacker
 from .settings import MasterSettings
@@ -43,8 +45,7 @@ __all__ = ["Cia402Master"]
 log = logging.getLogger(__name__)
 
 _K_TPDO, _K_EMCY, _K_HB = 1, 2, 3
-_MAX_FRAMES_PER_POLL = 2000
-_GARBAGE_EVENT_INTERVAL_S = 1.0
+_MAX_FRAMES_PER_POLL, _GARBAGE_EVENT_INTERVAL_S = 2000, 1.0
 
 
 def _msg(cob_id: int, data: bytes) -> can.Message:
@@ -120,8 +121,7 @@ class Cia402Master(DriveSet):
         self.started = False
         self._closed = False
         self.cycles = 0
-        self.frames_rx = 0
-        self.frames_ignored = 0           # frames of other devices (no kernel filter, virtual bus)
+        self.frames_rx = self.frames_ignored = 0   # ignored: other devices' (no kernel filter, virtual bus)
 
     # ------------------------------------------------------------------ plans
     def _make_plans(self):
@@ -144,6 +144,10 @@ class Cia402Master(DriveSet):
                 raise DriveError(f"set_drive_limits(): {e}", self._nodes[i].node_id, "config",
                                  code="E_CONFIG") from None
         self._plans = self._make_plans()
+
+    def set_zero_lengths(self, zero_lengths_m: Sequence[float]) -> None:
+        """Homing (the master's own, no 0x607C): count 0 of drive i is now rest length zero_lengths_m[i] (m)."""
+        self._scales = tuple(replace(sc, zero_length_m=float(z)) for sc, z in zip(self._scales, zero_lengths_m))
 
     # ------------------------------------------------------------------ helpers
     def _who(self, i: int) -> str:
@@ -279,13 +283,12 @@ class Cia402Master(DriveSet):
         t_reset = clock()
         for d in self._nodes:
             self._nmt(pdo.NMT_RESET_COMMUNICATION, d.node_id)
-        self._event(t_reset, None, "info", f"NMT reset communication sent to nodes "
-                    f"{[d.node_id for d in self._nodes]}")
+        self._event(t_reset, None, "info", f"NMT reset communication sent to nodes {[d.node_id for d in self._nodes]}")
         if not self._wait(inbox, on_hb, lambda: all(booted), t_reset + cfg.boot_timeout_s):
             missing = [self._who(i) for i in range(n) if not booted[i]]
             first = next(i for i in range(n) if not booted[i])
-            raise DriveError(f"start-up step 'boot-up': {', '.join(missing)} sent no boot-up "
-                             f"within {cfg.boot_timeout_s:g} s after NMT reset communication",
+            raise DriveError(f"start-up step 'boot-up': {', '.join(missing)} sent no boot-up within "
+                             f"{cfg.boot_timeout_s:g} s after NMT reset communication",
                              self._nodes[first].node_id, "boot-up")
         # 2. SDO configuration and read-back.
         def between() -> None:
@@ -309,6 +312,7 @@ class Cia402Master(DriveSet):
                              code="E_COMMISSIONING", problems=problems)
         for i, r in enumerate(results):
             self._apply_layout(i, r)
+            self.feedback[i].identity = read_identity(remotes[i].sdo)
             self._event(clock(), r.node_id, "info", f"{self._who(i)}: commissioned ({len(r.written)} "
                         f"written, {len(r.kept)} already held); torque feed-forward "
                         f"{'on' if r.torque_ff else 'OFF (no 0x60B2)'}; cycle from {r.interpolation}; "
@@ -321,8 +325,8 @@ class Cia402Master(DriveSet):
         if not self._wait(inbox, on_hb, lambda: all(operational), t_start + cfg.boot_timeout_s):
             missing = [self._who(i) for i in range(n) if not operational[i]]
             first = next(i for i in range(n) if not operational[i])
-            raise DriveError(f"start-up step 'NMT start': {', '.join(missing)} sent no operational "
-                             f"heartbeat within {cfg.boot_timeout_s:g} s after NMT start",
+            raise DriveError(f"start-up step 'NMT start': {', '.join(missing)} sent no operational heartbeat "
+                             f"within {cfg.boot_timeout_s:g} s after NMT start",
                              self._nodes[first].node_id, "NMT start")
         for fb in self.feedback:
             fb.heartbeat_ok = True
@@ -457,6 +461,7 @@ class Cia402Master(DriveSet):
         if name != fb.nmt_state:
             level = logging.INFO if name == "operational" else logging.ERROR
             extra = " (the drive rebooted)" if state == 0x00 and self.started else ""
+            fb.boots += bool(extra)
             self._event(now_s, fb.node_id, "nmt", f"{self._who(i)}: NMT {fb.nmt_state} -> {name}{extra}",
                         level)
             fb.nmt_state = name

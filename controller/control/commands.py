@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 __all__ = ["Result", "Reply", "Enable", "Disable", "Pretension", "Move", "Stop", "Reset",
-           "Record", "Command", "COMMANDS", "CODES", "MOVE_BASE_RULE", "validate", "refused", "busy", "bad_request"]
+           "Record", "Home", "Command", "COMMANDS", "CODES", "MOVE_BASE_RULE", "validate", "refused", "busy", "bad_request"]
 
 # machine codes of a failed Result
-CODES = ("refused", "busy", "bad_request", "timeout", "internal")
+CODES = ("refused", "busy", "bad_request", "timeout", "internal", "not_homed")
 
 
 class Result(NamedTuple):
@@ -149,11 +149,20 @@ class Record:
     path: str
 
 
-Command = Enable | Disable | Pretension | Move | Stop | Reset | Record
+@dataclass(frozen=True, slots=True)
+class Home:
+    """Find the drives' zero (control.homing): ``fixture`` the joint pinned at home (``unloaded``:
+    its cables carry no load; else the home statics' tensions), else tension homing."""
+
+    fixture: bool = False
+    unloaded: bool = False
+
+
+Command = Enable | Disable | Pretension | Move | Stop | Reset | Record | Home
 
 # the loop's command set: API name -> command class (fields = the API's arguments)
 COMMANDS: dict[str, type] = {"enable": Enable, "disable": Disable, "pretension": Pretension,
-                             "move": Move, "stop": Stop, "reset": Reset, "record": Record}
+                             "move": Move, "stop": Stop, "reset": Reset, "record": Record, "home": Home}
 
 
 def _num(x: Any) -> bool:
@@ -182,6 +191,13 @@ def validate(cmd: Any) -> str | None:
             return f"record seconds must be > 0, got {cmd.seconds!r}"
         if not isinstance(cmd.path, str) or not cmd.path:
             return "record path must be a non-empty string"
+        return None
+    if isinstance(cmd, Home):
+        for k in ("fixture", "unloaded"):
+            if not isinstance(getattr(cmd, k), bool):
+                return f"home {k} must be true/false, got {getattr(cmd, k)!r}"
+        if cmd.unloaded and not cmd.fixture:
+            return "home unloaded applies to fixture homing only (give fixture: true)"
         return None
     if isinstance(cmd, (Enable, Disable, Pretension, Stop, Reset)):
         return None

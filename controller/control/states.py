@@ -1,7 +1,7 @@
 """The joint's state machine, fault classes and fault history (pure, no I/O).
 
 States: OFF -> CONNECTING -> DISABLED [-> HOLDING] -> PRETENSIONING -> READY <-> MOVING; any ->
-FAULT -> (reset) -> DISABLED. HOLDING: the drives are enabled and hold position, the cables are
+FAULT -> (reset) -> DISABLED; DISABLED -> HOMING -> DISABLED (tension homing, control.homing). HOLDING: the drives are enabled and hold position, the cables are
 not pretensioned (``enable``); DISABLED: the drives are not powered.
 ``transition`` is a pure function (state, event) -> verdict with reason;
 the loop applies it and logs every transition. A fault never clears itself: the only way out
@@ -30,6 +30,7 @@ class State(str, Enum):
     CONNECTING = "CONNECTING"
     DISABLED = "DISABLED"
     HOLDING = "HOLDING"
+    HOMING = "HOMING"
     PRETENSIONING = "PRETENSIONING"
     READY = "READY"
     MOVING = "MOVING"
@@ -65,7 +66,8 @@ FAULT_CLASSES: dict[str, FaultClass] = {
 }
 
 EVENTS = ("connect", "connected", "enabled", "pretension_start", "pretension_done", "pretension_failed",
-          "move_start", "move_end", "disable", "fault", "reset", "shutdown")
+          "move_start", "move_end", "disable", "fault", "reset", "shutdown", "homing_start", "homed",
+          "homing_failed")
 
 S = State
 _TABLE: dict[tuple[State, str], State] = {
@@ -87,6 +89,11 @@ _TABLE: dict[tuple[State, str], State] = {
     (S.MOVING, "disable"): S.DISABLED,
     (S.FAULT, "disable"): S.FAULT,           # powers off, but the fault stays
     (S.FAULT, "reset"): S.DISABLED,
+    (S.DISABLED, "homed"): S.DISABLED,       # fixture homing: no motion
+    (S.DISABLED, "homing_start"): S.HOMING,  # tension homing
+    (S.HOMING, "homed"): S.DISABLED,
+    (S.HOMING, "homing_failed"): S.DISABLED,
+    (S.HOMING, "disable"): S.DISABLED,
 }
 
 _WHY_NOT = {

@@ -40,6 +40,7 @@ from controller.model.kinematics import Pose, jacobian
 from controller.model.statics import solve_statics
 from controller.runtime.accounting import ACCT_LEN, Accounting
 from controller.runtime.estimate import Estimator
+from controller.runtime.homing_ops import HomingOps, HomingSetup
 from controller.runtime.operations import Operations
 from controller.runtime.power import Power, PowerFailed, PowerReached
 from controller.runtime.recorder import Recorder
@@ -56,14 +57,14 @@ TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
 _NAN4 = (math.nan,) * 4
 
 
-class Controller(LoopShell, Operations):
+class Controller(LoopShell, Operations, HomingOps):
     """The control loop of one joint on a DriveSet. See the module docstring. The thread
-    shell (runtime.shell) and the operator's commands and procedures (runtime.operations)
-    are its other two parts."""
+    shell (runtime.shell), the operator's commands and procedures (runtime.operations) and
+    homing (runtime.homing_ops) are its other parts."""
 
     def __init__(self, cfg: Config, drives, *, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, realtime: bool = True,
-                 acct_cycles: int = ACCT_LEN):
+                 acct_cycles: int = ACCT_LEN, homing: HomingSetup | None = None):
         self.cfg = cfg
         self.drives = drives
         self.clock = clock
@@ -93,9 +94,10 @@ class Controller(LoopShell, Operations):
             cfg.joint.pretension_n, ist.pretension_tolerance_n, ist.pretension_settle_s,
             ist.pretension_timeout_s, ist.pretension_max_trim_m, lim.lift_min_m, lim.lift_max_m,
             rest_length_compliance(self.model, home), tuple(J[i][3] for i in range(4)), self.names)
+        self._homing_init(homing)
         self._handlers = {C.Stop: self._cmd_stop, C.Disable: self._cmd_disable, C.Enable: self._cmd_enable,
                           C.Pretension: self._cmd_pretension, C.Move: self._cmd_move,
-                          C.Reset: self._cmd_reset, C.Record: self._cmd_record}
+                          C.Reset: self._cmd_reset, C.Record: self._cmd_record, C.Home: self._cmd_home}
         # state
         self.state = State.OFF
         self.state_reason = "not started"
@@ -285,7 +287,7 @@ class Controller(LoopShell, Operations):
         self._procedures(now)
         if self._follow and self._hold is None:
             self._plan_map_send(now)
-        else:
+        elif not self._homing_send(now):
             self._hold_phase(now)
         self._record(now, late)
         self._validate()
@@ -421,18 +423,9 @@ class Controller(LoopShell, Operations):
             self._reset_step(now)
         if self._pt is not None:
             self._pretension_step(now)
-
-    def _files_written(self) -> None:
-        for w in self.recorder.finished():
-            if w.fault is not None and w.error is None:
-                new = self.history.set_postmortem(w.fault, w.path)
-                log.warning("post-mortem of %s written: %s", new.code, w.path)
-                self._publish()
-            elif w.error is not None:
-                log.warning("%s %s not written: %s", w.kind, w.path, w.error)
-            if w.token is not None:
-                w.token.resolve(C.Result(True, "", {"path": w.path, "rows": w.rows}) if w.error is None
-                                else C.Result(False, w.error, {"path": w.path, "rows": w.rows}, "internal"))
+        self._homing_check()
+        if self._homing is not None:
+            self._homing_step(now)
 
     def _move_due(self) -> None:
         """A validated retarget starts at its switch cycle, never later (its start state is the
@@ -530,7 +523,7 @@ class Controller(LoopShell, Operations):
             return
         if not isinstance(ev, PowerReached):
             return
-        if ev.target == "enabled":
+        if ev.target == "enabled" and self._homing is None:
             if self.pose_measured is None:
                 self._fault("fk_failed", f"cannot enable: no pose from the drives' positions ({self._meas.fk_error})")
                 return
@@ -584,6 +577,8 @@ class Controller(LoopShell, Operations):
         reason = self.state_reason
         if self._pt is not None and self.state is State.PRETENSIONING:
             reason = f"pretension: {self._pt.progress(self._now)}"     # its progress, as it goes
+        elif self._homing is not None and self.state is State.HOMING:
+            reason = self._homing.progress(self._now)
         return Status(
             state=self.state.value, state_reason=reason, pretensioned=self.pretensioned,
             time_s=self._now, pose_planned=tuple(self.planner.state.pose),
@@ -594,7 +589,7 @@ class Controller(LoopShell, Operations):
             move=mv, faults=self.history.snapshot(), active_fault=self.history.active,
             drives=drives_status(self.drives), cycle=self._stats, trims_m=tuple(self.trims),
             velocity_planned=tuple(self.planner.state.velocity),
-            rest_lengths_measured_m=tuple(self._meas.rest_m))
+            rest_lengths_measured_m=tuple(self._meas.rest_m), homing=self._homing_status())
 
     def _publish(self) -> None:
         self._status = self._make_status()

@@ -49,6 +49,7 @@ class Operations:
 
     def _cmd_stop(self, cmd: C.Stop, reply: C.Reply, now: float) -> None:
         self._cancel_pending("cancelled by stop")
+        self._homing_fail("homing stopped by the operator")
         if self._pt is not None:
             self._pretension_fail("stopped by the operator")
         moving = self.planner.mode != "idle"
@@ -62,6 +63,7 @@ class Operations:
 
     def _cmd_disable(self, cmd: C.Disable, reply: C.Reply, now: float) -> None:
         self._cancel_pending("cancelled by disable")
+        self._homing_fail("homing stopped: disabled by the operator")
         if self._pt is not None:
             self._pretension_fail("disabled by the operator")
         if self.planner.mode != "idle" and self._follow and self._hold is None:
@@ -89,6 +91,8 @@ class Operations:
             "the joint is moving: stop first" if self.planner.mode != "idle" else None)
         if why:
             return reply.resolve(C.refused(why))
+        if self._not_homed() is not None:
+            return reply.resolve(self._not_homed())
         self._event("pretension_start", "operator pretension")
         self.pretensioned = False
         self._pt = PretensionProcedure(self._pt_params, now, self.cfg.joint.home_lift_m, self.trims, reply)
@@ -124,6 +128,8 @@ class Operations:
             "move refused: the joint is being disabled" if self._disable_after_stop else None)
         if why:
             return reply.resolve(C.refused(why))
+        if self._not_homed() is not None:
+            return reply.resolve(self._not_homed())
         pl = self.planner
         owner_why = self._ownership(cmd)
         if owner_why:
@@ -177,6 +183,19 @@ class Operations:
         if self._pending is not None and self._pending.reply is not None:
             self._pending.reply.resolve(C.refused(f"move {why}"))
         self._pending = None
+
+    # ---------------------------------------------------------------- written files
+    def _files_written(self) -> None:
+        for w in self.recorder.finished():
+            if w.fault is not None and w.error is None:
+                new = self.history.set_postmortem(w.fault, w.path)
+                log.warning("post-mortem of %s written: %s", new.code, w.path)
+                self._publish()
+            elif w.error is not None:
+                log.warning("%s %s not written: %s", w.kind, w.path, w.error)
+            if w.token is not None:
+                w.token.resolve(C.Result(True, "", {"path": w.path, "rows": w.rows}) if w.error is None
+                                else C.Result(False, w.error, {"path": w.path, "rows": w.rows}, "internal"))
 
     # ---------------------------------------------------------------- fault reset
     def _reset_step(self, now: float) -> None:

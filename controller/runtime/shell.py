@@ -111,6 +111,7 @@ class LoopShell:
             self._fault_now("connect_failed", f"drive start-up failed: {e}", drive=getattr(e, "node_id", None))
             return False
         self._heartbeat_grace_until = self.clock() + self.cfg.drives.drive_heartbeat_timeout_s
+        self._homing_connected()
         self._set_state(State.DISABLED, "drives connected")
         self._publish()
         return True

@@ -55,6 +55,7 @@ class Status:
     trims_m: tuple = (0.0, 0.0, 0.0, 0.0)
     velocity_planned: tuple = (0.0, 0.0, 0.0, 0.0)  # rad/s, rad/s, rad/s, m/s (chart order)
     rest_lengths_measured_m: tuple = (math.nan,) * 4  # from the drives' positions, same cycle as the tensions
+    homing: dict | None = None      # {homed, how, running[, progress]} (runtime.homing_ops)
 
     def to_dict(self) -> dict:
         return {
@@ -74,6 +75,7 @@ class Status:
             "active_fault": None if self.active_fault is None else self.active_fault.to_dict(),
             "drives": [dict(d) for d in self.drives],
             "cycle": {k: getattr(self.cycle, k) for k in CycleStats.__slots__},
+            "homing": dict(self.homing or {}),
         }
 
 

@@ -46,7 +46,7 @@ COLUMNS: tuple[tuple[str, str], ...] = tuple(
 _NC = len(COLUMNS)
 
 STATE_CODES = {"OFF": 0, "CONNECTING": 1, "DISABLED": 2, "PRETENSIONING": 3, "READY": 4,
-               "MOVING": 5, "FAULT": 6, "HOLDING": 7}
+               "MOVING": 5, "FAULT": 6, "HOLDING": 7, "HOMING": 8}
 
 
 class Snapshot:

@@ -140,6 +140,7 @@ class SimSlave:
         self.node.add_write_callback(self._on_sdo_write)
         self.node.sdo.network = self  # SdoServer answers through send_message below
         self.od = self.node.object_dictionary
+        self.od[0x1018][4].default = 0x0CD50000 + self.node_id     # serial: one per drive (homing file)
         self.profile = profile if profile is not None else prof.DEFAULT_PROFILE
         prof.shape_dictionary(self.od, self.profile)
         self.encoder_offset_counts = self.profile.encoder_offset_counts

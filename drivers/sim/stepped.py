@@ -50,6 +50,9 @@ class SteppedDrives(DriveSet):
     def send(self, now_s: float, rest_lengths_m: Sequence[float], torque_ff_nm: Sequence[float]) -> None:
         self.master.send(now_s, rest_lengths_m, torque_ff_nm)
 
+    def set_zero_lengths(self, zero_lengths_m: Sequence[float]) -> None:
+        self.master.set_zero_lengths(zero_lengths_m)
+
     def request_power(self, target: str) -> None:
         self.master.request_power(target)
 

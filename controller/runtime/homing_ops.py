@@ -1,0 +1,202 @@
+"""Homing in the loop (part of runtime.loop.Controller, a mixin like runtime.operations): the
+``home`` command, the tension-homing procedure's intents (control.homing), the homed state and
+its file (controller.homing_file).
+
+Homed means: the zero of every drive is known for the drives connected now. It is lost when a
+drive sends a boot-up frame while the daemon runs (it may have lost its counter) and is not
+taken from the file for a drive with another identity (0x1018). Motion and pretension are
+refused until homed (code ``not_homed``).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+from controller.control import commands as C
+from controller.control.homing import HomingDone, HomingFailed, HomingParams, TensionHoming, fixture_zero
+from controller.control.interlocks import rest_length_compliance
+from controller.control.states import State
+from controller.homing_file import check_stored, homing_document, read_homing, write_homing
+from controller.model.joint import rest_length_m
+from controller.model.kinematics import cable_vectors
+from controller.model.statics import solve_statics
+
+__all__ = ["HomingSetup", "HomingOps", "NOT_HOMED_HINT"]
+
+log = logging.getLogger("controller.runtime.loop")
+
+NOT_HOMED_HINT = ("run `cdpsctl home --fixture` with the joint pinned at home, or `cdpsctl home` "
+                  "(tension homing)")
+
+
+@dataclass(frozen=True, slots=True)
+class HomingSetup:
+    """Where the homing result is kept (None: not kept) and, when the configured zero
+    (drives.units.zero_length) is known to be right without homing, why (e.g. the simulated
+    drives' absolute encoders); None: homing required."""
+
+    path: Path | None = None
+    trusted: str | None = None
+
+
+class HomingOps:
+    """The homing side of the Controller (mixin: uses the Controller's state)."""
+
+    def _homing_init(self, setup: HomingSetup | None) -> None:
+        setup = setup or HomingSetup(trusted="drives.units.zero_length as configured (no homing store given)")
+        self._homing_setup = setup
+        self._homing: TensionHoming | None = None
+        self.homed = False
+        self.homed_how = "not homed: the drives are not connected"
+        self._boots_at_home: tuple = ()
+        m, home = self.model, self.model.home
+        res = solve_statics(m, home)
+        self._home_unloaded = tuple(cable_vectors(m.geo, home).lengths)
+        self._home_loaded = tuple(rest_length_m(res.lengths_m[i], res.tensions_n[i], self.ea[i]) for i in range(4))
+        self._counts_per_m = tuple(s.counts_per_m for s in self.scales)
+        self._homing_params = HomingParams(self._home_unloaded, self._home_loaded, self._counts_per_m,
+                                           self.cfg.joint.pretension_n, rest_length_compliance(m, home),
+                                           self.names, self.cfg.limits.tension_ceiling_n)
+
+    # ------------------------------------------------------------------ state
+    def _feedback(self):
+        return getattr(self.drives, "feedback", ())
+
+    def _homing_connected(self) -> None:
+        """After start-up: the configured zero if trusted, else the stored one if it fits the drives."""
+        fb = self._feedback()
+        self._boots_at_home = tuple(f.boots for f in fb)
+        st = self._homing_setup
+        if st.trusted is not None:
+            self.homed, self.homed_how = True, f"zero trusted: {st.trusted}"
+            return
+        if st.path is None:
+            self.homed, self.homed_how = False, "not homed (no homing file)"
+            return
+        doc, why = read_homing(st.path)
+        problems = [why] if doc is None else check_stored(doc, self.node_ids, [f.identity for f in fb])
+        if problems:
+            self.homed, self.homed_how = False, "not homed: " + "; ".join(problems)
+            log.warning("%s; %s", self.homed_how, NOT_HOMED_HINT)
+            return
+        self._apply_zero(doc["zero_lengths_m"])
+        self.homed, self.homed_how = True, f"homed ({doc.get('method')}, {doc.get('date')}; {st.path})"
+        log.info("%s", self.homed_how)
+
+    def _homing_check(self) -> None:
+        """Every cycle: a drive that booted since the zero was found is not homed any more."""
+        if not self.homed:
+            return
+        fb = self._feedback()
+        for i, f in enumerate(fb):
+            if i < len(self._boots_at_home) and f.boots != self._boots_at_home[i]:
+                self.homed = False
+                self.homed_how = (f"not homed: drive node {f.node_id} (cable {f.cable}) rebooted (boot-up frame) "
+                                  f"and may have lost its zero")
+                self.pretensioned = False
+                log.error("%s; %s", self.homed_how, NOT_HOMED_HINT)
+                self._publish()
+                return
+
+    def _not_homed(self) -> C.Result | None:
+        """The refusal of motion and pretension while not homed."""
+        if self.homed:
+            return None
+        return C.Result(False, f"{self.homed_how}; {NOT_HOMED_HINT}", {"homing": self._homing_status()},
+                        "not_homed")
+
+    def _apply_zero(self, zero_lengths_m) -> None:
+        self.drives.set_zero_lengths(tuple(zero_lengths_m))
+        self._zero_lengths = tuple(float(z) for z in zero_lengths_m)
+        self._boots_at_home = tuple(f.boots for f in self._feedback())
+
+    def _homing_status(self) -> dict:
+        d = {"homed": self.homed, "how": self.homed_how, "running": self._homing is not None}
+        if self._homing is not None:
+            d["progress"] = self._homing.progress(self._now)
+        return d
+
+    def _store_homing(self, method: str, zero, counts) -> str:
+        """Apply the new zero, keep it in the homing file; '' or why the file was not written."""
+        self._apply_zero(zero)
+        fb = self._feedback()
+        path = self._homing_setup.path
+        self.homed, self.homed_how = True, f"homed ({method}, this run)"
+        if path is None:
+            return ""
+        try:
+            write_homing(path, homing_document(method, self.node_ids, self.names, [f.identity for f in fb],
+                                               zero, counts))
+        except OSError as e:
+            log.warning("homing file %s not written: %s", path, e)
+            return f"homing file {path} not written: {e}"
+        self.homed_how = f"homed ({method}, this run; {path})"
+        return ""
+
+    # ------------------------------------------------------------------ the command
+    def _cmd_home(self, cmd: C.Home, reply: C.Reply, now: float) -> None:
+        why = None
+        if self.state is not State.DISABLED:
+            why = (f"home refused in {self.state.value}: homing starts from DISABLED "
+                   f"(`cdpsctl disable` first{'; `cdpsctl reset` in FAULT' if self.state is State.FAULT else ''})")
+        elif self._homing is not None:
+            why = "homing already running"
+        if why:
+            return reply.resolve(C.refused(why))
+        counts = [f.position_counts for f in self._feedback()]
+        if cmd.fixture:
+            rest = self._home_unloaded if cmd.unloaded else self._home_loaded
+            zero = fixture_zero(counts, self._counts_per_m, rest)
+            method = "fixture-unloaded" if cmd.unloaded else "fixture-loaded"
+            err = self._store_homing(method, zero, counts)
+            self._event("homed", method)
+            log.info("homed by fixture (%s): zero lengths %s m", method, [f"{z:.6f}" for z in zero])
+            return reply.resolve(C.Result(True, "", {"method": method, "zero_lengths_m": list(zero),
+                                                     "counts": counts, "file_error": err or None,
+                                                     "homing": self._homing_status()}))
+        self._homing = TensionHoming(self._homing_params, now, reply)
+        self.homed, self.homed_how = False, "not homed: tension homing running"
+        self._event("homing_start", "tension homing")
+        self._request_power("enabled")
+
+    # ------------------------------------------------------------------ the procedure
+    def _homing_step(self, now: float) -> None:
+        h = self._homing
+        m = self._meas
+        v = h.step(now, faulted=self.state is State.FAULT, enabled=self.power.target == "enabled"
+                   and not self.power.pending, rest_m=m.rest_m, tensions_n=m.tensions_n,
+                   counts=[f.position_counts for f in self._feedback()])
+        if isinstance(v, HomingDone):
+            self._homing = None
+            counts = [f.position_counts for f in self._feedback()]
+            err = self._store_homing("tension", v.zero_lengths_m, counts)
+            self._request_power("disabled")
+            self._event("homed", "tension homing")
+            log.info("homed by tension: zero lengths %s m", [f"{z:.6f}" for z in v.zero_lengths_m])
+            h.reply.resolve(C.Result(True, "", {**v.data, "zero_lengths_m": list(v.zero_lengths_m),
+                                                "counts": counts, "file_error": err or None,
+                                                "homing": self._homing_status()}))
+        elif isinstance(v, HomingFailed):
+            self._homing_fail(v.why)
+
+    def _homing_fail(self, why: str) -> None:
+        h, self._homing = self._homing, None
+        if h is None:
+            return
+        self.homed_how = f"not homed: {why}"
+        if self.state is not State.FAULT:
+            self._request_power("disabled")
+            self._event("homing_failed", why)
+        h.reply.resolve(C.refused(why))
+
+    def _homing_send(self, now: float) -> bool:
+        """While the procedure drives: its setpoints (no feed-forward); True if it sent."""
+        h = self._homing
+        if h is None or not h.driving or self.state is State.FAULT:
+            return False
+        cmd = list(h.setpoints)
+        self._cmd_rest, self._cmd_tq = cmd, [0.0] * 4
+        self.drives.send(now, cmd, self._cmd_tq)
+        return True
