@@ -144,6 +144,19 @@ ros:
   connect: []                      # endpoints to dial, e.g. [tcp/127.0.0.1:7447] of the arm's rmw_zenohd (then listen elsewhere)
   rate: 50 Hz                      # joint_states and cable_states (0 < rate <= 500 Hz); /diagnostics at 1 Hz and on changes
 
+homing:
+  # `cdpsctl home` (docs/commissioning.md, "Zero and homing"). With real drives cdpsd starts not
+  # homed unless this file holds a homing of the same drives (0x1018 identities), left where they are.
+  file: default                    # default: <state dir>/homing.yaml (--sim: homing-sim.yaml); none; or a .yaml path
+  speed: 2 mm/s                    # tension homing: winding speed while reeling each cable in
+  contact_tension: 5 N             # ... a cable carrying this has taken up
+  tolerance: 0.25 N                # ... the balance: every tension within this of joint.pretension
+  sweep_tension: 0.8 N             # ... the refining sweeps' tension swing (several steps of the 0x6077 reading)
+  sweep_speed: 4 mm/s              # ... and their speed
+  settle: 400 ms                   # ... after each balance step, before measuring
+  max_travel: 100 mm               # ... most rest-length change per cable (a cable not attached)
+  timeout: 90 s                    # ... the whole procedure
+
 calibration:
   # What `cdpsctl calibrate --apply` identified (spring, mass and centre of mass, E*A, zero offsets,
   # tension-reading biases), applied by cdpsd on top of this file at start; a file whose drives or

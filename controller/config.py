@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from controller import config_paths
+from controller.config_homing import parse_homing
 from controller.config_types import (
     AxisLimits,
     BusConfig,
@@ -540,12 +541,14 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
     interlocks = _interlocks(root.sub("interlocks")) if root.has("interlocks") else InterlocksConfig()
     telemetry = _telemetry(root.sub("telemetry"), Path(base_dir)) if root.has("telemetry") else TelemetryConfig()
     ros = _ros(root.sub("ros")) if root.has("ros") else RosConfig()
+    homing = parse_homing(root.sub("homing") if root.has("homing") else None,
+                          lambda sec: _path(sec, "file", Path(base_dir), "homing.yaml"))
     calibration = _calibration(root.sub("calibration"), Path(base_dir)) if root.has("calibration") \
         else CalibrationConfig()
     root.done()
     return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source,
                   daemon=daemon, control=control, trajectory=trajectory, interlocks=interlocks,
-                  telemetry=telemetry, ros=ros, calibration=calibration)
+                  telemetry=telemetry, ros=ros, calibration=calibration, homing=homing)
 
 
 def load_config(path: str | os.PathLike | None = None) -> Config:

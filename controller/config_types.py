@@ -248,6 +248,24 @@ class CalibrationConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class HomingConfig:
+    """``cdpsctl home`` (control.homing), SI: where the result is kept (None: not kept); the
+    tension homing's winding speed (m/s), contact tension (N), balance tolerance (N), refining
+    sweeps' tension swing (N) and speed (m/s), settle after each step (s), most travel per cable
+    (m) and time limit (s)."""
+
+    file: str | None = None
+    speed_m_s: float = 0.002
+    contact_tension_n: float = 5.0
+    tolerance_n: float = 0.25
+    sweep_tension_n: float = 0.8
+    sweep_speed_m_s: float = 0.004
+    settle_s: float = 0.4
+    max_travel_m: float = 0.1
+    timeout_s: float = 90.0
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     """The whole validated configuration. Sections of later subsystems are added here."""
 
@@ -264,4 +282,5 @@ class Config:
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
     ros: RosConfig = field(default_factory=RosConfig)
     calibration: CalibrationConfig = field(default_factory=CalibrationConfig)
+    homing: HomingConfig = field(default_factory=HomingConfig)
     origin: str = field(default="", compare=False)  # controller.config_paths: which step found it

@@ -30,7 +30,7 @@ class KeyProblem(ValueError):
 # The keys each section reader of controller.config reads ("[*]": every item of a list).
 # tests/test_config_refusals.py checks this table against what the readers actually read.
 KNOWN_KEYS: dict[str, frozenset[str]] = {k: frozenset(v.split()) for k, v in {
-    "": "joint cables limits bus drives daemon control trajectory interlocks telemetry ros calibration",
+    "": "joint cables limits bus drives daemon control trajectory interlocks telemetry ros calibration homing",
     "joint": "base_hole_radius platform_hole_radius lower_shaft home_lift pretension spring platform "
              "payload gravity",
     "joint.spring": "rate free_length",
@@ -57,6 +57,7 @@ KNOWN_KEYS: dict[str, frozenset[str]] = {k: frozenset(v.split()) for k, v in {
     "telemetry": "ring postmortem postmortem_dir postmortem_keep",
     "ros": "enabled domain_id namespace mode endpoints connect rate",
     "calibration": "file",
+    "homing": "file speed contact_tension tolerance sweep_tension sweep_speed settle max_travel timeout",
 }.items()}
 
 

@@ -28,7 +28,7 @@ from controller.service.dispatcher import ControllerDispatcher
 from controller.service.server import ApiServer, ServerError
 from controller.version import add_version_option
 
-__all__ = ["main", "run", "build_parser", "build_sim", "sim_config"]
+__all__ = ["main", "run", "build_parser", "build_sim", "sim_config", "homing_setup"]
 
 log = logging.getLogger("cdpsd")
 
@@ -124,6 +124,20 @@ class _SimHandle:
             self.network.stop_thread()
         finally:
             self.bus.shutdown()
+
+
+def homing_setup(cfg: Config, sim_truth=None):
+    """cdpsd's homing (runtime.homing_ops.HomingSetup): real drives need homing, kept in the state
+    directory's homing file. The embedded simulator's drives have absolute encoders whose count 0
+    is the configured zero_length: trusted, unless a truth file (--truth) moves that zero."""
+    from controller.homing_file import sim_path
+    from controller.runtime.homing_ops import HomingSetup
+    path = None if cfg.homing.file is None else Path(cfg.homing.file)
+    if sim_truth is None:
+        return HomingSetup(path)
+    same = all(abs(t.zero_length_m - d.zero_length_m) < 1e-9 for t, d in zip(sim_truth.drives, cfg.drives.nodes))
+    return HomingSetup(None if path is None else sim_path(path), "simulated drives: absolute encoders, count 0 "
+                       "at drives.units.zero_length" if same else None)
 
 
 def build_sim(cfg: Config, truth=None) -> tuple[_SimHandle, tuple[str, ...]]:
@@ -275,7 +289,7 @@ def run(argv: list[str] | None = None) -> int:
             from drivers.sim.stepped import SteppedDrives
             drives = SteppedDrives(drives, sim.network)
         # 3. the loop, then the API
-        ctl = Controller(cfg, drives)
+        ctl = Controller(cfg, drives, homing=homing_setup(cfg, truth if args.sim else None))
         server.dispatcher = ControllerDispatcher(ctl, cfg, sim=sim.network.faults if sim is not None else None,
                                                  sim_faults=sim_faults, spool_dir=_spool_dir(sock_path))
         ctl.start()
@@ -295,7 +309,8 @@ def run(argv: list[str] | None = None) -> int:
             af = ctl.status().to_dict().get("active_fault") or {}
             log.error("start-up fault: %s (the daemon keeps serving; `cdpsctl status`)", af.get("cause"))
         elif state == "DISABLED":
-            log.info("state DISABLED: drives connected, powered off; `cdpsctl pretension` to start")
+            log.info("state DISABLED: drives connected, powered off; %s", "`cdpsctl pretension` to start" if ctl.homed
+                     else f"{ctl.homed_how}: `cdpsctl home --fixture` (joint pinned at home) or `cdpsctl home`")
             watchdog = sdnotify.ready(lambda: ctl.ring.count)  # systemd: READY=1, loop-fed WatchdogSec
         # 4. wait for a signal (or the loop thread dying)
         while not stop.event.wait(0.5):

@@ -1,9 +1,13 @@
 """The homing file: the zero of every drive found by ``cdpsctl home``, with the drives' identities.
 
-YAML in the state directory (``homing.yaml``; ``homing-sim.yaml`` for ``cdpsd --sim``), written
-atomically. A stored zero is used only for the drives it was found on: per node the identity
-0x1018 (vendor, product, revision, serial) must be the one the drive reports at start-up
-(:func:`check_stored` names every drive that differs). SI inside; lengths printed with units.
+YAML at ``homing.file`` (default: ``homing.yaml`` in the state directory; ``cdpsd --sim`` keeps
+its own, ``homing-sim.yaml``), written atomically. A stored zero is used only for the drives it
+was found on: per node the identity 0x1018 (vendor, product, revision, serial) must be the one
+the drive reports at start-up, and its position must be where it was when the daemon last
+stopped (``last_counts``, rewritten at every stop by :func:`update_last_counts`): a drive
+powered off meanwhile answers with the same identity but an incremental encoder restarts its
+count, which only this catches. :func:`check_stored` names every drive that differs. SI inside;
+lengths printed with units.
 """
 
 from __future__ import annotations
@@ -15,17 +19,22 @@ from pathlib import Path
 
 import yaml
 
-from controller.config_paths import state_dir
+__all__ = ["FORMAT", "sim_path", "homing_document", "write_homing", "read_homing", "check_stored",
+           "update_last_counts", "MAX_POWER_OFF_MOTION_M"]
 
-__all__ = ["FORMAT", "homing_path", "homing_document", "write_homing", "read_homing", "check_stored"]
+# how far (rest length) a drive may be from where the daemon left it and still keep its zero:
+# more means it moved while nothing watched it or its counter restarted (a power cycle)
+MAX_POWER_OFF_MOTION_M = 0.002
 
 FORMAT = "cdps-homing/1"
 _ID_KEYS = ("vendor", "product", "revision", "serial")
 
 
-def homing_path(sim: bool = False) -> Path:
-    """Where the daemon keeps its homing result (the state directory, config_paths.state_dir)."""
-    return state_dir() / ("homing-sim.yaml" if sim else "homing.yaml")
+def sim_path(path: str | os.PathLike) -> Path:
+    """The embedded simulator's homing file next to ``path`` (``homing.yaml`` -> ``homing-sim.yaml``):
+    a homing of simulated drives never stands in for the real ones'."""
+    p = Path(path)
+    return p.with_name(p.stem + "-sim" + p.suffix)
 
 
 def homing_document(method: str, node_ids: Sequence[int], cables: Sequence[str], identities: Sequence,
@@ -36,7 +45,8 @@ def homing_document(method: str, node_ids: Sequence[int], cables: Sequence[str],
         ident = identities[i] or (None,) * 4
         d = {"cable": str(cables[i]), "node_id": int(nid)}
         d.update({k: None if v is None else int(v) for k, v in zip(_ID_KEYS, ident)})
-        d.update({"zero_length": f"{zero_lengths_m[i]:.9f} m", "counts_at_home": int(counts[i])})
+        d.update({"zero_length": f"{zero_lengths_m[i]:.9f} m", "counts_at_home": int(counts[i]),
+                  "last_counts": int(counts[i])})
         drives.append(d)
     return {"format": FORMAT, "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "method": method, "drives": drives}
@@ -75,8 +85,22 @@ def read_homing(path: str | os.PathLike) -> tuple[dict | None, str]:
     return doc, ""
 
 
-def check_stored(doc: dict, node_ids: Sequence[int], identities: Sequence) -> list[str]:
-    """Every reason the stored homing does not fit these drives (empty: it fits)."""
+def update_last_counts(path: str | os.PathLike, counts: Sequence[int]) -> None:
+    """Rewrite ``last_counts`` (the daemon stops: where every drive was left); OSError, ValueError."""
+    doc, why = read_homing(path)
+    if doc is None:
+        raise ValueError(why)
+    doc.pop("zero_lengths_m")
+    for d, c in zip(doc["drives"], counts):
+        d["last_counts"] = int(c)
+    write_homing(path, doc)
+
+
+def check_stored(doc: dict, node_ids: Sequence[int], identities: Sequence, counts: Sequence[int] | None = None,
+                 counts_per_m: Sequence[float] | None = None) -> list[str]:
+    """Every reason the stored homing does not fit these drives (empty: it fits): another node
+    set, another identity, or (``counts`` given) a position more than MAX_POWER_OFF_MOTION_M
+    from ``last_counts``."""
     drives = doc["drives"]
     if [int(d["node_id"]) for d in drives] != [int(n) for n in node_ids]:
         return [f"the homing file is for nodes {[d['node_id'] for d in drives]}, the drives are {list(node_ids)}"]
@@ -88,4 +112,12 @@ def check_stored(doc: dict, node_ids: Sequence[int], identities: Sequence) -> li
             diff = ", ".join(f"{k} {'-' if a is None else hex(a)} -> {'-' if b is None else hex(b)}"
                              for k, a, b in zip(_ID_KEYS, stored, now) if a != b)
             out.append(f"drive node {d['node_id']} (cable {d['cable']}) is another drive than the one homed ({diff})")
+    if counts is None or counts_per_m is None:
+        return out
+    for d, c, cpm in zip(drives, counts, counts_per_m):
+        moved_m = abs(int(c) - int(d.get("last_counts", d["counts_at_home"]))) / abs(cpm)
+        if moved_m > MAX_POWER_OFF_MOTION_M:
+            out.append(f"drive node {d['node_id']} (cable {d['cable']}) reads {int(c)} counts, {moved_m * 1e3:.1f} mm "
+                       f"from where cdpsd left it ({d.get('last_counts')}): it was power-cycled (an incremental "
+                       f"encoder restarts its count) or moved unobserved")
     return out

@@ -17,7 +17,7 @@ import pytest
 from controller.config import load_config, master_settings
 from controller.control import commands as C
 from controller.control.homing import fixture_zero, zero_error_m
-from controller.homing_file import check_stored, read_homing
+from controller.homing_file import read_homing
 from controller.runtime.homing_ops import HomingSetup
 from controller.runtime.loop import Controller
 from controller.sim_truth import truth_from_config
@@ -32,13 +32,17 @@ ROLL = math.radians(5.0)
 
 
 @contextmanager
-def homing_rig(tmp_path, profile=None, trusted=None):
-    """(ctl, sim) DISABLED on a fresh virtual channel; the homing file in tmp_path."""
+def homing_rig(tmp_path, profile=None, trusted=None, serials=None):
+    """(ctl, sim) DISABLED on a fresh virtual channel; the homing file in tmp_path; ``serials``:
+    node id -> the 0x1018 serial that simulated drive reports instead of its own."""
     cfg = load_config()
     c = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=f"hm{next(_chan)}"),
                 drives=replace(cfg.drives, boot_timeout_s=2.0))
     sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
     sim = SimNetwork(truth_from_config(c), sim_bus, profile=parse_profile(profile) if profile else None)
+    for s in sim.slaves:
+        if s.node_id in (serials or {}):
+            s.od[0x1018][4].default = serials[s.node_id]
     ctl = Controller(c, SteppedDrives(Cia402Master(master_settings(c), 1.0 / c.control.rate_hz), sim),
                      realtime=False, homing=HomingSetup(tmp_path / "homing.yaml", trusted))
     try:
@@ -129,9 +133,39 @@ def test_tension_homing_after_the_zero_was_lost_away_from_home(tmp_path):
         r = wait(ctl, ctl.submit(C.Home()), 60000)
         assert r.ok and r.data["method"] == "tension", r
         errs = rest_errors_mm(ctl, sim)
-        # the bound the torque reading allows: 0x6077 is per mille of 2.12 N*m, 0.21 N of tension a
-        # step, and the common-mode rest-length compliance at home is 0.84 mm/N (the issue asks
-        # 0.05 mm: needs a sub-step tension estimate, e.g. a sweep and a fit; not built yet)
-        assert max(abs(e) for e in errs) < 0.1, errs
+        print("tension homing: errors (mm)", errs, r.data)
+        assert max(abs(e) for e in errs) < 0.05, errs
         roll = pretension_and_roll(ctl, sim)
         assert abs(roll - 5.0) < 0.05, roll
+
+
+def test_the_homing_file_is_used_only_for_the_same_drives_where_they_were_left(tmp_path):
+    with homing_rig(tmp_path, {"encoder_offset": 30000}) as (ctl, sim):
+        assert wait(ctl, ctl.submit(C.Home(fixture=True))).ok
+    # the same drives, nothing moved (absolute counts): homed from the file, the zero right
+    with homing_rig(tmp_path, {"encoder_offset": 30000}) as (ctl, sim):
+        assert ctl.homed and "homing.yaml" in ctl.homed_how, ctl.homed_how
+        assert max(abs(e) for e in rest_errors_mm(ctl, sim)) < 0.05
+    # drive 3 replaced by another one (another serial): not homed, naming it
+    cfg_serial = {}
+    with homing_rig(tmp_path, {"encoder_offset": 30000}, serials={3: 0x77}) as (ctl, sim):
+        cfg_serial = sim.slaves[2]._od_value(0x1018, 4)
+        assert not ctl.homed and "drive node 3" in ctl.homed_how and "serial" in ctl.homed_how, ctl.homed_how
+        r = wait(ctl, ctl.submit(C.Pretension()))
+        assert r.code == "not_homed" and "drive node 3" in r.error
+    assert cfg_serial == 0x77
+    # the same drives, but their counters restarted (a power cycle of incremental encoders)
+    with homing_rig(tmp_path, {"encoder_offset": 0}) as (ctl, sim):
+        assert not ctl.homed and "power-cycled" in ctl.homed_how, ctl.homed_how
+
+
+def test_a_drive_that_reboots_is_not_homed_any_more(tmp_path):
+    with homing_rig(tmp_path, {"encoder_offset": 20000, "lose_zero_on_power_cycle": True}) as (ctl, sim):
+        assert wait(ctl, ctl.submit(C.Home(fixture=True))).ok and ctl.homed
+        sim.slaves[1].power_on(ctl._now)         # drive 2 power-cycles: its counter restarts
+        ctl.run_cycles(20)
+        assert not ctl.homed and "drive node 2" in ctl.homed_how and "rebooted" in ctl.homed_how
+        assert ctl.status().homing["homed"] is False
+        assert abs(rest_errors_mm(ctl, sim)[1]) > 10.0            # its zero really is gone
+        r = wait(ctl, ctl.submit(C.Pretension()))
+        assert not r.ok and r.code in ("not_homed", "refused"), r

@@ -45,6 +45,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     # YAML -> config_types, and the builders from a config to the model and to the drivers' settings.
     "controller.config": ("controller.config_types", "controller.model", "controller.units",
                           "controller.config_paths", "controller.config_yaml", "controller.model_build",
+                          "controller.config_homing",
                           "drivers.pdo", "drivers.settings",
                           # the ROS bridge owns its naming rules (namespace, endpoints); the loader applies them
                           "controller.service.ros.config", "controller.service.ros.keys"),
@@ -58,7 +59,8 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     # The loop thread's shell: decisions, physics, configuration, and the drives through the
     # DriveSet interface (drivers.base) and the CAN side's plain codecs; never a concrete drive set.
     "controller.runtime": ("controller.control", "controller.model", "controller.units", "controller.config",
-                           "controller.config_types", "drivers.base", "drivers.busload", "drivers.pdo", "drivers.retention"),
+                           "controller.config_types", "drivers.base", "drivers.busload", "drivers.pdo", "drivers.retention",
+                           "controller.homing_file"),
     # The API, server, dispatcher and client: the wire protocol; no loop, no drivers.
     "controller.service": ("controller.control", "controller.model", "controller.units", "controller.config",
                            "controller.config_types", "controller.runtime", "controller.version"),
@@ -72,6 +74,10 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     "controller.sim_truth": ("controller.config", "controller.config_types", "drivers.sim.truth"),
     # The calibration file: read, checked against the configuration's identity, applied to it.
     "controller.calibration_file": ("controller.config", "controller.config_types", "controller.model"),
+    # The homing section of the configuration.
+    "controller.config_homing": ("controller.config_types",),
+    # The homing file: the drives' zeros and identities in the state directory (runtime.homing_ops).
+    "controller.homing_file": (),
     # The insulation (CSM) tool: its own package and the unit parser.
     "insulation": ("controller.units", "controller.version", "controller.config_paths"),
 }

@@ -91,6 +91,15 @@ def test_sim_inject_reaches_the_simulated_drives_and_clear_undoes_it(rig, fault)
         assert fb.last_emcy is not None and fb.last_emcy.error_code == 0x4310
         assert ctl.state.value == "FAULT" and ctl.history.active.drive == 2
         return
+    if fault == "reboot":
+        # one shot: the drive power-cycles (boot-up frame): the master counts it, homing is lost
+        assert ctl.homed
+        rep = dispatch(disp, ctl, "sim_inject", args)
+        assert rep["ok"], rep
+        ctl.run_cycles(5)
+        assert [fb.boots for fb in ctl.drives.feedback] == [0, 1, 0, 0]
+        assert not ctl.homed and "drive node 2" in ctl.homed_how and not sim.faults.drive(2).reboot_pending
+        return
     rep = dispatch(disp, ctl, "sim_inject", args)
     assert rep["ok"] and fault in rep["result"]["sim"], rep
     after = switches(sim, 2)

@@ -23,6 +23,7 @@ from typing import Any
 
 from controller.cli import helptext
 from controller.cli.errors import CliError, error_object, in_unit, quantity, report
+from controller.cli.home import add_home
 from controller.cli.progress import call_with_progress, info_text
 from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_text, tensions_text
 from controller.control.commands import MOVE_BASE_RULE
@@ -42,7 +43,7 @@ _OPTION = {"args.roll_rad": "--roll", "args.pitch_rad": "--pitch", "args.yaw_rad
 _ARG = {v: k[len("args."):] for k, v in _OPTION.items()}  # --roll -> roll_rad
 
 # how long each command may take in the daemon before cdpsctl gives up (s)
-_TIMEOUT_S = {"pretension": 60.0, "enable": 15.0, "disable": 15.0, "reset": 15.0, "record": 30.0}
+_TIMEOUT_S = {"pretension": 60.0, "enable": 15.0, "disable": 15.0, "reset": 15.0, "record": 30.0, "home": 90.0}
 
 
 def _q(*dims: str) -> Callable[[str], float]:
@@ -529,6 +530,7 @@ def register(subparsers, ranges: str = "") -> None:
     _common(add("stop", "jerk-limited stop, hold position (daemon)", _simple("stop", None)))
     _common(add("reset", "acknowledge a fault: FAULT -> DISABLED (daemon)",
                 _simple("reset", "reset: DISABLED; run `cdpsctl pretension` before moving")))
+    add_home(add, _common)
 
     p = add("move", "jerk-limited move of the joint (daemon)", _move,
             "Plan and start a jerk-limited move to the given targets (absolute, or increments with "
@@ -581,7 +583,7 @@ def register(subparsers, ranges: str = "") -> None:
     # The fault names are the simulator's: cdpsd --sim checks them and names them when refused.
     q = ss.add_parser("inject", help="inject a simulator fault (cdpsd --sim names them)",
                       description="Inject a fault of the simulated drives (heartbeat_stop, emcy, snap, spike, stall, "
-                      "tpdo_stop, garbage, silent; the daemon names its list when refused).",
+                      "tpdo_stop, garbage, reboot, silent; the daemon names its list when refused).",
                       epilog=helptext.epilog(online=True))
     q.add_argument("fault", metavar="FAULT", help="a fault of the simulator; a wrong name is refused with the list")
     q.add_argument("--drive", type=_bounded(int, 1, 127),

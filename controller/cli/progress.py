@@ -23,7 +23,8 @@ def progress_line(st: dict, t_s: float) -> str:
             + f"  tensions {tensions_text(st.get('tensions_measured_n'))}")
 
 
-def call_with_progress(c: Client, cmd: str, timeout_s: float, period_s: float = 0.25, out=None) -> Any:
+def call_with_progress(c: Client, cmd: str, timeout_s: float, period_s: float = 0.25, out=None,
+                       args: dict | None = None) -> Any:
     """``c.call(cmd)`` on a worker thread while this one prints a progress line whenever the
     daemon's state, reason or drive states change (and at least every 2 s). Returns the result
     or raises what the call raised."""
@@ -34,7 +35,7 @@ def call_with_progress(c: Client, cmd: str, timeout_s: float, period_s: float = 
 
     def work() -> None:
         try:
-            box["result"] = c.call(cmd, {}, timeout_s=timeout_s)
+            box["result"] = c.call(cmd, args or {}, timeout_s=timeout_s)
         except BaseException as e:  # handed to the caller's thread
             box["error"] = e
 

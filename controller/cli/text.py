@@ -49,10 +49,18 @@ def fault_text(f: dict) -> str:
             f"{(' (' + ', '.join(where) + ')') if where else ''}{pm}")
 
 
+def _homed_line(h: dict) -> str:
+    if not h:
+        return "homed        ?"
+    return f"homed        {'yes' if h.get('homed') else 'NO'}  ({h.get('how', '')})" + (
+        "" if h.get("homed") or h.get("running") else "  -> `cdpsctl home --fixture` or `cdpsctl home`")
+
+
 def format_status(st: dict) -> str:
     """Human-readable status (SI values shown in deg, mm, N)."""
     lines = [f"state        {st.get('state')}" + (f"  ({st['state_reason']})" if st.get("state_reason") else ""),
              f"pretensioned {'yes' if st.get('pretensioned') else 'no'}",
+             _homed_line(st.get("homing") or {}),
              f"pose planned  {pose_text(st.get('pose_planned'))}",
              f"pose measured {pose_text(st.get('pose_measured'))}",
              f"tensions planned  {tensions_text(st.get('tensions_planned_n'))}",

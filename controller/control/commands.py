@@ -15,7 +15,8 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 __all__ = ["Result", "Reply", "Enable", "Disable", "Pretension", "Move", "Stop", "Reset",
-           "Record", "Home", "Command", "COMMANDS", "CODES", "MOVE_BASE_RULE", "validate", "refused", "busy", "bad_request"]
+           "Record", "Home",
+           "Command", "COMMANDS", "CODES", "MOVE_BASE_RULE", "validate", "refused", "busy", "bad_request"]
 
 # machine codes of a failed Result
 CODES = ("refused", "busy", "bad_request", "timeout", "internal", "not_homed")

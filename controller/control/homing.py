@@ -12,7 +12,13 @@ rest lengths are known:
   tension (``contact_n``), then the four are balanced to the pretension with the rest-length
   compliance at home (a Newton step, as the pretension procedure). Four equal tensions at the
   pretension are reached only at the home pose (any tilt or yaw leaves a moment), so there the
-  rest lengths are the loaded home lengths and the counts give the zero.
+  rest lengths are the loaded home lengths and the counts give the zero. The torque actual
+  0x6077 is an integer per mille of the rated torque (0.21 N of tension a step here) and the
+  compliance is up to 6 mm/N (yaw), so the balance alone leaves up to ~0.6 mm: it is refined by a
+  **sweep** along each eigen-direction of the compliance (out to +A, back through -A to 0, so
+  that a lag cancels), a least-squares line of the tension error along that direction against
+  the offset, and the offset where the line crosses zero (sub-step, as the sweep crosses many
+  steps of the reading).
 
 Stepped once per cycle; every step returns an intent (or None) for the loop, never touches the
 controller. SI units: m, N, s.
@@ -45,8 +51,10 @@ class HomingParams:
     compliance_m_per_n: tuple
     names: tuple
     ceiling_n: float
-    tolerance_n: float = 0.05
+    tolerance_n: float = 0.25
     contact_n: float = 5.0
+    sweep_n: float = 0.8            # tension swing of each sweep (N): several steps of the reading
+    sweep_speed_m_s: float = 0.004
     speed_m_s: float = 0.002
     max_travel_m: float = 0.1
     settle_s: float = 0.4
@@ -93,6 +101,17 @@ class TensionHoming:
         self.taut = [False] * 4
         self.iterations = 0
         self._last_s = now_s
+        import numpy as np
+
+        C = np.array(p.compliance_m_per_n, dtype=float)
+        lam, vec = np.linalg.eigh(0.5 * (C + C.T))
+        # (eigenvalue m/N, unit direction) per mode; the sweep amplitude gives sweep_n of tension
+        self._modes = [(float(lam[k]), [float(x) for x in vec[:, k]]) for k in range(4)]
+        self._mode = 0
+        self._sweep_t = 0.0
+        self._samples: list[tuple[float, float]] = []
+        self._base: list[float] = []
+        self.refinements: list[float] = []
 
     @property
     def driving(self) -> bool:
@@ -148,23 +167,72 @@ class TensionHoming:
             if now_s - self.phase_s >= p.settle_s:
                 self.phase = "measure"
             return None
+        if self.phase == "sweep":
+            return self._sweep(dt, tensions_n)
+        if self.phase == "final":
+            zero = fixture_zero(counts, p.counts_per_m, p.home_loaded_m)
+            return HomingDone(zero, {"method": "tension", "iterations": self.iterations,
+                                     "tensions_n": [float(t) for t in tensions_n],
+                                     "refinements_m": list(self.refinements),
+                                     "travel_m": [float(self.goal[i] - self.start_m[i]) for i in range(4)]})
         # measure
         self.iterations += 1
         errs = [tensions_n[i] - p.target_n for i in range(4)]
         if all(abs(e) <= p.tolerance_n for e in errs):
-            zero = fixture_zero(counts, p.counts_per_m, p.home_loaded_m)
-            return HomingDone(zero, {"method": "tension", "iterations": self.iterations,
-                                     "tensions_n": [float(t) for t in tensions_n],
-                                     "travel_m": [float(self.goal[i] - self.start_m[i]) for i in range(4)]})
+            if self._mode >= 4:                         # refined: take the zero after this settle
+                self.phase = "final"
+                return None
+            self.phase, self._sweep_t, self._samples, self._base = "sweep", 0.0, [], list(self.goal)
+            return None
         C = p.compliance_m_per_n
         for i in range(4):
             self.goal[i] -= p.gain * sum(C[i][j] * errs[j] for j in range(4))
         self.phase, self.phase_s = "balance", now_s
         return None
 
+    def _sweep(self, dt: float, tensions_n: Sequence[float]):
+        """One cycle of the sweep along mode ``self._mode``; at its end the fit moves the goal."""
+        p = self.p
+        lam, v = self._modes[self._mode]
+        amp = abs(lam) * p.sweep_n
+        period = 4.0 * amp / p.sweep_speed_m_s
+        # the tension error along this mode (the offset applied a cycle ago produced it)
+        proj = sum(v[i] * (tensions_n[i] - p.target_n) for i in range(4))
+        if self._sweep_t > 0.0:
+            self._samples.append((self._offset(self._sweep_t - dt, amp, period), proj))
+        if self._sweep_t >= period:
+            n = len(self._samples)
+            mx = sum(a for a, _ in self._samples) / n
+            my = sum(y for _, y in self._samples) / n
+            sxx = sum((a - mx) ** 2 for a, _ in self._samples)
+            slope = sum((a - mx) * (y - my) for a, y in self._samples) / sxx if sxx > 0 else 0.0
+            if not abs(slope) > 0.2 / abs(lam):         # the response is 1/lam N/m: nothing measured
+                return HomingFailed(f"homing failed: no tension response along compliance mode {self._mode + 1} "
+                                    f"(slope {slope:.3g} N/m, expected about {1.0 / lam:.3g} N/m)")
+            best = mx - my / slope
+            if abs(best) > amp:
+                best = math.copysign(amp, best)         # beyond the sweep: the next balance continues
+            self.refinements.append(float(best))
+            self.goal = [self._base[i] + best * v[i] for i in range(4)]
+            self._mode += 1
+            self.phase = "balance"
+            return None
+        self._sweep_t += dt
+        a = self._offset(self._sweep_t, amp, period)
+        self.goal = [self._base[i] + a * v[i] for i in range(4)]
+        self.setpoints = list(self.goal)
+        return None
+
+    @staticmethod
+    def _offset(t: float, amp: float, period: float) -> float:
+        """The triangle 0 -> +amp -> -amp -> 0 over ``period`` (m)."""
+        x = min(max(t / period, 0.0), 1.0) * 4.0
+        return amp * (x if x <= 1.0 else 2.0 - x if x <= 3.0 else x - 4.0)
+
     def progress(self, now_s: float) -> str:
         """What the procedure is doing, for the status (operator text)."""
         what = {"power": "enabling the drives", "reel": f"winding in until taut ({sum(self.taut)} of 4 taut)",
-                "balance": "balancing the tensions", "settle": "settling",
+                "balance": "balancing the tensions", "settle": "settling", "final": "taking the zero",
+                "sweep": f"refining: sweep {self._mode + 1} of 4",
                 "measure": "measuring tensions"}.get(self.phase, self.phase)
         return f"tension homing: {what}, measurement {self.iterations}, {now_s - self.started_s:.1f} s"

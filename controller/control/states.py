@@ -1,8 +1,9 @@
 """The joint's state machine, fault classes and fault history (pure, no I/O).
 
 States: OFF -> CONNECTING -> DISABLED [-> HOLDING] -> PRETENSIONING -> READY <-> MOVING; any ->
-FAULT -> (reset) -> DISABLED; DISABLED -> HOMING -> DISABLED (tension homing, control.homing). HOLDING: the drives are enabled and hold position, the cables are
-not pretensioned (``enable``); DISABLED: the drives are not powered.
+FAULT -> (reset) -> DISABLED; DISABLED -> HOMING -> DISABLED (tension homing, control.homing).
+HOLDING: the drives are enabled and hold position, the cables are not pretensioned (``enable``);
+DISABLED: the drives are not powered.
 ``transition`` is a pure function (state, event) -> verdict with reason;
 the loop applies it and logs every transition. A fault never clears itself: the only way out
 of FAULT is the ``reset`` event (an operator command).

@@ -18,7 +18,7 @@ from controller.control import commands as C
 from controller.control.homing import HomingDone, HomingFailed, HomingParams, TensionHoming, fixture_zero
 from controller.control.interlocks import rest_length_compliance
 from controller.control.states import State
-from controller.homing_file import check_stored, homing_document, read_homing, write_homing
+from controller.homing_file import check_stored, homing_document, read_homing, update_last_counts, write_homing
 from controller.model.joint import rest_length_m
 from controller.model.kinematics import cable_vectors
 from controller.model.statics import solve_statics
@@ -48,6 +48,7 @@ class HomingOps:
         setup = setup or HomingSetup(trusted="drives.units.zero_length as configured (no homing store given)")
         self._homing_setup = setup
         self._homing: TensionHoming | None = None
+        self._stored: dict | None = None          # the homing file's content, until checked
         self.homed = False
         self.homed_how = "not homed: the drives are not connected"
         self._boots_at_home: tuple = ()
@@ -56,9 +57,13 @@ class HomingOps:
         self._home_unloaded = tuple(cable_vectors(m.geo, home).lengths)
         self._home_loaded = tuple(rest_length_m(res.lengths_m[i], res.tensions_n[i], self.ea[i]) for i in range(4))
         self._counts_per_m = tuple(s.counts_per_m for s in self.scales)
-        self._homing_params = HomingParams(self._home_unloaded, self._home_loaded, self._counts_per_m,
-                                           self.cfg.joint.pretension_n, rest_length_compliance(m, home),
-                                           self.names, self.cfg.limits.tension_ceiling_n)
+        h = self.cfg.homing
+        self._homing_params = HomingParams(
+            self._home_unloaded, self._home_loaded, self._counts_per_m, self.cfg.joint.pretension_n,
+            rest_length_compliance(m, home), self.names, self.cfg.limits.tension_ceiling_n,
+            tolerance_n=h.tolerance_n, contact_n=h.contact_tension_n, sweep_n=h.sweep_tension_n,
+            sweep_speed_m_s=h.sweep_speed_m_s, speed_m_s=h.speed_m_s, max_travel_m=h.max_travel_m,
+            settle_s=h.settle_s, timeout_s=h.timeout_s)
 
     # ------------------------------------------------------------------ state
     def _feedback(self):
@@ -76,7 +81,15 @@ class HomingOps:
             self.homed, self.homed_how = False, "not homed (no homing file)"
             return
         doc, why = read_homing(st.path)
-        problems = [why] if doc is None else check_stored(doc, self.node_ids, [f.identity for f in fb])
+        self._stored = doc
+        self.homed, self.homed_how = False, "not homed: checking the homing file against the drives' positions"
+        if doc is None:
+            self._stored_checked([why])
+
+    def _stored_checked(self, problems) -> None:
+        """The stored homing checked against the drives (identities, positions): applied or not."""
+        doc, self._stored = self._stored, None
+        st = self._homing_setup
         if problems:
             self.homed, self.homed_how = False, "not homed: " + "; ".join(problems)
             log.warning("%s; %s", self.homed_how, NOT_HOMED_HINT)
@@ -85,11 +98,25 @@ class HomingOps:
         self.homed, self.homed_how = True, f"homed ({doc.get('method')}, {doc.get('date')}; {st.path})"
         log.info("%s", self.homed_how)
 
+    def _homing_stopped(self) -> None:
+        """The daemon stops: keep where every drive was left (the next start checks it)."""
+        path = self._homing_setup.path
+        if not self.homed or path is None or self._homing_setup.trusted is not None:
+            return
+        try:
+            update_last_counts(path, [f.position_counts for f in self._feedback()])
+        except (OSError, ValueError) as e:
+            log.warning("homing file %s: last positions not kept (%s): homing required at the next start", path, e)
+
     def _homing_check(self) -> None:
-        """Every cycle: a drive that booted since the zero was found is not homed any more."""
+        """Every cycle: the stored homing checked once every drive reported its position; a
+        drive that booted since the zero was found is not homed any more."""
+        fb = self._feedback()
+        if self._stored is not None and fb and all(f.tpdo_count > 0 for f in fb):
+            self._stored_checked(check_stored(self._stored, self.node_ids, [f.identity for f in fb],
+                                              [f.position_counts for f in fb], self._counts_per_m))
         if not self.homed:
             return
-        fb = self._feedback()
         for i, f in enumerate(fb):
             if i < len(self._boots_at_home) and f.boots != self._boots_at_home[i]:
                 self.homed = False

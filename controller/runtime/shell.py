@@ -88,6 +88,7 @@ class LoopShell:
                     self.drives.send(now, self._hold_or_measured(), (0.0,) * 4)
         except Exception as e:
             log.warning("disabling the drives at shutdown: %s", e)
+        self._homing_stopped()
         try:
             self.drives.close()
         except Exception as e:

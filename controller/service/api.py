@@ -30,6 +30,7 @@ move        [roll_rad pitch_rad yaw_rad lift_m] (one at least)  {move_id, durati
             [relative false] [speed 0<s<=1, 1]
 stop        -                                                  jerk-limited stop
 reset       -                                                  FAULT -> DISABLED
+home        [fixture false] [unloaded false]                   {method, zero_lengths_m, counts}
 record      seconds (0, telemetry.ring]                        {token, rows, bytes}
 fetch       token [offset 0] [length <= FETCH_MAX_BYTES]       {data, next_offset, eof}
 sim_inject  fault (simulator name) [drive node id] [value]     (cdpsd --sim only)
@@ -81,6 +82,7 @@ ERROR_CODES = (
     "too_many_clients",
     "shutting_down",
     "internal",
+    "not_homed",     # motion or pretension before the drives' zero is known: run home
 )
 
 
@@ -196,6 +198,13 @@ def build_schema(limits: Any = None, *, sim_faults: tuple[str, ...] = (),
         "move": CommandSpec(move, "plan and start a jerk-limited move"),
         "stop": CommandSpec(none, "jerk-limited stop, hold position"),
         "reset": CommandSpec(none, "acknowledge faults: FAULT -> DISABLED"),
+        "home": CommandSpec({
+            "fixture": FieldSpec("bool", default=False,
+                                 doc="the joint is pinned at the home pose: the current counts are the home lengths"),
+            "unloaded": FieldSpec("bool", default=False,
+                                  doc="with fixture: the cables carry no load (else the home statics' tensions)"),
+        }, "find the drives' zero (from DISABLED): fixture, or tension homing (drives enabled, cables wound "
+           "in until taut, balanced to the pretension at home)"),
         "faults": CommandSpec({"limit": FieldSpec("integer", lo=1, hi=1000, default=100)},
                               "fault history, newest last"),
         "record": CommandSpec({

@@ -19,7 +19,8 @@ EXIT_BUSY = 4          # cdpsctl: the daemon refused the connection (too_many_cl
 EXIT_FOR_CODE: Mapping[str, int] = {
     "bad_json": EXIT_USAGE, "too_large": EXIT_USAGE, "bad_version": EXIT_USAGE, "invalid": EXIT_USAGE,
     "bad_request": EXIT_USAGE,
-    "refused": EXIT_FAILED, "busy": EXIT_FAILED, "timeout": EXIT_FAILED, "unavailable": EXIT_FAILED,
+    "refused": EXIT_FAILED, "not_homed": EXIT_FAILED,
+    "busy": EXIT_FAILED, "timeout": EXIT_FAILED, "unavailable": EXIT_FAILED,
     "too_many_clients": EXIT_BUSY, "shutting_down": EXIT_FAILED, "internal": EXIT_FAILED,
     "failed": EXIT_FAILED,
     "not_running": EXIT_NOT_RUNNING,

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 __all__ = ["DRIVE_FAULTS", "BUS_FAULTS", "FAULT_NAMES", "DriveFaults", "FaultSwitches",
            "Command", "CommandError", "parse_command", "DEFAULT_EMCY_CODE", "DEFAULT_SPIKE_N"]
 
-DRIVE_FAULTS = ("heartbeat_stop", "emcy", "snap", "spike", "stall", "tpdo_stop", "garbage")
+DRIVE_FAULTS = ("heartbeat_stop", "emcy", "snap", "spike", "stall", "tpdo_stop", "garbage", "reboot")
 BUS_FAULTS = ("silent",)
 FAULT_NAMES = DRIVE_FAULTS + BUS_FAULTS
 DEFAULT_EMCY_CODE = 0x2310
@@ -41,7 +41,9 @@ MAX_SPIKE_N = 10000.0
 
 @dataclass(slots=True)
 class DriveFaults:
-    """The switches of one drive. ``emcy_pending`` is a one-shot request (code or None)."""
+    """The switches of one drive. ``emcy_pending`` is a one-shot request (code or None), as is
+    ``reboot_pending`` (the drive power-cycles: boot-up frame, Pre-operational, and a profile
+    that loses the zero restarts its counter)."""
 
     heartbeat_stop: bool = False
     snap: bool = False
@@ -50,9 +52,10 @@ class DriveFaults:
     tpdo_stop: bool = False
     garbage: bool = False
     emcy_pending: int | None = None
+    reboot_pending: bool = False
 
     def reset(self) -> None:
-        self.heartbeat_stop = self.snap = self.stall = self.garbage = self.tpdo_stop = False
+        self.heartbeat_stop = self.snap = self.stall = self.garbage = self.tpdo_stop = self.reboot_pending = False
         self.spike_n = 0.0
         self.emcy_pending = None
 
@@ -62,6 +65,8 @@ class DriveFaults:
             out.append(f"spike={self.spike_n:g}N")
         if self.emcy_pending is not None:
             out.append(f"emcy=0x{self.emcy_pending:04X}(pending)")
+        if self.reboot_pending:
+            out.append("reboot(pending)")
         return out
 
 
@@ -215,6 +220,8 @@ class FaultSwitches:
                     d.spike_n = (DEFAULT_SPIKE_N if cmd.value is None else cmd.value) if on else 0.0
                 elif cmd.fault == "emcy":
                     d.emcy_pending = (DEFAULT_EMCY_CODE if cmd.value is None else int(cmd.value)) if on else None
+                elif cmd.fault == "reboot":
+                    d.reboot_pending = on
                 else:
                     setattr(d, cmd.fault, on)
             extra = f" {cmd.value:g}" if cmd.value is not None and cmd.fault == "spike" else (

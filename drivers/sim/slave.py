@@ -404,6 +404,9 @@ class SimSlave:
         """Periodic duties after the plant was advanced to ``now_s``."""
         if not self.powered:
             return
+        if self.faults.reboot_pending:           # one-shot: a power cycle (fault "reboot")
+            self.faults.reboot_pending = False
+            return self.power_on(now_s)
         if self._boot_at_s is not None:
             if now_s >= self._boot_at_s:
                 self._boot(now_s)

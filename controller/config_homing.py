@@ -1,0 +1,35 @@
+"""The ``homing:`` section of the configuration (``cdpsctl home``, control.homing): read into
+config_types.HomingConfig, every value bounded, the error naming the key and the range."""
+
+from __future__ import annotations
+
+from controller.config_types import ConfigError, HomingConfig
+
+__all__ = ["parse_homing"]
+
+
+def parse_homing(sec, resolve_path) -> HomingConfig:
+    """``sec``: controller.config's section reader (None: no section, the defaults);
+    ``resolve_path(sec)``: its path rule for ``file`` (relative to the configuration file,
+    ``default`` in the state directory)."""
+    if sec is None:
+        return HomingConfig()
+    v = sec.raw("file")
+    if v in (None, "none"):
+        path = None
+    elif isinstance(v, str) and v.endswith((".yaml", ".yml")) or v == "default":
+        path = resolve_path(sec)
+    else:
+        raise ConfigError(sec.key("file"), v, "'none', 'default' (<state dir>/homing.yaml) or a "
+                                              ".yaml file path (relative to the configuration file)")
+    c = HomingConfig(
+        file=path, speed_m_s=sec.q("speed", "velocity", lo=0.0, hi=0.05),
+        contact_tension_n=sec.q("contact_tension", "force", lo=0.0, hi=100.0),
+        tolerance_n=sec.q("tolerance", "force", lo=0.0, hi=10.0),
+        sweep_tension_n=sec.q("sweep_tension", "force", lo=0.0, hi=10.0),
+        sweep_speed_m_s=sec.q("sweep_speed", "velocity", lo=0.0, hi=0.05),
+        settle_s=sec.q("settle", "time", lo=0.0, lo_open=False, hi=60.0),
+        max_travel_m=sec.q("max_travel", "length", lo=0.0, hi=1.0),
+        timeout_s=sec.q("timeout", "time", lo=0.0, hi=3600.0))
+    sec.done()
+    return c
