@@ -148,6 +148,7 @@ homing:
   # `cdpsctl home` (docs/commissioning.md, "Zero and homing"). With real drives cdpsd starts not
   # homed unless this file holds a homing of the same drives (0x1018 identities), left where they are.
   file: default                    # default: <state dir>/homing.yaml (--sim: homing-sim.yaml); none; or a .yaml path
+  trust_zero_length: false         # true: absolute encoders whose count 0 is drives.units.zero_length (no homing needed)
   speed: 2 mm/s                    # tension homing: winding speed while reeling each cable in
   contact_tension: 5 N             # ... a cable carrying this has taken up
   tolerance: 0.25 N                # ... the balance: every tension within this of joint.pretension

@@ -22,8 +22,11 @@ def parse_homing(sec, resolve_path) -> HomingConfig:
     else:
         raise ConfigError(sec.key("file"), v, "'none', 'default' (<state dir>/homing.yaml) or a "
                                               ".yaml file path (relative to the configuration file)")
+    trust = sec.raw("trust_zero_length") if sec.has("trust_zero_length") else False
+    if not isinstance(trust, bool):
+        raise ConfigError(sec.key("trust_zero_length"), trust, "true or false")
     c = HomingConfig(
-        file=path, speed_m_s=sec.q("speed", "velocity", lo=0.0, hi=0.05),
+        file=path, trust_zero_length=trust, speed_m_s=sec.q("speed", "velocity", lo=0.0, hi=0.05),
         contact_tension_n=sec.q("contact_tension", "force", lo=0.0, hi=100.0),
         tolerance_n=sec.q("tolerance", "force", lo=0.0, hi=10.0),
         sweep_tension_n=sec.q("sweep_tension", "force", lo=0.0, hi=10.0),

@@ -127,14 +127,16 @@ class _SimHandle:
 
 
 def homing_setup(cfg: Config, sim_truth=None):
-    """cdpsd's homing (runtime.homing_ops.HomingSetup): real drives need homing, kept in the state
-    directory's homing file. The embedded simulator's drives have absolute encoders whose count 0
-    is the configured zero_length: trusted, unless a truth file (--truth) moves that zero."""
+    """cdpsd's homing (runtime.homing_ops.HomingSetup): real drives need homing, kept in the
+    homing file (unless homing.trust_zero_length). The embedded simulator's drives have absolute
+    encoders whose count 0 is the configured zero_length: trusted, unless a truth file (--truth)
+    moves that zero."""
     from controller.homing_file import sim_path
     from controller.runtime.homing_ops import HomingSetup
     path = None if cfg.homing.file is None else Path(cfg.homing.file)
     if sim_truth is None:
-        return HomingSetup(path)
+        return HomingSetup(path, "homing.trust_zero_length: absolute encoders, count 0 at drives.units.zero_length"
+                           if cfg.homing.trust_zero_length else None)
     same = all(abs(t.zero_length_m - d.zero_length_m) < 1e-9 for t, d in zip(sim_truth.drives, cfg.drives.nodes))
     return HomingSetup(None if path is None else sim_path(path), "simulated drives: absolute encoders, count 0 "
                        "at drives.units.zero_length" if same else None)

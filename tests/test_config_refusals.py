@@ -136,6 +136,7 @@ CASES = [
     ("tpdo-timeout-cycles", [("interlocks.tpdo_timeout_cycles", 0)], "interlocks.tpdo_timeout_cycles", ">= 1"),
     ("fk-residual", [("interlocks.fk_residual", "2 cm")], "interlocks.fk_residual", "<= 0.01"),
     ("homing-file", [("homing.file", "homing.txt")], "homing.file", "'none', 'default'"),
+    ("homing-trust", [("homing.trust_zero_length", "yes")], "homing.trust_zero_length", "true or false"),
     ("homing-speed", [("homing.speed", "100 mm/s")], "homing.speed", "<= 0.05"),
     ("homing-speed-unit", [("homing.speed", "2 mm")], "homing.speed", "mm/s"),
     ("homing-contact", [("homing.contact_tension", "0 N")], "homing.contact_tension", "> 0"),

@@ -32,9 +32,11 @@ ROLL = math.radians(5.0)
 
 
 @contextmanager
-def homing_rig(tmp_path, profile=None, trusted=None, serials=None):
+def homing_rig(tmp_path, profile=None, trusted=None, serials=None, offsets=None):
     """(ctl, sim) DISABLED on a fresh virtual channel; the homing file in tmp_path; ``serials``:
-    node id -> the 0x1018 serial that simulated drive reports instead of its own."""
+    node id -> the 0x1018 serial that simulated drive reports instead of its own; ``offsets``:
+    node id -> counts added to that drive's encoder after its power-on (its counter restarted
+    elsewhere), before the first position reaches the controller."""
     cfg = load_config()
     c = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=f"hm{next(_chan)}"),
                 drives=replace(cfg.drives, boot_timeout_s=2.0))
@@ -47,6 +49,8 @@ def homing_rig(tmp_path, profile=None, trusted=None, serials=None):
                      realtime=False, homing=HomingSetup(tmp_path / "homing.yaml", trusted))
     try:
         assert ctl.connect(), ctl.history.active
+        for s in sim.slaves:
+            s.encoder_offset_counts += (offsets or {}).get(s.node_id, 0)
         ctl.run_cycles(5)
         yield ctl, sim
     finally:
@@ -169,3 +173,32 @@ def test_a_drive_that_reboots_is_not_homed_any_more(tmp_path):
         assert abs(rest_errors_mm(ctl, sim)[1]) > 10.0            # its zero really is gone
         r = wait(ctl, ctl.submit(C.Pretension()))
         assert not r.ok and r.code in ("not_homed", "refused"), r
+
+
+def test_reboot_then_restart_then_homed_again_and_a_5deg_roll(tmp_path):
+    # the in-process twin of HIL (vi): home, roll, back home, off; drive 2 power-cycles (its
+    # counter restarts); the next daemon finds it far from where the file left it; home again
+    prof = {"encoder_offset": 30000, "lose_zero_on_power_cycle": True}
+    with homing_rig(tmp_path, prof) as (ctl, sim):
+        assert wait(ctl, ctl.submit(C.Home(fixture=True))).ok
+        assert abs(pretension_and_roll(ctl, sim) - 5.0) < 0.05
+        assert wait(ctl, ctl.submit(C.Move(roll_rad=0.0)), 3000).ok
+        ctl.run_cycles(3000)
+        assert wait(ctl, ctl.submit(C.Disable())).ok
+        ctl.run_cycles(100)
+        sim.faults.inject("reboot", 2)
+        ctl.run_cycles(200)
+        assert not ctl.homed and "rebooted" in ctl.homed_how
+        pose = sim.plant.pose
+        after = [pose.roll_rad, pose.pitch_rad, pose.yaw_rad]
+    assert max(abs(math.degrees(x)) for x in after) < 0.05, after      # the joint stayed at home
+    # the next daemon: same drives (the simulated joint powers on at home again), the file says
+    # where they were: drive 2's restarted counter is not there
+    doc, _ = read_homing(tmp_path / "homing.yaml")
+    with homing_rig(tmp_path, prof, offsets={2: 7000}) as (ctl, sim):   # drive 2 reads elsewhere
+        assert not ctl.homed and "drive node 2" in ctl.homed_how and "power-cycled" in ctl.homed_how, ctl.homed_how
+        assert "drive node 1" not in ctl.homed_how
+        assert wait(ctl, ctl.submit(C.Home(fixture=True))).ok
+        assert max(abs(e) for e in rest_errors_mm(ctl, sim)) < 0.05
+        assert abs(pretension_and_roll(ctl, sim) - 5.0) < 0.05
+    assert doc is not None and [d["serial"] for d in doc["drives"]] == [0x0CD50001 + k for k in range(4)]

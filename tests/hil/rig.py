@@ -111,6 +111,7 @@ def write_truth(path: Path, time_scale: float = PLANT_TIME_SCALE,
 
 
 def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeout_extra: float = 1.0,
+                 trust_zero: bool = True,
                  limits_scale: float = 1.0, plant_time_scale: float = PLANT_TIME_SCALE,
                  max_stall_s: float | None = None,
                  tpdo_timeout_cycles: int | None = None, miss_limit: int | None = None,
@@ -126,6 +127,9 @@ def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeou
     planned-move check's sample steps by k, the pretension timeout to at least k times the
     configuration's,
     absolute EDS/post-mortem paths;
+    ``trust_zero``: homing.trust_zero_length (the simulated drives' absolute encoders read the
+    configured zero; False: cdpsd starts not homed, as with real drives), the tension homing's
+    speeds divided and its settle and timeout multiplied by k;
     ``overrides``: dotted keys of the YAML (e.g. ``{"trajectory.check_step": "40 ms"}``) set
     last. Validated by the loader before use."""
     src = REPO_ROOT / "config" / "joint.yaml"
@@ -156,8 +160,14 @@ def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeou
             lim = data["trajectory"][ax]
             for n, key in enumerate(("velocity", "acceleration", "jerk"), start=1):
                 lim[key] = _scale_quantity(lim[key], limits_scale / ks ** n)
+    data["homing"]["trust_zero_length"] = bool(trust_zero)
     if ks != 1.0:
         data["interlocks"]["pretension_settle"] = _ms(base.interlocks.pretension_settle_s * ks)
+        h = data["homing"]
+        for key in ("speed", "sweep_speed"):
+            h[key] = _scale_quantity(h[key], 1.0 / ks)
+        h["settle"] = _ms(base.homing.settle_s * ks)
+        h["timeout"] = f"{min(3600.0, base.homing.timeout_s * ks):g} s"
     if miss_limit is not None:
         data["control"]["deadline_miss_limit"] = int(miss_limit)
     if tpdo_timeout_cycles is not None:
@@ -189,12 +199,13 @@ def write_config(path: Path, *, rate_hz: float, hb_scale: float = 1.0, hb_timeou
 
 
 # ----------------------------------------------------------------------------- processes
-def popen_python(args: Sequence[str], name: str, log_dir: Path, stdin: Any = subprocess.DEVNULL) -> HilProcess:
+def popen_python(args: Sequence[str], name: str, log_dir: Path, stdin: Any = subprocess.DEVNULL,
+                 env_extra: dict[str, str] | None = None) -> HilProcess:
     """``[sys.executable, *args]`` in its own session, cwd = repo root, unbuffered, merged
-    stdout/stderr logged to ``log_dir/<name>.log`` (conftest.HilProcess). Stop it with
-    ``.stop()`` (the caller owns it)."""
+    stdout/stderr logged to ``log_dir/<name>.log`` (conftest.HilProcess), ``env_extra`` added to
+    its environment. Stop it with ``.stop()`` (the caller owns it)."""
     log_dir.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **(env_extra or {}))
     env.pop("CDPS_SOCKET", None)
     popen = subprocess.Popen([sys.executable, *args], stdin=stdin, stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True, bufsize=1, env=env,
@@ -271,13 +282,17 @@ class Daemon:
     READY_RE = r"state DISABLED: drives connected|start-up fault"
 
     def __init__(self, config_path: Path, sock: Path, log_dir: Path, name: str = "cdpsd",
-                 log_level: str = "INFO", cmd_timeout_s: float = 10.0 * TIME_SCALE) -> None:
+                 log_level: str = "INFO", cmd_timeout_s: float = 10.0 * TIME_SCALE,
+                 state_dir: Path | None = None) -> None:
         self.config_path = config_path
         self.sock = sock
         self.name = name
         self.cmd_timeout_s = cmd_timeout_s
+        # its own state directory (the homing file, never the developer's): next to its socket
+        self.state_dir = state_dir or sock.parent / "state"
         self.proc = popen_python(["-m", "controller.daemon", "--config", str(config_path),
-                                  "--socket", str(sock), "--log-level", log_level], name, log_dir)
+                                  "--socket", str(sock), "--log-level", log_level], name, log_dir,
+                                 env_extra={"STATE_DIRECTORY": str(self.state_dir)})
         self.client = Client(sock, timeout_s=cmd_timeout_s)
 
     @cached_property
@@ -317,6 +332,10 @@ class Daemon:
 
     def status(self) -> dict:
         return self.call("status")
+
+    def home_fixture(self) -> dict:
+        """``cdpsctl home --fixture``: the simulated drives power on at home under the pretension."""
+        return self.call("home", {"fixture": True})
 
     def stop(self, grace_s: float = 15.0) -> int | None:
         self.client.close()

@@ -6,6 +6,10 @@ against simulated drives started with a drive profile (``python -m drivers.sim -
       the daemon's error listing every difference on every node;
 (iii) no 0x60C2: the cycle period goes to 0x1006;
 (iv)  no 0x60B2: no torque feed-forward on those drives (6-byte RPDOs on the bus);
+(vi)  a drive that reboots (its counter restarts, a 28 mm encoder offset): homing required again,
+      while the daemon runs and after its restart (the homing file's positions), then homed again;
+the daemon runs as with real drives (homing.trust_zero_length false: it starts not homed and is
+homed with ``home --fixture``, the simulated joint powering on at home under the pretension);
 each commissioned case followed by pretension and a 5 deg roll that must land within 0.05 deg
 by the simulator's OWN pose (its plant's ``status`` line), not by the master's account. Plus error
 frames written on vcan by a raw socket reaching the master as named events, bus-off as a fault.
@@ -47,6 +51,7 @@ PROFILES = {
                       "tpdo": {"mapping": [0x6041, 0x6064], "fixed": True}},
     "no_60c2": {"name": "no-60C2", "absent": [0x60C2]},
     "no_60b2": {"name": "no-60B2", "absent": [0x60B2]},
+    "loses_zero": {"name": "loses-zero", "encoder_offset": 30000, "lose_zero_on_power_cycle": True},
 }
 
 
@@ -102,27 +107,35 @@ def _commission_pretension_roll(case: str, bus: BusRecorder) -> dict:
         log = "\n".join(daemon.proc.lines())
         out["commissioned"] = [x for x in daemon.proc.lines() if "commissioned (" in x and "drivers.cia402" in x]
         assert len(out["commissioned"]) == 4, log[-3000:]
-        daemon.call("enable", timeout_s=CMD_S)
-        wait_for(lambda: all(d["cia402_state"] == "Operation enabled" for d in daemon.status()["drives"]),
-                 5 * TIME_SCALE, "drives enabled")
-        mark = bus.mark()
-        res = daemon.call("pretension", timeout_s=CMD_S * 3)
-        out["pretension_n"] = res["tensions_n"]
-        wait_for(lambda: daemon.status()["state"] == "READY", 5 * TIME_SCALE, "READY")
-        mv = daemon.call("move", {"roll_rad": math.radians(5.0)}, timeout_s=CMD_S)
-        st = wait_for(lambda: (s := daemon.status())["move"]["id"] == mv["move_id"] and not s["move"]["active"]
-                      and s, mv["duration_s"] + 10 * TIME_SCALE, "move end")
-        assert st["move"]["result"] == "arrived" and st["state"] == "READY", st["move"]
-        time.sleep(1.0 * max(1.0, TIME_SCALE / 10))            # settle
-        pose = sim.pose_deg()
-        out["pose_sim_deg"] = pose
-        assert abs(pose["roll"] - 5.0) <= TOL_DEG, (case, pose)
-        assert abs(pose["pitch"]) <= TOL_DEG and abs(pose["yaw"]) <= TOL_DEG, (case, pose)
-        out["rpdo_lengths"] = sorted({len(d) for t, cid, d in bus.since(mark) if 0x201 <= cid <= 0x204})
+        out["homing"] = daemon.home_fixture()
+        out.update(_pretension_roll(sim, daemon, bus))
         out["log"] = log
         return out
     finally:
         _stop(sim, daemon)
+
+
+def _pretension_roll(sim, daemon, bus: BusRecorder) -> dict:
+    """Enable, pretension, roll 5 deg: the simulator's own pose within TOL_DEG."""
+    out: dict = {}
+    daemon.call("enable", timeout_s=CMD_S)
+    wait_for(lambda: all(d["cia402_state"] == "Operation enabled" for d in daemon.status()["drives"]),
+             5 * TIME_SCALE, "drives enabled")
+    mark = bus.mark()
+    res = daemon.call("pretension", timeout_s=CMD_S * 3)
+    out["pretension_n"] = res["tensions_n"]
+    wait_for(lambda: daemon.status()["state"] == "READY", 5 * TIME_SCALE, "READY")
+    mv = daemon.call("move", {"roll_rad": math.radians(5.0)}, timeout_s=CMD_S)
+    st = wait_for(lambda: (s := daemon.status())["move"]["id"] == mv["move_id"] and not s["move"]["active"]
+                  and s, mv["duration_s"] + 10 * TIME_SCALE, "move end")
+    assert st["move"]["result"] == "arrived" and st["state"] == "READY", st["move"]
+    time.sleep(1.0 * max(1.0, TIME_SCALE / 10))            # settle
+    pose = sim.pose_deg()
+    out["pose_sim_deg"] = pose
+    assert abs(pose["roll"] - 5.0) <= TOL_DEG, pose
+    assert abs(pose["pitch"]) <= TOL_DEG and abs(pose["yaw"]) <= TOL_DEG, pose
+    out["rpdo_lengths"] = sorted({len(d) for t, cid, d in bus.since(mark) if 0x201 <= cid <= 0x204})
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -175,6 +188,52 @@ def test_iv_no_60b2_means_no_torque_feed_forward(bus: BusRecorder) -> None:
     assert all("torque feed-forward OFF (no 0x60B2)" in x for x in r["commissioned"]), r["commissioned"]
     assert r["rpdo_lengths"] == [6], r["rpdo_lengths"]
     RESULTS["no_60b2"] = {k: v for k, v in r.items() if k != "log"}
+
+
+def test_vi_a_drive_that_reboots_needs_homing_again(bus: BusRecorder) -> None:
+    case = "loses_zero"
+    sim, daemon = _start(case)
+    daemon2 = None
+    out: dict = {}
+    try:
+        sim.wait_ready()
+        assert "start-up fault" not in daemon.wait_ready()
+        st = daemon.wait_serving(("DISABLED",))
+        assert st["homing"]["homed"] is False, st["homing"]        # real-drive mode: no homing yet
+        rep = daemon.request("pretension")
+        assert not rep["ok"] and rep["error"]["code"] == "not_homed", rep
+        assert "cdpsctl home --fixture" in rep["error"]["message"], rep
+        out["homing"] = daemon.home_fixture()
+        out["first"] = _pretension_roll(sim, daemon, bus)
+        mv = daemon.call("move", {"roll_rad": 0.0}, timeout_s=CMD_S)      # back home, then off
+        wait_for(lambda: (s := daemon.status())["move"]["id"] == mv["move_id"] and not s["move"]["active"],
+                 mv["duration_s"] + 10 * TIME_SCALE, "back home")
+        daemon.call("disable", timeout_s=CMD_S)
+        sim.command("inject reboot 2")                                    # drive 2 power-cycles
+        st = wait_for(lambda: (s := daemon.status())["homing"]["homed"] is False and s, 5 * TIME_SCALE,
+                      "not homed after the reboot")
+        assert "drive node 2" in st["homing"]["how"] and "rebooted" in st["homing"]["how"], st["homing"]
+        out["after_reboot"] = st["homing"]["how"]
+        rep = daemon.request("pretension")
+        assert not rep["ok"] and rep["error"]["code"] in ("not_homed", "refused"), rep
+        # a new daemon on the same state directory: drive 2 is far from where the file left it
+        daemon.stop()
+        sock2 = Path(tempfile.mkdtemp(prefix="cdps-hil-com-vi-")) / "cdpsd.sock"
+        daemon2 = Daemon(daemon.config_path, sock2, MODULE_TRACE / case, name=f"cdpsd-{case}-2",
+                         state_dir=daemon.state_dir)
+        assert "start-up fault" not in daemon2.wait_ready()
+        st = wait_for(lambda: (s := daemon2.status())["state"] == "DISABLED" and "checking" not in s["homing"]["how"]
+                      and s, 5 * TIME_SCALE, "homing file checked")
+        assert st["homing"]["homed"] is False and "drive node 2" in st["homing"]["how"], st["homing"]
+        assert "power-cycled" in st["homing"]["how"], st["homing"]
+        out["after_restart"] = st["homing"]["how"]
+        out["homing2"] = daemon2.home_fixture()
+        out["second"] = _pretension_roll(sim, daemon2, bus)
+        RESULTS["reboot"] = out
+    finally:
+        if daemon2 is not None:
+            daemon2.stop()
+        _stop(sim, daemon)
 
 
 def test_error_frames_on_vcan_reach_the_master_named(can_channel: str) -> None:
