@@ -251,9 +251,10 @@ class CalibrationConfig:
 class HomingConfig:
     """``cdpsctl home`` (control.homing), SI: where the result is kept (None: not kept); whether
     the configured zero (drives.units.zero_length) is trusted without homing (absolute encoders
-    zeroed with the vendor's tool; the simulated drives of the HIL rigs); the tension homing's winding speed (m/s), contact tension (N), balance tolerance (N), refining
-    sweeps' tension swing (N) and speed (m/s), settle after each step (s), most travel per cable
-    (m) and time limit (s)."""
+    zeroed with the vendor's tool; the simulated drives of the HIL rigs); the tension homing's
+    winding speed (m/s), contact tension (N), balance tolerance (N), refining sweeps' tension
+    swing (N) and speed (m/s), settle after each step (s), most travel per cable (m) and time
+    limit (s)."""
 
     file: str | None = None
     trust_zero_length: bool = False

@@ -57,7 +57,8 @@ KNOWN_KEYS: dict[str, frozenset[str]] = {k: frozenset(v.split()) for k, v in {
     "telemetry": "ring postmortem postmortem_dir postmortem_keep",
     "ros": "enabled domain_id namespace mode endpoints connect rate",
     "calibration": "file",
-    "homing": "file trust_zero_length speed contact_tension tolerance sweep_tension sweep_speed settle max_travel timeout",
+    "homing": "file trust_zero_length speed contact_tension tolerance sweep_tension sweep_speed settle "
+              "max_travel timeout",
 }.items()}
 
 
