@@ -152,8 +152,8 @@ homing:
   speed: 2 mm/s                    # tension homing: winding speed while reeling each cable in
   contact_tension: 5 N             # ... a cable carrying this has taken up
   tolerance: 0.25 N                # ... the balance: every tension within this of joint.pretension
-  sweep_tension: 0.8 N             # ... the refining sweeps' tension swing (several steps of the 0x6077 reading)
-  sweep_speed: 4 mm/s              # ... and their speed
+  sweep_tension: 1.2 N             # ... the refining sweeps' tension swing (several steps of the 0x6077 reading)
+  sweep_speed: 2 mm/s              # ... and their speed
   settle: 400 ms                   # ... after each balance step, before measuring
   max_travel: 100 mm               # ... most rest-length change per cable (a cable not attached)
   timeout: 90 s                    # ... the whole procedure

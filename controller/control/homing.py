@@ -55,6 +55,7 @@ class HomingParams:
     contact_n: float = 5.0
     sweep_n: float = 0.8            # tension swing of each sweep (N): several steps of the reading
     sweep_speed_m_s: float = 0.004
+    sweep_passes: int = 2           # the second pass starts nearer the crossing (less curvature)
     speed_m_s: float = 0.002
     max_travel_m: float = 0.1
     settle_s: float = 0.4
@@ -187,6 +188,9 @@ class TensionHoming:
         C = p.compliance_m_per_n
         for i in range(4):
             self.goal[i] -= p.gain * sum(C[i][j] * errs[j] for j in range(4))
+        # a coarse step moves every mode: the refining sweeps are the last corrections, so
+        # they start again from the first mode
+        self._mode, self.refinements = 0, []
         self.phase, self.phase_s = "balance", now_s
         return None
 
@@ -201,20 +205,25 @@ class TensionHoming:
         if self._sweep_t > 0.0:
             self._samples.append((self._offset(self._sweep_t - dt, amp, period), proj))
         if self._sweep_t >= period:
-            n = len(self._samples)
-            mx = sum(a for a, _ in self._samples) / n
-            my = sum(y for _, y in self._samples) / n
-            sxx = sum((a - mx) ** 2 for a, _ in self._samples)
-            slope = sum((a - mx) * (y - my) for a, y in self._samples) / sxx if sxx > 0 else 0.0
+            import numpy as np
+
+            a_s = np.array([a for a, _ in self._samples])
+            y_s = np.array([y for _, y in self._samples])
+            # a quadratic: the curvature of a wide sweep (yaw) would bias a straight line's crossing
+            q, slope, c = (float(x) for x in np.polyfit(a_s, y_s, 2))
             if not abs(slope) > 0.2 / abs(lam):         # the response is 1/lam N/m: nothing measured
                 return HomingFailed(f"homing failed: no tension response along compliance mode {self._mode + 1} "
                                     f"(slope {slope:.3g} N/m, expected about {1.0 / lam:.3g} N/m)")
-            best = mx - my / slope
+            disc = slope * slope - 4.0 * q * c
+            # the root of q a^2 + slope a + c nearer the middle of the sweep (the stable form)
+            best = -c / slope if disc < 0 else -2.0 * c / (slope + math.copysign(math.sqrt(disc), slope))
             if abs(best) > amp:
                 best = math.copysign(amp, best)         # beyond the sweep: the next balance continues
             self.refinements.append(float(best))
             self.goal = [self._base[i] + best * v[i] for i in range(4)]
             self._mode += 1
+            if self._mode == 4 and len(self.refinements) < 4 * p.sweep_passes:
+                self._mode = 0
             self.phase = "balance"
             return None
         self._sweep_t += dt

@@ -170,6 +170,11 @@ class HomingOps:
                    f"(`cdpsctl disable` first{'; `cdpsctl reset` in FAULT' if self.state is State.FAULT else ''})")
         elif self._homing is not None:
             why = "homing already running"
+        lim = self.cfg.interlocks.tpdo_timeout_cycles
+        stale = [f"drive node {f.node_id}" for f in self._feedback()
+                 if not f.tpdo_count or f.missed_consecutive >= lim]
+        if why is None and stale:
+            why = f"home refused: no current position from {', '.join(stale)} (TPDOs missing)"
         if why:
             return reply.resolve(C.refused(why))
         counts = [f.position_counts for f in self._feedback()]
