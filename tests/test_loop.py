@@ -159,6 +159,34 @@ def test_pretension_trims_an_offset_cable_and_fails_naming_it(cfg):
     assert not r.ok and "cable 4" in r.error and ctl2.state.value == "DISABLED"
 
 
+def test_pretension_lift_correction_is_validated_and_its_refusal_named(cfg):
+    """Issue 11 defect 8: a 1.5 kg payload 100 mm above o lowers the home tension to 18.2 N (the
+    statics, below), so pretension corrects the lift downward; with a 22 N tension ceiling that
+    correction (to ~45 mm, 23.5 N) must be refused before it moves, naming the correction and the
+    limit. Before: the correction was executed unvalidated and the cables rose above the ceiling."""
+    from controller.model.joint import Payload
+    from controller.model.kinematics import Pose
+    from controller.model.statics import solve_statics
+    c = replace(cfg, joint=replace(cfg.joint, payload=Payload(1.5, 0.100)),
+                limits=replace(cfg.limits, tension_ceiling_n=22.0))
+    home = solve_statics(model_from_joint(c.joint), Pose(0.0, 0.0, 0.0, c.joint.home_lift_m)).tensions_n
+    assert all(17.0 < t < 19.0 for t in home)          # the approach home itself stays inside
+    ctl, dr = make(c)
+    r = ctl.submit(C.Pretension())
+    peak = 0.0
+    for _ in range(20000):
+        if r.done():
+            break
+        ctl.run_cycles(1)
+        peak = max(peak, max(dr.tens))
+    res = r.wait(0)
+    assert not res.ok
+    assert "lift correction to" in res.error and "refused" in res.error, res.error
+    assert "limits.tension_ceiling 22.00 N" in res.error, res.error
+    assert peak < 22.0 - 1.0 and abs(dr.pose.lift_m - c.joint.home_lift_m) < 1e-6   # it never moved
+    assert ctl.state.value != "FAULT" and not ctl.pretensioned
+
+
 @pytest.mark.parametrize("inject,code,cls", [
     (lambda d: d.spike.__setitem__(2, 200.0), "tension_high", "hard"),
     (lambda d: d.missing_tpdo.__setitem__(1, True), "tpdo_timeout", "hard"),

@@ -77,7 +77,9 @@ class PretensionProcedure:
     def planned(self, now_s: float, violation_message: str | None, target: Pose | None):
         """The approach was validated (Retarget) or refused (Failed)."""
         if violation_message is not None:
-            return Failed(f"approach to home refused: {violation_message}")
+            what = (f"lift correction to {self.lift_m * 1e3:.1f} mm refused" if self.iterations
+                    else f"approach to home (lift {self.lift_m * 1e3:.1f} mm) refused")
+            return Failed(f"{what}: {violation_message}")
         self.phase, self.phase_s = "approach", now_s
         return Retarget(target)
 
