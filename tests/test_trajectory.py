@@ -128,3 +128,47 @@ def test_predicted_state_and_sampling():
     assert s[-1][1][0] == pytest.approx(target[0])
     with pytest.raises(PlanError):
         plan_offline(TR, MotionState.at_rest(HOME), (0.0, math.nan, 0.0, 0.05))
+
+
+def test_stops_at_random_times_of_moves_inside_the_tilt_limit_brake_inside_it():
+    """Issue 11 defect 3: braking of a move whose every sample is inside limits.max_tilt stays
+    inside it. The tilt is the rotation angle of R_h = expm(skew(roll, pitch, 0)), i.e.
+    sqrt(roll^2 + pitch^2) (docs/model.md), computed here, not by the workspace code. 400 moves
+    at full speed to the tilt limit, from rest and from moving states (retargets), stopped at a
+    random cycle. Before: a velocity-interface stop at full limits overshot 4 of 400 (18.09 deg)."""
+    import random
+    lim = CFG.limits.max_tilt_rad
+    rng = random.Random(11)
+    period = 1.0 / CFG.control.rate_hz
+    n_cases = n_stopped = 0
+    worst = 0.0
+    while n_cases < 400:
+        a0 = rng.uniform(0, 2 * math.pi)
+        start = MotionState.at_rest((0.0, 0.0, 0.0, CFG.joint.home_lift_m))
+        if rng.random() < 0.5:                       # a retarget: start from a moving state
+            pre = plan_offline(CFG.trajectory, start, (0.7 * lim * math.cos(a0), 0.7 * lim * math.sin(a0),
+                                                       0.0, CFG.joint.home_lift_m))
+            p, v, a = pre.at_time(rng.uniform(0.1, 0.9) * pre.duration)
+            start = MotionState(Pose(*p), v, a)
+        az = rng.uniform(0, 2 * math.pi)
+        target = (lim * math.cos(az), lim * math.sin(az), 0.0, CFG.joint.home_lift_m)
+        plan = plan_offline(CFG.trajectory, start, target)
+        path = sample_poses(plan, period)
+        if max(math.hypot(q[0], q[1]) for _, q in path) > lim + 1e-12:
+            continue                                  # the move would be refused: not a case
+        n_cases += 1
+        pl = Planner(CFG.trajectory, period, start.pose)
+        pl.state = start
+        pl.follow(plan, target)
+        for _ in range(rng.randrange(1, max(2, int(plan.duration / period)))):
+            pl.step()
+        pl.stop()
+        n_stopped += pl.mode == "stop"
+        for _ in range(200000):
+            if pl.mode == "idle":
+                break
+            q = pl.step().pose
+            worst = max(worst, math.hypot(q[0], q[1]))
+        assert pl.mode == "idle"
+    assert n_stopped > 200                            # most stops really braked (not ran to the end)
+    assert worst <= lim + 1e-12, (math.degrees(worst), math.degrees(lim))
