@@ -104,9 +104,10 @@ def _inside(cfg, model, pose):
 def _check_executed(rig, accepted):
     """Every executed 'move' sample equals the validated trajectory at k periods (<= 1e-9)."""
     dt = rig.ctl.period_s
-    by_id = {}
-    for mid, mode, st in rig.trace:
+    by_id, first_row = {}, {}
+    for row, (mid, mode, st) in enumerate(rig.trace):
         by_id.setdefault(mid, []).append((mode, st))
+        first_row.setdefault(mid, row)
     checked = 0
     for mid, (target, speed) in accepted.items():
         start, _, vspeed = rig.validated[mid]
@@ -115,6 +116,15 @@ def _check_executed(rig, accepted):
         samples = by_id.get(mid, [])
         # a move from rest may start after the cycle's plan phase: its first row is then t = 0
         k = -1 if samples and tuple(samples[0][1].pose) == tuple(start.pose) else 0
+        if k == 0 and samples:
+            # it starts exactly where it was validated from: the state executed the cycle before
+            # its first sample is its validated start (a retarget one cycle late jumps back)
+            first = first_row[mid]
+            assert first > 0, f"move {mid} has no executed state before it"
+            prev = rig.trace[first - 1][2]
+            assert max(abs(a - b) for a, b in zip(prev.pose, start.pose)) <= 1e-9, \
+                f"move {mid} started from {tuple(prev.pose)}, validated from {tuple(start.pose)}"
+            assert max(abs(a - b) for a, b in zip(prev.velocity, start.velocity)) <= 1e-9
         for mode, st in samples:
             if mode != "move":
                 break
@@ -141,17 +151,22 @@ def test_retargets_and_stops_at_every_cycle_offset_execute_the_validated_traject
     rng = random.Random(11 + late)
     if late:
         held = []
-        real_done, real_validate = ctl._validated, ctl._validate
+        real_done, real_due = ctl._validated, ctl._move_due
 
         def hold(job):
-            (held.append if job.switch_cycle is not None else real_done)(job)
+            if job.switch_cycle is None:
+                return real_done(job)
+            held.append((job, job.result))
+            job.result = None                 # not finished yet, for the start phase too
 
-        def validate():
-            real_validate()
-            for job in [j for j in held if ctl.cycle_count >= j.switch_cycle]:
-                held.remove(job)
+        def due():
+            # the switch cycle's start phase runs first, then the held validation finishes
+            real_due()
+            for job, result in [h for h in held if ctl.cycle_count >= h[0].switch_cycle]:
+                held.remove((job, result))
+                job.result = result
                 real_done(job)
-        ctl._validated, ctl._validate = hold, validate
+        ctl._validated, ctl._move_due = hold, due
     accepted, refused, checked = {}, 0, 0
     offsets = list(range(0, 12)) * 2 + [rng.randrange(12, 300) for _ in range(36)]
     for case, off in enumerate(offsets):
