@@ -288,3 +288,13 @@ def test_checker_finds_a_forbidden_edge(tmp_path):
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+MAX_MODULE_LINES = 600      # one module, one responsibility: a longer one is doing two jobs
+
+
+def test_no_module_over_the_line_limit():
+    long = {str(p.relative_to(ROOT)): n for top in ("controller", "drivers")
+            for p in (ROOT / top).rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, f"modules over {MAX_MODULE_LINES} lines: {long}"
