@@ -156,7 +156,7 @@ homing:
   sweep_speed: 2 mm/s              # ... and their speed
   settle: 400 ms                   # ... after each balance step, before measuring
   max_travel: 100 mm               # ... most rest-length change per cable (a cable not attached)
-  timeout: 90 s                    # ... the whole procedure
+  timeout: 180 s                   # ... the whole procedure (it takes about 50 s)
 
 calibration:
   # What `cdpsctl calibrate --apply` identified (spring, mass and centre of mass, E*A, zero offsets,

@@ -265,7 +265,7 @@ class HomingConfig:
     sweep_speed_m_s: float = 0.004
     settle_s: float = 0.4
     max_travel_m: float = 0.1
-    timeout_s: float = 90.0
+    timeout_s: float = 180.0
 
 
 @dataclass(frozen=True, slots=True)

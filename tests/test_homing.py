@@ -134,7 +134,7 @@ def test_tension_homing_after_the_zero_was_lost_away_from_home(tmp_path):
         ctl.run_cycles(50)
         for s in sim.slaves:                     # the drives lose their zero (tens of mm)
             s.encoder_offset_counts += 37000
-        r = wait(ctl, ctl.submit(C.Home()), 60000)
+        r = wait(ctl, ctl.submit(C.Home()), 100000)
         assert r.ok and r.data["method"] == "tension", r
         errs = rest_errors_mm(ctl, sim)
         print("tension homing: errors (mm)", errs, r.data)

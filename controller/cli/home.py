@@ -19,7 +19,7 @@ from controller.service.codes import EXIT_OK
 
 __all__ = ["add_home"]
 
-HOME_TIMEOUT_S = 90.0
+HOME_TIMEOUT_S = 3600.0    # the daemon ends it first (homing.timeout), answering why
 
 
 def _home(c, args) -> int:

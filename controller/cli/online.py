@@ -43,7 +43,7 @@ _OPTION = {"args.roll_rad": "--roll", "args.pitch_rad": "--pitch", "args.yaw_rad
 _ARG = {v: k[len("args."):] for k, v in _OPTION.items()}  # --roll -> roll_rad
 
 # how long each command may take in the daemon before cdpsctl gives up (s)
-_TIMEOUT_S = {"pretension": 60.0, "enable": 15.0, "disable": 15.0, "reset": 15.0, "record": 30.0, "home": 90.0}
+_TIMEOUT_S = {"pretension": 60.0, "enable": 15.0, "disable": 15.0, "reset": 15.0, "record": 30.0, "home": 3600.0}
 
 
 def _q(*dims: str) -> Callable[[str], float]:
