@@ -57,7 +57,7 @@ PROFILES = {
 
 def _config() -> Path:
     return write_config(
-        OUT / "joint-hil-commissioning.yaml", rate_hz=RATE_HZ, hb_scale=HB_SCALE,
+        OUT / "joint-hil-commissioning.yaml", rate_hz=RATE_HZ, hb_scale=HB_SCALE, trust_zero=False,
         tpdo_timeout_cycles=tpdo_timeout_cycles(RATE_HZ), miss_limit=250 if IN_GUEST else 10,
         pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
         overrides={"trajectory.check_step": "40 ms", "trajectory.stability_step": "200 ms",
