@@ -337,6 +337,45 @@ def test_dispatch_exception_is_an_internal_error_not_a_crash(server):
         assert c.call("status")["state"] == "DISABLED"
 
 
+def test_error_replies_carry_the_structured_details_through_the_socket(server, tmp_path):
+    """Every client gets the facts of a refusal (field, value, allowed range, unit, limit key,
+    choices), not only the message: the oracle is the configuration's limits and the schema's
+    fault list, not the server."""
+    s = raw(server.path)
+    s.sendall(req("move", {"lift_m": 0.080}) + b"\n")
+    e = readline(s)["error"]
+    assert e["code"] == "invalid" and e["field"] == "args.lift_m" and e["value"] == 0.080
+    assert e["allowed"] == [LIMITS.lift_min_m, LIMITS.lift_max_m] and e["unit"] == "m" and e["limit"] == "limits.lift"
+    s.sendall(req("move", {"roll_rad": 0.8 * LIMITS.max_tilt_rad, "pitch_rad": 0.8 * LIMITS.max_tilt_rad}) + b"\n")
+    e = readline(s)["error"]
+    assert e["quantity"] == "tilt" and e["allowed"] == [None, LIMITS.max_tilt_rad] and e["limit"] == "limits.max_tilt"
+    assert e["value"] == pytest.approx(math.hypot(0.8, 0.8) * LIMITS.max_tilt_rad)
+    s.sendall(req("sim_inject", {"fault": "nosuch"}) + b"\n")
+    e = readline(s)["error"]
+    assert e["field"] == "args.fault" and e["choices"] == ["heartbeat_stop", "emcy", "spike"]
+    s.close()
+    with Client(server.path) as c:  # the client library hands them on (cdpsctl words its message from them)
+        with pytest.raises(CommandFailed) as ei:
+            c.call("move", {"yaw_rad": math.radians(50)})
+        assert ei.value.error["limit"] == "limits.yaw" and ei.value.error["allowed"] == [LIMITS.yaw_min_rad,
+                                                                                      LIMITS.yaw_max_rad]
+
+    class Refusing(FakeDispatcher):  # a RequestError raised by the dispatcher keeps its details too
+        def handle(self, r):
+            raise api.RequestError("invalid", "args.drive: no such drive", "args.drive", value=9, allowed=[1, 4])
+
+    srv = ApiServer(tmp_path / "r" / "cdpsd.sock", Refusing(), max_clients=2)
+    srv.start()
+    try:
+        with Client(srv.path) as c:
+            with pytest.raises(CommandFailed) as ei:
+                c.call("status")
+        assert ei.value.error == {"code": "invalid", "message": "args.drive: no such drive", "field": "args.drive",
+                                  "value": 9, "allowed": [1, 4]}
+    finally:
+        srv.close()
+
+
 def test_pending_command_times_out(server):
     with Client(server.path) as c:
         with pytest.raises(CommandFailed) as ei:

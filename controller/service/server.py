@@ -450,7 +450,7 @@ class ApiServer:
             req = api.parse_request(line, self.dispatcher.schema, self.max_message_bytes)
         except api.RequestError as e:
             self.stats["errors"] += 1
-            self._send(c, api.error_reply(e.request_id, e.code, e.message, e.field))
+            self._send(c, api.error_reply(e.request_id, e.code, e.message, e.field, **e.details))
             if e.code == "too_large":
                 c.closing = True
             return
@@ -460,7 +460,7 @@ class ApiServer:
             out = self.dispatcher.handle(req)
         except api.RequestError as e:
             self.stats["errors"] += 1
-            self._send(c, api.error_reply(req.id, e.code, e.message, e.field))
+            self._send(c, api.error_reply(req.id, e.code, e.message, e.field, **e.details))
             return
         except Exception as e:
             log.exception("dispatch of %s failed", req.cmd)
