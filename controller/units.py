@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import re
 
-__all__ = ["UnitError", "DIMENSIONS", "accepted_units", "parse_quantity", "quantity_type"]
+__all__ = ["UnitError", "DIMENSIONS", "accepted_units", "parse_quantity", "quantity_type", "pose_text"]
 
 
 class UnitError(ValueError):
@@ -106,6 +106,15 @@ def accepted_units(*dimensions: str) -> str:
     for d in dimensions:
         units.extend(DIMENSIONS.get(d, ()))
     return ", ".join(units)
+
+
+def pose_text(pose, digits: int = 2) -> str:
+    """A pose (roll, pitch, yaw in rad, lift in m; a sequence or a Pose) in the units people
+    read: ``roll 2.62 deg, pitch 0.00 deg, yaw 0.00 deg, lift 48.54 mm``."""
+    r, p, y, lift = (float(x) for x in pose)
+    d = math.degrees
+    return (f"roll {d(r):.{digits}f} deg, pitch {d(p):.{digits}f} deg, yaw {d(y):.{digits}f} deg, "
+            f"lift {lift * 1e3:.{digits}f} mm")
 
 
 def parse_quantity(text: object, *dimensions: str) -> float:

@@ -7,7 +7,9 @@ is a JSON object, an error being {"ok": false, "error": {"code", "message"}}."""
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -169,6 +171,24 @@ def test_online_walk(daemon):
     step(env, 2, "move", "--speed", "50%")                      # no axis
     p, objs = step(env, 0, "move", "--roll", "0deg", "--speed", "50%", "--wait")
     assert objs[-1]["result"]["outcome"] == "arrived"
+    # a stopped move: `stop` says it was stopped and where it ended (deg, mm); so does the log
+    for target, as_json in (("10deg", False), ("-10deg", True)):
+        p, _ = step(env, 0, "move", "--roll", target, "--speed", "10%", json_too=False)
+        mid = int(re.search(r"move #(\d+) started", p.stdout).group(1))
+        p = cli(env, "stop", *(["--json"] if as_json else []))
+        assert p.returncode == 0, p.stderr
+        if as_json:
+            res = json.loads(p.stdout)["result"]
+            assert res["move"]["id"] == mid and res["move"]["result"] == "stopped" and not res["move"]["active"]
+            roll = math.degrees(res["pose_planned"]["roll_rad"])
+        else:
+            m = re.search(rf"move #{mid} stopped at roll (-?[\d.]+) deg, pitch -?[\d.]+ deg, yaw -?[\d.]+ deg, "
+                          rf"lift [\d.]+ mm after [\d.]+ s; state READY", p.stdout)
+            assert m, p.stdout
+            roll = float(m.group(1))
+        assert 0.5 < abs(roll) < 9.5, roll   # short of the target (a 10 % speed move takes seconds)
+        log = (d / "cdpsd.log").read_text()
+        assert f"move {mid} stopped at roll " in log and f"move {mid} arrived" not in log, log[-2000:]
     # record
     out = d / "rec.csv"
     p, _ = step(env, 0, "record", "--seconds", "3", str(out), json_too=False)

@@ -503,3 +503,87 @@ def test_an_accepted_move_is_visible_before_its_requester_wakes(cfg):
     res = wait(ctl, reply)
     assert res.ok, res.error
     assert seen == [("MOVING", True, res.data["move_id"])], seen
+
+
+def _logged(caplog, needle):
+    return [r.getMessage() for r in caplog.records if needle in r.getMessage()]
+
+
+def _deg_mm(text):
+    """(roll, pitch, yaw in rad, lift in m) read back from a log text's ``roll 2.62 deg, ...``."""
+    import re
+    m = re.search(r"roll (-?[\d.]+) deg, pitch (-?[\d.]+) deg, yaw (-?[\d.]+) deg, lift (-?[\d.]+) mm", text)
+    assert m, text
+    return [D(float(m.group(i))) for i in (1, 2, 3)] + [float(m.group(4)) * 1e-3]
+
+
+def test_a_stopped_move_is_logged_and_reported_as_stopped_where_it_ended(cfg, caplog):
+    """The log and the status say "stopped" (not "arrived"), where the joint came to rest in
+    deg and mm (read back and compared with the planned pose of the status), and the move's
+    time counts from its start across the braking (the braking's own plan restarts at 0)."""
+    import logging
+    caplog.set_level(logging.INFO, logger="controller.runtime.loop")
+    ctl, dr = make(cfg)
+    pretension(ctl)
+    res = wait(ctl, ctl.submit(C.Move(roll_rad=D(15))))
+    planned = res.data["duration_s"]
+    ctl.run_cycles(150)
+    before = ctl.status().move["elapsed_s"]   # published every few cycles
+    assert before >= 130 * ctl.period_s
+    assert wait(ctl, ctl.submit(C.Stop())).ok
+    ctl.run_cycles(20)
+    assert ctl.status().move["elapsed_s"] > before           # not restarted by the braking plan
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    st = ctl.status()
+    mid = st.move["id"]
+    assert st.move["result"] == "stopped" and st.move["planned_s"] == planned
+    assert before < st.move["elapsed_s"] == st.move["duration_s"] < planned
+    assert not _logged(caplog, f"move {mid} arrived")
+    (line,) = _logged(caplog, f"move {mid} stopped at")
+    assert _deg_mm(line) == pytest.approx(list(st.pose_planned), abs=D(0.006))
+    assert "target roll 15.00 deg" in line and f"{planned:.2f} s planned" in line
+    assert st.state_reason.startswith(f"move {mid} stopped at roll ")
+    # an arrival says so, with where
+    assert wait(ctl, ctl.submit(C.Move(pitch_rad=D(4)))).ok
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    (line,) = _logged(caplog, f"move {mid + 1} arrived at")
+    assert _deg_mm(line) == pytest.approx(list(ctl.status().pose_planned), abs=D(0.006))
+    assert abs(_deg_mm(line)[1] - D(4)) < D(0.006)
+
+
+def test_a_retarget_logs_the_superseded_move_and_where_it_was(cfg, caplog):
+    import logging
+    caplog.set_level(logging.INFO, logger="controller.runtime.loop")
+    ctl, dr = make(cfg)
+    pretension(ctl)
+    first = wait(ctl, ctl.submit(C.Move(pitch_rad=D(8)))).data["move_id"]
+    ctl.run_cycles(100)
+    second = wait(ctl, ctl.submit(C.Move(pitch_rad=D(-4)))).data["move_id"]
+    (line,) = _logged(caplog, f"move {first} superseded by move {second} at ")
+    assert 0 < _deg_mm(line)[1] < D(8)
+    run_until(ctl, lambda: ctl.state.value == "READY")
+    assert not _logged(caplog, f"move {first} arrived") and _logged(caplog, f"move {second} arrived at ")
+
+
+def test_shutdown_mid_move_logs_the_move_as_stopped(cfg, caplog):
+    """SIGTERM during a move brakes it: the log says stopped, never arrived."""
+    import logging
+    import time as _t
+    caplog.set_level(logging.INFO, logger="controller.runtime.loop")
+    cfg = replace(cfg, control=replace(cfg.control, deadline_miss_limit=1000, max_stall_s=5.0))
+    drives = FakeDrives(cfg, model_from_joint(cfg.joint))
+    ctl = Controller(cfg, drives, realtime=False)
+    ctl.start()
+    try:
+        assert ctl.wait_state({"DISABLED", "FAULT"}, 5.0) == "DISABLED"
+        res = ctl.submit(C.Pretension()).wait(10.0)
+        assert res is not None and res.ok, res
+        res = ctl.submit(C.Move(roll_rad=D(15), speed=0.3)).wait(5.0)
+        assert res is not None and res.ok, res
+        _t.sleep(0.5)
+        assert ctl.status().state == "MOVING"
+    finally:
+        assert ctl.shutdown(5.0)
+    mid = res.data["move_id"]
+    assert not _logged(caplog, f"move {mid} arrived"), caplog.text
+    assert _logged(caplog, f"move {mid} stopped at roll "), caplog.text

@@ -24,7 +24,7 @@ from typing import Any
 from controller.cli import helptext
 from controller.cli.errors import CliError, error_object, in_unit, quantity, report
 from controller.cli.progress import call_with_progress, info_text
-from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_text, tensions_text
+from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_inline, pose_text, tensions_text
 from controller.control.commands import MOVE_BASE_RULE
 from controller.service import api
 from controller.service.client import BadSocketPath, Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
@@ -236,14 +236,13 @@ def _info(c: Client, args) -> int:
 _DOING = {"enable": "enabling the drives (CiA 402: shutdown, switch on, operation enabled), holding position",
           "disable": "stopping any motion, then disabling the drives",
           "pretension": "pretensioning: drives on, then every cable brought to the pretension at home",
-          "reset": "acknowledging the fault (CiA 402 fault reset), drives left disabled",
-          "stop": "jerk-limited stop"}
+          "reset": "acknowledging the fault (CiA 402 fault reset), drives left disabled"}
 
 
 def _simple(cmd: str, done_text: str) -> Callable[[Client, Any], int]:
     def body(c: Client, args) -> int:
         timeout = _TIMEOUT_S.get(cmd, args.timeout)
-        if args.json or cmd == "stop":
+        if args.json:
             res = c.call(cmd, {}, timeout_s=timeout)
         else:
             print(f"{cmd}: {_DOING[cmd]}", flush=True)
@@ -251,7 +250,7 @@ def _simple(cmd: str, done_text: str) -> Callable[[Client, Any], int]:
         if args.json:
             _print_json({"ok": True, "result": res})
         else:
-            print(done_text if done_text is not None else (res or {}).get("text", "stopped"))
+            print(done_text)
             if cmd == "pretension" and isinstance(res, dict) and res.get("tensions_n"):
                 print(f"tensions     {tensions_text(res['tensions_n'])}")
                 if res.get("lift_m") is not None:
@@ -304,11 +303,10 @@ def _move(c: Client, args) -> int:
            "state": st.get("state"), "pose_planned": st.get("pose_planned"),
            "pose_measured": st.get("pose_measured"), "tensions_planned_n": st.get("tensions_planned_n"),
            "tensions_measured_n": st.get("tensions_measured_n"), "active_fault": st.get("active_fault")}
+    why = None if ok else _not_arrived_text(move_id, result, st)
     if args.json:
         if not ok:
-            out_err = {"ok": False, "error": {"code": "failed", "message": f"move #{move_id} ended {result}, "
-                                              f"not arrived"}, "result": out}
-            _print_json(out_err)
+            _print_json({"ok": False, "error": {"code": "failed", "message": why}, "result": out})
         else:
             _print_json({"ok": True, "result": out})
     else:
@@ -320,8 +318,44 @@ def _move(c: Client, args) -> int:
         if st.get("active_fault"):
             print("FAULT " + fault_text(st["active_fault"]))
     if not ok:
-        sys.stderr.write(f"cdpsctl move: error: move #{move_id} ended {result}, not arrived\n")
+        sys.stderr.write(f"cdpsctl move: error: {why}\n")
     return EXIT_OK if ok else EXIT_FAILED
+
+
+def _not_arrived_text(move_id, result: str, st: dict) -> str:
+    """Why move ``move_id`` did not arrive, and where the joint is (its planned pose, at rest)."""
+    at = f" at {pose_inline(st.get('pose_planned'))}" if result in ("stopped", "fault") else ""
+    how = {"stopped": "was stopped (`cdpsctl stop`, disable or a daemon shutdown)",
+           "fault": "ended by a fault", "superseded": "was superseded by a newer move"}.get(result, f"ended {result}")
+    return f"move #{move_id} {how}{at}: not arrived at its target"
+
+
+def _stop(c: Client, args) -> int:
+    """Stop, and say where the stopped move came to rest (the braking takes a moment)."""
+    res = dict(c.call("stop", {}) or {})
+    mid = res.get("move_id")
+    st = None
+    if res.get("moving") and mid is not None:
+        end = time.monotonic() + args.timeout
+        while time.monotonic() < end:
+            st = c.call("status")
+            mv = st.get("move") or {}
+            if mv.get("id") != mid or not mv.get("active") or st.get("state") == "FAULT":
+                break
+            time.sleep(0.05)
+        mv = (st or {}).get("move") or {}
+        res.update(move=mv, state=st.get("state"), pose_planned=st.get("pose_planned"),
+                   pose_measured=st.get("pose_measured"))
+        if mv.get("id") == mid and not mv.get("active"):
+            res["text"] = (f"move #{mid} {mv.get('result')} at {pose_inline(st.get('pose_planned'))} after "
+                           f"{mv.get('elapsed_s') or 0.0:.2f} s; state {st.get('state')}")
+        else:
+            res["text"] = f"move #{mid} still braking after {args.timeout:g} s (--timeout); `cdpsctl status`"
+    if args.json:
+        _print_json({"ok": True, "result": res})
+    else:
+        print(res.get("text") or "stopped")
+    return EXIT_OK
 
 
 def _wait_move(c: Client, args, move_id, duration: float, t0: float) -> dict | None:
@@ -526,7 +560,7 @@ def register(subparsers, ranges: str = "") -> None:
                 _simple("pretension", "pretensioned: READY"),
                 "Enable the drives if needed, go to the home pose and trim every cable to the configured "
                 "pretension (joint.pretension); required before any move. Shows the state while it runs."))
-    _common(add("stop", "jerk-limited stop, hold position (daemon)", _simple("stop", None)))
+    _common(add("stop", "jerk-limited stop, hold position; says where the stopped move ended (daemon)", _stop))
     _common(add("reset", "acknowledge a fault: FAULT -> DISABLED (daemon)",
                 _simple("reset", "reset: DISABLED; run `cdpsctl pretension` before moving")))
 

@@ -8,8 +8,12 @@ import math
 import time
 from typing import Any
 
-__all__ = ["deg_text", "mm_text", "pose_text", "tensions_text", "fault_text", "format_status",
-           "ik_text", "fk_text", "workspace_text"]
+from controller.units import pose_text as pose_units_text
+
+_AXES = ("roll_rad", "pitch_rad", "yaw_rad", "lift_m")
+
+__all__ = ["pose_inline", "deg_text", "mm_text", "pose_text", "tensions_text", "fault_text", "format_status",
+           "ik_text", "fk_text", "workspace_text", "move_text"]
 
 
 def deg_text(x: Any) -> str:
@@ -25,6 +29,13 @@ def pose_text(p: dict | None) -> str:
         return "n/a"
     return (f"roll {deg_text(p.get('roll_rad'))} deg  pitch {deg_text(p.get('pitch_rad'))} deg  "
             f"yaw {deg_text(p.get('yaw_rad'))} deg  lift {mm_text(p.get('lift_m'))} mm")
+
+
+def pose_inline(p: dict | None) -> str:
+    """A pose of the API (SI) for a sentence: ``roll 5.839 deg, pitch 0.000 deg, ... mm``."""
+    if not p or any(p.get(k) is None for k in _AXES):
+        return "an unknown pose"
+    return pose_units_text([p[k] for k in _AXES], digits=3)
 
 
 def tensions_text(t: list | None) -> str:
@@ -49,6 +60,17 @@ def fault_text(f: dict) -> str:
             f"{(' (' + ', '.join(where) + ')') if where else ''}{pm}")
 
 
+def move_text(mv: dict) -> str:
+    """A move of the status: ``#4 active 1.20/3.70 s`` (time since it started / expected in
+    all), ``#4 stopped after 2.75 s (3.70 s planned)``, ``#3 arrived after 0.71 s``."""
+    el, dur = mv.get("elapsed_s") or 0.0, mv.get("duration_s") or 0.0
+    if mv.get("active"):
+        return f"#{mv.get('id')} active {el:.2f}/{dur:.2f} s"
+    planned = mv.get("planned_s")
+    tail = f" ({planned:.2f} s planned)" if isinstance(planned, (int, float)) and mv.get("result") != "arrived" else ""
+    return f"#{mv.get('id')} {mv.get('result') or 'ended'} after {el:.2f} s{tail}"
+
+
 def format_status(st: dict) -> str:
     """Human-readable status (SI values shown in deg, mm, N)."""
     lines = [f"state        {st.get('state')}" + (f"  ({st['state_reason']})" if st.get("state_reason") else ""),
@@ -58,9 +80,8 @@ def format_status(st: dict) -> str:
              f"tensions planned  {tensions_text(st.get('tensions_planned_n'))}",
              f"tensions measured {tensions_text(st.get('tensions_measured_n'))}"]
     mv = st.get("move") or {}
-    if mv.get("id") is not None:
-        lines.append(f"move         #{mv.get('id')} {'active' if mv.get('active') else (mv.get('result') or '')}"
-                     f"  {mv.get('elapsed_s') or 0:.2f}/{mv.get('duration_s') or 0:.2f} s")
+    if mv.get("id"):
+        lines.append("move         " + move_text(mv))
     drives = st.get("drives") or []
     if drives:
         lines.append("drives       " + "  ".join(

@@ -40,6 +40,7 @@ from controller.model.kinematics import Pose, jacobian
 from controller.model.statics import solve_statics
 from controller.runtime.accounting import ACCT_LEN, Accounting
 from controller.runtime.estimate import Estimator
+from controller.runtime.moves import Moves, move_view
 from controller.runtime.operations import Operations
 from controller.runtime.power import Power, PowerFailed, PowerReached
 from controller.runtime.recorder import Recorder
@@ -56,7 +57,7 @@ TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
 _NAN4 = (math.nan,) * 4
 
 
-class Controller(LoopShell, Operations):
+class Controller(LoopShell, Operations, Moves):
     """The control loop of one joint on a DriveSet. See the module docstring. The thread
     shell (runtime.shell) and the operator's commands and procedures (runtime.operations)
     are its other two parts."""
@@ -130,7 +131,7 @@ class Controller(LoopShell, Operations):
         self._job_seq = 0
         self._pending: MoveJob | None = None
         self._move = {"id": 0, "active": False, "owner": "", "result": None, "duration_s": 0.0,
-                      "elapsed_s": 0.0, "target": None}
+                      "planned_s": 0.0, "elapsed_s": 0.0, "target": None, "t0_s": 0.0}
         # thread
         self._thread: threading.Thread | None = None
         self._stop_evt = threading.Event()
@@ -477,46 +478,6 @@ class Controller(LoopShell, Operations):
                                         f"its {job.lead_s * 1e3:.0f} ms lead; the current move continues"))
         # else: wait for the switch cycle (_move_due)
 
-    def _start_move(self, job: MoveJob) -> None:
-        self._pending = None
-        res = job.result
-        if self.planner.state != job.start:
-            # a move executes exactly the trajectory that was validated, or none
-            return job.reply.resolve(C.refused("move refused: the planned state changed while the move "
-                                               "was checked (it was validated from another start); "
-                                               "send it again"))
-        # settle the answer first (a requester that gave up meanwhile cancels the move), make
-        # the move visible in the status, then wake the requester: whoever reads the status
-        # after an accepted move sees it MOVING, never the READY of before
-        if not job.reply.resolve(C.Result(True, "", {"move_id": job.job_id, "duration_s": res.duration_s,
-                                                     "target": pose_dict(res.target)}), deliver=False):
-            log.warning("move %s not started: its requester gave up waiting (%s)", job.job_id,
-                        job.reply.wait(0).error if job.reply.wait(0) else "answered")
-            return
-        self._begin_motion(res, job.speed)
-        self._move = {"id": job.job_id, "active": True, "owner": job.owner, "result": None,
-                      "duration_s": res.duration_s,
-                      "elapsed_s": 0.0, "target": pose_dict(res.target)}
-        self._event("move_start", f"move {job.job_id}")    # publishes the status
-        job.reply.deliver()
-
-    def _begin_motion(self, checked, speed: float) -> None:
-        """The one place a motion starts: a validated plan (validation.Checked) handed to the
-        planner, which executes exactly that trajectory."""
-        self.planner.follow(checked.plan, checked.target, speed)
-
-    def _motion_ended(self) -> None:
-        mv = self._move
-        if mv["active"]:
-            mv["active"] = False
-            if mv["result"] is None:
-                mv["result"] = "arrived"
-            mv["elapsed_s"] = self.planner.elapsed_s
-        if self.state is State.MOVING:
-            self._event("move_end", f"move {mv['id']} {mv['result']}")
-        if self._disable_after_stop:
-            self._do_disable("disable after stop")
-
     # ---------------------------------------------------------------- power
     def _request_power(self, target: str) -> None:
         self.power.request(target)
@@ -578,9 +539,7 @@ class Controller(LoopShell, Operations):
 
     # ================================================================== status
     def _make_status(self) -> Status:
-        mv = dict(self._move)
-        if mv["active"]:
-            mv["elapsed_s"] = self.planner.elapsed_s
+        mv = move_view(self._move, self._now, self.planner.duration_s - self.planner.elapsed_s)
         reason = self.state_reason
         if self._pt is not None and self.state is State.PRETENSIONING:
             reason = f"pretension: {self._pt.progress(self._now)}"     # its progress, as it goes

@@ -15,6 +15,7 @@ from controller.control.pretension import Failed, Finished, PlanApproach, Preten
 from controller.control.reset import FaultReset, ResetDone, ResetFailed, reset_deadline_s
 from controller.control.states import FaultClass, FaultRecord, Reaction, State, admit, fault_class, reaction
 from controller.runtime.validator import MoveJob
+from controller.units import pose_text
 
 __all__ = ["Operations"]
 
@@ -58,7 +59,8 @@ class Operations:
         text = ("stopping: braking along the move's path, then holding" if moving and self._follow else
                 "nothing moving: holding position" if self._follow else
                 f"nothing moving: the drives are not enabled (state {self.state.value})")
-        reply.resolve(C.Result(True, "", {"state": self.state.value, "moving": moving, "text": text}))
+        reply.resolve(C.Result(True, "", {"state": self.state.value, "moving": moving, "text": text,
+                                          "move_id": self._move["id"] if moving and self._move["active"] else None}))
 
     def _cmd_disable(self, cmd: C.Disable, reply: C.Reply, now: float) -> None:
         self._cancel_pending("cancelled by disable")
@@ -218,7 +220,7 @@ class Operations:
             if job is None or job.result is None or self.planner.mode != "idle" \
                     or self.planner.state != job.start:
                 return self._pretension_fail("the joint moved while its pretension move was checked")
-            log.info("pretension: moving to %s (%.2f s)", intent.target, job.result.duration_s)
+            log.info("pretension: moving to %s (%.2f s)", pose_text(intent.target), job.result.duration_s)
             self._begin_motion(job.result, 1.0)
         elif isinstance(intent, Finished):
             self.pretensioned = True

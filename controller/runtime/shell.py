@@ -157,5 +157,7 @@ class LoopShell:
             self._pretension_fail("shutdown requested")
         if self.planner.mode != "idle":
             self.planner.stop()
+            if self._move["active"] and self._move["result"] is None:
+                self._move["result"] = "stopped"   # by the shutdown: braked, not arrived
         self._disable_after_stop = True
 
