@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from unit_text import unitless
 
 from controller.service.client import Client, ClientError
 
@@ -26,6 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def _env(sock: Path) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in ("CDPS_CONFIG",)}
     env["CDPS_SOCKET"] = str(sock)
+    env["STATE_DIRECTORY"] = str(sock.parent / "state")   # post-mortems, calibration: the test's own
     return env
 
 
@@ -33,6 +35,10 @@ def cli(env, *argv, timeout=90):
     p = subprocess.run([sys.executable, "-m", "controller.cli.offline", *argv], capture_output=True, text=True,
                        env=env, cwd=env.get("_CWD", ROOT), timeout=timeout)
     assert "Traceback" not in p.stderr and "Traceback" not in p.stdout, (argv, p.stderr)
+    if "--help" not in argv and argv[:1] not in (("urdf",), ("completion",)):
+        # the units rule (tests/unit_text.py) on every text a person reads: stdout unless it is JSON
+        bad = unitless(p.stderr if "--json" in argv else p.stdout + p.stderr)
+        assert not bad, (argv, bad)
     return p
 
 
@@ -77,6 +83,11 @@ OFFLINE = [
     (2, ["plot", "missing.csv", "--out", "x.png"]),
     (2, ["plot", "missing.csv", "--out", "x.txt"]),
     (2, ["mcap", "missing.csv", "--out", "x.mcap"]),
+    (2, ["calibrate", "--poses", "3"]),
+    (2, ["calibrate", "--plan", "missing.yaml"]),
+    (2, ["calibrate", "--show", "--revert"]),
+    (2, ["calibrate", "--config", "missing.yaml"]),
+    (3, ["calibrate", "--poses", "4"]),                # good input, no daemon
     (2, ["nonsense"]),
     (2, []),
 ]
@@ -216,6 +227,8 @@ def test_online_walk(daemon):
     step(env, 0, "sim", "clear")
     p, _ = step(env, 0, "reset", json_too=False)
     assert "reset:" in p.stdout
+    p, objs = step(env, 1, "calibrate", "--poses", "4")          # not READY: refused, nothing moves
+    assert "pretension" in p.stderr and objs[-1]["error"]["code"] == "refused"
     for cmd in ("enable", "stop", "disable"):
         step(env, 0, cmd)
     # socket errors
@@ -226,6 +239,9 @@ def test_online_walk(daemon):
     step(env, 3, "status", "--socket", str(d / "none.sock"))
     step(env, 2, "status", "--timeout", "0")
     step(env, 0, "status", "--timeout", "5s")
+    # the daemon's log follows the units rule too (its messages, after "time LEVEL logger:")
+    log = [line.split(": ", 1)[-1] for line in (d / "cdpsd.log").read_text().splitlines()]
+    assert len(log) > 20 and not unitless("\n".join(log)), unitless("\n".join(log))
 
 
 # ----------------------------------------------------------------------------- daemon edges
@@ -302,3 +318,66 @@ def test_idle_sim_without_realtime_under_cpu_load_stays_out_of_fault(tmp_path):
     text = (tmp_path / "cdpsd.log").read_text()
     assert "real time: no real-time settings" in text and "desktop timing bounds" in text
     assert "control.deadline_miss_limit off (misses counted)" in text
+
+
+# ----------------------------------------------------------------------------- calibrate, offline
+def _config_with(tmp_path, **calibration) -> Path:
+    import yaml
+
+    from controller.config import DEFAULT_CONFIG_PATH
+    raw = yaml.safe_load(DEFAULT_CONFIG_PATH.read_text())
+    raw["drives"]["units"]["eds"] = str(DEFAULT_CONFIG_PATH.parent / raw["drives"]["units"]["eds"])
+    raw["calibration"].update(calibration)
+    p = tmp_path / "joint.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    return p
+
+
+def test_calibrate_show_revert_plan_and_apply_follow_the_contract(tmp_path):
+    env = _env(tmp_path / "none.sock")
+    env["_CWD"] = str(tmp_path)
+    cal = tmp_path / "state" / "calibration.yaml"
+    p, objs = step(env, 0, "calibrate", "--show")
+    assert "no calibration file" in p.stdout
+    assert objs == [{"ok": True, "result": {"calibration": None, "file": str(cal)}}]
+    # a file that is no calibration: refused naming the key, and nothing is changed
+    cal.parent.mkdir()
+    cal.write_text("format: something else\n")
+    p, objs = step(env, 2, "calibrate", "--show")
+    assert "calibration.file" in p.stderr and objs[-1]["error"]["option"] == "--show"
+    p, objs = step(env, 2, "calibrate", "--poses", "4")   # cdpsd would refuse it too: said before connecting
+    assert "calibration.file" in p.stderr and "--revert" in p.stderr and cal.exists()
+    p, _ = step(env, 0, "calibrate", "--revert", json_too=False)
+    assert "removed" in p.stdout and not cal.exists() and cal.with_name("calibration.yaml.reverted").exists()
+    # a plan without a lift, a pose without a unit
+    plan = tmp_path / "plan.yaml"
+    for text in ("- {roll: 5 deg}\n", "- {roll: 5, lift: 48 mm}\n", "[]\n"):
+        plan.write_text(text)
+        p, objs = step(env, 2, "calibrate", "--plan", str(plan))
+        assert "--plan" in p.stderr and objs[-1]["error"]["option"] == "--plan"
+    # --apply where the configuration has no calibration file: refused before any motion
+    cfg = _config_with(tmp_path, file="none")
+    p, objs = step(env, 2, "calibrate", "--apply", "--config", str(cfg))
+    assert "calibration.file" in p.stderr and objs[-1]["error"]["option"] == "--apply"
+
+
+def test_units_check_fails_when_a_unit_is_removed(tmp_path):
+    """The units check is live: every unit of real outputs (ik's table, a status), removed one
+    at a time, is found missing."""
+    import re
+
+    from controller.cli.text import format_status
+    env = _env(tmp_path / "none.sock")
+    outputs = [cli(env, "ik", "--roll", "5deg").stdout, cli(env, "fk", "--lengths", "144.7mm,144.7mm,144.7mm,144.7mm").stdout,
+               format_status({"state": "READY", "state_reason": "move 3 stopped", "pose_planned": {
+                   "roll_rad": 0.1, "pitch_rad": 0.0, "yaw_rad": 0.0, "lift_m": 0.05}, "tensions_measured_n": [23.5] * 4,
+                   "move": {"id": 3, "active": False, "result": "stopped", "elapsed_s": 1.2, "planned_s": 3.0},
+                   "cycle": {"rate_hz": 500.0, "misses_total": 2, "lateness_p99_s": 1e-5, "compute_p99_s": 2e-4}})]
+    n = 0
+    for out in outputs:
+        assert not unitless(out), out
+        for m in re.finditer(r"(?<=[\d ])(deg|mm|N|N\*m|Hz|us|s|nm)\b", out):
+            cut = out[:m.start()] + out[m.end():]
+            assert unitless(cut), ("not caught", m.group(0), cut)
+            n += 1
+    assert n > 25, n   # units of real outputs, each found missing when removed

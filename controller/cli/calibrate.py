@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -25,7 +24,8 @@ import yaml
 
 from controller.control.calibration import Sample, approach_signs, default_plan, fit, param_specs
 from controller.model.kinematics import Pose
-from controller.service.codes import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+from controller.service.codes import EXIT_OK
+from controller.units import pose_text
 
 __all__ = ["register", "run_excitation", "settle", "ClientPort", "read_plan", "calibrate"]
 
@@ -166,12 +166,12 @@ def read_plan(path: str, approach_m: float = 0.003) -> list[tuple[Pose, Pose, Po
     out = []
     for i, item in enumerate(data):
         if not isinstance(item, dict) or set(item) - {"roll", "pitch", "yaw", "lift"} or "lift" not in item:
-            raise ValueError(f"--plan {path}: pose [{i}]: keys roll, pitch, yaw (angles) and lift (a length)")
+            raise ValueError(f"--plan {path}: pose {i + 1}: keys roll, pitch, yaw (angles) and lift (a length)")
         try:
             v = [parse_quantity(item.get(k, "0 deg"), "angle") for k in ("roll", "pitch", "yaw")]
             lift = parse_quantity(item["lift"], "length")
         except UnitError as e:
-            raise ValueError(f"--plan {path}: pose [{i}]: {e}") from None
+            raise ValueError(f"--plan {path}: pose {i + 1}: {e}") from None
         out.append((Pose(*v, lift), Pose(*v, lift + approach_m), Pose(*v, lift - approach_m)))
     return out
 
@@ -202,7 +202,7 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True) -> dict:
         if p["name"] in base:
             p["value"] += base[p["name"]]
             p["prior"] += base[p["name"]]
-    summary.update(poses={"count": len(plan), "measured": len({tuple(s.pose) for s in samples}),
+    summary.update(poses={"count": len(plan), "measured": len(plan) - len(refused),
                           "samples": len(samples), "refused": refused},
                    runtime_s={"excitation": t1 - t0, "fit": time.monotonic() - t1})
     summary["samples"] = [s.to_dict() for s in samples]
@@ -215,30 +215,49 @@ def _cal_path(cfg) -> Path | None:
 
 
 def _body(args) -> int:
+    """Every outcome through the one error shape and exit code contract (controller.cli.errors:
+    a CliError is reported by cdpsctl's main, or by online._run inside the daemon session)."""
     from controller.calibration_file import calibration_document, load_applied, read_calibration, write_calibration
+    from controller.cli.errors import CliError
     from controller.cli.online import _run
     from controller.config import ConfigError, load_config_from
     try:
         cfg = load_config_from(args.config)
-        path = _cal_path(cfg)
-        if args.show or args.revert:
-            if path is None or not path.exists():
-                _emit(args, {"calibration": None, "file": None if path is None else str(path)},
-                      "no calibration file" + (f" ({path})" if path else " (calibration.file: none)"))
-                return EXIT_OK
-            if args.revert:
-                path.rename(path.with_name(path.name + ".reverted"))
-                _emit(args, {"reverted": str(path)}, f"calibration {path} removed (kept as "
-                      f"{path.name}.reverted); restart cdpsd to run on the configuration alone")
-                return EXIT_OK
-            doc = read_calibration(path)
-            _emit(args, {k: doc[k] for k in doc if k != "samples"}, _show_text(path, doc))
+    except ConfigError as e:
+        raise CliError(f"bad configuration: {e}", option="--config") from None
+    path = _cal_path(cfg)
+    if args.show or args.revert:
+        if path is None or not path.exists():
+            _emit(args, {"calibration": None, "file": None if path is None else str(path)},
+                  "no calibration file" + (f" ({path})" if path else " (calibration.file: none)"))
             return EXIT_OK
+        if args.revert:
+            try:
+                path.rename(path.with_name(path.name + ".reverted"))
+            except OSError as e:
+                raise CliError(f"--revert: cannot rename {path} ({e.strerror})", code="failed",
+                               option="--revert") from None
+            _emit(args, {"reverted": str(path)}, f"calibration {path} removed (kept as "
+                  f"{path.name}.reverted); restart cdpsd to run on the configuration alone")
+            return EXIT_OK
+        try:
+            doc = read_calibration(path)
+        except ConfigError as e:
+            raise CliError(f"--show: {e}", option="--show") from None
+        _emit(args, {k: doc[k] for k in doc if k != "samples"}, _show_text(path, doc))
+        return EXIT_OK
+    if args.apply and path is None:
+        raise CliError("--apply: the configuration has no calibration file (calibration.file: none); set "
+                       "calibration.file to write one", option="--apply")
+    try:
         cfg = load_applied(cfg)
+    except ConfigError as e:
+        raise CliError(f"the applied calibration is refused: {e} (`cdpsctl calibrate --revert` removes it)",
+                       option="--config") from None
+    try:
         plan = read_plan(args.plan) if args.plan else None
-    except (ConfigError, ValueError) as e:
-        sys.stderr.write(f"cdpsctl calibrate: error: {e}\n")
-        return EXIT_USAGE
+    except ValueError as e:
+        raise CliError(str(e), option="--plan") from None
     from controller.config import model_from_joint
     if plan is None:
         lim = cfg.limits
@@ -248,18 +267,20 @@ def _body(args) -> int:
     def body(c, a) -> int:
         st = c.call("status")
         if st.get("state") != "READY":
-            sys.stderr.write(f"cdpsctl calibrate: refused: the joint is {st.get('state')}; "
-                             "run `cdpsctl pretension` first\n")
-            return EXIT_FAILED
+            raise CliError(f"calibrate refused in {st.get('state')}: the joint must be READY; run "
+                           "`cdpsctl pretension` first", code="refused")
         log = None if a.json else (lambda s: print(s, flush=True))
         try:
             report = calibrate(ClientPort(c), cfg, plan=plan, log=log, per_cable_ea=not a.common_ea)
         except RuntimeError as e:
-            sys.stderr.write(f"cdpsctl calibrate: failed: {e}\n")
-            return EXIT_FAILED
-        if a.apply and path is not None:
+            raise CliError(f"calibrate failed: {e}", code="failed") from None
+        if a.apply:
             doc = calibration_document(cfg, report, report["samples"], {"poses": len(plan)})
-            write_calibration(path, doc)
+            try:
+                write_calibration(path, doc)
+            except OSError as e:
+                raise CliError(f"--apply: cannot write {path} ({e.strerror})", code="failed",
+                               option="--apply") from None
             report["applied"] = str(path)
         out = {k: v for k, v in report.items() if k != "samples" or a.json}
         _emit(a, out, _report_text(report))
@@ -270,7 +291,7 @@ def _body(args) -> int:
 def _emit(args, obj: dict, text: str) -> None:
     if args.json:
         from controller.service import api
-        print(json.dumps(api.jsonable(obj)), flush=True)
+        print(json.dumps(api.jsonable({"ok": True, "result": obj})), flush=True)
     else:
         print(text)
 
@@ -283,15 +304,20 @@ def _show_text(path, doc) -> str:
     return "\n".join(lines)
 
 
+# SI unit of a fitted parameter -> (the unit it is printed in, factor); "1": a ratio, no unit
+_SHOWN = {"m": ("mm", 1e3), "N/m": ("N/mm", 1e-3), "1": ("", 1.0)}
+
+
 def _report_text(r: dict) -> str:
     lines = [f"poses {r['poses']['measured']}/{r['poses']['count']} ({r['poses']['samples']} samples), "
              f"residual before max {r['residual_before_n']['max']:.3f} N rms {r['residual_before_n']['rms']:.3f} N, "
              f"after max {r['residual_after_n']['max']:.3f} N rms {r['residual_after_n']['rms']:.3f} N"]
     for p in r["parameters"]:
-        s = "fixed: " + p["reason"] if p["fixed"] else f"+- {p['sigma']:.4g}"
-        lines.append(f"  {p['name']:22s} {p['value']:14.6g} {p['unit']:4s} {s}")
+        unit, f = _SHOWN.get(p["unit"], (p["unit"], 1.0))
+        s = "fixed: " + p["reason"] if p["fixed"] else f"+- {p['sigma'] * f:.4g} {unit}".rstrip()
+        lines.append(f"  {p['name']:22s} {p['value'] * f:14.6g} {unit:4s} {s}")
     for x in r["poses"]["refused"]:
-        lines.append(f"  skipped pose {x['pose']}: {x['reason']}")
+        lines.append(f"  skipped pose {pose_text(x['pose'])}: {x['reason']}")
     if r.get("applied"):
         lines.append(f"written to {r['applied']}; restart cdpsd to apply it")
     return "\n".join(lines)
@@ -303,7 +329,7 @@ def _poses(text: str) -> int:
     except ValueError:
         n = 0
     if not 4 <= n <= 500:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number of poses in 4..500")
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number: 4..500 poses")
     return n
 
 
@@ -317,9 +343,10 @@ def register(subparsers) -> None:
     p.add_argument("--poses", type=_poses, default=DEFAULT_POSES,
                    help=f"poses of the default plan (default {DEFAULT_POSES})")
     p.add_argument("--plan", metavar="FILE", help="YAML list of poses {roll, pitch, yaw, lift} with units")
-    p.add_argument("--apply", action="store_true", help="write the calibration file cdpsd applies at start")
-    p.add_argument("--show", action="store_true", help="print the calibration file")
-    p.add_argument("--revert", action="store_true", help="remove the calibration file")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--apply", action="store_true", help="write the calibration file cdpsd applies at start")
+    g.add_argument("--show", action="store_true", help="print the calibration file (offline)")
+    g.add_argument("--revert", action="store_true", help="remove the calibration file (offline)")
     p.add_argument("--common-ea", action="store_true", help="one E*A for all cables (default: per cable)")
     _common(p)
     p.set_defaults(func=_body)

@@ -166,7 +166,7 @@ def _lengths(text: str) -> list[float]:
     if len(parts) != 4:
         raise argparse.ArgumentTypeError(
             "expected four comma-separated lengths with units (e.g. 144.7mm,144.7mm,144.7mm,144.7mm), "
-            f"got {len(parts)}")
+            f"got {len(parts)} value{'s' if len(parts) != 1 else ''}")
     out = []
     for i, p in enumerate(parts):
         try:

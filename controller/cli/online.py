@@ -49,8 +49,8 @@ def _q(*dims: str) -> Callable[[str], float]:
     return quantity(*dims)
 
 
-_SPEED_TEXT = ("expected a fraction in (0, 1] or a percentage in (0, 100] % of the configured "
-               "velocity/acceleration/jerk limits")
+_SPEED_TEXT = ("expected a percentage of the configured velocity/acceleration/jerk limits in (0, 100] % "
+               "(e.g. 50%), or the same as a fraction 0.5")
 
 
 def _fraction(text: str) -> float:
@@ -80,15 +80,18 @@ def _positive_seconds(text: str) -> float:
     return x
 
 
-def _bounded(kind, lo, hi):
+def _bounded(kind, lo, hi, unit: str, what: str = ""):
+    """argparse type: an int or float in lo..hi; ``unit`` (Hz) or what it counts (faults),
+    ``what`` what it is (a node id), for the message."""
     def parse(text: str):
+        rng = f"{what + ' ' if what else ''}{lo:g}..{hi:g} {unit}".strip()
         try:
             x = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: expected {'an integer' if kind is int else 'a number'} "
-                                             f"in {lo:g}..{hi:g}") from None
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {'a whole number' if kind is int else 'a number'}: "
+                                             f"{rng}") from None
         if not (lo <= x <= hi):  # NaN fails too
-            raise argparse.ArgumentTypeError(f"{text!r}: expected a value in {lo:g}..{hi:g}")
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {rng}")
         return x
     parse.__name__ = f"{kind.__name__} in {lo:g}..{hi:g}"
     return parse
@@ -433,7 +436,7 @@ def _watch(c: Client, args) -> int:
         else:
             pm = st.get("pose_measured") or {}
             print(f"{time.strftime('%H:%M:%S')} {st.get('state', '?'):13s} "
-                  f"roll {deg_text(pm.get('roll_rad'))} pitch {deg_text(pm.get('pitch_rad'))} "
+                  f"roll {deg_text(pm.get('roll_rad'))} deg pitch {deg_text(pm.get('pitch_rad'))} deg "
                   f"yaw {deg_text(pm.get('yaw_rad'))} deg lift {mm_text(pm.get('lift_m'))} mm | "
                   f"T {tensions_text(st.get('tensions_measured_n'))}", flush=True)
         nxt += period
@@ -581,13 +584,14 @@ def register(subparsers, ranges: str = "") -> None:
     _common(p)
 
     p = add("faults", "the fault history (daemon)", _faults)
-    p.add_argument("--limit", type=_bounded(int, 1, 1000), default=100, help="newest N faults (1..1000, default 100)")
+    p.add_argument("--limit", type=_bounded(int, 1, 1000, "faults"), default=100,
+                   help="newest N faults (1..1000, default 100)")
     _common(p)
 
     p = add("watch", "live status lines (daemon); Ctrl-C ends", _watch)
-    p.add_argument("--rate", type=_bounded(float, 0.1, 50.0), default=5.0,
+    p.add_argument("--rate", type=_bounded(float, 0.1, 50.0, "Hz"), default=5.0,
                    help="lines per second, 0.1..50 (default 5; a rate, in Hz)")
-    p.add_argument("--count", type=_bounded(int, 1, 10**9), help="stop after N lines (default: until Ctrl-C)")
+    p.add_argument("--count", type=_bounded(int, 1, 10**9, "lines"), help="stop after N lines (default: until Ctrl-C)")
     _common(p)
 
     p = add("record", "write the last N seconds of telemetry to FILE (CSV or MCAP; daemon)", _record,
@@ -618,7 +622,7 @@ def register(subparsers, ranges: str = "") -> None:
                       "tpdo_stop, garbage, silent; the daemon names its list when refused).",
                       epilog=helptext.epilog(online=True))
     q.add_argument("fault", metavar="FAULT", help="a fault of the simulator; a wrong name is refused with the list")
-    q.add_argument("--drive", type=_bounded(int, 1, 127),
+    q.add_argument("--drive", type=_bounded(int, 1, 127, "", "node id"),
                    help="node id of the drive, 1..127 (default configuration: 1..4 = cable 1..4); omitted: every drive")
     q.add_argument("--value", type=_sim_value, help="fault parameter: a spike's force (e.g. 30N) or an EMCY "
                                                     "error code (e.g. 0x8611)")

@@ -142,7 +142,7 @@ def workspace_text(yaw_rad: float, lift_text: str, fraction: float, grid: int, c
     """The summary of ``cdpsctl workspace``: feasible fraction and the count per reason."""
     lines = [f"workspace at yaw {math.degrees(yaw_rad):g} deg, {lift_text}: "
              f"{fraction*100:.1f} % of a {grid}x{grid} grid feasible"]
-    lines += [f"  {k:24s} {v}" for k, v in counts.items() if v]
+    lines += [f"  {k:24s} {v} points" for k, v in counts.items() if v]
     if plot:
         lines.append(f"plot written to {plot}")
     return "\n".join(lines)
