@@ -125,13 +125,32 @@ def test_help_of_every_command_has_ranges_exit_codes_and_option_help(tmp_path):
 
 
 # ----------------------------------------------------------------------------- online
+def _config_with(tmp_path, name: str = "joint.yaml", **sections) -> Path:
+    """The packaged configuration with ``sections`` ({key: value} per top-level section) changed."""
+    import yaml
+
+    from controller.config import DEFAULT_CONFIG_PATH
+    raw = yaml.safe_load(DEFAULT_CONFIG_PATH.read_text())
+    raw["drives"]["units"]["eds"] = str(DEFAULT_CONFIG_PATH.parent / raw["drives"]["units"]["eds"])
+    for sec, keys in sections.items():
+        raw[sec].update(keys)
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(raw))
+    return p
+
+
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory):
     d = tmp_path_factory.mktemp("walk")
     sock = d / "cdpsd.sock"
     env = _env(sock)
     log = open(d / "cdpsd.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "controller.daemon", "--sim", "--socket", str(sock)],
+    # without real-time settings (as on a desktop): cdpsd --sim's desktop timing bounds then hold on a
+    # loaded test host whatever this process may do (as root, SCHED_FIFO would keep the 20 ms max_stall)
+    cfg = _config_with(d, "desktop.yaml", control={"realtime": {"sched_fifo_priority": 0, "lock_memory": False,
+                                                                "cpus": [], "cpu_wakeup_latency": "off"}})
+    proc = subprocess.Popen([sys.executable, "-m", "controller.daemon", "--sim", "--config", str(cfg), "--socket",
+                             str(sock)],
                             stdout=log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
     end = time.monotonic() + 60
     state = None
@@ -183,8 +202,9 @@ def test_online_walk(daemon):
     p, objs = step(env, 0, "move", "--roll", "0deg", "--speed", "50%", "--wait")
     assert objs[-1]["result"]["outcome"] == "arrived"
     # a stopped move: `stop` says it was stopped and where it ended (deg, mm); so does the log
-    for target, as_json in (("10deg", False), ("-10deg", True)):
-        p, _ = step(env, 0, "move", "--roll", target, "--speed", "10%", json_too=False)
+    for target, as_json in ((10.0, False), (-10.0, True)):
+        start = math.degrees(json.loads(cli(env, "status", "--json").stdout)["pose_planned"]["roll_rad"])
+        p, _ = step(env, 0, "move", "--roll", f"{target:g}deg", "--speed", "10%", json_too=False)
         mid = int(re.search(r"move #(\d+) started", p.stdout).group(1))
         p = cli(env, "stop", *(["--json"] if as_json else []))
         assert p.returncode == 0, p.stderr
@@ -197,7 +217,8 @@ def test_online_walk(daemon):
                           rf"lift [\d.]+ mm after [\d.]+ s; state READY", p.stdout)
             assert m, p.stdout
             roll = float(m.group(1))
-        assert 0.5 < abs(roll) < 9.5, roll   # short of the target (a 10 % speed move takes seconds)
+        # on the way, short of the target (a move at 10 % speed takes seconds)
+        assert min(start, target) < roll < max(start, target) and abs(roll - target) > 0.5, (start, roll)
         log = (d / "cdpsd.log").read_text()
         assert f"move {mid} stopped at roll " in log and f"move {mid} arrived" not in log, log[-2000:]
     # record
@@ -321,18 +342,6 @@ def test_idle_sim_without_realtime_under_cpu_load_stays_out_of_fault(tmp_path):
 
 
 # ----------------------------------------------------------------------------- calibrate, offline
-def _config_with(tmp_path, **calibration) -> Path:
-    import yaml
-
-    from controller.config import DEFAULT_CONFIG_PATH
-    raw = yaml.safe_load(DEFAULT_CONFIG_PATH.read_text())
-    raw["drives"]["units"]["eds"] = str(DEFAULT_CONFIG_PATH.parent / raw["drives"]["units"]["eds"])
-    raw["calibration"].update(calibration)
-    p = tmp_path / "joint.yaml"
-    p.write_text(yaml.safe_dump(raw))
-    return p
-
-
 def test_calibrate_show_revert_plan_and_apply_follow_the_contract(tmp_path):
     env = _env(tmp_path / "none.sock")
     env["_CWD"] = str(tmp_path)
@@ -356,7 +365,7 @@ def test_calibrate_show_revert_plan_and_apply_follow_the_contract(tmp_path):
         p, objs = step(env, 2, "calibrate", "--plan", str(plan))
         assert "--plan" in p.stderr and objs[-1]["error"]["option"] == "--plan"
     # --apply where the configuration has no calibration file: refused before any motion
-    cfg = _config_with(tmp_path, file="none")
+    cfg = _config_with(tmp_path, calibration={"file": "none"})
     p, objs = step(env, 2, "calibrate", "--apply", "--config", str(cfg))
     assert "calibration.file" in p.stderr and objs[-1]["error"]["option"] == "--apply"
 
