@@ -263,6 +263,7 @@ def test_online_walk(daemon):
     # the daemon's log follows the units rule too (its messages, after "time LEVEL logger:")
     log = [line.split(": ", 1)[-1] for line in (d / "cdpsd.log").read_text().splitlines()]
     assert len(log) > 20 and not unitless("\n".join(log)), unitless("\n".join(log))
+    assert not [line for line in log if "drive None" in line or "node None" in line]
 
 
 # ----------------------------------------------------------------------------- daemon edges
