@@ -124,6 +124,8 @@ interlocks:
   tpdo_timeout_cycles: 3           # consecutive missing TPDOs of a drive -> fault
   fk_residual: 0.1 mm              # forward kinematics residual above this -> fault
   stability_check: true            # planned moves: elastic equilibrium must be stable along the move
+  plausibility_warn: 0.5 N         # at rest: measured tension minus the statics of the measured pose -> warning
+  plausibility_fault: 2 N          # ... -> soft fault (the same sign on every cable: a zero or spring error)
 
 telemetry:
   ring: 60 s                       # every cycle kept this long in memory

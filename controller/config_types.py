@@ -199,7 +199,8 @@ class TrajectoryConfig:
 class InterlocksConfig:
     """Interlock thresholds (SI): pretension tolerance (N), time limit (s), largest per-cable
     trim (m) and settle time (s); following error (m of cable); TPDO timeout (cycles); FK
-    residual (m); stability check of planned moves on/off."""
+    residual (m); stability check of planned moves on/off; at rest, the measured tensions'
+    largest excess over the statics of the measured pose (N) that is a warning / a fault."""
 
     pretension_tolerance_n: float = 1.0
     pretension_timeout_s: float = 10.0
@@ -209,6 +210,8 @@ class InterlocksConfig:
     tpdo_timeout_cycles: int = 3
     fk_residual_m: float = 1e-4
     stability_check: bool = True
+    plausibility_warn_n: float = 0.5
+    plausibility_fault_n: float = 2.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -271,6 +271,7 @@ def run(argv: list[str] | None = None) -> int:
         if args.sim:
             sim, sim_faults = build_sim(cfg, truth)
         drives = Cia402Master(master_settings(cfg), 1.0 / cfg.control.rate_hz)
+        set_drive_limits(drives, cfg)
         if sim is not None:  # the loop steps the simulated drives through the DriveSet port
             from drivers.sim.stepped import SteppedDrives
             drives = SteppedDrives(drives, sim.network)
@@ -293,16 +294,21 @@ def run(argv: list[str] | None = None) -> int:
         _say_realtime(ctl, args.sim)
         if state == "FAULT":
             af = ctl.status().to_dict().get("active_fault") or {}
-            log.error("start-up fault: %s (the daemon keeps serving; `cdpsctl status`)", af.get("cause"))
+            log.error("start-up fault: %s (the daemon keeps serving: `cdpsctl status`, `faults`; `cdpsctl reset` "
+                      "retries the start-up)", af.get("cause"))
         elif state == "DISABLED":
             log.info("state DISABLED: drives connected, powered off; `cdpsctl pretension` to start")
             watchdog = sdnotify.ready(lambda: ctl.ring.count)  # systemd: READY=1, loop-fed WatchdogSec
+        notified = state == "DISABLED"
         # 4. wait for a signal (or the loop thread dying)
         while not stop.event.wait(0.5):
             if not ctl.alive():
                 log.error("the control loop thread ended unexpectedly; shutting down")
                 loop_died = True
                 break
+            if not notified and ctl.state.value == "DISABLED":   # a reset after a start-up fault
+                log.info("state DISABLED: drives connected after a reset")
+                watchdog, notified = sdnotify.ready(lambda: ctl.ring.count), True
     except (ServerError, DriveError, ConfigError) as e:
         log.error("%s", e)
         _stop_ros(ros_bridge)
@@ -320,6 +326,19 @@ def run(argv: list[str] | None = None) -> int:
     ok = _cleanup(server, ctl, drives, sim)
     log.info("cdpsd stopped%s", "" if ok else " (the loop did not end in time)")
     return EXIT_OK if ok and not loop_died else EXIT_FAILED
+
+
+def set_drive_limits(master, cfg: Config):
+    """Defence in depth: the workspace's rest-length range per cable (plus trims) and the tension
+    ceiling, given to the master before start-up, which writes them as 0x607D / 0x6072 and reads
+    them back (controller.control.drive_limits). Returns the DriveLimits."""
+    from controller.config import model_from_joint
+    from controller.control.drive_limits import limits_of_config
+    lim = limits_of_config(model_from_joint(cfg.joint), cfg)
+    master.set_drive_limits(lim.rest_ranges_m, lim.max_tension_n)
+    log.info("drive limits: rest lengths %s mm, max tension %g N (0x607D, 0x6072)",
+             ", ".join(f"{lo * 1e3:.1f}..{hi * 1e3:.1f}" for lo, hi in lim.rest_ranges_m), lim.max_tension_n)
+    return lim
 
 
 def _say_realtime(ctl, sim: bool) -> None:

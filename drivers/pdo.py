@@ -12,7 +12,10 @@ Torques on the wire (torque offset 0x60B2, torque actual 0x6077) are motor torqu
 of the rated torque 0x6076, positive toward increasing counts (CiA 402). Inside the controller a
 torque is a *holding* torque: positive = pulling the cable in. A taut cable pulls its drum
 toward paying out, which is increasing counts for direction 1, so (one rule, DriveScale.wire_sign):
-    wire torque = -direction * holding torque;   holding torque (N*m) = tension (N) * r_drum / gear_ratio.
+    wire torque = -direction * torque_polarity * holding torque
+    holding torque (N*m) = tension (N) * r_drum / gear_ratio
+torque_polarity is +1 for a drive that follows CiA 402 and -1 (drives.nodes[i].torque_polarity)
+for one wired the other way round.
 """
 from __future__ import annotations
 
@@ -82,7 +85,9 @@ class SetpointError(ValueError):
 class DriveScale:
     """Conversions of one drive: counts <-> rest length (m), per mille <-> N*m and N.
 
-    direction: +1 | -1; gear_ratio: motor rev per drum rev; rated_torque_nm: 0x6076 at the motor.
+    direction: +1 | -1; gear_ratio: motor rev per drum rev; rated_torque_nm: 0x6076 at the motor;
+    torque_polarity: +1 a drive whose torque objects follow CiA 402 (+ toward increasing counts),
+    -1 one wired the other way round (its 0x6077 / 0x60B2 are + toward decreasing counts).
     """
 
     node_id: int
@@ -92,6 +97,7 @@ class DriveScale:
     drum_radius_m: float
     zero_length_m: float
     rated_torque_nm: float
+    torque_polarity: int = 1
 
     @property
     def counts_per_m(self) -> float:
@@ -121,9 +127,10 @@ class DriveScale:
 
     @property
     def wire_sign(self) -> int:
-        """Sign from a holding torque (+ pulls the cable in) to the CiA 402 motor torque on the
-        wire (+ toward increasing counts): -direction, since paying out is +direction counts."""
-        return -self.direction
+        """Sign from a holding torque (+ pulls the cable in) to the motor torque on the wire:
+        -direction for a CiA 402 drive (+ toward increasing counts, and paying out is +direction
+        counts), times torque_polarity for a drive wired the other way round."""
+        return -self.direction * self.torque_polarity
 
     def permille_from_torque(self, torque_nm: float) -> int:
         """Torque offset 0x60B2 (per mille of rated torque, CiA 402 sign) for a holding torque

@@ -16,9 +16,11 @@ _chan = itertools.count()
 
 
 @contextmanager
-def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0, truth_file=None):
+def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0, truth_file=None, profile=None,
+                   prepare=None):
     """Yield (ctl, sim, master, cfg) connected and DISABLED, on a fresh virtual channel; the
-    simulated joint is ``cfg``'s, overlaid by ``truth_file`` if given."""
+    simulated joint is ``cfg``'s, overlaid by ``truth_file`` if given; the drives' ``profile``
+    (drivers.sim.profile.DriveProfile); ``prepare(sim)`` runs before the connection."""
     from controller.sim_truth import truth_from_config
     from drivers.cia402 import Cia402Master
     from drivers.sim.network import SimNetwork
@@ -26,7 +28,9 @@ def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0, truth_
     c = replace(cfg, bus=replace(cfg.bus, interface="virtual", channel=f"{prefix}{next(_chan)}"),
                 drives=replace(cfg.drives, boot_timeout_s=boot_timeout_s))
     sim_bus = can.Bus(interface="virtual", channel=c.bus.channel)
-    sim = SimNetwork(truth_from_config(c, truth_file), sim_bus)
+    sim = SimNetwork(truth_from_config(c, truth_file), sim_bus, profile=profile)
+    if prepare is not None:
+        prepare(sim)
     master = Cia402Master(master_settings(c), 1.0 / c.control.rate_hz)
     ctl = Controller(c, SteppedDrives(master, sim), realtime=False)
     try:

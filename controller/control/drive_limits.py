@@ -19,7 +19,9 @@ from typing import NamedTuple
 from controller.model.joint import JointModel, rest_length_m
 from controller.model.kinematics import Pose, cable_lengths
 
-__all__ = ["DriveLimits", "rest_length_ranges"]
+__all__ = ["DriveLimits", "rest_length_ranges", "limits_of_config", "TRIM_MARGIN_M"]
+
+TRIM_MARGIN_M = 2e-3   # beyond the largest pretension trim: following transients, calibration zeros
 
 
 class DriveLimits(NamedTuple):
@@ -55,3 +57,10 @@ def rest_length_ranges(model: JointModel, limits, *, trim_m: float = 2e-3, rings
                     if L > hi[i]:
                         hi[i] = L
     return DriveLimits(tuple((lo[i] - trim_m, hi[i] + trim_m) for i in range(4)), limits.tension_ceiling_n)
+
+
+def limits_of_config(model: JointModel, cfg) -> DriveLimits:
+    """What cdpsd gives the drives (controller.config_types.Config): the workspace box of
+    cfg.limits, widened by the largest pretension trim (the controller adds trims to the rest
+    lengths) plus TRIM_MARGIN_M, and the tension ceiling."""
+    return rest_length_ranges(model, cfg.limits, trim_m=cfg.interlocks.pretension_max_trim_m + TRIM_MARGIN_M)

@@ -49,6 +49,7 @@ FAULT_CLASSES: dict[str, FaultClass] = {
     "deadline_misses": FaultClass.SOFT,     # the loop still works: stop smoothly, hold
     "stall": FaultClass.SOFT,               # the loop stopped for longer than control.max_stall
     "plan_error": FaultClass.SOFT,          # ruckig failed: hold where we are
+    "implausible_tensions": FaultClass.SOFT,  # tensions disagree with the statics of the pose (zero, spring)
     "tension_low": FaultClass.HARD,         # slack or snapped cable
     "tension_high": FaultClass.HARD,        # spike above the ceiling
     "following_error": FaultClass.HARD,     # stall / blocked motor
@@ -61,6 +62,7 @@ FAULT_CLASSES: dict[str, FaultClass] = {
     "power_timeout": FaultClass.DISABLE,    # drives did not reach the requested power state
     "connect_failed": FaultClass.DISABLE,   # start-up of the drives failed
     "rate_refused": FaultClass.DISABLE,     # bus budget does not allow the rate
+    "torque_polarity": FaultClass.DISABLE,  # a drive's torque sign contradicts the configuration
     "internal": FaultClass.HARD,            # an exception in the cycle
 }
 

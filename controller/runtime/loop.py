@@ -3,7 +3,7 @@
 Each cycle (period = 1 / control.rate) runs these phases, each a method below:
   read      drives.poll: the drives' feedback
   estimate  measured tensions and rest lengths -> lengths L = L0 (1 + T/EA) -> pose by FK
-  check     the measured-state interlocks (a violation faults; states.reaction says how)
+  check     the measured-state interlocks, torque sign and tension plausibility (runtime.plausible)
   commands  the operator's commands, by a table (states.admit refuses them)
   procedures  written files, power sequencing, fault reset, pretension, a due retarget
   plan/map/send  ruckig step -> IK + statics -> rest lengths + trims, torque feed-forward
@@ -41,6 +41,7 @@ from controller.model.statics import solve_statics
 from controller.runtime.accounting import ACCT_LEN, Accounting
 from controller.runtime.estimate import Estimator
 from controller.runtime.operations import Operations
+from controller.runtime.plausible import PlausibilityChecks
 from controller.runtime.power import Power, PowerFailed, PowerReached
 from controller.runtime.recorder import Recorder
 from controller.runtime.shell import LoopShell
@@ -76,6 +77,7 @@ class Controller(LoopShell, Operations):
         self.ea = self.model.axial_rigidity_n
         self.scales = drive_scales(cfg)
         self.bounds = output_bounds(cfg, self.model, self.period_s)
+        self.plaus = PlausibilityChecks(cfg, self.model, self.names, self.node_ids, self.scales, self.period_s)
         home = self.model.home
         self.planner = Planner(cfg.trajectory, self.period_s, home)
         self.ring = Ring(max(2, int(round(cfg.telemetry.ring_s * cfg.control.rate_hz))))
@@ -94,8 +96,8 @@ class Controller(LoopShell, Operations):
             ist.pretension_timeout_s, ist.pretension_max_trim_m, lim.lift_min_m, lim.lift_max_m,
             rest_length_compliance(self.model, home), tuple(J[i][3] for i in range(4)), self.names)
         self._handlers = {C.Stop: self._cmd_stop, C.Disable: self._cmd_disable, C.Enable: self._cmd_enable,
-                          C.Pretension: self._cmd_pretension, C.Move: self._cmd_move,
-                          C.Reset: self._cmd_reset, C.Record: self._cmd_record}
+                          C.Pretension: self._cmd_pretension, C.Move: self._cmd_move, C.Reset: self._cmd_reset,
+                          C.Record: self._cmd_record}
         # state
         self.state = State.OFF
         self.state_reason = "not started"
@@ -184,17 +186,6 @@ class Controller(LoopShell, Operations):
     def alive(self) -> bool:
         """Whether the loop thread runs (False before start and after it ended)."""
         return self._thread is not None and self._thread.is_alive()
-
-    def wait_state(self, states: set, timeout_s: float) -> str:
-        """Block (not the loop) until the state is one of ``states`` or the timeout; returns it."""
-        end = time.monotonic() + timeout_s
-        with self._state_cv:
-            while self.state.value not in states:
-                left = end - time.monotonic()
-                if left <= 0:
-                    break
-                self._state_cv.wait(left)
-            return self.state.value
 
     def shutdown(self, timeout_s: float = 5.0) -> bool:
         """Stop motion, disable the drives, close them and end the loop thread."""
@@ -320,6 +311,9 @@ class Controller(LoopShell, Operations):
                             deadline_miss_limit=self.cfg.control.deadline_miss_limit,
                             fk_residual_m=ist.fk_residual_m, names=self.names)
         for v in vs or ():
+            self._fault_v(v)
+        v = self.plaus.step(self._now, self._meas, self.pose_measured, self.state is State.READY)
+        if v is not None:
             self._fault_v(v)
 
     def _check_stall(self, gap_s: float) -> None:
@@ -594,7 +588,7 @@ class Controller(LoopShell, Operations):
             move=mv, faults=self.history.snapshot(), active_fault=self.history.active,
             drives=drives_status(self.drives), cycle=self._stats, trims_m=tuple(self.trims),
             velocity_planned=tuple(self.planner.state.velocity),
-            rest_lengths_measured_m=tuple(self._meas.rest_m))
+            rest_lengths_measured_m=tuple(self._meas.rest_m), plausibility=self.plaus.status())
 
     def _publish(self) -> None:
         self._status = self._make_status()

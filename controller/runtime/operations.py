@@ -191,6 +191,7 @@ class Operations:
             self._reset = None
             self.planner.reset(self.pose_measured or self.planner.state.pose)
             self.history.reset()
+            self.plaus.reset()
             self.acct.consecutive_misses = 0
             self._event("reset", "operator reset")
             rs.reply.resolve(C.Result(True, "", {"state": self.state.value}))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import time
 
+from controller.control import commands as C
 from controller.control.states import State
 from controller.control.trajectory import MotionState
 from controller.control.validation import drain
@@ -24,6 +25,7 @@ __all__ = ["LoopShell", "SHUTDOWN_CYCLES"]
 log = logging.getLogger("controller.runtime.loop")
 
 SHUTDOWN_CYCLES = 3          # cycles sent at shutdown so that the disable controlword arrives
+UNCONNECTED_POLL_S = 0.05    # command polling while the drives are not connected (start-up fault)
 STOP_GRACE_S = 2.0           # a stop at shutdown may take this long before the loop ends anyway
 
 
@@ -31,6 +33,17 @@ class LoopShell:
     """The thread side of the Controller (mixin: uses the Controller's state)."""
 
     # ================================================================== thread
+    def wait_state(self, states: set, timeout_s: float) -> str:
+        """Block (not the loop) until the state is one of ``states`` or the timeout; returns it."""
+        end = time.monotonic() + timeout_s
+        with self._state_cv:
+            while self.state.value not in states:
+                left = end - time.monotonic()
+                if left <= 0:
+                    break
+                self._state_cv.wait(left)
+            return self.state.value
+
     def _thread_main(self) -> None:
         ok = False
         rt_settings = None
@@ -45,6 +58,11 @@ class LoopShell:
                 self.realtime_text = "real-time settings off (tool/test)"
             self._warm_up()
             ok = self._connect()
+            while not ok:                     # a start-up fault: keep serving; reset retries
+                retry = self._serve_unconnected()
+                if retry is None:
+                    break
+                ok = self._retry_connect(retry)
             if ok:
                 self._run_realtime()
         except Exception as e:  # pragma: no cover - last resort: never die silently
@@ -111,9 +129,45 @@ class LoopShell:
             self._fault_now("connect_failed", f"drive start-up failed: {e}", drive=getattr(e, "node_id", None))
             return False
         self._heartbeat_grace_until = self.clock() + self.cfg.drives.drive_heartbeat_timeout_s
+        self.plaus.reset()
         self._set_state(State.DISABLED, "drives connected")
         self._publish()
         return True
+
+    def _serve_unconnected(self):
+        """After a failed start-up (state FAULT with its cause): answer commands until a reset
+        (returned: its reply, to answer after the retry) or the stop (None). Status and faults
+        are read from the published status; every other command is refused naming the cause."""
+        self._publish()
+        while not self._stop_evt.wait(UNCONNECTED_POLL_S):
+            with self._cmd_lock:
+                item = self._cmds.popleft() if self._cmds else None
+            while item is not None:
+                cmd, reply = item
+                if isinstance(cmd, C.Reset):
+                    return reply
+                af = self.history.active
+                cause = af.cause if af is not None else self.state_reason
+                if isinstance(cmd, (C.Stop, C.Disable)):
+                    reply.resolve(C.Result(True, "", {"state": self.state.value, "note": "drives not connected"}))
+                else:
+                    reply.resolve(C.refused(f"refused: the drives are not connected (start-up fault: {cause}); "
+                                            f"`cdpsctl reset` retries the start-up"))
+                with self._cmd_lock:
+                    item = self._cmds.popleft() if self._cmds else None
+        return None
+
+    def _retry_connect(self, reply) -> bool:
+        """A reset after a failed start-up: the drives' start-up again; the reply says how it went."""
+        log.info("reset: retrying the drives' start-up")
+        self.history.reset()                  # the episode ends; a new failure is a new fault
+        ok = self._connect()
+        if ok:
+            reply.resolve(C.Result(True, "", {"state": self.state.value}))
+        else:
+            af = self.history.active
+            reply.resolve(C.refused(f"reset: the start-up failed again: {af.cause if af is not None else '?'}"))
+        return ok
 
     def _run_realtime(self) -> None:
         set_switch_interval(1e-4)

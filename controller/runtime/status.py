@@ -55,6 +55,7 @@ class Status:
     trims_m: tuple = (0.0, 0.0, 0.0, 0.0)
     velocity_planned: tuple = (0.0, 0.0, 0.0, 0.0)  # rad/s, rad/s, rad/s, m/s (chart order)
     rest_lengths_measured_m: tuple = (math.nan,) * 4  # from the drives' positions, same cycle as the tensions
+    plausibility: dict | None = None  # runtime.plausible.PlausibilityChecks.status()
 
     def to_dict(self) -> dict:
         return {
@@ -69,6 +70,7 @@ class Status:
             "trims_m": [float(x) for x in self.trims_m],
             "velocity_planned": [float(x) for x in self.velocity_planned],
             "rest_lengths_measured_m": [None if x != x else float(x) for x in self.rest_lengths_measured_m],
+            "plausibility": None if self.plausibility is None else dict(self.plausibility),
             "move": dict(self.move),
             "faults": [f.to_dict() for f in self.faults],
             "active_fault": None if self.active_fault is None else self.active_fault.to_dict(),
@@ -86,4 +88,5 @@ def drives_status(drives) -> tuple:
     return tuple({"node_id": f.node_id, "cable": f.cable, "cia402_state": f.state,
                   "heartbeat_ok": f.heartbeat_ok, "missed_tpdo_total": f.missed_total,
                   "garbage_frames": f.garbage_frames,
+                  "torque_ff": getattr(f, "torque_ff", True), "drive_limits": getattr(f, "drive_limits", False),
                   "emcy": f.last_emcy.text() if f.last_emcy is not None else None} for f in fb)

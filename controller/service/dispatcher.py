@@ -71,7 +71,9 @@ class ControllerDispatcher:
         self._status_json = b""
         self._prefix_null = api.encode_reply(api.ok_reply(None, None))[:-len(b"null}\n")]
         power_s = 4 * cfg.drives.state_timeout_s + 5.0
-        self._deadline_s = {"enable": power_s, "disable": power_s, "reset": power_s,
+        # a reset after a start-up fault retries the whole start-up (cdpsd waits as long at start)
+        reset_s = max(power_s, 4 * cfg.drives.boot_timeout_s + 10.0)
+        self._deadline_s = {"enable": power_s, "disable": power_s, "reset": reset_s,
                             "pretension": cfg.interlocks.pretension_timeout_s + power_s + 5.0,
                             "move": 10.0, "stop": 5.0, "record": 30.0}
         missing = set(C.COMMANDS) ^ set(self._deadline_s)

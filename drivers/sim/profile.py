@@ -14,6 +14,8 @@ A profile file (YAML, every key optional; `cdps-drive-sim --profile FILE`) choos
     boot_delay: 0.5 s                    # boot-up message this long after power-on / NMT reset
     encoder_offset: 0                    # counts added to the position the drive reports
     lose_zero_on_power_cycle: false      # true: the counter restarts at 0 at every power-on
+    torque_reversed: [2]                 # nodes wired the other way round: their 0x6077 and 0x60B2
+                                         # are + toward decreasing counts (not CiA 402)
 
 The simulated drive codes its PDOs after its mapping, so a fixed mapping in another order is a
 real test of the master's codecs. Bad keys are refused with ProfileError naming the key.
@@ -57,6 +59,7 @@ class DriveProfile:
     boot_delay_s: float = 0.0
     encoder_offset_counts: int = 0
     lose_zero_on_power_cycle: bool = False
+    torque_reversed: tuple[int, ...] = ()      # node ids whose torque sign is against CiA 402
 
 
 DEFAULT_PROFILE = DriveProfile()
@@ -108,7 +111,8 @@ def parse_profile(data: Any) -> DriveProfile:
         return DEFAULT_PROFILE
     if not isinstance(data, dict):
         raise ProfileError("profile: expected a mapping of keys")
-    known = {"name", "rpdo", "tpdo", "absent", "boot_delay", "encoder_offset", "lose_zero_on_power_cycle"}
+    known = {"name", "rpdo", "tpdo", "absent", "boot_delay", "encoder_offset", "lose_zero_on_power_cycle",
+             "torque_reversed"}
     unknown = set(data) - known
     if unknown:
         raise ProfileError(f"{sorted(unknown, key=str)[0]}: unknown key; known: {', '.join(sorted(known))}")
@@ -132,7 +136,11 @@ def parse_profile(data: Any) -> DriveProfile:
     lose = data.get("lose_zero_on_power_cycle", False)
     if not isinstance(lose, bool):
         raise ProfileError(f"lose_zero_on_power_cycle: expected true or false, got {lose!r}")
-    return DriveProfile(name, rpdo, tpdo, absent, float(delay), int(off), lose)
+    rev = data.get("torque_reversed", [])
+    if not isinstance(rev, list) or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 127
+                                            for n in rev):
+        raise ProfileError(f"torque_reversed: expected a list of node ids 1..127, got {rev!r}")
+    return DriveProfile(name, rpdo, tpdo, absent, float(delay), int(off), lose, tuple(rev))
 
 
 def load_profile(path: str | Path) -> DriveProfile:

@@ -143,6 +143,7 @@ class SimSlave:
         self.profile = profile if profile is not None else prof.DEFAULT_PROFILE
         prof.shape_dictionary(self.od, self.profile)
         self.encoder_offset_counts = self.profile.encoder_offset_counts
+        self.torque_sign = -1 if self.node_id in self.profile.torque_reversed else 1  # 1: CiA 402
         self._boot_at_s: float | None = None
         self._live = {0x6041: self.statusword, 0x6064: self.position_counts, 0x6077: self.torque_permille,
                       0x6061: lambda: self.mode if self.mode == 8 else 0, 0x603F: lambda: self.error_code,
@@ -215,7 +216,7 @@ class SimSlave:
         return _clamp32(self.plant.counts(self.index) + self.encoder_offset_counts)
 
     def torque_permille(self) -> int:
-        return _clamp16(self.plant.torque_actual_nm(self.index) * 1000.0 / self.rated_torque_nm)
+        return _clamp16(self.torque_sign * self.plant.torque_actual_nm(self.index) * 1000.0 / self.rated_torque_nm)
 
     def following_error_counts(self) -> int:
         return self.plant.following_error_counts(self.index)
@@ -365,7 +366,7 @@ class SimSlave:
         if self.state == OPERATION_ENABLED and self.mode == 8:
             period = self.interpolation_s if self.interpolation_s is not None else (self.sync_period_s or 0.0)
             self.plant.set_target_counts(self.index, target - self.encoder_offset_counts, period)
-            self.plant.set_torque_offset(self.index, offset * self.rated_torque_nm / 1000.0)
+            self.plant.set_torque_offset(self.index, self.torque_sign * offset * self.rated_torque_nm / 1000.0)
 
     def on_sdo(self, now_s: float, data: bytes, remote: bool = False) -> None:
         if remote or len(data) != 8:
