@@ -122,6 +122,9 @@ def test_comes_up_disabled_and_status_has_the_contract_fields(c):
     assert len(st["tensions_planned_n"]) == 4 and len(st["tensions_measured_n"]) == 4
     assert isinstance(st["faults"], list) and st["faults"] == []
     assert all(d["cia402_state"] != "Operation enabled" for d in st["drives"])
+    # defence in depth: cdpsd gave every drive its 0x607D / 0x6072 limits, read back (issue 13)
+    assert all(d["drive_limits"] and d["torque_ff"] for d in st["drives"])
+    assert st["plausibility"]["torque_sign_confirmed"] == [True] * 4
     # the simulated joint hangs at home with the pretension in every cable
     for t in st["tensions_measured_n"]:
         assert t == pytest.approx(CFG.joint.pretension_n, abs=1.0)

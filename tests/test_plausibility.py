@@ -100,3 +100,13 @@ def test_beyond_the_fault_bound_it_is_a_soft_fault(tmp_path):
         assert ctl.state.value == "FAULT" and af is not None and af.code == "implausible_tensions", af
         assert af.cls.value == "soft" and "interlocks.plausibility_fault 0.6 N" in af.cause
         assert ctl.status().to_dict()["plausibility"]["state"] == "fault"
+
+
+def test_status_text_shows_the_plausibility():
+    from controller.cli.text import format_status
+    st = {"state": "READY", "plausibility": {"state": "warning", "excess_n": [0.81, 0.8, 0.82, None],
+                                             "warn_n": 0.5, "fault_n": 2.0}}
+    text = format_status(st)
+    assert "plausibility warning: measured - statics of the measured pose +0.81 +0.80 +0.82 - N" in text
+    assert "(warn 0.5 N, fault 2 N)" in text
+    assert "plausibility" not in format_status({"state": "DISABLED", "plausibility": {"state": "inactive"}})

@@ -71,6 +71,15 @@ def format_status(st: dict) -> str:
                if d.get("missed_tpdo_total") or d.get("garbage_frames")]
         if bad:
             lines.append("bus          " + "; ".join(bad))
+        off = [f"{d.get('node_id')}: no torque feed-forward" for d in drives if d.get("torque_ff") is False]
+        if off:
+            lines.append("drives note  " + "; ".join(off))
+    pl = st.get("plausibility") or {}
+    if pl.get("state") in ("ok", "warning", "fault"):
+        ex = pl.get("excess_n") or []
+        lines.append(f"plausibility {pl['state']}: measured - statics of the measured pose "
+                     + " ".join("-" if x is None else f"{x:+.2f}" for x in ex) + " N"
+                     + f" (warn {pl.get('warn_n'):g} N, fault {pl.get('fault_n'):g} N)")
     cy = st.get("cycle") or {}
     if cy:
         lat, comp = cy.get("lateness_p99_s"), cy.get("compute_p99_s")

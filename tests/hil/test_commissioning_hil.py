@@ -6,6 +6,9 @@ against simulated drives started with a drive profile (``python -m drivers.sim -
       the daemon's error listing every difference on every node;
 (iii) no 0x60C2: the cycle period goes to 0x1006;
 (iv)  no 0x60B2: no torque feed-forward on those drives (6-byte RPDOs on the bus);
+(v)   mixed directions (1/-1/1/-1) with CiA 402 torque signs, nodes 2 and 4 wired the other way
+      round (profile torque_reversed): commissioned with drives.nodes[i].torque_polarity -1 on
+      them, refused naming cable 2 ("torque polarity?") without it;
 each commissioned case followed by pretension and a 5 deg roll that must land within 0.05 deg
 by the simulator's OWN pose (its plant's ``status`` line), not by the master's account. Plus error
 frames written on vcan by a raw socket reaching the master as named events, bus-off as a fault.
@@ -47,6 +50,7 @@ PROFILES = {
                       "tpdo": {"mapping": [0x6041, 0x6064], "fixed": True}},
     "no_60c2": {"name": "no-60C2", "absent": [0x60C2]},
     "no_60b2": {"name": "no-60B2", "absent": [0x60B2]},
+    "reversed_24": {"name": "torque-reversed-2-4", "torque_reversed": [2, 4]},
 }
 
 
@@ -57,6 +61,16 @@ def _config() -> Path:
         pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
         overrides={"trajectory.check_step": "40 ms", "trajectory.stability_step": "200 ms",
                    "interlocks.following_error": "4 mm"} if IN_GUEST else None)
+
+
+def _config_polarity() -> Path:
+    """The case-(v) configuration: nodes 2 and 4 declared wired the other way round."""
+    data = yaml.safe_load(_config().read_text())
+    for i in (1, 3):
+        data["drives"]["nodes"][i]["torque_polarity"] = -1
+    p = OUT / "joint-hil-commissioning-polarity.yaml"      # beside _config(): relative paths hold
+    p.write_text(yaml.safe_dump(data, sort_keys=False))
+    return p
 
 
 class ProfiledSim(SimProcess):
@@ -73,9 +87,9 @@ class ProfiledSim(SimProcess):
         return {k: math.degrees(float(kv[k])) for k in ("roll", "pitch", "yaw")}
 
 
-def _start(case: str):
+def _start(case: str, cfg_path: Path | None = None):
     OUT.mkdir(parents=True, exist_ok=True)
-    cfg_path = _config()
+    cfg_path = cfg_path or _config()
     prof = OUT / f"profile-{case}.yaml"
     prof.write_text(yaml.safe_dump(PROFILES[case]))
     log_dir = MODULE_TRACE / case
@@ -90,8 +104,8 @@ def _stop(sim, daemon) -> None:
     sim.stop()
 
 
-def _commission_pretension_roll(case: str, bus: BusRecorder) -> dict:
-    sim, daemon = _start(case)
+def _commission_pretension_roll(case: str, bus: BusRecorder, cfg_path: Path | None = None) -> dict:
+    sim, daemon = _start(case, cfg_path)
     out: dict = {}
     try:
         ready = sim.wait_ready()
@@ -175,6 +189,24 @@ def test_iv_no_60b2_means_no_torque_feed_forward(bus: BusRecorder) -> None:
     assert all("torque feed-forward OFF (no 0x60B2)" in x for x in r["commissioned"]), r["commissioned"]
     assert r["rpdo_lengths"] == [6], r["rpdo_lengths"]
     RESULTS["no_60b2"] = {k: v for k, v in r.items() if k != "log"}
+
+
+def test_v_mixed_directions_with_cia402_torque_signs(bus: BusRecorder) -> None:
+    r = _commission_pretension_roll("reversed_24", bus, _config_polarity())
+    assert all(abs(t - 23.5) <= 1.0 for t in r["pretension_n"]), r["pretension_n"]
+    RESULTS["reversed_24"] = {k: v for k, v in r.items() if k != "log"}
+    # the same drives with the default configuration: refused at start-up, naming the cable
+    sim, daemon = _start("reversed_24")
+    try:
+        sim.wait_ready()
+        daemon.wait_ready()
+        st = daemon.wait_serving(("FAULT",))
+        af = st["active_fault"]
+        assert af["code"] == "torque_polarity" and af["cable"] == "2", af
+        assert re.search(r"cable 2 reads -\d+\.\d N: torque polarity\?", af["cause"]), af["cause"]
+        RESULTS["reversed_24"]["refusal"] = af["cause"]
+    finally:
+        _stop(sim, daemon)
 
 
 def test_error_frames_on_vcan_reach_the_master_named(can_channel: str) -> None:
