@@ -305,15 +305,16 @@ class Controller(LoopShell, Operations):
     def _check_measured(self) -> None:
         if self.state is State.OFF or self.state is State.CONNECTING:
             return
+        # the torque sign first: a wrong sign shows as every other symptom too (following error ...)
+        v = self.plaus.step(self._now, self._meas, self.pose_measured, self.state is State.READY)
+        if v is not None:
+            self._fault_v(v)
         ist = self.cfg.interlocks
         vs = check_measured(self._meas, self.cfg.limits, following_error_m=ist.following_error_m,
                             tpdo_timeout_cycles=ist.tpdo_timeout_cycles,
                             deadline_miss_limit=self.cfg.control.deadline_miss_limit,
                             fk_residual_m=ist.fk_residual_m, names=self.names)
         for v in vs or ():
-            self._fault_v(v)
-        v = self.plaus.step(self._now, self._meas, self.pose_measured, self.state is State.READY)
-        if v is not None:
             self._fault_v(v)
 
     def _check_stall(self, gap_s: float) -> None:
