@@ -1,6 +1,5 @@
 """YAML configuration -> frozen, validated dataclasses in SI units (controller.config_types),
 and the builders from a configuration to the joint model and to the drivers' settings.
-
 The file carries units (``radius: 74 mm``); this module parses them once, validates every key
 (unknown, missing, wrong unit, out of range, inconsistent) and raises ``ConfigError`` naming
 the key, the value and what was expected. Nothing downstream re-validates.
@@ -458,6 +457,10 @@ def _trajectory(sec: _Section) -> TrajectoryConfig:
 
 
 def _interlocks(sec: _Section) -> InterlocksConfig:
+    pw, pf = (sec.q(k, "force", lo=0.0, hi=1000.0) if sec.has(k) else getattr(InterlocksConfig(), f"{k}_n")
+              for k in ("plausibility_warn", "plausibility_fault"))
+    if not pf >= pw:
+        raise ConfigError(sec.key("plausibility_fault"), pf, f">= interlocks.plausibility_warn ({pw:g} N)")
     c = InterlocksConfig(
         pretension_tolerance_n=sec.q("pretension_tolerance", "force", lo=0.0),
         pretension_timeout_s=sec.q("pretension_timeout", "time", lo=0.0, hi=600.0),
@@ -466,14 +469,7 @@ def _interlocks(sec: _Section) -> InterlocksConfig:
         following_error_m=sec.q("following_error", "length", lo=0.0, hi=0.1),
         tpdo_timeout_cycles=int(sec.number("tpdo_timeout_cycles", lo=1, hi=1000, integer=True)),
         fk_residual_m=sec.q("fk_residual", "length", lo=0.0, hi=0.01),
-        stability_check=_flag(sec, "stability_check"),
-        plausibility_warn_n=sec.q("plausibility_warn", "force", lo=0.0, lo_open=True, hi=1000.0)
-        if sec.has("plausibility_warn") else InterlocksConfig.plausibility_warn_n,
-        plausibility_fault_n=sec.q("plausibility_fault", "force", lo=0.0, lo_open=True, hi=1000.0)
-        if sec.has("plausibility_fault") else InterlocksConfig.plausibility_fault_n)
-    if not c.plausibility_fault_n >= c.plausibility_warn_n:
-        raise ConfigError(sec.key("plausibility_fault"), c.plausibility_fault_n,
-                          f">= interlocks.plausibility_warn ({c.plausibility_warn_n:g} N)")
+        stability_check=_flag(sec, "stability_check"), plausibility_warn_n=pw, plausibility_fault_n=pf)
     sec.done()
     return c
 
@@ -582,9 +578,8 @@ def drive_scales(cfg: Config) -> tuple[DriveScale, ...]:
     """The scaling of each drive (counts <-> rest length, per mille <-> torque <-> tension), in
     cable order: the one conversion between the model's cable quantities and a drive's."""
     return tuple(DriveScale(node_id=d.node_id, direction=d.direction, counts_per_rev=d.counts_per_rev,
-                            gear_ratio=d.gear_ratio, drum_radius_m=d.drum_radius_m,
-                            zero_length_m=d.zero_length_m, rated_torque_nm=d.rated_torque_nm,
-                            torque_polarity=d.torque_polarity or 1)
+                            gear_ratio=d.gear_ratio, drum_radius_m=d.drum_radius_m, zero_length_m=d.zero_length_m,
+                            rated_torque_nm=d.rated_torque_nm, torque_polarity=d.torque_polarity or 1)
                  for d in cfg.drives.nodes)
 
 

@@ -110,3 +110,13 @@ def test_status_text_shows_the_plausibility():
     assert "plausibility warning: measured - statics of the measured pose +0.81 +0.80 +0.82 - N" in text
     assert "(warn 0.5 N, fault 2 N)" in text
     assert "plausibility" not in format_status({"state": "DISABLED", "plausibility": {"state": "inactive"}})
+
+
+def test_the_plausibility_keys_are_optional_with_their_defaults(raw_config, parse):
+    for k in ("plausibility_warn", "plausibility_fault"):
+        del raw_config["interlocks"][k]
+    ist = parse(raw_config).interlocks
+    assert (ist.plausibility_warn_n, ist.plausibility_fault_n) == (0.5, 2.0)
+    raw_config["interlocks"]["plausibility_warn"] = "3 N"          # above the default fault bound
+    with pytest.raises(Exception, match="interlocks.plausibility_fault"):
+        parse(raw_config)
