@@ -140,3 +140,26 @@ def test_default_layout_is_confirmed_at_connection(tmp_path):
         ctl.run_cycles(20)
         assert ctl.state.value == "DISABLED" and ctl.plaus.sign.done
         assert load_config().drives.nodes[1].direction == -1      # the mixed 1/-1/1/-1 layout
+
+
+def test_behind_a_brake_the_sign_is_judged_at_enable_and_named_first(tmp_path):
+    """Drives that report no torque while disabled (a brake holds the load): undecided in
+    DISABLED; at enable the reversed drive is refused as a torque-polarity fault, before the
+    wrong-sign feed-forward shows as anything else (following error)."""
+    assert parse_profile({"brake": True}).brake is True
+    with pytest.raises(ProfileError, match="brake"):
+        parse_profile({"brake": "yes"})
+    prof = DriveProfile(torque_reversed=(2,), brake=True)
+    with sim_controller(config(tmp_path), "tsign", profile=prof) as (ctl, sim, _, c):
+        ctl.run_cycles(50)
+        assert ctl.state.value == "DISABLED" and ctl._meas.tensions_n == [0.0] * 4
+        assert not any(ctl.plaus.sign.confirmed)
+        assert wait(ctl, ctl.submit(C.Enable()), 5000).ok
+        ctl.run_cycles(300)
+        codes = [f.code for f in ctl.history.snapshot()]
+        assert codes[:1] == ["torque_polarity"], codes
+        assert "cable 2 reads -" in ctl.history.active.cause
+    with sim_controller(config(tmp_path), "tsign", profile=DriveProfile(brake=True)) as (ctl, sim, _, c):
+        assert wait(ctl, ctl.submit(C.Enable()), 5000).ok
+        ctl.run_cycles(300)
+        assert ctl.state.value == "HOLDING" and ctl.plaus.sign.done, ctl.history.active

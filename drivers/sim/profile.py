@@ -16,6 +16,7 @@ A profile file (YAML, every key optional; `cdps-drive-sim --profile FILE`) choos
     lose_zero_on_power_cycle: false      # true: the counter restarts at 0 at every power-on
     torque_reversed: [2]                 # nodes wired the other way round: their 0x6077 and 0x60B2
                                          # are + toward decreasing counts (not CiA 402)
+    brake: false                         # true: a brake holds while not Operation enabled (torque actual 0)
 
 The simulated drive codes its PDOs after its mapping, so a fixed mapping in another order is a
 real test of the master's codecs. Bad keys are refused with ProfileError naming the key.
@@ -60,6 +61,7 @@ class DriveProfile:
     encoder_offset_counts: int = 0
     lose_zero_on_power_cycle: bool = False
     torque_reversed: tuple[int, ...] = ()      # node ids whose torque sign is against CiA 402
+    brake: bool = False                        # torque actual 0 while not Operation enabled
 
 
 DEFAULT_PROFILE = DriveProfile()
@@ -112,7 +114,7 @@ def parse_profile(data: Any) -> DriveProfile:
     if not isinstance(data, dict):
         raise ProfileError("profile: expected a mapping of keys")
     known = {"name", "rpdo", "tpdo", "absent", "boot_delay", "encoder_offset", "lose_zero_on_power_cycle",
-             "torque_reversed"}
+             "torque_reversed", "brake"}
     unknown = set(data) - known
     if unknown:
         raise ProfileError(f"{sorted(unknown, key=str)[0]}: unknown key; known: {', '.join(sorted(known))}")
@@ -140,7 +142,10 @@ def parse_profile(data: Any) -> DriveProfile:
     if not isinstance(rev, list) or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 127
                                             for n in rev):
         raise ProfileError(f"torque_reversed: expected a list of node ids 1..127, got {rev!r}")
-    return DriveProfile(name, rpdo, tpdo, absent, float(delay), int(off), lose, tuple(rev))
+    brake = data.get("brake", False)
+    if not isinstance(brake, bool):
+        raise ProfileError(f"brake: expected true or false, got {brake!r}")
+    return DriveProfile(name, rpdo, tpdo, absent, float(delay), int(off), lose, tuple(rev), brake)
 
 
 def load_profile(path: str | Path) -> DriveProfile:

@@ -216,6 +216,8 @@ class SimSlave:
         return _clamp32(self.plant.counts(self.index) + self.encoder_offset_counts)
 
     def torque_permille(self) -> int:
+        if self.profile.brake and self.state != OPERATION_ENABLED:
+            return 0                        # the brake carries the load, the motor no current
         return _clamp16(self.torque_sign * self.plant.torque_actual_nm(self.index) * 1000.0 / self.rated_torque_nm)
 
     def following_error_counts(self) -> int:
