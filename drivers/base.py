@@ -133,8 +133,9 @@ class DriveSet(abc.ABC):
         """Whether every drive reached the target, or the error (timeout) naming the drive."""
 
     @abc.abstractmethod
-    def events(self) -> list[DriveEvent]:
-        """Drain the bounded event queue (oldest first)."""
+    def events(self) -> Sequence[DriveEvent]:
+        """Drain the bounded event queue (oldest first; an empty sequence, possibly a shared
+        one, when there is none)."""
 
     @abc.abstractmethod
     def close(self) -> None:

@@ -559,7 +559,9 @@ class Cia402Master(DriveSet):
                            error=errors[0] if errors else None)
 
     # ------------------------------------------------------------------ misc
-    def events(self) -> list[DriveEvent]:
+    def events(self) -> Sequence[DriveEvent]:
+        if not self._events and not self._events_dropped:
+            return ()          # the loop drains this every cycle: nothing allocated when empty
         out = list(self._events)
         self._events.clear()
         if self._events_dropped:

@@ -10,10 +10,10 @@ import json
 import math
 from pathlib import Path
 
+import model_before as before
 import pytest
 from replay_moves import record
 
-import model_before as before
 from controller.config import load_config, model_from_joint
 from controller.model.kinematics import Pose
 

@@ -139,7 +139,8 @@ def _other_cpus(loop_cpus: tuple[int, ...]) -> set[int] | None:
 
 def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
                cpus: tuple[int, ...] | None = None, sim_stepping: str = "process",
-               witness: bool = True, busy_wait_s: float | None = None) -> dict:
+               witness: bool = True, busy_wait_s: float | None = None, load_ceiling: float | None = None,
+               hold_s: float = 0.0) -> dict:
     """One rate. ``sim_stepping``: "process" (the drives in their own process on a socket-pair
     bus, as hardware), "thread" (their own thread on a virtual bus) or "cycle" (stepped
     inside each cycle on a virtual bus, as ``cdpsd --sim`` does)."""
@@ -155,7 +156,8 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
     from drivers.sim.network import SimNetwork
 
     base = load_config()
-    cfg = replace(base, bus=replace(base.bus, interface="virtual", channel=f"bench{next(_chan)}"),
+    cfg = replace(base, bus=replace(base.bus, interface="virtual", channel=f"bench{next(_chan)}",
+                                    load_ceiling=base.bus.load_ceiling if load_ceiling is None else load_ceiling),
                   control=replace(base.control, rate_hz=rate_hz,
                                   busy_wait_s=base.control.busy_wait_s if busy_wait_s is None else busy_wait_s,
                                   status_rate_hz=min(base.control.status_rate_hz, rate_hz),
@@ -214,8 +216,16 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
         r = ctl.submit(C.Pretension()).wait(30.0)
         if r is None or not r.ok:
             return {"rate_hz": rate_hz, "error": f"pretension: {r}"}
+        # CPU of this process (the controller's threads, as in cdpsd; the drives are in their
+        # own process), holding READY, then moving
+        cpu_hold = None
+        if hold_s > 0:
+            w0, p0 = time.monotonic(), time.process_time()
+            time.sleep(hold_s)
+            cpu_hold = (time.process_time() - p0) / (time.monotonic() - w0) * 100.0
         c0 = ctl.cycle_count
         missing0 = sum(f.get("missed_tpdo_total", 0) for f in ctl.status().drives)
+        w_move, p_move = time.monotonic(), time.process_time()
         witness = _Witness.start(seconds + 1.0, witness_cpu)
         t_end = time.monotonic() + seconds
         rng = random.Random(1)
@@ -230,6 +240,7 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
             if ctl.status().state == "FAULT":
                 break
             time.sleep(0.05)
+        cpu_move = (time.process_time() - p_move) / (time.monotonic() - w_move) * 100.0
         c1 = min(ctl.cycle_count, n)
         late, comp, work, _ = ctl.accounting()
         late = list(late[c0:c1])
@@ -256,7 +267,8 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
                 "missing_tpdo": missing_tpdo, "moves": moves, "refused": refused,
                 "state": stf.state, "faults": [f"{f.code}: {f.cause}" for f in stf.faults],
                 "realtime": ctl.realtime_text, "rt_config": cfg.control.realtime,
-                "busy_wait_s": cfg.control.busy_wait_s,
+                "busy_wait_s": cfg.control.busy_wait_s, "cfg": cfg,
+                "cpu_percent_holding": cpu_hold, "cpu_percent_moving": cpu_move,
                 "tpdo_timeout_cycles": cfg.interlocks.tpdo_timeout_cycles}
     finally:
         if witness is not None and witness.proc.poll() is None:
@@ -366,6 +378,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="no witness process on another CPU (misses are then not told host/loop)")
     ap.add_argument("--floor-seconds", type=float, default=None,
                     help="seconds of the host-floor run after each rate (default: --seconds; 0: none)")
+    ap.add_argument("--reference-seconds", type=float, default=None,
+                    help="seconds of the bare reference loop after each rate (default: --seconds / 3; 0: none)")
+    ap.add_argument("--wake-seconds", type=float, default=None,
+                    help="seconds of the no-spin wake-up probe after each rate (default: --seconds / 6; 0: none)")
+    ap.add_argument("--hold-seconds", type=float, default=None,
+                    help="seconds holding READY (CPU measured) before the moves (default: --seconds / 6)")
+    ap.add_argument("--load-ceiling", default=None, metavar="PCT",
+                    help="override bus.load_ceiling (e.g. 75%%: 617 Hz fits classic CAN at 1 Mbit/s)")
+    ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line at the end")
     a = ap.parse_args(argv)
     try:
         rates = [float(x) for x in a.rates.split(",") if x.strip()]
@@ -378,6 +399,20 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_loop: --cpus must be CPU numbers, got {a.cpus!r}", file=sys.stderr)
         return 2
     floor_s = a.seconds if a.floor_seconds is None else a.floor_seconds
+    ref_s = a.seconds / 3 if a.reference_seconds is None else a.reference_seconds
+    wake_s = a.seconds / 6 if a.wake_seconds is None else a.wake_seconds
+    hold_s = a.seconds / 6 if a.hold_seconds is None else a.hold_seconds
+    ceiling = None
+    if a.load_ceiling is not None:
+        from controller.units import UnitError, parse_quantity
+        try:
+            ceiling = parse_quantity(a.load_ceiling, "ratio")
+        except UnitError as e:
+            print(f"bench_loop: --load-ceiling must be a percentage (e.g. 75%): {e}", file=sys.stderr)
+            return 2
+        if not 0.0 < ceiling <= 1.0:
+            print(f"bench_loop: --load-ceiling must be in (0, 100] %, got {ceiling * 100:g} %", file=sys.stderr)
+            return 2
     busy = None
     if a.busy_wait is not None:
         from controller.units import UnitError, parse_quantity
@@ -390,8 +425,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bench_loop: --busy-wait must be >= 0 and shorter than the shortest period "
                   f"({1e6 / max(rates or [1.0]):.0f} us), got {busy * 1e6:g} us", file=sys.stderr)
             return 2
-    if not a.seconds > 0 or not rates or any(not r > 0 for r in rates) or not floor_s >= 0:
-        print("bench_loop: --seconds and every rate must be > 0, --floor-seconds >= 0", file=sys.stderr)
+    if not a.seconds > 0 or not rates or any(not r > 0 for r in rates) or not min(floor_s, ref_s, wake_s, hold_s) >= 0:
+        print("bench_loop: --seconds and every rate must be > 0, --floor-seconds, --reference-seconds, "
+              "--wake-seconds and --hold-seconds >= 0", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     # each late TPDO is a warning of the master; the benchmark counts them instead
@@ -402,15 +438,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bench_loop: control loop + CiA 402 master; 4 simulated drives {where}; "
           f"{a.seconds:g} s per rate" + (f", then {floor_s:g} s of host floor" if floor_s else ""))
     ok = True
+    figures: dict = {"host_note": "figures are from one run; compare them with the reference and host floor of "
+                                  "the same run (a shared host slows all alike)"}
     for rate in rates:
         r = bench_rate(rate, a.seconds, realtime=not a.no_rt, cpus=cpus, sim_stepping=a.sim,
-                       witness=not a.no_witness, busy_wait_s=busy)
+                       witness=not a.no_witness, busy_wait_s=busy, load_ceiling=ceiling, hold_s=hold_s)
         print(f"\n{rate:g} Hz (period {1e6 / rate:.0f} us)")
+        fig = figures.setdefault(f"{rate:g}", {"rate_hz": rate})
         if "rate_refused" in r:
             print(f"  refused at start by the bus budget (drivers.busload, bus.load_ceiling): {r['rate_refused']}")
+            fig["rate_refused"] = r["rate_refused"]
             continue
         if "error" in r:
             print("  ERROR:", r["error"])
+            fig["error"] = r["error"]
             ok = False
             continue
         print(f"  real-time: {r['realtime']}; busy-wait {r['busy_wait_s'] * 1e6:.0f} us before each deadline")
@@ -428,9 +469,22 @@ def main(argv: list[str] | None = None) -> int:
         print(_row("  controller + master", ctl_only))
         print(_row("wake lateness", r["late"]))
         print(f"  deadline misses {r['misses']} ({_per10k(r['misses'], r['cycles']):.2f} per 10 000 cycles)")
+        us = 1e6
+        cs, ws, ls = sorted(ctl_only), sorted(r["work"]), sorted(r["late"])
+        fig.update(cycles=r["cycles"], busy_wait_us=r["busy_wait_s"] * us,
+                   compute_median_us=_pct(cs, 0.5) * us, compute_p99_us=_pct(cs, 0.99) * us,
+                   cycle_median_us=_pct(sorted(r["comp"]), 0.5) * us, cycle_p99_us=_pct(sorted(r["comp"]), 0.99) * us,
+                   validation_p99_us=_pct(ws, 0.99) * us, lateness_median_us=_pct(ls, 0.5) * us,
+                   lateness_p99_us=_pct(ls, 0.99) * us, misses=r["misses"],
+                   misses_per_10k=_per10k(r["misses"], r["cycles"]),
+                   cpu_percent_holding=r["cpu_percent_holding"], cpu_percent_moving=r["cpu_percent_moving"])
+        hold_txt = "not measured" if r["cpu_percent_holding"] is None else f"{r['cpu_percent_holding']:.1f} %"
+        print(f"  CPU of the controller's process (drives in their own process not counted): holding READY "
+              f"{hold_txt}, moving {r['cpu_percent_moving']:.1f} % of one core")
         w = r.get("witness")
         if w is not None:
             own = r["misses"] - w["host_misses"]
+            fig.update(host_misses=w["host_misses"], unexplained_misses_per_10k=_per10k(own, r["cycles"]))
             print(f"    of which {w['host_misses']} while the witness on CPU {w['cpu']} was stalled too (the host's: "
                   f"{w['gaps']} stalls > {_Witness.GAP_S * 1e3:g} ms there, longest {w['max_s'] * 1e3:.1f} ms); "
                   f"not explained by the host: {own} ({_per10k(own, r['cycles']):.2f} per 10 000 cycles)")
@@ -455,6 +509,30 @@ def main(argv: list[str] | None = None) -> int:
             lp = _per10k(r["misses"], r["cycles"])
             print(f"    deadline misses {f['misses']} in {f['cycles']} cycles ({fp:.2f} per 10 000): "
                   f"the loop's {lp:.2f} per 10 000 is {lp - fp:+.2f} beyond this host's floor")
+            fig.update(host_floor_misses_per_10k=fp, host_floor_lateness_p99_us=_pct(sorted(f["late"]), 0.99) * 1e6,
+                       misses_beyond_floor_per_10k=lp - fp)
+        if ref_s:
+            from bench_ref import reference_loop
+            ref = sorted(reference_loop(r["cfg"], rate, ref_s, r["busy_wait_s"], realtime=not a.no_rt)["comp"])
+            rm = _pct(ref, 0.5)
+            print("  reference loop (same settings and rate: a ruckig sample, IK + statics, 4 frames out and in):")
+            print(_row("  compute", ref))
+            print(f"    controller + master median is {fig['compute_median_us'] / (rm * 1e6):.2f}x the reference's")
+            fig.update(reference_median_us=rm * 1e6, reference_p99_us=_pct(ref, 0.99) * 1e6,
+                       compute_median_per_reference=fig["compute_median_us"] / (rm * 1e6))
+        if wake_s:
+            from bench_ref import spin_choice, wake_probe
+            wl = wake_probe(r["rt_config"], rate, wake_s, realtime=not a.no_rt)["late"]
+            spin, why = spin_choice(wl, 1.0 / rate)
+            print(_row("sleep wake-up, no spin", wl))
+            print(f"    busy-wait: {why}")
+            sw = sorted(wl)
+            fig.update(wake_late_p99_us=_pct(sw, 0.99) * 1e6, wake_late_p999_us=_pct(sw, 0.999) * 1e6,
+                       wake_late_max_us=sw[-1] * 1e6, spin_covering_p999_us=spin * 1e6)
+    if a.json:
+        import json
+        print(json.dumps({k: ({kk: (round(vv, 3) if isinstance(vv, float) else vv) for kk, vv in v.items()}
+                              if isinstance(v, dict) else v) for k, v in figures.items()}, sort_keys=True))
     gc.collect()     # free the planners' ruckig objects before the interpreter exits
     return 0 if ok else 1
 

@@ -288,49 +288,51 @@ def reset_blockers(m: MeasuredInput, tpdo_timeout_cycles: int, names: Sequence[s
             if v.code != "emcy"]
 
 
+def _add(out: list | None, v: Violation) -> list:
+    """``out`` with ``v`` appended (a new list when None): check_measured's common case makes
+    no list and no closure."""
+    if out is None:
+        out = []
+    out.append(v)
+    return out
+
+
 def check_measured(m: MeasuredInput, limits: LimitsConfig, *, following_error_m: float,
                    tpdo_timeout_cycles: int, deadline_miss_limit: int, fk_residual_m: float,
                    names: Sequence[str]) -> list[Violation] | None:
     """Every measured-state interlock; None when all pass (the cheap common case)."""
-    out: list[Violation] | None = None
-
-    def add(v: Violation):
-        nonlocal out
-        if out is None:
-            out = []
-        out.append(v)
-
+    out: list[Violation] | None = None     # made only when something is violated
     for i in range(4):
         node = m.node_ids[i]
         # while a fault reset runs, drive health is judged at its end (reset_blockers)
         if not m.resetting and (m.drive_fault[i] or m.emcy[i] or not m.heartbeat_ok[i]
                                 or m.missed_tpdo[i] >= tpdo_timeout_cycles):
             for v in _drive_health(m, i, tpdo_timeout_cycles, names):
-                add(v)
+                out = _add(out, v)
         if m.enabled:
             t = m.tensions_n[i]
             if m.taut and not t >= limits.tension_floor_n:
-                add(Violation("tension_low", f"cable {names[i]} measured tension {t:.2f} N below "
+                out = _add(out, Violation("tension_low", f"cable {names[i]} measured tension {t:.2f} N below "
                               f"limits.tension_floor {limits.tension_floor_n:.2f} N",
                               cable=i, drive=node, value=t, limit=limits.tension_floor_n))
             elif not t <= limits.tension_ceiling_n:
-                add(Violation("tension_high", f"cable {names[i]} measured tension {t:.2f} N above "
+                out = _add(out, Violation("tension_high", f"cable {names[i]} measured tension {t:.2f} N above "
                               f"limits.tension_ceiling {limits.tension_ceiling_n:.2f} N",
                               cable=i, drive=node, value=t, limit=limits.tension_ceiling_n))
             fe = m.rest_m[i] - m.commanded_rest_m[i]
             if not abs(fe) <= following_error_m:
-                add(Violation("following_error", f"cable {names[i]} following error {fe * 1e3:.3f} mm "
+                out = _add(out, Violation("following_error", f"cable {names[i]} following error {fe * 1e3:.3f} mm "
                               f"beyond interlocks.following_error {following_error_m * 1e3:.3f} mm",
                               cable=i, drive=node, value=fe, limit=following_error_m))
     if deadline_miss_limit and m.consecutive_misses >= deadline_miss_limit:
-        add(Violation("deadline_misses", f"{m.consecutive_misses} consecutive deadline misses "
+        out = _add(out, Violation("deadline_misses", f"{m.consecutive_misses} consecutive deadline misses "
                       f"(limit control.deadline_miss_limit {deadline_miss_limit})",
                       value=m.consecutive_misses, limit=deadline_miss_limit))
     if m.enabled:
         if m.fk_error is not None:
-            add(Violation("fk_failed", f"forward kinematics failed: {m.fk_error}"))
+            out = _add(out, Violation("fk_failed", f"forward kinematics failed: {m.fk_error}"))
         elif not m.fk_residual_m <= fk_residual_m:
-            add(Violation("fk_failed", f"forward kinematics residual {m.fk_residual_m * 1e3:.4f} mm "
+            out = _add(out, Violation("fk_failed", f"forward kinematics residual {m.fk_residual_m * 1e3:.4f} mm "
                           f"above interlocks.fk_residual {fk_residual_m * 1e3:.4f} mm",
                           value=m.fk_residual_m, limit=fk_residual_m))
     return out

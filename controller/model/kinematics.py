@@ -266,87 +266,102 @@ def forward_kinematics(geo: Geometry, lengths_m: Sequence[float], guess: Pose | 
 
 
 def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Sequence[float],
-                 tol: float, max_iter: int, step: list, out: list) -> tuple[int, float]:
+                 tol: float, max_iter: int, step: list, out: list, state: list | None = None,
+                 state_at_x0: bool = False) -> tuple[int, float]:
     """Undamped Newton from ``x0``, unrolled over the four cables: the iterates of _newton (the
     expressions and their order of cable_vectors, jacobian_from_state and lu_solve4) while each
     full step lowers the residual. Returns (iterations, residual) and writes the pose into
     ``out[0:4]`` when that converges to ``tol`` within ``max_iter`` steps at a valid pose (the
     result _newton and forward_kinematics would return); (-1, nan) when it needs damping, a
     step is singular or the pose is a mirror root: the caller takes the general path.
-    ``step`` is scratch (four floats). Allocates nothing."""
+    ``step`` is scratch (four floats). ``state`` (STATE_LEN floats, optional): on success the
+    cable state at the returned pose is written there; with ``state_at_x0`` it already holds
+    the state at ``x0`` (the previous solve ended there), which saves computing it again: the
+    same floats, so the same iterates. Allocates nothing.
+
+    The Jacobian is built negated (-J) against the residual (J s = -e is solved as (-J) s = e):
+    negation is exact and the pivoted LU is sign-symmetric, so the step is bit for bit the same."""
     (p0x, p0y, p0z, q0x, q0y, q0z, p1x, p1y, p1z, q1x, q1y, q1z,
      p2x, p2y, p2z, q2x, q2y, q2z, p3x, p3y, p3z, q3x, q3y, q3z) = holes
     m0, m1, m2, m3 = target
     r, p, yaw, d2 = x0
     it = 0
     err = math.inf
+    cached = state_at_x0 and state is not None
     while True:
-        # cable state at (r, p, yaw, d2)
-        t2 = r * r + p * p
-        if t2 < 1e-4:
-            f1 = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
-            f2 = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
-            f3 = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0
+        if cached:
+            cached = False
+            (f2, f3, c, f_, i_, L0, L1, L2, L3, Q0x, Q0y, Q0z, Q1x, Q1y, Q1z, Q2x, Q2y, Q2z, Q3x, Q3y, Q3z,
+             u0x, u0y, u0z, u1x, u1y, u1z, u2x, u2y, u2z, u3x, u3y, u3z) = state
         else:
-            t = sqrt(t2)
-            s = sin(t)
-            f1, f2, f3 = s / t, (1.0 - cos(t)) / t2, (t - s) / (t2 * t)
-        a, b, c = 1.0 - f2 * p * p, f2 * r * p, f1 * p
-        d, e, f_ = b, 1.0 - f2 * r * r, -f1 * r
-        g, h, i_ = -c, -f_, 1.0 - f2 * t2
-        cy, sy = cos(yaw), sin(yaw)
-        sx = q0x * cy - q0y * sy
-        sy_ = q0x * sy + q0y * cy
-        sz = d2 + q0z
-        Q0x = a * sx + b * sy_ + c * sz
-        Q0y = d * sx + e * sy_ + f_ * sz
-        Q0z = g * sx + h * sy_ + i_ * sz
-        dx = p0x - Q0x
-        dy = p0y - Q0y
-        dz = p0z - Q0z
-        L0 = sqrt(dx * dx + dy * dy + dz * dz)
-        u0x = dx / L0
-        u0y = dy / L0
-        u0z = dz / L0
-        sx = q1x * cy - q1y * sy
-        sy_ = q1x * sy + q1y * cy
-        sz = d2 + q1z
-        Q1x = a * sx + b * sy_ + c * sz
-        Q1y = d * sx + e * sy_ + f_ * sz
-        Q1z = g * sx + h * sy_ + i_ * sz
-        dx = p1x - Q1x
-        dy = p1y - Q1y
-        dz = p1z - Q1z
-        L1 = sqrt(dx * dx + dy * dy + dz * dz)
-        u1x = dx / L1
-        u1y = dy / L1
-        u1z = dz / L1
-        sx = q2x * cy - q2y * sy
-        sy_ = q2x * sy + q2y * cy
-        sz = d2 + q2z
-        Q2x = a * sx + b * sy_ + c * sz
-        Q2y = d * sx + e * sy_ + f_ * sz
-        Q2z = g * sx + h * sy_ + i_ * sz
-        dx = p2x - Q2x
-        dy = p2y - Q2y
-        dz = p2z - Q2z
-        L2 = sqrt(dx * dx + dy * dy + dz * dz)
-        u2x = dx / L2
-        u2y = dy / L2
-        u2z = dz / L2
-        sx = q3x * cy - q3y * sy
-        sy_ = q3x * sy + q3y * cy
-        sz = d2 + q3z
-        Q3x = a * sx + b * sy_ + c * sz
-        Q3y = d * sx + e * sy_ + f_ * sz
-        Q3z = g * sx + h * sy_ + i_ * sz
-        dx = p3x - Q3x
-        dy = p3y - Q3y
-        dz = p3z - Q3z
-        L3 = sqrt(dx * dx + dy * dy + dz * dz)
-        u3x = dx / L3
-        u3y = dy / L3
-        u3z = dz / L3
+            # cable state at (r, p, yaw, d2)
+            t2 = r * r + p * p
+            if t2 < 1e-4:
+                f1 = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+                f2 = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+                f3 = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0
+            else:
+                t = sqrt(t2)
+                s = sin(t)
+                f1, f2, f3 = s / t, (1.0 - cos(t)) / t2, (t - s) / (t2 * t)
+            a, b, c = 1.0 - f2 * p * p, f2 * r * p, f1 * p
+            d, e, f_ = b, 1.0 - f2 * r * r, -f1 * r
+            g, h, i_ = -c, -f_, 1.0 - f2 * t2
+            cy, sy = cos(yaw), sin(yaw)
+            sx = q0x * cy - q0y * sy
+            sy_ = q0x * sy + q0y * cy
+            sz = d2 + q0z
+            Q0x = a * sx + b * sy_ + c * sz
+            Q0y = d * sx + e * sy_ + f_ * sz
+            Q0z = g * sx + h * sy_ + i_ * sz
+            dx = p0x - Q0x
+            dy = p0y - Q0y
+            dz = p0z - Q0z
+            L0 = sqrt(dx * dx + dy * dy + dz * dz)
+            u0x = dx / L0
+            u0y = dy / L0
+            u0z = dz / L0
+            sx = q1x * cy - q1y * sy
+            sy_ = q1x * sy + q1y * cy
+            sz = d2 + q1z
+            Q1x = a * sx + b * sy_ + c * sz
+            Q1y = d * sx + e * sy_ + f_ * sz
+            Q1z = g * sx + h * sy_ + i_ * sz
+            dx = p1x - Q1x
+            dy = p1y - Q1y
+            dz = p1z - Q1z
+            L1 = sqrt(dx * dx + dy * dy + dz * dz)
+            u1x = dx / L1
+            u1y = dy / L1
+            u1z = dz / L1
+            sx = q2x * cy - q2y * sy
+            sy_ = q2x * sy + q2y * cy
+            sz = d2 + q2z
+            Q2x = a * sx + b * sy_ + c * sz
+            Q2y = d * sx + e * sy_ + f_ * sz
+            Q2z = g * sx + h * sy_ + i_ * sz
+            dx = p2x - Q2x
+            dy = p2y - Q2y
+            dz = p2z - Q2z
+            L2 = sqrt(dx * dx + dy * dy + dz * dz)
+            u2x = dx / L2
+            u2y = dy / L2
+            u2z = dz / L2
+            sx = q3x * cy - q3y * sy
+            sy_ = q3x * sy + q3y * cy
+            sz = d2 + q3z
+            Q3x = a * sx + b * sy_ + c * sz
+            Q3y = d * sx + e * sy_ + f_ * sz
+            Q3z = g * sx + h * sy_ + i_ * sz
+            dx = p3x - Q3x
+            dy = p3y - Q3y
+            dz = p3z - Q3z
+            L3 = sqrt(dx * dx + dy * dy + dz * dz)
+            u3x = dx / L3
+            u3y = dy / L3
+            u3z = dz / L3
+            # fewer floats alive than CPython's float free list holds (100): no malloc in the solve
+            del a, b, d, e, g, h, f1, t2, cy, sy, sx, sy_, sz, dx, dy, dz
         e0, e1, e2, e3 = L0 - m0, L1 - m1, L2 - m2, L3 - m3
         errn = abs(e0)
         v = abs(e1)
@@ -366,45 +381,44 @@ def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Seque
         if it == max_iter:
             return -1, math.nan
         it += 1
-        # Jacobian rows (dL_i / d(roll, pitch, yaw, lift)) and the full Newton step
+        # Jacobian rows, negated (see the docstring), and the full Newton step
         wx0, wx1, wx2 = 1.0 - f3 * p * p, f3 * r * p, -f2 * p
         wy0, wy1 = f3 * r * p, 1.0 - f3 * r * r
         wy2 = f2 * r
         mx = Q0y * u0z - Q0z * u0y
         my = Q0z * u0x - Q0x * u0z
         mz = Q0x * u0y - Q0y * u0x
-        j00 = -(wx0 * mx + wx1 * my + wx2 * mz)
-        j01 = -(wy0 * mx + wy1 * my + wy2 * mz)
-        j02 = -(c * mx + f_ * my + i_ * mz)
-        j03 = -(c * u0x + f_ * u0y + i_ * u0z)
+        j00 = wx0 * mx + wx1 * my + wx2 * mz
+        j01 = wy0 * mx + wy1 * my + wy2 * mz
+        j02 = c * mx + f_ * my + i_ * mz
+        j03 = c * u0x + f_ * u0y + i_ * u0z
         mx = Q1y * u1z - Q1z * u1y
         my = Q1z * u1x - Q1x * u1z
         mz = Q1x * u1y - Q1y * u1x
-        j10 = -(wx0 * mx + wx1 * my + wx2 * mz)
-        j11 = -(wy0 * mx + wy1 * my + wy2 * mz)
-        j12 = -(c * mx + f_ * my + i_ * mz)
-        j13 = -(c * u1x + f_ * u1y + i_ * u1z)
+        j10 = wx0 * mx + wx1 * my + wx2 * mz
+        j11 = wy0 * mx + wy1 * my + wy2 * mz
+        j12 = c * mx + f_ * my + i_ * mz
+        j13 = c * u1x + f_ * u1y + i_ * u1z
         mx = Q2y * u2z - Q2z * u2y
         my = Q2z * u2x - Q2x * u2z
         mz = Q2x * u2y - Q2y * u2x
-        j20 = -(wx0 * mx + wx1 * my + wx2 * mz)
-        j21 = -(wy0 * mx + wy1 * my + wy2 * mz)
-        j22 = -(c * mx + f_ * my + i_ * mz)
-        j23 = -(c * u2x + f_ * u2y + i_ * u2z)
+        j20 = wx0 * mx + wx1 * my + wx2 * mz
+        j21 = wy0 * mx + wy1 * my + wy2 * mz
+        j22 = c * mx + f_ * my + i_ * mz
+        j23 = c * u2x + f_ * u2y + i_ * u2z
         mx = Q3y * u3z - Q3z * u3y
         my = Q3z * u3x - Q3x * u3z
         mz = Q3x * u3y - Q3y * u3x
-        j30 = -(wx0 * mx + wx1 * my + wx2 * mz)
-        j31 = -(wy0 * mx + wy1 * my + wy2 * mz)
-        j32 = -(c * mx + f_ * my + i_ * mz)
-        j33 = -(c * u3x + f_ * u3y + i_ * u3z)
-        # fewer floats alive than CPython's float free list holds (100): no malloc in the solve
+        j30 = wx0 * mx + wx1 * my + wx2 * mz
+        j31 = wy0 * mx + wy1 * my + wy2 * mz
+        j32 = c * mx + f_ * my + i_ * mz
+        j33 = c * u3x + f_ * u3y + i_ * u3z
         del Q0x, Q0y, Q0z, Q1x, Q1y, Q1z, Q2x, Q2y, Q2z, Q3x, Q3y, Q3z
         del u0x, u0y, u0z, u1x, u1y, u1z, u2x, u2y, u2z, u3x, u3y, u3z
-        del sx, sy_, sz, dx, dy, dz, mx, my, mz, wx0, wx1, wx2, wy0, wy1, wy2
-        del a, b, c, d, e, f_, g, h, i_, f1, f2, f3, t2, cy, sy
+        del L0, L1, L2, L3, mx, my, mz, wx0, wx1, wx2, wy0, wy1, wy2
+        del c, f_, i_, f2, f3
         if lu_solve4(j00, j01, j02, j03, j10, j11, j12, j13, j20, j21, j22, j23, j30, j31, j32, j33,
-                     -e0, -e1, -e2, -e3, step, False) == 0.0:
+                     e0, e1, e2, e3, step, False) == 0.0:
             return -1, math.nan
         s0, s1, s2, s3 = step
         scale = max(1.0, max(abs(s0), abs(s1), abs(s2)) / 0.2, abs(s3) / 0.02)
@@ -417,7 +431,44 @@ def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Seque
     out[1] = p
     out[2] = yaw
     out[3] = d2
+    if state is not None:
+        state[0] = f2
+        state[1] = f3
+        state[2] = c
+        state[3] = f_
+        state[4] = i_
+        state[5] = L0
+        state[6] = L1
+        state[7] = L2
+        state[8] = L3
+        state[9] = Q0x
+        state[10] = Q0y
+        state[11] = Q0z
+        state[12] = Q1x
+        state[13] = Q1y
+        state[14] = Q1z
+        state[15] = Q2x
+        state[16] = Q2y
+        state[17] = Q2z
+        state[18] = Q3x
+        state[19] = Q3y
+        state[20] = Q3z
+        state[21] = u0x
+        state[22] = u0y
+        state[23] = u0z
+        state[24] = u1x
+        state[25] = u1y
+        state[26] = u1z
+        state[27] = u2x
+        state[28] = u2y
+        state[29] = u2z
+        state[30] = u3x
+        state[31] = u3y
+        state[32] = u3z
     return it, err
+
+
+STATE_LEN = 33   # _newton_fast's cable state: f2, f3, n (3), L (4), Q (4 x 3), u (4 x 3)
 
 
 def _newton(geo: Geometry, target: Sequence[float], x0: Pose, tol: float, max_iter: int):
@@ -466,13 +517,15 @@ class FKSolver:
     tol_m=.., max_iter=..)`` with ``guess`` the previous solution (or the one given to the
     constructor / ``reset``), written in place: ``pose`` (a list roll, pitch, yaw, lift in
     rad, m), ``iterations``, ``residual_m``. The common case (a few full Newton steps, usually
-    one or two at 2 ms) allocates nothing; when the residual says the steps need damping, or a
-    pose has no guess, it falls back to forward_kinematics (counted in ``fallbacks``). Raises
+    one or two at 2 ms) allocates nothing and starts from the cable state the previous solve
+    ended with (the guess is that pose: one evaluation fewer, the same iterates); when the
+    residual says the steps need damping, or a pose has no guess, it falls back to
+    forward_kinematics (counted in ``fallbacks``). Raises
     FKError as forward_kinematics does, and then keeps the previous pose as the next guess.
     """
 
     __slots__ = ("geo", "tol_m", "max_iter", "pose", "iterations", "residual_m", "fallbacks",
-                 "_has_guess", "_step", "_holes", "_base_z")
+                 "_has_guess", "_step", "_holes", "_base_z", "_state", "_state_ok")
 
     def __init__(self, geo: Geometry, guess: Sequence[float] | None = None, *,
                  tol_m: float = 1e-12, max_iter: int = 30) -> None:
@@ -487,10 +540,13 @@ class FKSolver:
         self._step = [0.0, 0.0, 0.0, 0.0]
         self._holes = geo.holes
         self._base_z = geo.base[0][2]
+        self._state = [math.nan] * STATE_LEN   # the cable state at ``pose`` when _state_ok
+        self._state_ok = False
         self.reset(guess)
 
     def reset(self, guess: Sequence[float] | None) -> None:
         """Start the next solve at ``guess`` (None: from home and the other standard starts)."""
+        self._state_ok = False
         if guess is None:
             self._has_guess = False
             self.pose[0] = self.pose[1] = self.pose[2] = self.pose[3] = math.nan
@@ -504,13 +560,16 @@ class FKSolver:
             l0, l1, l2, l3 = lengths_m
             # positive and finite (NaN fails every comparison), as forward_kinematics checks
             if 0.0 < l0 < math.inf and 0.0 < l1 < math.inf and 0.0 < l2 < math.inf and 0.0 < l3 < math.inf:
+                # the previous solve ended at ``pose``: its cable state is this one's start
                 it, resid = _newton_fast(self._holes, self._base_z, lengths_m, self.pose, self.tol_m,
-                                         self.max_iter, self._step, self.pose)
+                                         self.max_iter, self._step, self.pose, self._state, self._state_ok)
                 if it >= 0:
+                    self._state_ok = True
                     self.iterations = it
                     self.residual_m = resid
                     return
         guess = Pose(*self.pose) if self._has_guess else None
+        self._state_ok = False
         r = forward_kinematics(self.geo, lengths_m, guess, tol_m=self.tol_m, max_iter=self.max_iter)
         self.fallbacks += 1
         self.pose[0], self.pose[1], self.pose[2], self.pose[3] = r.pose

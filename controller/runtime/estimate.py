@@ -1,5 +1,6 @@
 """Feedback -> measured input: tensions, rest lengths, drive health, and the pose by forward
-kinematics of the stretched lengths L = L0 (1 + T/EA) (warm-started from the last pose)."""
+kinematics of the stretched lengths L = L0 (1 + T/EA) (model.kinematics.FKSolver, warm-started
+from the last pose; the numbers of forward_kinematics, without allocating)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import math
 
 from controller.control.interlocks import MeasuredInput
 from controller.model.joint import JointModel, stretched_length_m
-from controller.model.kinematics import FKError, Pose, forward_kinematics
+from controller.model.kinematics import FKError, FKSolver
 
 __all__ = ["Estimator"]
 
@@ -26,11 +27,12 @@ class Estimator:
         self.lengths_m = [math.nan] * 4
         self.torque_nm = [0.0] * 4
         self._emcy_seen = [0] * 4
-        self._guess: Pose = model.home
+        self.fk = FKSolver(model.geo, model.home, tol_m=1e-10, max_iter=12)
 
-    def update(self, fb, heartbeat_grace: bool) -> Pose | None:
-        """Read the feedback of the four drives; the measured pose, or None (``meas.fk_error``
-        says why). ``heartbeat_grace``: the drives' heartbeats are not judged yet."""
+    def update(self, fb, heartbeat_grace: bool) -> list | None:
+        """Read the feedback of the four drives; the measured pose (roll, pitch, yaw rad, lift m:
+        the solver's list, overwritten by the next update: copy it to keep it), or None
+        (``meas.fk_error`` says why). ``heartbeat_grace``: the drives' heartbeats are not judged yet."""
         m = self.meas
         ok_lengths = True
         for i in range(4):
@@ -57,12 +59,12 @@ class Estimator:
         if not ok_lengths:
             m.fk_error = "no valid position/tension from the drives yet"
             return None
+        fk = self.fk
         try:
-            r = forward_kinematics(self.model.geo, self.lengths_m, self._guess, tol_m=1e-10, max_iter=12)
+            fk.solve(self.lengths_m)      # a failure keeps the last pose as the next guess
         except FKError as e:
             m.fk_error = str(e)
             return None
-        self._guess = r.pose
         m.fk_error = None
-        m.fk_residual_m = r.residual_m
-        return r.pose
+        m.fk_residual_m = fk.residual_m
+        return fk.pose

@@ -37,7 +37,7 @@ from controller.control.states import FaultHistory, State, transition
 from controller.control.trajectory import PlanError, Planner
 from controller.model.joint import rest_length_m
 from controller.model.kinematics import Pose, jacobian
-from controller.model.statics import solve_statics
+from controller.model.statics import StaticsSolver, solve_statics
 from controller.runtime.accounting import ACCT_LEN, Accounting
 from controller.runtime.estimate import Estimator
 from controller.runtime.operations import Operations
@@ -53,7 +53,6 @@ __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
 log = logging.getLogger(__name__)
 
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
-_NAN4 = (math.nan,) * 4
 
 
 class Controller(LoopShell, Operations):
@@ -115,11 +114,16 @@ class Controller(LoopShell, Operations):
         self.pose_measured: Pose | None = None
         # outputs
         self.trims = [0.0] * 4
+        self.statics = StaticsSolver(self.model)
+        # the setpoints are written into two pairs of lists used in turn (no list per cycle):
+        # the one being filled is never the last sent (_cmd_rest, _cmd_tq) nor the last safe
+        self._cmd_bufs = ([math.nan] * 4, [math.nan] * 4)
+        self._tq_bufs = ([0.0] * 4, [0.0] * 4)
         self._cmd_rest = [math.nan] * 4
         self._cmd_tq = [0.0] * 4
         self._last_safe: list | None = None
-        self._lengths_planned: tuple = _NAN4
-        self._tensions_planned: tuple = _NAN4
+        self._lengths_planned = [math.nan] * 4     # copies of the statics' lists (m, N)
+        self._tensions_planned = [math.nan] * 4
         self._follow = False           # drives enabled and following the planned setpoints
         self._hold: list | None = None  # hard fault: the setpoint held
         self._disable_after_stop = False
@@ -346,17 +350,28 @@ class Controller(LoopShell, Operations):
             self._motion_ended()
         self._ramp_trims()
         pose = self.planner.state.pose
-        res = solve_statics(self.model, pose)
-        L, T = res.lengths_m, res.tensions_n
+        st = self.statics
+        st.solve(pose)
+        L, T = st.lengths_m, st.tensions_n     # the solver's lists: copied below to keep
         ea, sc, tr = self.ea, self.scales, self.trims
-        cmd = [rest_length_m(L[i], T[i], ea[i]) + tr[i] for i in range(4)]
-        tq = [sc[i].torque_from_tension(T[i]) for i in range(4)]
+        cmd, other = self._cmd_bufs
+        if cmd is self._cmd_rest or cmd is self._last_safe:
+            cmd = other
+        tq, other = self._tq_bufs
+        if tq is self._cmd_tq:
+            tq = other
+        for i in range(4):
+            cmd[i] = rest_length_m(L[i], T[i], ea[i]) + tr[i]
+            tq[i] = sc[i].torque_from_tension(T[i])
         v = check_output(cmd, self._last_safe, tq, self.bounds, self.names)
         if v is not None:
             self._fault_v(v)
             self._hold_position(now)
             return
-        self._lengths_planned, self._tensions_planned = L, T
+        lp, tp = self._lengths_planned, self._tensions_planned
+        for i in range(4):
+            lp[i] = L[i]
+            tp[i] = T[i]
         self._cmd_rest, self._cmd_tq = cmd, tq
         self._last_safe = cmd
         self.drives.send(now, cmd, tq)

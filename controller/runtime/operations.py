@@ -28,6 +28,8 @@ class Operations:
 
     # ================================================================== commands
     def _commands(self, now: float) -> None:
+        if not self._cmds:     # the common case; a command queued meanwhile is seen next cycle
+            return
         for _ in range(4):
             with self._cmd_lock:
                 if not self._cmds:

@@ -107,9 +107,14 @@ class Recorder:
         self._due = keep
 
     def finished(self):
-        """The files written since the last call (Written, oldest first)."""
+        """The files written since the last call (Written, oldest first; the loop asks every
+        cycle: an empty tuple, nothing made, when there are none)."""
+        if not self._done:
+            return ()
+        out = []
         while self._done:
-            yield self._done.popleft()
+            out.append(self._done.popleft())
+        return out
 
     def _submit(self, job: _Job) -> bool:
         try:

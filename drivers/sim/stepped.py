@@ -59,7 +59,7 @@ class SteppedDrives(DriveSet):
     def power_state(self) -> PowerStatus:
         return self.master.power_state()
 
-    def events(self) -> list[DriveEvent]:
+    def events(self) -> Sequence[DriveEvent]:
         return self.master.events()
 
     def close(self) -> None:

@@ -1,0 +1,277 @@
+"""Where the control cycle's time goes, phase by phase, and what it allocates (run:
+tools/bench_cycle [--cycles N] [--json]).
+
+The Controller runs on the CiA 402 master + simulated drives on a virtual bus, on the simulated
+clock (Controller.run_cycles: the same cycle code as the real-time loop, no sleeping, no RT),
+through pretension and back-and-forth moves; the simulated drives are stepped between cycles,
+outside the timed part. Each phase is timed by a thin wrapper (perf_counter_ns, adding well
+under a microsecond): read (drives.poll + events), FK, estimate (the rest of it), interlocks
+(check_measured), commands + procedures, plan (planner.step), map (IK + statics, rest lengths,
+torques), check (check_output), send (drives.send: the master's encoding and frames), record
+(ring + recorder), validation (the slice in the cycle's slack; run here with the validator's
+clock held still, each validation finishing in one cycle, so its cost shows in fewer cycles).
+Medians and p99 in microseconds, beside the bare plain-float reference of tools/bench_model
+measured in the same run (the host may be shared: compare ratios).
+
+Then tracemalloc, holding READY (the steady state): bytes allocated within each cycle above its
+start (peak) and the growth over the cycles, on a drive set that allocates nothing itself (the
+feedback frozen at rest), so that what it shows is the controller's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import math
+import statistics
+import sys
+import time
+import tracemalloc
+import types
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+PHASES = ("read", "fk", "estimate", "interlocks", "commands+procedures", "plan", "map", "check", "send",
+          "record", "validation", "cycle")
+
+
+def _pct(xs, q):
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(q * len(s)))] if s else math.nan
+
+
+def bare_reference(x):
+    """Plain floats, no calls: 100 multiply-adds (as tools/bench_model)."""
+    a, b = x, 0.5
+    for _ in range(25):
+        a = a * 0.999 + b
+        b = b * 0.998 + a
+        a = a * 0.997 - b
+        b = b * 0.996 - a
+    return a
+
+
+def reference_us(n=5000):
+    ts = []
+    for _ in range(n):
+        t0 = time.perf_counter_ns()
+        bare_reference(1.0)
+        ts.append(time.perf_counter_ns() - t0)
+    return statistics.median(ts) / 1e3, _pct(ts, 0.99) / 1e3
+
+
+class _Timer:
+    """Accumulates the time of wrapped calls per phase for the current cycle."""
+
+    def __init__(self):
+        self.cur = dict.fromkeys(PHASES, 0)
+        self.rows = {k: [] for k in PHASES}
+
+    def wrap(self, phase, fn):
+        cur = self.cur
+        clock = time.perf_counter_ns
+
+        def timed(*a, **k):
+            t0 = clock()
+            try:
+                return fn(*a, **k)
+            finally:
+                cur[phase] += clock() - t0
+        return timed
+
+    def end_cycle(self, keep: bool):
+        if keep:
+            for k in PHASES:
+                self.rows[k].append(self.cur[k])
+        for k in PHASES:
+            self.cur[k] = 0
+
+
+def profile(cycles: int, seed_moves: int = 1) -> dict:
+    """Per-phase medians and p99 (us) over ``cycles`` cycles of moves."""
+    import random
+
+    from sim_rig import sim_controller, wait
+
+    import controller.runtime.validator as validator_mod
+    from controller.config import load_config
+    from controller.control import commands as C
+
+    validator_mod.time = types.SimpleNamespace(perf_counter=lambda: 0.0)
+    cfg = load_config()
+    timer = _Timer()
+    with sim_controller(cfg, "benchcycle") as (ctl, sim, _m, _c):
+        res = wait(ctl, ctl.submit(C.Pretension()))
+        assert res.ok, res.error
+        drives = ctl.drives
+        drives.stepping = "thread"           # poll no longer steps the simulator: done below
+        est = ctl.estimator
+        if hasattr(est, "fk"):
+            fk = est.fk
+            class _FK:   # forwards the solver's results (the wrapper only times the call)
+                def __init__(self, inner):
+                    self.inner = inner
+                    self.solve = timer.wrap("fk", inner.solve)
+
+                @property
+                def residual_m(self):
+                    return self.inner.residual_m
+
+                @property
+                def pose(self):
+                    return self.inner.pose
+            est.fk = _FK(fk)
+        _instrument(ctl, timer, fk_done=hasattr(est, "fk"))
+        rng = random.Random(seed_moves)
+        now = ctl._now
+        kept = 0
+        gc.collect()
+        gc.disable()
+        try:
+            while kept < cycles:
+                if ctl.state.value == "READY" and ctl.planner.mode == "idle" and ctl._pending is None:
+                    D = math.radians
+                    ctl.submit(C.Move(roll_rad=D(rng.uniform(-8, 8)), pitch_rad=D(rng.uniform(-8, 8)),
+                                      yaw_rad=D(rng.uniform(-10, 10)), speed=rng.uniform(0.3, 1.0)))
+                now = ctl._now + ctl.period_s
+                sim.poll(now)                    # the drives' side, untimed
+                ctl.run_cycles(1)
+                timer.end_cycle(True)
+                kept += 1
+                assert ctl.state.value in ("READY", "MOVING"), ctl.history.active
+        finally:
+            gc.enable()
+    rows = timer.rows
+    # map: _plan_map_send less what it calls that is timed on its own
+    rows["map"] = [m - p - c - s for m, p, c, s in zip(rows["map"], rows["plan"], rows["check"], rows["send"])]
+    rows["estimate"] = [e - f for e, f in zip(rows["estimate"], rows["fk"])]
+    out = {}
+    for k in PHASES:
+        xs = rows[k]
+        out[k] = (statistics.median(xs) / 1e3, _pct(xs, 0.99) / 1e3)
+    return out
+
+
+def _instrument(ctl, timer, fk_done: bool):
+    """Wrap the phases of ``ctl`` (this code's or the code before issue 17, whichever runs)."""
+    import controller.runtime.estimate as est_mod
+    import controller.runtime.loop as loop_mod
+    w = timer.wrap
+    drives = ctl.drives
+    drives.poll = w("read", drives.poll)
+    drives.events = w("read", drives.events)
+    drives.send = w("send", drives.send)
+    if not fk_done:                            # before issue 17: forward_kinematics per cycle
+        est_mod.forward_kinematics = w("fk", est_mod.forward_kinematics)
+    ctl._estimate = w("estimate", ctl._estimate)
+    ctl._check_measured = w("interlocks", ctl._check_measured)
+    ctl._commands = w("commands+procedures", ctl._commands)
+    ctl._procedures = w("commands+procedures", ctl._procedures)
+    ctl.planner.step = w("plan", ctl.planner.step)
+    loop_mod.check_output = w("check", loop_mod.check_output)
+    ctl._plan_map_send = w("map", ctl._plan_map_send)
+    ctl._record = w("record", ctl._record)
+    ctl._validate = w("validation", ctl._validate)
+    ctl._cycle = w("cycle", ctl._cycle)
+
+
+def allocations(cycles: int) -> dict:
+    """tracemalloc holding READY on frozen feedback: per-cycle peak above the cycle's start
+    (B; median, max, and over the cycles that publish no status) and the growth (B)."""
+    from fake_drives import FakeDrives
+
+    from controller.config import load_config, model_from_joint
+    from controller.control import commands as C
+    from controller.runtime.loop import Controller
+    cfg = load_config()
+    model = model_from_joint(cfg.joint)
+    fake = FakeDrives(cfg, model)
+    ctl = Controller(cfg, fake, realtime=False)
+    try:
+        assert ctl.connect()
+        reply = ctl.submit(C.Pretension())
+        for _ in range(20000):
+            if reply.done():
+                break
+            ctl.run_cycles(1)
+        res = reply.wait(0)
+        assert res is not None and res.ok, res
+        ctl.run_cycles(200)
+        assert ctl.state.value == "READY"
+        # freeze the drives: the joint rests where it is, and the fake allocates nothing
+        fake.poll = lambda now_s: fake.feedback
+        fake.send = lambda now_s, r, t: None
+        ctl.run_cycles(200)
+        every = ctl._status_every
+        peaks, quiet = [], []
+        gc.collect()
+        tracemalloc.start()
+        try:
+            ctl.run_cycles(50)
+            gc.collect()            # growth is what stays: garbage awaiting the collector is not
+            base0, _ = tracemalloc.get_traced_memory()
+            for _ in range(cycles):
+                cur, _ = tracemalloc.get_traced_memory()
+                tracemalloc.reset_peak()
+                publishes = (ctl.cycle_count + 1) % every == 0
+                ctl.run_cycles(1)
+                _, peak = tracemalloc.get_traced_memory()
+                peaks.append(peak - cur)
+                if not publishes:
+                    quiet.append(peak - cur)
+            gc.collect()
+            end, _ = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+        return {"alloc_cycle_peak_median_bytes": statistics.median(peaks), "alloc_cycle_peak_max_bytes": max(peaks),
+                "alloc_cycle_peak_max_no_status_bytes": max(quiet) if quiet else 0,
+                "alloc_growth_bytes": end - base0, "alloc_cycles": cycles, "status_every_cycles": every}
+    finally:
+        ctl.shutdown()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cycles", type=int, default=3000, help="cycles profiled (default 3000)")
+    ap.add_argument("--alloc-cycles", type=int, default=500)
+    ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
+    a = ap.parse_args(argv)
+    import logging
+    logging.basicConfig(level=logging.ERROR)
+    ref0 = reference_us()
+    prof = profile(a.cycles)
+    ref1 = reference_us()
+    ref = (min(ref0[0], ref1[0]), min(ref0[1], ref1[1]))
+    print(f"control cycle phases over {a.cycles} cycles of moves (simulated clock; us; the host may be shared)")
+    print(f"  bare reference (100 mul-add): median {ref[0]:.1f}  p99 {ref[1]:.1f}  (before {ref0[0]:.1f}, "
+          f"after {ref1[0]:.1f})")
+    print(f"  {'phase':<22}{'median us':>10}{'p99 us':>10}{'median/ref':>12}")
+    figs = {"reference_median_us": round(ref[0], 2), "reference_p99_us": round(ref[1], 2)}
+    for k in PHASES:
+        med, p99 = prof[k]
+        print(f"  {k:<22}{med:10.1f}{p99:10.1f}{med / ref[0]:12.2f}")
+        key = k.replace("+", "_")
+        figs[f"{key}_median_us"] = round(med, 2)
+        figs[f"{key}_p99_us"] = round(p99, 2)
+    try:
+        al = allocations(a.alloc_cycles)
+    except Exception as e:   # the code before issue 17 has no such path: say so, not a crash
+        print(f"  allocation check not run: {e!r}")
+        al = {}
+    if al:
+        print(f"tracemalloc, holding READY, {al['alloc_cycles']} cycles (status published every "
+              f"{al['status_every_cycles']}): per-cycle peak median {al['alloc_cycle_peak_median_bytes']:.0f} B, "
+              f"max {al['alloc_cycle_peak_max_bytes']} B, max in cycles without a status "
+              f"{al['alloc_cycle_peak_max_no_status_bytes']} B; growth {al['alloc_growth_bytes']} B")
+        figs.update(al)
+    if a.json:
+        print(json.dumps(figs, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
