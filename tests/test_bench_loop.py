@@ -59,3 +59,50 @@ def test_bench_loop_rate_refused_by_the_bus_budget_and_bad_arguments(capsys):
     assert bench_loop.main(["--cpus", "x"]) == 2
     err = capsys.readouterr().err
     assert "--rates must be numbers" in err and "--cpus must be CPU numbers" in err
+
+
+def test_bench_loop_json_figures_with_units_and_the_same_run_yardsticks(capsys):
+    """--json: one line of figures per rate, keys named with their units, the reference loop,
+    the host floor and the wake-up probe measured in the same run, CPU holding and moving."""
+    import json
+    rc = bench_loop.main(["--seconds", "1.5", "--rates", "250", "--floor-seconds", "0.5", "--no-rt",
+                          "--no-witness", "--reference-seconds", "0.5", "--wake-seconds", "0.3",
+                          "--hold-seconds", "0.3", "--json"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    figs = json.loads(out.strip().splitlines()[-1])
+    f = figs["250"]
+    for key in ("compute_median_us", "compute_p99_us", "cycle_p99_us", "reference_median_us",
+                "misses_per_10k", "host_floor_misses_per_10k", "cpu_percent_holding", "cpu_percent_moving",
+                "wake_late_p999_us", "spin_covering_p999_us", "compute_median_per_reference"):
+        assert isinstance(f[key], (int, float)) and f[key] >= 0, (key, f)
+    assert f["reference_median_us"] > 0 and f["compute_median_us"] > 0
+    assert abs(f["compute_median_per_reference"] - f["compute_median_us"] / f["reference_median_us"]) < 0.01
+    assert 0 < f["cpu_percent_moving"] < 400
+    assert 50 <= f["spin_covering_p999_us"] <= 1000     # p99.9 rounded up to 50 us, <= period / 4
+    assert "reference loop" in out and "sleep wake-up, no spin" in out and "CPU of the controller" in out
+
+
+def test_bench_loop_load_ceiling_argument(capsys):
+    assert bench_loop.main(["--load-ceiling", "150%"]) == 2
+    assert bench_loop.main(["--load-ceiling", "fast"]) == 2
+    err = capsys.readouterr().err
+    assert "--load-ceiling must be in (0, 100] %" in err and "a percentage" in err
+
+
+def test_bench_cycle_profiles_every_phase(capsys):
+    """tools/bench_cycle: each phase of the cycle timed, beside the reference, and the
+    allocation check holding READY (no growth beyond the status snapshots it replaces)."""
+    import json
+
+    import bench_cycle
+    assert bench_cycle.main(["--cycles", "200", "--alloc-cycles", "100", "--json"]) == 0
+    out = capsys.readouterr().out
+    figs = json.loads(out.strip().splitlines()[-1])
+    for ph in ("read", "fk", "estimate", "interlocks", "commands_procedures", "plan", "map", "check", "send",
+               "record", "validation", "cycle"):
+        assert figs[f"{ph}_median_us"] >= 0 and figs[f"{ph}_p99_us"] >= figs[f"{ph}_median_us"], ph
+    assert figs["fk_median_us"] > 0 and figs["map_median_us"] > 0 and figs["send_median_us"] > 0
+    parts = sum(figs[f"{ph}_median_us"] for ph in ("fk", "map", "send"))
+    assert parts < figs["cycle_median_us"] * 1.5
+    assert figs["alloc_cycles"] == 100 and figs["alloc_cycle_peak_max_no_status_bytes"] < 8192

@@ -172,9 +172,23 @@ def _full_speed_move(n, dt=0.002):
     return out
 
 
-def test_fk_solver_follows_a_move_like_the_loop(model):
-    """The loop's use: each cycle warm-starts at the previous solution (tol 1e-10, 12 steps)."""
-    geo = model.geo
+def _unshared(geo):
+    """The geometry with cables 3 and 4 at platform holes of their own (slightly moved), so that
+    FKSolver cannot take Q_3, Q_4 from cables 1 and 2."""
+    plat = list(geo.plat)
+    plat[2] = (plat[2][0] + 0.002, plat[2][1] - 0.001, plat[2][2])
+    plat[3] = (plat[3][0] - 0.001, plat[3][1] + 0.002, plat[3][2])
+    return Geometry(geo.base, tuple(plat), geo.d1_m, geo.p_m)
+
+
+@pytest.mark.parametrize("holes", ["shared", "unshared"])
+def test_fk_solver_follows_a_move_like_the_loop(model, holes):
+    """The loop's use: each cycle warm-starts at the previous solution (tol 1e-10, 12 steps),
+    starting from the cable state the previous solve ended with; the platform holes shared by
+    two cables each (the config's) or not: the numbers of before, bit for bit."""
+    geo = model.geo if holes == "shared" else _unshared(model.geo)
+    from controller.model.kinematics import _shares_platform_holes
+    assert _shares_platform_holes(geo) == (holes == "shared")
     moves = _full_speed_move(1500)
     s = FKSolver(geo, moves[0], tol_m=1e-10, max_iter=12)
     guess = moves[0]

@@ -241,7 +241,7 @@ def forward_kinematics(geo: Geometry, lengths_m: Sequence[float], guess: Pose | 
         # the common case (a warm start near the answer): full Newton steps, unrolled
         out = [0.0, 0.0, 0.0, 0.0]
         it, resid = _newton_fast(geo.holes, geo.base[0][2], lengths_m, guess, tol_m, max_iter,
-                                 [0.0, 0.0, 0.0, 0.0], out)
+                                 [0.0, 0.0, 0.0, 0.0], out, shared_q=_shares_platform_holes(geo))
         if it >= 0:
             return FKResult(Pose(out[0], out[1], out[2], out[3]), it, resid)
     starts = [guess] if guess is not None else []
@@ -267,7 +267,7 @@ def forward_kinematics(geo: Geometry, lengths_m: Sequence[float], guess: Pose | 
 
 def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Sequence[float],
                  tol: float, max_iter: int, step: list, out: list, state: list | None = None,
-                 state_at_x0: bool = False) -> tuple[int, float]:
+                 state_at_x0: bool = False, shared_q: bool = False) -> tuple[int, float]:
     """Undamped Newton from ``x0``, unrolled over the four cables: the iterates of _newton (the
     expressions and their order of cable_vectors, jacobian_from_state and lu_solve4) while each
     full step lowers the residual. Returns (iterations, residual) and writes the pose into
@@ -277,7 +277,9 @@ def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Seque
     ``step`` is scratch (four floats). ``state`` (STATE_LEN floats, optional): on success the
     cable state at the returned pose is written there; with ``state_at_x0`` it already holds
     the state at ``x0`` (the previous solve ended there), which saves computing it again: the
-    same floats, so the same iterates. Allocates nothing.
+    same floats, so the same iterates. ``shared_q``: cables 3 and 4 end at the platform holes of
+    cables 1 and 2 (``_shares_platform_holes``): their Q_i are those, not computed again (the
+    same expressions of the same floats). Allocates nothing.
 
     The Jacobian is built negated (-J) against the residual (J s = -e is solved as (-J) s = e):
     negation is exact and the pivoted LU is sign-symmetric, so the step is bit for bit the same."""
@@ -334,12 +336,15 @@ def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Seque
             u1x = dx / L1
             u1y = dy / L1
             u1z = dz / L1
-            sx = q2x * cy - q2y * sy
-            sy_ = q2x * sy + q2y * cy
-            sz = d2 + q2z
-            Q2x = a * sx + b * sy_ + c * sz
-            Q2y = d * sx + e * sy_ + f_ * sz
-            Q2z = g * sx + h * sy_ + i_ * sz
+            if shared_q:
+                Q2x, Q2y, Q2z = Q0x, Q0y, Q0z
+            else:
+                sx = q2x * cy - q2y * sy
+                sy_ = q2x * sy + q2y * cy
+                sz = d2 + q2z
+                Q2x = a * sx + b * sy_ + c * sz
+                Q2y = d * sx + e * sy_ + f_ * sz
+                Q2z = g * sx + h * sy_ + i_ * sz
             dx = p2x - Q2x
             dy = p2y - Q2y
             dz = p2z - Q2z
@@ -347,12 +352,15 @@ def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Seque
             u2x = dx / L2
             u2y = dy / L2
             u2z = dz / L2
-            sx = q3x * cy - q3y * sy
-            sy_ = q3x * sy + q3y * cy
-            sz = d2 + q3z
-            Q3x = a * sx + b * sy_ + c * sz
-            Q3y = d * sx + e * sy_ + f_ * sz
-            Q3z = g * sx + h * sy_ + i_ * sz
+            if shared_q:
+                Q3x, Q3y, Q3z = Q1x, Q1y, Q1z
+            else:
+                sx = q3x * cy - q3y * sy
+                sy_ = q3x * sy + q3y * cy
+                sz = d2 + q3z
+                Q3x = a * sx + b * sy_ + c * sz
+                Q3y = d * sx + e * sy_ + f_ * sz
+                Q3z = g * sx + h * sy_ + i_ * sz
             dx = p3x - Q3x
             dy = p3y - Q3y
             dz = p3z - Q3z
@@ -471,6 +479,13 @@ def _newton_fast(holes: tuple, base_z: float, target: Sequence[float], x0: Seque
 STATE_LEN = 33   # _newton_fast's cable state: f2, f3, n (3), L (4), Q (4 x 3), u (4 x 3)
 
 
+def _shares_platform_holes(geo: Geometry) -> bool:
+    """Whether cables 3 and 4 end at the platform holes of cables 1 and 2, bit for bit (the
+    paper's topology: two platform holes, two cables each)."""
+    h = [tuple(v.hex() for v in q) for q in geo.plat]
+    return h[2] == h[0] and h[3] == h[1]
+
+
 def _newton(geo: Geometry, target: Sequence[float], x0: Pose, tol: float, max_iter: int):
     x = list(x0)
     lam = 0.0
@@ -525,7 +540,7 @@ class FKSolver:
     """
 
     __slots__ = ("geo", "tol_m", "max_iter", "pose", "iterations", "residual_m", "fallbacks",
-                 "_has_guess", "_step", "_holes", "_base_z", "_state", "_state_ok")
+                 "_has_guess", "_step", "_holes", "_base_z", "_state", "_state_ok", "_shared_q")
 
     def __init__(self, geo: Geometry, guess: Sequence[float] | None = None, *,
                  tol_m: float = 1e-12, max_iter: int = 30) -> None:
@@ -542,6 +557,7 @@ class FKSolver:
         self._base_z = geo.base[0][2]
         self._state = [math.nan] * STATE_LEN   # the cable state at ``pose`` when _state_ok
         self._state_ok = False
+        self._shared_q = _shares_platform_holes(geo)
         self.reset(guess)
 
     def reset(self, guess: Sequence[float] | None) -> None:
@@ -562,7 +578,8 @@ class FKSolver:
             if 0.0 < l0 < math.inf and 0.0 < l1 < math.inf and 0.0 < l2 < math.inf and 0.0 < l3 < math.inf:
                 # the previous solve ended at ``pose``: its cable state is this one's start
                 it, resid = _newton_fast(self._holes, self._base_z, lengths_m, self.pose, self.tol_m,
-                                         self.max_iter, self._step, self.pose, self._state, self._state_ok)
+                                         self.max_iter, self._step, self.pose, self._state, self._state_ok,
+                                         self._shared_q)
                 if it >= 0:
                     self._state_ok = True
                     self.iterations = it
