@@ -8,8 +8,15 @@ inside each cycle as ``cdpsd --sim`` does. Prints compute time and wake lateness
 p99.9, max) and the deadline misses per rate, each miss broken down; then a host floor: a thread
 with the same real-time settings and rate running a fixed work unit of the loop's median compute,
 so that misses the host itself causes (slowed or late-woken vCPUs) are told from the loop's.
+In the same run, after each rate: the bare reference loop (tools/bench_ref: a ruckig sample,
+IK + statics, four frames out and in; the controller + master median is reported as a multiple
+of its median) and a no-spin wake-up probe (how late sleep wakes: the spin control.busy_wait
+needs). CPU use of this process (the controller's threads, as in cdpsd; the simulated drives'
+process not counted) holding READY and moving. --json prints all figures as one line, keys
+named with their units (compute_p99_us, reference_median_us, misses_per_10k, ...).
 Usage: tools/bench_loop [--seconds N] [--rates 250,500,617] [--no-rt] [--cpus 0]
-[--sim process|thread|cycle] [--floor-seconds N]
+[--sim process|thread|cycle] [--floor-seconds N] [--reference-seconds N] [--wake-seconds N]
+[--hold-seconds N] [--load-ceiling PCT] [--json]
 
 Other SCHED_FIFO processes on the same CPU (e.g. a cdpsd left running) share it at equal
 priority and show up as lateness and misses: benchmark on a quiet host, or pin with --cpus.
@@ -164,8 +171,8 @@ def bench_rate(rate_hz: float, seconds: float, realtime: bool = True,
                                   realtime=base.control.realtime if cpus is None else
                                   replace(base.control.realtime, cpus=cpus),
                                   # a host stall is measured (lateness, misses), not a fault that
-                                  # ends the timing run
-                                  max_stall_s=max(base.control.max_stall_s, 0.5)),
+                                  # ends the timing run (nor are the consecutive misses it causes)
+                                  max_stall_s=max(base.control.max_stall_s, 0.5), deadline_miss_limit=0),
                   telemetry=replace(base.telemetry, ring_s=max(10.0, min(60.0, seconds))),
                   # the simulated drives share this host: a host stall of their CPU must not end
                   # the timing run with a TPDO-timeout fault (missing TPDOs are counted instead)

@@ -134,7 +134,12 @@ def spin_choice(late_s, period_s: float) -> tuple[float, str]:
     if not s:
         return 200e-6, "no wake-up measured: the configured default"
     p999 = s[min(len(s) - 1, int(0.999 * len(s)))]
-    spin = min(max(50e-6, math.ceil(p999 / 50e-6) * 50e-6), period_s / 4)
+    want = max(50e-6, math.ceil(p999 / 50e-6) * 50e-6)
+    spin = min(want, period_s / 4)
+    cost = f"{spin / period_s * 100:.0f} % of a core at this rate"
+    if want > spin:
+        return spin, (f"sleep woke {p999 * 1e6:.0f} us late at p99.9 (max {s[-1] * 1e6:.0f} us): no spin up to "
+                      f"a quarter period covers that (the host, not the sleep, is late); {spin * 1e6:.0f} us "
+                      f"would burn {cost}")
     return spin, (f"sleep woke {p999 * 1e6:.0f} us late at p99.9 (max {s[-1] * 1e6:.0f} us): a spin of "
-                  f"{spin * 1e6:.0f} us covers it; a longer one only burns CPU "
-                  f"({spin / period_s * 100:.0f} % of a core at this rate)")
+                  f"{spin * 1e6:.0f} us covers it; a longer one only burns CPU ({cost})")
