@@ -37,12 +37,13 @@ from controller.control.states import FaultHistory, State, transition
 from controller.control.trajectory import PlanError, Planner
 from controller.model.joint import rest_length_m
 from controller.model.kinematics import Pose, jacobian
-from controller.model.statics import StaticsSolver, solve_statics
+from controller.model.statics import solve_statics
 from controller.runtime.accounting import ACCT_LEN, Accounting
 from controller.runtime.estimate import Estimator
 from controller.runtime.operations import Operations
 from controller.runtime.power import Power, PowerFailed, PowerReached
 from controller.runtime.recorder import Recorder
+from controller.runtime.setpoints import SetpointMap
 from controller.runtime.shell import LoopShell
 from controller.runtime.status import CycleStats, Status, drives_status, pose_dict
 from controller.runtime.telemetry import STATE_CODES, Ring
@@ -114,11 +115,7 @@ class Controller(LoopShell, Operations):
         self.pose_measured: Pose | None = None
         # outputs
         self.trims = [0.0] * 4
-        self.statics = StaticsSolver(self.model)
-        # the setpoints are written into two pairs of lists used in turn (no list per cycle):
-        # the one being filled is never the last sent (_cmd_rest, _cmd_tq) nor the last safe
-        self._cmd_bufs = ([math.nan] * 4, [math.nan] * 4)
-        self._tq_bufs = ([0.0] * 4, [0.0] * 4)
+        self.setpoints = SetpointMap(self.model, self.scales)
         self._cmd_rest = [math.nan] * 4
         self._cmd_tq = [0.0] * 4
         self._last_safe: list | None = None
@@ -350,28 +347,15 @@ class Controller(LoopShell, Operations):
             self._motion_ended()
         self._ramp_trims()
         pose = self.planner.state.pose
-        st = self.statics
-        st.solve(pose)
-        L, T = st.lengths_m, st.tensions_n     # the solver's lists: copied below to keep
-        ea, sc, tr = self.ea, self.scales, self.trims
-        cmd, other = self._cmd_bufs
-        if cmd is self._cmd_rest or cmd is self._last_safe:
-            cmd = other
-        tq, other = self._tq_bufs
-        if tq is self._cmd_tq:
-            tq = other
-        for i in range(4):
-            cmd[i] = rest_length_m(L[i], T[i], ea[i]) + tr[i]
-            tq[i] = sc[i].torque_from_tension(T[i])
+        cmd, tq = self.setpoints.compute(pose, self.trims, self._cmd_rest, self._last_safe, self._cmd_tq)
         v = check_output(cmd, self._last_safe, tq, self.bounds, self.names)
         if v is not None:
             self._fault_v(v)
             self._hold_position(now)
             return
-        lp, tp = self._lengths_planned, self._tensions_planned
-        for i in range(4):
-            lp[i] = L[i]
-            tp[i] = T[i]
+        st = self.setpoints.statics        # its lists are overwritten next cycle: copied
+        self._lengths_planned[:] = st.lengths_m
+        self._tensions_planned[:] = st.tensions_n
         self._cmd_rest, self._cmd_tq = cmd, tq
         self._last_safe = cmd
         self.drives.send(now, cmd, tq)
