@@ -106,3 +106,5 @@ def test_bench_cycle_profiles_every_phase(capsys):
     parts = sum(figs[f"{ph}_median_us"] for ph in ("fk", "map", "send"))
     assert parts < figs["cycle_median_us"] * 1.5
     assert figs["alloc_cycles"] == 100 and figs["alloc_cycle_peak_max_no_status_bytes"] < 8192
+    assert bench_cycle.main(["--cycles", "5"]) == 2
+    assert "--cycles and --alloc-cycles must be >= 10" in capsys.readouterr().err

@@ -92,7 +92,21 @@ class _Timer:
 
 
 def profile(cycles: int, seed_moves: int = 1) -> dict:
-    """Per-phase medians and p99 (us) over ``cycles`` cycles of moves."""
+    """Per-phase medians and p99 (us) over ``cycles`` cycles of moves. The module attributes it
+    wraps (the validator's clock, check_output, forward_kinematics) are restored after."""
+    import controller.runtime.estimate as est_mod
+    import controller.runtime.loop as loop_mod
+    import controller.runtime.validator as validator_mod
+    saved = (validator_mod.time, loop_mod.check_output, getattr(est_mod, "forward_kinematics", None))
+    try:
+        return _profile(cycles, seed_moves)
+    finally:
+        validator_mod.time, loop_mod.check_output = saved[0], saved[1]
+        if saved[2] is not None:
+            est_mod.forward_kinematics = saved[2]
+
+
+def _profile(cycles: int, seed_moves: int) -> dict:
     import random
 
     from sim_rig import sim_controller, wait
@@ -240,6 +254,10 @@ def main(argv=None) -> int:
     ap.add_argument("--alloc-cycles", type=int, default=500)
     ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
     a = ap.parse_args(argv)
+    if a.cycles < 10 or a.alloc_cycles < 10:
+        print(f"bench_cycle: --cycles and --alloc-cycles must be >= 10, got {a.cycles} and {a.alloc_cycles}",
+              file=sys.stderr)
+        return 2
     import logging
     logging.basicConfig(level=logging.ERROR)
     ref0 = reference_us()
