@@ -44,6 +44,7 @@ from controller.runtime.operations import Operations
 from controller.runtime.plausible import PlausibilityChecks
 from controller.runtime.power import Power, PowerFailed, PowerReached
 from controller.runtime.recorder import Recorder
+from controller.runtime.setpoints import SetpointMap
 from controller.runtime.shell import LoopShell
 from controller.runtime.status import CycleStats, Status, drives_status, pose_dict
 from controller.runtime.telemetry import STATE_CODES, Ring
@@ -54,7 +55,6 @@ __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
 log = logging.getLogger(__name__)
 
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
-_NAN4 = (math.nan,) * 4
 
 
 class Controller(LoopShell, Operations):
@@ -117,11 +117,12 @@ class Controller(LoopShell, Operations):
         self.pose_measured: Pose | None = None
         # outputs
         self.trims = [0.0] * 4
+        self.setpoints = SetpointMap(self.model, self.scales)
         self._cmd_rest = [math.nan] * 4
         self._cmd_tq = [0.0] * 4
         self._last_safe: list | None = None
-        self._lengths_planned: tuple = _NAN4
-        self._tensions_planned: tuple = _NAN4
+        self._lengths_planned = [math.nan] * 4     # copies of the statics' lists (m, N)
+        self._tensions_planned = [math.nan] * 4
         self._follow = False           # drives enabled and following the planned setpoints
         self._hold: list | None = None  # hard fault: the setpoint held
         self._disable_after_stop = False
@@ -341,17 +342,15 @@ class Controller(LoopShell, Operations):
             self._motion_ended()
         self._ramp_trims()
         pose = self.planner.state.pose
-        res = solve_statics(self.model, pose)
-        L, T = res.lengths_m, res.tensions_n
-        ea, sc, tr = self.ea, self.scales, self.trims
-        cmd = [rest_length_m(L[i], T[i], ea[i]) + tr[i] for i in range(4)]
-        tq = [sc[i].torque_from_tension(T[i]) for i in range(4)]
+        cmd, tq = self.setpoints.compute(pose, self.trims, self._cmd_rest, self._last_safe, self._cmd_tq)
         v = check_output(cmd, self._last_safe, tq, self.bounds, self.names)
         if v is not None:
             self._fault_v(v)
             self._hold_position(now)
             return
-        self._lengths_planned, self._tensions_planned = L, T
+        st = self.setpoints.statics        # its lists are overwritten next cycle: copied
+        self._lengths_planned[:] = st.lengths_m
+        self._tensions_planned[:] = st.tensions_n
         self._cmd_rest, self._cmd_tq = cmd, tq
         self._last_safe = cmd
         self.drives.send(now, cmd, tq)
