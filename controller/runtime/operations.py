@@ -29,6 +29,8 @@ class Operations:
 
     # ================================================================== commands
     def _commands(self, now: float) -> None:
+        if not self._cmds:     # the common case; a command queued meanwhile is seen next cycle
+            return
         for _ in range(4):
             with self._cmd_lock:
                 if not self._cmds:
@@ -193,6 +195,7 @@ class Operations:
             self._reset = None
             self.planner.reset(self.pose_measured or self.planner.state.pose)
             self.history.reset()
+            self.plaus.reset()
             self.acct.consecutive_misses = 0
             self._event("reset", "operator reset")
             rs.reply.resolve(C.Result(True, "", {"state": self.state.value}))
