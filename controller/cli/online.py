@@ -22,6 +22,7 @@ from types import SimpleNamespace
 from typing import Any
 
 from controller.cli import helptext
+from controller.cli.argtypes import bounded, fraction, positive_seconds, sim_value
 from controller.cli.errors import CliError, error_object, in_unit, quantity, report
 from controller.cli.progress import call_with_progress, info_text
 from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_inline, pose_text, tensions_text
@@ -29,7 +30,6 @@ from controller.control.commands import MOVE_BASE_RULE
 from controller.service import api
 from controller.service.client import BadSocketPath, Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
 from controller.service.codes import EXIT_FAILED, EXIT_OK
-from controller.units import UnitError, parse_quantity
 
 __all__ = ["register", "socket_path_for"]
 
@@ -47,80 +47,6 @@ _TIMEOUT_S = {"pretension": 60.0, "enable": 15.0, "disable": 15.0, "reset": 15.0
 
 def _q(*dims: str) -> Callable[[str], float]:
     return quantity(*dims)
-
-
-_SPEED_TEXT = ("expected a percentage of the configured velocity/acceleration/jerk limits in (0, 100] % "
-               "(e.g. 50%), or the same as a fraction 0.5")
-
-
-def _fraction(text: str) -> float:
-    """--speed: 0.5 or 50% (a ratio has no other unit)."""
-    t = text.strip()
-    try:
-        x = float(t[:-1]) / 100.0 if t.endswith("%") else float(t)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: {_SPEED_TEXT}") from None
-    if not (math.isfinite(x) and 0.0 < x <= 1.0):
-        raise argparse.ArgumentTypeError(f"{text!r}: {_SPEED_TEXT}")
-    return x
-
-
-def _positive_seconds(text: str) -> float:
-    """A duration: ``5s``, ``500ms`` or a bare number of seconds (the options that take it are
-    durations, whose one SI unit is the second; README "Operating the joint")."""
-    try:
-        x = parse_quantity(text, "time")
-    except UnitError:
-        try:
-            x = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: expected a duration, e.g. 5, 5s or 500ms") from None
-    if not (x > 0 and math.isfinite(x)):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a duration > 0 s")
-    return x
-
-
-def _bounded(kind, lo, hi, unit: str, what: str = ""):
-    """argparse type: an int or float in lo..hi; ``unit`` (Hz) or what it counts (faults),
-    ``what`` what it is (a node id), for the message."""
-    def parse(text: str):
-        rng = f"{what + ' ' if what else ''}{lo:g}..{hi:g} {unit}".strip()
-        try:
-            x = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: expected {'a whole number' if kind is int else 'a number'}: "
-                                             f"{rng}") from None
-        if not (lo <= x <= hi):  # NaN fails too
-            raise argparse.ArgumentTypeError(f"{text!r}: expected {rng}")
-        return x
-    parse.__name__ = f"{kind.__name__} in {lo:g}..{hi:g}"
-    return parse
-
-
-class _SimValue(float):
-    """--value of sim inject: a force (``30N``, a spike) or a bare number (an EMCY code,
-    ``0x8611``); ``has_unit`` tells which the user wrote."""
-
-    has_unit: bool
-
-
-def _sim_value(text: str) -> _SimValue:
-    try:
-        x, unit = parse_quantity(text, "force"), True
-    except UnitError:
-        try:
-            x, unit = float(int(text, 0)), False
-        except ValueError:
-            try:
-                x, unit = float(text), False
-            except ValueError:
-                raise argparse.ArgumentTypeError(f"{text!r}: expected a force for spike (e.g. 30N) or an "
-                                                 f"EMCY error code for emcy (e.g. 0x8611)") from None
-    if not math.isfinite(x):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite value (e.g. 30N or 0x8611)")
-    v = _SimValue(x)
-    v.has_unit = unit
-    return v
 
 
 # ----------------------------------------------------------------------------- plumbing
@@ -536,7 +462,7 @@ def _common(p: argparse.ArgumentParser, online: bool = True) -> None:
         p.add_argument("--socket", metavar="PATH",
                        help="cdpsd's socket (default: $CDPS_SOCKET, else daemon.socket of --config, else the "
                             "user's or the system daemon's socket: the lookup order below)")
-        p.add_argument("--timeout", type=_positive_seconds, default=10.0, metavar="DURATION",
+        p.add_argument("--timeout", type=positive_seconds, default=10.0, metavar="DURATION",
                        help="how long to wait for the daemon's answer, e.g. 10s (a bare number is seconds; "
                             "default 10 s)")
 
@@ -578,25 +504,25 @@ def register(subparsers, ranges: str = "") -> None:
     p.add_argument("--relative", action="store_true",
                    help="targets are increments of the current target (of the move in flight's target)")
     p.add_argument("--replace", action="store_true", help="take over a move another client has in flight")
-    p.add_argument("--speed", type=_fraction, help="0.5 or 50%%: fraction of the configured velocity/"
+    p.add_argument("--speed", type=fraction, help="0.5 or 50%%: fraction of the configured velocity/"
                                                    "acceleration/jerk limits (default 1)")
     p.add_argument("--wait", action="store_true", help="wait for the end; print the final pose and tensions")
     _common(p)
 
     p = add("faults", "the fault history (daemon)", _faults)
-    p.add_argument("--limit", type=_bounded(int, 1, 1000, "faults"), default=100,
+    p.add_argument("--limit", type=bounded(int, 1, 1000, "faults"), default=100,
                    help="newest N faults (1..1000, default 100)")
     _common(p)
 
     p = add("watch", "live status lines (daemon); Ctrl-C ends", _watch)
-    p.add_argument("--rate", type=_bounded(float, 0.1, 50.0, "Hz"), default=5.0,
+    p.add_argument("--rate", type=bounded(float, 0.1, 50.0, "Hz"), default=5.0,
                    help="lines per second, 0.1..50 (default 5; a rate, in Hz)")
-    p.add_argument("--count", type=_bounded(int, 1, 10**9, "lines"), help="stop after N lines (default: until Ctrl-C)")
+    p.add_argument("--count", type=bounded(int, 1, 10**9, "lines"), help="stop after N lines (default: until Ctrl-C)")
     _common(p)
 
     p = add("record", "write the last N seconds of telemetry to FILE (CSV or MCAP; daemon)", _record,
             "Copy the last --seconds of the daemon's telemetry ring (every control cycle) into FILE.")
-    p.add_argument("--seconds", type=_positive_seconds, required=True, metavar="DURATION",
+    p.add_argument("--seconds", type=positive_seconds, required=True, metavar="DURATION",
                    help="how far back, e.g. 5 or 5s (at most telemetry.ring)")
     p.add_argument("--format", choices=("csv", "mcap"), default="csv",
                    help="csv (default) or mcap (ROS 2 schemas: Foxglove, PlotJuggler, ros2 bag)")
@@ -622,9 +548,9 @@ def register(subparsers, ranges: str = "") -> None:
                       "tpdo_stop, garbage, silent; the daemon names its list when refused).",
                       epilog=helptext.epilog(online=True))
     q.add_argument("fault", metavar="FAULT", help="a fault of the simulator; a wrong name is refused with the list")
-    q.add_argument("--drive", type=_bounded(int, 1, 127, "", "node id"),
+    q.add_argument("--drive", type=bounded(int, 1, 127, "", "node id"),
                    help="node id of the drive, 1..127 (default configuration: 1..4 = cable 1..4); omitted: every drive")
-    q.add_argument("--value", type=_sim_value, help="fault parameter: a spike's force (e.g. 30N) or an EMCY "
+    q.add_argument("--value", type=sim_value, help="fault parameter: a spike's force (e.g. 30N) or an EMCY "
                                                     "error code (e.g. 0x8611)")
     q.set_defaults(func=lambda a: _run(a, _sim))
     _common(q)
