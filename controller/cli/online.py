@@ -22,14 +22,14 @@ from types import SimpleNamespace
 from typing import Any
 
 from controller.cli import helptext
+from controller.cli.argtypes import bounded, fraction, positive_seconds, sim_value
 from controller.cli.errors import CliError, error_object, in_unit, quantity, report
 from controller.cli.progress import call_with_progress, info_text
-from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_text, tensions_text
+from controller.cli.text import deg_text, fault_text, format_status, mm_text, pose_inline, pose_text, tensions_text
 from controller.control.commands import MOVE_BASE_RULE
 from controller.service import api
 from controller.service.client import BadSocketPath, Client, ClientError, CommandFailed, DaemonNotRunning, ProtocolError
 from controller.service.codes import EXIT_FAILED, EXIT_OK
-from controller.units import UnitError, parse_quantity
 
 __all__ = ["register", "socket_path_for"]
 
@@ -47,77 +47,6 @@ _TIMEOUT_S = {"pretension": 60.0, "enable": 15.0, "disable": 15.0, "reset": 15.0
 
 def _q(*dims: str) -> Callable[[str], float]:
     return quantity(*dims)
-
-
-_SPEED_TEXT = ("expected a fraction in (0, 1] or a percentage in (0, 100] % of the configured "
-               "velocity/acceleration/jerk limits")
-
-
-def _fraction(text: str) -> float:
-    """--speed: 0.5 or 50% (a ratio has no other unit)."""
-    t = text.strip()
-    try:
-        x = float(t[:-1]) / 100.0 if t.endswith("%") else float(t)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: {_SPEED_TEXT}") from None
-    if not (math.isfinite(x) and 0.0 < x <= 1.0):
-        raise argparse.ArgumentTypeError(f"{text!r}: {_SPEED_TEXT}")
-    return x
-
-
-def _positive_seconds(text: str) -> float:
-    """A duration: ``5s``, ``500ms`` or a bare number of seconds (the options that take it are
-    durations, whose one SI unit is the second; README "Operating the joint")."""
-    try:
-        x = parse_quantity(text, "time")
-    except UnitError:
-        try:
-            x = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: expected a duration, e.g. 5, 5s or 500ms") from None
-    if not (x > 0 and math.isfinite(x)):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a duration > 0 s")
-    return x
-
-
-def _bounded(kind, lo, hi):
-    def parse(text: str):
-        try:
-            x = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: expected {'an integer' if kind is int else 'a number'} "
-                                             f"in {lo:g}..{hi:g}") from None
-        if not (lo <= x <= hi):  # NaN fails too
-            raise argparse.ArgumentTypeError(f"{text!r}: expected a value in {lo:g}..{hi:g}")
-        return x
-    parse.__name__ = f"{kind.__name__} in {lo:g}..{hi:g}"
-    return parse
-
-
-class _SimValue(float):
-    """--value of sim inject: a force (``30N``, a spike) or a bare number (an EMCY code,
-    ``0x8611``); ``has_unit`` tells which the user wrote."""
-
-    has_unit: bool
-
-
-def _sim_value(text: str) -> _SimValue:
-    try:
-        x, unit = parse_quantity(text, "force"), True
-    except UnitError:
-        try:
-            x, unit = float(int(text, 0)), False
-        except ValueError:
-            try:
-                x, unit = float(text), False
-            except ValueError:
-                raise argparse.ArgumentTypeError(f"{text!r}: expected a force for spike (e.g. 30N) or an "
-                                                 f"EMCY error code for emcy (e.g. 0x8611)") from None
-    if not math.isfinite(x):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite value (e.g. 30N or 0x8611)")
-    v = _SimValue(x)
-    v.has_unit = unit
-    return v
 
 
 # ----------------------------------------------------------------------------- plumbing
@@ -236,14 +165,13 @@ def _info(c: Client, args) -> int:
 _DOING = {"enable": "enabling the drives (CiA 402: shutdown, switch on, operation enabled), holding position",
           "disable": "stopping any motion, then disabling the drives",
           "pretension": "pretensioning: drives on, then every cable brought to the pretension at home",
-          "reset": "acknowledging the fault (CiA 402 fault reset), drives left disabled",
-          "stop": "jerk-limited stop"}
+          "reset": "acknowledging the fault (CiA 402 fault reset), drives left disabled"}
 
 
 def _simple(cmd: str, done_text: str) -> Callable[[Client, Any], int]:
     def body(c: Client, args) -> int:
         timeout = _TIMEOUT_S.get(cmd, args.timeout)
-        if args.json or cmd == "stop":
+        if args.json:
             res = c.call(cmd, {}, timeout_s=timeout)
         else:
             print(f"{cmd}: {_DOING[cmd]}", flush=True)
@@ -251,7 +179,7 @@ def _simple(cmd: str, done_text: str) -> Callable[[Client, Any], int]:
         if args.json:
             _print_json({"ok": True, "result": res})
         else:
-            print(done_text if done_text is not None else (res or {}).get("text", "stopped"))
+            print(done_text)
             if cmd == "pretension" and isinstance(res, dict) and res.get("tensions_n"):
                 print(f"tensions     {tensions_text(res['tensions_n'])}")
                 if res.get("lift_m") is not None:
@@ -304,11 +232,10 @@ def _move(c: Client, args) -> int:
            "state": st.get("state"), "pose_planned": st.get("pose_planned"),
            "pose_measured": st.get("pose_measured"), "tensions_planned_n": st.get("tensions_planned_n"),
            "tensions_measured_n": st.get("tensions_measured_n"), "active_fault": st.get("active_fault")}
+    why = None if ok else _not_arrived_text(move_id, result, st)
     if args.json:
         if not ok:
-            out_err = {"ok": False, "error": {"code": "failed", "message": f"move #{move_id} ended {result}, "
-                                              f"not arrived"}, "result": out}
-            _print_json(out_err)
+            _print_json({"ok": False, "error": {"code": "failed", "message": why}, "result": out})
         else:
             _print_json({"ok": True, "result": out})
     else:
@@ -320,8 +247,44 @@ def _move(c: Client, args) -> int:
         if st.get("active_fault"):
             print("FAULT " + fault_text(st["active_fault"]))
     if not ok:
-        sys.stderr.write(f"cdpsctl move: error: move #{move_id} ended {result}, not arrived\n")
+        sys.stderr.write(f"cdpsctl move: error: {why}\n")
     return EXIT_OK if ok else EXIT_FAILED
+
+
+def _not_arrived_text(move_id, result: str, st: dict) -> str:
+    """Why move ``move_id`` did not arrive, and where the joint is (its planned pose, at rest)."""
+    at = f" at {pose_inline(st.get('pose_planned'))}" if result in ("stopped", "fault") else ""
+    how = {"stopped": "was stopped (`cdpsctl stop`, disable or a daemon shutdown)",
+           "fault": "ended by a fault", "superseded": "was superseded by a newer move"}.get(result, f"ended {result}")
+    return f"move #{move_id} {how}{at}: not arrived at its target"
+
+
+def _stop(c: Client, args) -> int:
+    """Stop, and say where the stopped move came to rest (the braking takes a moment)."""
+    res = dict(c.call("stop", {}) or {})
+    mid = res.get("move_id")
+    st = None
+    if res.get("moving") and mid is not None:
+        end = time.monotonic() + args.timeout
+        while time.monotonic() < end:
+            st = c.call("status")
+            mv = st.get("move") or {}
+            if mv.get("id") != mid or not mv.get("active") or st.get("state") == "FAULT":
+                break
+            time.sleep(0.05)
+        mv = (st or {}).get("move") or {}
+        res.update(move=mv, state=st.get("state"), pose_planned=st.get("pose_planned"),
+                   pose_measured=st.get("pose_measured"))
+        if mv.get("id") == mid and not mv.get("active"):
+            res["text"] = (f"move #{mid} {mv.get('result')} at {pose_inline(st.get('pose_planned'))} after "
+                           f"{mv.get('elapsed_s') or 0.0:.2f} s; state {st.get('state')}")
+        else:
+            res["text"] = f"move #{mid} still braking after {args.timeout:g} s (--timeout); `cdpsctl status`"
+    if args.json:
+        _print_json({"ok": True, "result": res})
+    else:
+        print(res.get("text") or "stopped")
+    return EXIT_OK
 
 
 def _wait_move(c: Client, args, move_id, duration: float, t0: float) -> dict | None:
@@ -399,7 +362,7 @@ def _watch(c: Client, args) -> int:
         else:
             pm = st.get("pose_measured") or {}
             print(f"{time.strftime('%H:%M:%S')} {st.get('state', '?'):13s} "
-                  f"roll {deg_text(pm.get('roll_rad'))} pitch {deg_text(pm.get('pitch_rad'))} "
+                  f"roll {deg_text(pm.get('roll_rad'))} deg pitch {deg_text(pm.get('pitch_rad'))} deg "
                   f"yaw {deg_text(pm.get('yaw_rad'))} deg lift {mm_text(pm.get('lift_m'))} mm | "
                   f"T {tensions_text(st.get('tensions_measured_n'))}", flush=True)
         nxt += period
@@ -499,7 +462,7 @@ def _common(p: argparse.ArgumentParser, online: bool = True) -> None:
         p.add_argument("--socket", metavar="PATH",
                        help="cdpsd's socket (default: $CDPS_SOCKET, else daemon.socket of --config, else the "
                             "user's or the system daemon's socket: the lookup order below)")
-        p.add_argument("--timeout", type=_positive_seconds, default=10.0, metavar="DURATION",
+        p.add_argument("--timeout", type=positive_seconds, default=10.0, metavar="DURATION",
                        help="how long to wait for the daemon's answer, e.g. 10s (a bare number is seconds; "
                             "default 10 s)")
 
@@ -526,7 +489,7 @@ def register(subparsers, ranges: str = "") -> None:
                 _simple("pretension", "pretensioned: READY"),
                 "Enable the drives if needed, go to the home pose and trim every cable to the configured "
                 "pretension (joint.pretension); required before any move. Shows the state while it runs."))
-    _common(add("stop", "jerk-limited stop, hold position (daemon)", _simple("stop", None)))
+    _common(add("stop", "jerk-limited stop, hold position; says where the stopped move ended (daemon)", _stop))
     _common(add("reset", "acknowledge a fault: FAULT -> DISABLED (daemon)",
                 _simple("reset", "reset: DISABLED; run `cdpsctl pretension` before moving")))
 
@@ -541,24 +504,25 @@ def register(subparsers, ranges: str = "") -> None:
     p.add_argument("--relative", action="store_true",
                    help="targets are increments of the current target (of the move in flight's target)")
     p.add_argument("--replace", action="store_true", help="take over a move another client has in flight")
-    p.add_argument("--speed", type=_fraction, help="0.5 or 50%%: fraction of the configured velocity/"
+    p.add_argument("--speed", type=fraction, help="0.5 or 50%%: fraction of the configured velocity/"
                                                    "acceleration/jerk limits (default 1)")
     p.add_argument("--wait", action="store_true", help="wait for the end; print the final pose and tensions")
     _common(p)
 
     p = add("faults", "the fault history (daemon)", _faults)
-    p.add_argument("--limit", type=_bounded(int, 1, 1000), default=100, help="newest N faults (1..1000, default 100)")
+    p.add_argument("--limit", type=bounded(int, 1, 1000, "faults"), default=100,
+                   help="newest N faults (1..1000, default 100)")
     _common(p)
 
     p = add("watch", "live status lines (daemon); Ctrl-C ends", _watch)
-    p.add_argument("--rate", type=_bounded(float, 0.1, 50.0), default=5.0,
+    p.add_argument("--rate", type=bounded(float, 0.1, 50.0, "Hz"), default=5.0,
                    help="lines per second, 0.1..50 (default 5; a rate, in Hz)")
-    p.add_argument("--count", type=_bounded(int, 1, 10**9), help="stop after N lines (default: until Ctrl-C)")
+    p.add_argument("--count", type=bounded(int, 1, 10**9, "lines"), help="stop after N lines (default: until Ctrl-C)")
     _common(p)
 
     p = add("record", "write the last N seconds of telemetry to FILE (CSV or MCAP; daemon)", _record,
             "Copy the last --seconds of the daemon's telemetry ring (every control cycle) into FILE.")
-    p.add_argument("--seconds", type=_positive_seconds, required=True, metavar="DURATION",
+    p.add_argument("--seconds", type=positive_seconds, required=True, metavar="DURATION",
                    help="how far back, e.g. 5 or 5s (at most telemetry.ring)")
     p.add_argument("--format", choices=("csv", "mcap"), default="csv",
                    help="csv (default) or mcap (ROS 2 schemas: Foxglove, PlotJuggler, ros2 bag)")
@@ -584,9 +548,9 @@ def register(subparsers, ranges: str = "") -> None:
                       "tpdo_stop, garbage, silent; the daemon names its list when refused).",
                       epilog=helptext.epilog(online=True))
     q.add_argument("fault", metavar="FAULT", help="a fault of the simulator; a wrong name is refused with the list")
-    q.add_argument("--drive", type=_bounded(int, 1, 127),
+    q.add_argument("--drive", type=bounded(int, 1, 127, "", "node id"),
                    help="node id of the drive, 1..127 (default configuration: 1..4 = cable 1..4); omitted: every drive")
-    q.add_argument("--value", type=_sim_value, help="fault parameter: a spike's force (e.g. 30N) or an EMCY "
+    q.add_argument("--value", type=sim_value, help="fault parameter: a spike's force (e.g. 30N) or an EMCY "
                                                     "error code (e.g. 0x8611)")
     q.set_defaults(func=lambda a: _run(a, _sim))
     _common(q)
