@@ -1,6 +1,5 @@
 """YAML configuration -> frozen, validated dataclasses in SI units (controller.config_types),
 and the builders from a configuration to the joint model and to the drivers' settings.
-
 The file carries units (``radius: 74 mm``); this module parses them once, validates every key
 (unknown, missing, wrong unit, out of range, inconsistent) and raises ``ConfigError`` naming
 the key, the value and what was expected. Nothing downstream re-validates.
@@ -388,8 +387,7 @@ def _daemon(sec: _Section) -> DaemonConfig:
     message = sec.number("max_message", lo=1024, hi=16 * 1024 * 1024, integer=True)
     idle = sec.q("idle_timeout", "time", lo=1.0, lo_open=False, hi=3600.0)
     sec.done()
-    return DaemonConfig(socket_path=None if sock == "default" else sock,
-                        group=None if group == "none" else group,
+    return DaemonConfig(socket_path=None if sock == "default" else sock, group=None if group == "none" else group,
                         max_clients=int(clients), max_message_bytes=int(message), idle_timeout_s=idle)
 
 
@@ -452,13 +450,16 @@ def _trajectory(sec: _Section) -> TrajectoryConfig:
     step = sec.q("check_step", "time", lo=0.0, hi=1.0)
     stab = sec.q("stability_step", "time", lo=0.0, hi=10.0)
     if stab < step:
-        raise ConfigError(sec.key("stability_step"), sec.data["stability_step"],
-                          "a period >= trajectory.check_step")
+        raise ConfigError(sec.key("stability_step"), sec.data["stability_step"], "a period >= trajectory.check_step")
     sec.done()
     return TrajectoryConfig(**axes, auto_lift=auto, check_step_s=step, stability_step_s=stab)
 
 
 def _interlocks(sec: _Section) -> InterlocksConfig:
+    pw, pf = (sec.q(k, "force", lo=0.0, hi=1000.0) if sec.has(k) else getattr(InterlocksConfig(), f"{k}_n")
+              for k in ("plausibility_warn", "plausibility_fault"))
+    if not pf >= pw:
+        raise ConfigError(sec.key("plausibility_fault"), pf, f">= interlocks.plausibility_warn ({pw:g} N)")
     c = InterlocksConfig(
         pretension_tolerance_n=sec.q("pretension_tolerance", "force", lo=0.0),
         pretension_timeout_s=sec.q("pretension_timeout", "time", lo=0.0, hi=600.0),
@@ -467,7 +468,7 @@ def _interlocks(sec: _Section) -> InterlocksConfig:
         following_error_m=sec.q("following_error", "length", lo=0.0, hi=0.1),
         tpdo_timeout_cycles=int(sec.number("tpdo_timeout_cycles", lo=1, hi=1000, integer=True)),
         fk_residual_m=sec.q("fk_residual", "length", lo=0.0, hi=0.01),
-        stability_check=_flag(sec, "stability_check"))
+        stability_check=_flag(sec, "stability_check"), plausibility_warn_n=pw, plausibility_fault_n=pf)
     sec.done()
     return c
 
@@ -541,8 +542,7 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
     interlocks = _interlocks(root.sub("interlocks")) if root.has("interlocks") else InterlocksConfig()
     telemetry = _telemetry(root.sub("telemetry"), Path(base_dir)) if root.has("telemetry") else TelemetryConfig()
     ros = _ros(root.sub("ros")) if root.has("ros") else RosConfig()
-    homing = parse_homing(root.sub("homing") if root.has("homing") else None,
-                          lambda sec: _path(sec, "file", Path(base_dir), "homing.yaml"))
+    homing = parse_homing(root, lambda sec: _path(sec, "file", Path(base_dir), "homing.yaml"))
     calibration = _calibration(root.sub("calibration"), Path(base_dir)) if root.has("calibration") \
         else CalibrationConfig()
     root.done()
@@ -578,8 +578,8 @@ def drive_scales(cfg: Config) -> tuple[DriveScale, ...]:
     """The scaling of each drive (counts <-> rest length, per mille <-> torque <-> tension), in
     cable order: the one conversion between the model's cable quantities and a drive's."""
     return tuple(DriveScale(node_id=d.node_id, direction=d.direction, counts_per_rev=d.counts_per_rev,
-                            gear_ratio=d.gear_ratio, drum_radius_m=d.drum_radius_m,
-                            zero_length_m=d.zero_length_m, rated_torque_nm=d.rated_torque_nm)
+                            gear_ratio=d.gear_ratio, drum_radius_m=d.drum_radius_m, zero_length_m=d.zero_length_m,
+                            rated_torque_nm=d.rated_torque_nm, torque_polarity=d.torque_polarity or 1)
                  for d in cfg.drives.nodes)
 
 

@@ -8,12 +8,13 @@ from controller.config_types import ConfigError, HomingConfig
 __all__ = ["parse_homing"]
 
 
-def parse_homing(sec, resolve_path) -> HomingConfig:
-    """``sec``: controller.config's section reader (None: no section, the defaults);
-    ``resolve_path(sec)``: its path rule for ``file`` (relative to the configuration file,
-    ``default`` in the state directory)."""
-    if sec is None:
+def parse_homing(root, resolve_path) -> HomingConfig:
+    """``root``: controller.config's reader of the whole file (no ``homing`` section: the
+    defaults); ``resolve_path(sec)``: its path rule for ``file`` (relative to the configuration
+    file, ``default`` in the state directory)."""
+    if not root.has("homing"):
         return HomingConfig()
+    sec = root.sub("homing")
     v = sec.raw("file")
     if v in (None, "none"):
         path = None

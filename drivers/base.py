@@ -137,8 +137,9 @@ class DriveSet(abc.ABC):
         """Whether every drive reached the target, or the error (timeout) naming the drive."""
 
     @abc.abstractmethod
-    def events(self) -> list[DriveEvent]:
-        """Drain the bounded event queue (oldest first)."""
+    def events(self) -> Sequence[DriveEvent]:
+        """Drain the bounded event queue (oldest first; an empty sequence, possibly a shared
+        one, when there is none)."""
 
     def set_zero_lengths(self, zero_lengths_m: Sequence[float]) -> None:
         """Homing: from now on count 0 of drive i is the rest length zero_lengths_m[i] (m)."""

@@ -154,8 +154,7 @@ class Cia402Master(DriveSet):
         d = self._nodes[i]
         return f"drive node {d.node_id} (cable {d.cable})"
 
-    def _event(self, t: float, node_id: int | None, kind: str, text: str,
-               level: int = logging.INFO) -> None:
+    def _event(self, t: float, node_id: int | None, kind: str, text: str, level: int = logging.INFO) -> None:
         if len(self._events) == self._events.maxlen:
             self._events_dropped += 1
         self._events.append(DriveEvent(t, node_id, kind, text))
@@ -469,8 +468,7 @@ class Cia402Master(DriveSet):
     def send(self, now_s: float, rest_lengths_m: Sequence[float], torque_ff_nm: Sequence[float]) -> None:
         """SYNC + one RPDO per drive; rest lengths in m, torque feedforward in N*m at the motor."""
         if not self.started or self._closed:
-            raise DriveError("send(): the drive set is not started (call start()) or is closed",
-                             step="send")
+            raise DriveError("send(): the drive set is not started (call start()) or is closed", step="send")
         n = self._n
         if len(rest_lengths_m) != n or len(torque_ff_nm) != n:
             raise DriveError(f"send(): need {n} rest lengths and {n} torques, got "
@@ -564,7 +562,9 @@ class Cia402Master(DriveSet):
                            error=errors[0] if errors else None)
 
     # ------------------------------------------------------------------ misc
-    def events(self) -> list[DriveEvent]:
+    def events(self) -> Sequence[DriveEvent]:
+        if not self._events and not self._events_dropped:
+            return ()          # the loop drains this every cycle: nothing allocated when empty
         out = list(self._events)
         self._events.clear()
         if self._events_dropped:

@@ -121,8 +121,7 @@ class SimSlave:
     """A simulated CiA 402 drive; see the module docstring for its behaviour."""
 
     def __init__(self, drive, index: int, plant: Plant, send: Callable[[int, bytes], None],
-                 faults: DriveFaults | None = None,
-                 take_emcy: Callable[[], int | None] | None = None,
+                 faults: DriveFaults | None = None, take_emcy: Callable[[], int | None] | None = None,
                  eds_path: str | None = None, profile: prof.DriveProfile | None = None) -> None:
         self.drive = drive                  # drivers.sim.truth.DriveTruth
         self.node_id = drive.node_id
@@ -144,6 +143,7 @@ class SimSlave:
         self.profile = profile if profile is not None else prof.DEFAULT_PROFILE
         prof.shape_dictionary(self.od, self.profile)
         self.encoder_offset_counts = self.profile.encoder_offset_counts
+        self.torque_sign = -1 if self.node_id in self.profile.torque_reversed else 1  # 1: CiA 402
         self._boot_at_s: float | None = None
         self._live = {0x6041: self.statusword, 0x6064: self.position_counts, 0x6077: self.torque_permille,
                       0x6061: lambda: self.mode if self.mode == 8 else 0, 0x603F: lambda: self.error_code,
@@ -216,7 +216,9 @@ class SimSlave:
         return _clamp32(self.plant.counts(self.index) + self.encoder_offset_counts)
 
     def torque_permille(self) -> int:
-        return _clamp16(self.plant.torque_actual_nm(self.index) * 1000.0 / self.rated_torque_nm)
+        if self.profile.brake and self.state != OPERATION_ENABLED:
+            return 0                        # the brake carries the load, the motor no current
+        return _clamp16(self.torque_sign * self.plant.torque_actual_nm(self.index) * 1000.0 / self.rated_torque_nm)
 
     def following_error_counts(self) -> int:
         return self.plant.following_error_counts(self.index)
@@ -349,8 +351,7 @@ class SimSlave:
             return
         self.rpdo_count += 1
         vals = dict(zip(self.rpdo_objects, self._rpdo_struct.unpack(data)))
-        rx = (vals.get(0x6040, self.controlword), vals.get(0x607A, self.target_counts),
-              vals.get(0x60B2, 0))
+        rx = (vals.get(0x6040, self.controlword), vals.get(0x607A, self.target_counts), vals.get(0x60B2, 0))
         if self.rpdo_on_receipt:
             self._actuate(now_s, rx)        # transmission type 255: applied on receipt
         else:
@@ -366,7 +367,7 @@ class SimSlave:
         if self.state == OPERATION_ENABLED and self.mode == 8:
             period = self.interpolation_s if self.interpolation_s is not None else (self.sync_period_s or 0.0)
             self.plant.set_target_counts(self.index, target - self.encoder_offset_counts, period)
-            self.plant.set_torque_offset(self.index, offset * self.rated_torque_nm / 1000.0)
+            self.plant.set_torque_offset(self.index, self.torque_sign * offset * self.rated_torque_nm / 1000.0)
 
     def on_sdo(self, now_s: float, data: bytes, remote: bool = False) -> None:
         if remote or len(data) != 8:
@@ -426,8 +427,7 @@ class SimSlave:
                 self.max_following_error_counts = fe
             if self.following_window != 0xFFFFFFFF and fe > self.following_window:
                 self.following_error_fault = True
-                log.warning("node %d: following error %d counts > window %d", self.node_id, fe,
-                            self.following_window)
+                log.warning("node %d: following error %d counts > window %d", self.node_id, fe, self.following_window)
                 self._fault(EMCY_FOLLOWING)
         if (self.consumer_timeout_s > 0 and self._consumer_last_s is not None
                 and not self._consumer_expired
