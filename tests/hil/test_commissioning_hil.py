@@ -222,7 +222,11 @@ def test_vi_a_drive_that_reboots_needs_homing_again(bus: BusRecorder) -> None:
         mv = daemon.call("move", {"roll_rad": 0.0}, timeout_s=CMD_S)      # back home, then off
         wait_for(lambda: (s := daemon.status())["move"]["id"] == mv["move_id"] and not s["move"]["active"],
                  mv["duration_s"] + 10 * TIME_SCALE, "back home")
-        daemon.call("disable", timeout_s=CMD_S)
+        # off (in the loaded emulated guest a drive may take longer than drives.state_timeout to
+        # leave Operation enabled: the reply then says so, and the daemon disables them anyway)
+        out["disable"] = daemon.request("disable", timeout_s=CMD_S)
+        wait_for(lambda: all(d["cia402_state"] != "Operation enabled" for d in daemon.status()["drives"]),
+                 20 * TIME_SCALE, "drives disabled")
         sim.command("inject reboot 2")                                    # drive 2 power-cycles
         st = wait_for(lambda: (s := daemon.status())["homing"]["homed"] is False and s, 5 * TIME_SCALE,
                       "not homed after the reboot")
