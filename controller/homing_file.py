@@ -20,7 +20,7 @@ from pathlib import Path
 import yaml
 
 __all__ = ["FORMAT", "sim_path", "homing_document", "write_homing", "read_homing", "check_stored",
-           "update_last_counts", "MAX_POWER_OFF_MOTION_M"]
+           "update_last_counts", "invalidate", "MAX_POWER_OFF_MOTION_M"]
 
 # how far (rest length) a drive may be from where the daemon left it and still keep its zero:
 # more means it moved while nothing watched it or its counter restarted (a power cycle)
@@ -77,6 +77,8 @@ def read_homing(path: str | os.PathLike) -> tuple[dict | None, str]:
         doc = yaml.safe_load(p.read_text())
         if not isinstance(doc, dict) or doc.get("format") != FORMAT or not isinstance(doc.get("drives"), list):
             raise ValueError(f"expected format {FORMAT} with a drives list")
+        if doc.get("invalid"):
+            return None, f"homing file {p}: {doc['invalid']}"
         doc["zero_lengths_m"] = [_metres(d["zero_length"]) for d in doc["drives"]]
         for d in doc["drives"]:
             int(d["node_id"])
@@ -94,6 +96,15 @@ def update_last_counts(path: str | os.PathLike, counts: Sequence[int]) -> None:
     for d, c in zip(doc["drives"], counts):
         d["last_counts"] = int(c)
     write_homing(path, doc)
+
+
+def invalidate(path: str | os.PathLike, why: str) -> None:
+    """Mark the stored homing invalid (a drive rebooted: its zero is gone); OSError if not written."""
+    p = Path(path)
+    doc = yaml.safe_load(p.read_text()) if p.exists() else None
+    if isinstance(doc, dict):
+        doc["invalid"] = why
+        write_homing(p, doc)
 
 
 def check_stored(doc: dict, node_ids: Sequence[int], identities: Sequence, counts: Sequence[int] | None = None,

@@ -13,6 +13,7 @@ from dataclasses import replace
 
 import can
 import pytest
+import yaml
 
 from controller.config import load_config, master_settings
 from controller.control import commands as C
@@ -194,9 +195,12 @@ def test_reboot_then_restart_then_homed_again_and_a_5deg_roll(tmp_path):
     assert max(abs(math.degrees(x)) for x in after) < 0.05, after      # the joint stayed at home
     # the next daemon: same drives (the simulated joint powers on at home again), the file says
     # where they were: drive 2's restarted counter is not there
-    doc, _ = read_homing(tmp_path / "homing.yaml")
+    assert read_homing(tmp_path / "homing.yaml")[0] is None        # marked invalid by the reboot
+    doc = yaml.safe_load((tmp_path / "homing.yaml").read_text())
+    assert "drive node 2" in doc["invalid"]
     with homing_rig(tmp_path, prof, offsets={2: 7000}) as (ctl, sim):   # drive 2 reads elsewhere
-        assert not ctl.homed and "drive node 2" in ctl.homed_how and "power-cycled" in ctl.homed_how, ctl.homed_how
+        # the reboot marked the file invalid (and drive 2 is away from where it was left)
+        assert not ctl.homed and "drive node 2" in ctl.homed_how and "rebooted" in ctl.homed_how, ctl.homed_how
         assert "drive node 1" not in ctl.homed_how
         assert wait(ctl, ctl.submit(C.Home(fixture=True))).ok
         assert max(abs(e) for e in rest_errors_mm(ctl, sim)) < 0.05

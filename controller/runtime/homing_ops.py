@@ -18,7 +18,14 @@ from controller.control import commands as C
 from controller.control.homing import HomingDone, HomingFailed, HomingParams, TensionHoming, fixture_zero
 from controller.control.interlocks import rest_length_compliance
 from controller.control.states import State
-from controller.homing_file import check_stored, homing_document, read_homing, update_last_counts, write_homing
+from controller.homing_file import (
+    check_stored,
+    homing_document,
+    invalidate,
+    read_homing,
+    update_last_counts,
+    write_homing,
+)
 from controller.model.joint import rest_length_m
 from controller.model.kinematics import cable_vectors
 from controller.model.statics import solve_statics
@@ -124,6 +131,11 @@ class HomingOps:
                                   f"and may have lost its zero")
                 self.pretensioned = False
                 log.error("%s; %s", self.homed_how, NOT_HOMED_HINT)
+                if self._homing_setup.path is not None and self._homing_setup.trusted is None:
+                    try:       # once per reboot: the stored zero of that drive is gone too
+                        invalidate(self._homing_setup.path, self.homed_how[len("not homed: "):])
+                    except (OSError, ValueError) as e:
+                        log.warning("homing file %s not marked invalid: %s", self._homing_setup.path, e)
                 self._publish()
                 return
 

@@ -9,8 +9,9 @@ against simulated drives started with a drive profile (``python -m drivers.sim -
 (v)   mixed directions (1/-1/1/-1) with CiA 402 torque signs, nodes 2 and 4 wired the other way
       round (profile torque_reversed): commissioned with drives.nodes[i].torque_polarity -1 on
       them, refused naming cable 2 ("torque polarity?") without it;
-(vi)  a drive that reboots (its counter restarts, a 28 mm encoder offset): homing required again,
-      while the daemon runs and after its restart (the homing file's positions), then homed again;
+(vi)  a drive that reboots (its counter restarts, a 28 mm encoder offset): homed by fixture,
+      pretension and the 5 deg roll, then drive 2 reboots: not homed while the daemon runs, and
+      after its restart (the reboot marked the homing file invalid): pretension refused;
 the daemon runs as with real drives (homing.trust_zero_length false: it starts not homed and is
 homed with ``home --fixture``, the simulated joint powering on at home under the pretension);
 each commissioned case followed by pretension and a 5 deg roll that must land within 0.05 deg
@@ -219,9 +220,6 @@ def test_vi_a_drive_that_reboots_needs_homing_again(bus: BusRecorder) -> None:
         assert "cdpsctl home --fixture" in rep["error"]["message"], rep
         out["homing"] = daemon.home_fixture()
         out["first"] = _pretension_roll(sim, daemon, bus)
-        mv = daemon.call("move", {"roll_rad": 0.0}, timeout_s=CMD_S)      # back home, then off
-        wait_for(lambda: (s := daemon.status())["move"]["id"] == mv["move_id"] and not s["move"]["active"],
-                 mv["duration_s"] + 10 * TIME_SCALE, "back home")
         # off (in the loaded emulated guest a drive may take longer than drives.state_timeout to
         # leave Operation enabled: the reply then says so, and the daemon disables them anyway)
         out["disable"] = daemon.request("disable", timeout_s=CMD_S)
@@ -234,7 +232,7 @@ def test_vi_a_drive_that_reboots_needs_homing_again(bus: BusRecorder) -> None:
         out["after_reboot"] = st["homing"]["how"]
         rep = daemon.request("pretension")
         assert not rep["ok"] and rep["error"]["code"] in ("not_homed", "refused"), rep
-        # a new daemon on the same state directory: drive 2 is far from where the file left it
+        # a new daemon on the same state directory: the reboot marked the homing file invalid
         daemon.stop()
         sock2 = Path(tempfile.mkdtemp(prefix="cdps-hil-com-vi-")) / "cdpsd.sock"
         daemon2 = Daemon(daemon.config_path, sock2, MODULE_TRACE / case, name=f"cdpsd-{case}-2",
@@ -243,10 +241,11 @@ def test_vi_a_drive_that_reboots_needs_homing_again(bus: BusRecorder) -> None:
         st = wait_for(lambda: (s := daemon2.status())["state"] == "DISABLED" and "checking" not in s["homing"]["how"]
                       and s, 5 * TIME_SCALE, "homing file checked")
         assert st["homing"]["homed"] is False and "drive node 2" in st["homing"]["how"], st["homing"]
-        assert "power-cycled" in st["homing"]["how"], st["homing"]
+        assert "rebooted" in st["homing"]["how"], st["homing"]
         out["after_restart"] = st["homing"]["how"]
-        out["homing2"] = daemon2.home_fixture()
-        out["second"] = _pretension_roll(sim, daemon2, bus)
+        # the documented refusal: the joint (left at the 5 deg roll) must be homed again first
+        rep = daemon2.request("pretension")
+        assert not rep["ok"] and rep["error"]["code"] == "not_homed" and "drive node 2" in rep["error"]["message"], rep
         RESULTS["reboot"] = out
     finally:
         if daemon2 is not None:
