@@ -41,7 +41,16 @@ import math
 
 from .truth import Truth, home_geometry
 
-__all__ = ["Dynamics", "pose_of_rotation"]
+__all__ = ["Dynamics", "pose_of_rotation", "REPAIR_SLACK_M", "REPAIR_SPEED_M_S"]
+
+REPAIR_SLACK_M = 1e-3
+"""Slack with which a replacement cable is fitted (m of rest length beyond the path): fitted
+by hand at the geometry the platform is in, so it carries nothing when attached."""
+
+REPAIR_SPEED_M_S = 0.2
+"""Speed (m/s of rest length, plant time) at which the fitter then draws the replacement cable
+in to its commissioned length (the mark the encoders were zeroed with): a hand pull, which the
+platform follows through the dynamics (no jump of the state)."""
 
 
 def pose_of_rotation(R: list[float], d: float) -> tuple[float, float, float, float]:
@@ -149,6 +158,9 @@ class Dynamics:
             self.th[i] = (s0 - drives[i].zero_length_m) / self.rg[i]
             self.us[i] = s0
         self.tau_m = [-j.pretension_n * rg for rg in self.rg]
+        self.u0_commissioned = list(self.u0)
+        self.repairing = [False] * 4     # a replacement cable being drawn in (see reattach)
+        self._any_repair = False
         self.snapped = [False] * 4
         self.locked = [False] * 4
         self.lengths = [0.0] * 4
@@ -174,6 +186,50 @@ class Dynamics:
         self.w = [0.0, 0.0, 0.0]
         self.vd = 0.0
         self._forces()
+
+    def reattach(self, i: int) -> None:
+        """Cable ``i`` replaced after a snap (the fault cleared): a new cable of the commissioned
+        length is fitted at the current geometry with :data:`REPAIR_SLACK_M` of slack (the
+        attachment does no work: it carries nothing and the energy is unchanged), then drawn in
+        at :data:`REPAIR_SPEED_M_S` to its commissioned length, pulling the platform back
+        through the dynamics. Never re-attaches the old rest length where the platform swung
+        away from it (that would be a cable stretched by the swing, i.e. a pre-load)."""
+        if not self.snapped[i]:
+            return
+        self._forces()                                 # current span length
+        path = self.lengths[i] + self.LR[i]
+        fit = path + REPAIR_SLACK_M
+        ut = self.u_total(i)
+        if fit > ut:                                   # the commissioned length would be taut
+            self.u0[i] += fit - ut
+            ut = fit
+            self.repairing[i] = True
+            self._any_repair = True
+        if self.friction:                              # both parts equally slack, nothing slipping
+            self.us[i] = ut * self.lengths[i] / path
+            self.slip[i] = 0
+        self.snapped[i] = False
+        self._forces()
+
+    def _draw_in(self, h: float) -> None:
+        """One step of the replacement cables' draw-in toward their commissioned length."""
+        busy = False
+        for i in range(4):
+            if not self.repairing[i]:
+                continue
+            if self.snapped[i]:                        # snapped again before it was drawn in
+                self.repairing[i] = False
+                continue
+            du = min(REPAIR_SPEED_M_S * h, self.u0[i] - self.u0_commissioned[i])
+            self.u0[i] -= du
+            if self.friction:                          # the fitter pulls the span's end
+                self.us[i] -= du
+            if self.u0[i] <= self.u0_commissioned[i]:
+                self.u0[i] = self.u0_commissioned[i]
+                self.repairing[i] = False
+            else:
+                busy = True
+        self._any_repair = busy
 
     def energy(self) -> float:
         """Kinetic + potential energy (J) of the closed system: platform, drums, cable strain,
@@ -373,6 +429,8 @@ class Dynamics:
                     om_n = sgn * wc
             self.om[i] = om_n
             self.th[i] += h * om_n
+        if self._any_repair:
+            self._draw_in(h)
         self.time_s += h
         self.steps += 1
         if self.steps % 1000 == 0:

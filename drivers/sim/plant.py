@@ -24,7 +24,10 @@ Faults (switchable any time, see :mod:`drivers.sim.faults`):
 
 - snapped cable: it carries nothing from then on; the platform moves to wherever the other
   three cables, the spring and the end stops hold it (``pose_status`` "stop" while a
-  mechanical end stop is engaged).
+  mechanical end stop is engaged). Clearing it replaces the cable: a new one of the
+  commissioned length, fitted slack at the geometry the platform swung to, then drawn in to
+  that length at a hand's speed (``Dynamics.reattach``), never the old rest length re-attached
+  where it would be stretched by the swing.
 - tension spike: ``spike_n`` newtons added to the *reported* torque as a tension would be
   (direction * -spike * r / gear); the mechanics are unchanged.
 - stalled motor: the shaft is blocked (it does not turn; the drive reports the torque holding
@@ -116,8 +119,14 @@ class Plant:
 
     # ------------------------------------------------------------------ faults
     def set_snapped(self, i: int, on: bool) -> None:
+        """Snap cable i (on) or replace it (off, after a snap: :meth:`Dynamics.reattach`)."""
+        if self.snapped[i] == on:
+            return
         self.snapped[i] = on
-        self.dyn.snapped[i] = on
+        if on:
+            self.dyn.snapped[i] = True
+        else:
+            self.dyn.reattach(i)
 
     def set_stalled(self, i: int, on: bool) -> None:
         self.stalled[i] = on
