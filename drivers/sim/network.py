@@ -277,7 +277,8 @@ class SimNetwork:
                 f"plant: pose roll={pose.roll_rad:.6f} pitch={pose.pitch_rad:.6f} "
                 f"yaw={pose.yaw_rad:.6f} lift={pose.lift_m * 1e3:.4f}mm status={p.pose_status} "
                 f"step_max={self.step_s_max * 1e3:.3f}ms load={load:.3f} time_scale={p.time_scale:g} "
-                f"plant_time={p.time_s:.3f}s")
+                f"plant_time={p.time_s:.3f}s "
+                f"repairing={','.join(str(i + 1) for i in range(4) if p.dyn.repairing[i]) or '-'}")
             out.append(f"bus: rx={self.rx_frames} tx={self.tx_frames} suppressed={self.tx_suppressed} "
                        f"tx_errors={self.tx_errors} foreign={self.foreign_frames}")
             return out

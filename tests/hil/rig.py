@@ -257,6 +257,24 @@ class SimProcess:
                 return dict(kv.split("=", 1) for kv in line.split() if "=" in kv)
         raise AssertionError("sim status has no plant line")
 
+    def wait_repaired(self, timeout_s: float, settle_plant_s: float) -> float:
+        """After a ``clear`` of a snap: wait until no replacement cable is being drawn in
+        (``repairing=-`` in the plant line) and the plant then ran ``settle_plant_s`` more
+        plant seconds (its servo settling); returns the plant seconds it took."""
+        t0 = float(self.plant()["plant_time"].rstrip("s"))
+        done_at: list[float] = []
+
+        def ready():
+            pl = self.plant()
+            now = float(pl["plant_time"].rstrip("s"))
+            if pl.get("repairing", "-") != "-" or now <= t0 + 0.01:   # the clear applied at a later tick
+                done_at.clear()
+                return False
+            if not done_at:
+                done_at.append(now)
+            return now - done_at[0] >= settle_plant_s and now - t0
+        return wait_for(ready, timeout_s, "the replaced cable drawn in and settled", every_s=0.2)
+
     def stop(self) -> int | None:
         return self.proc.stop(grace_s=10.0)
 

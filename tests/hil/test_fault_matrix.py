@@ -34,7 +34,14 @@ CPUs), the checks are:
                        EMCY 0x8130 in the bus trace; the daemon cannot record anything)
       cpu_hog          (deadline_miss_limit + 1) * ceil(C99 / idle) * hog period + S from the
                        hogs' start (the loop runs only in the hogs' idle windows; C99 = the
-                       cycle's compute p99 from the status before the hog)
+                       cycle's compute p99 from the status before the hog). The first cause is
+                       a race the host's load decides, and each valid one is accepted with its
+                       own reaction: deadline_misses or stall (soft: hold; the drives may then
+                       quick-stop by their consumer heartbeat), or the drives' consumer
+                       heartbeat EMCY 0x8130 / heartbeat_lost (hard: every drive quick-stopped,
+                       not before drive_consumer_timeout - master_heartbeat_period, resp.
+                       drive_heartbeat_timeout - drive_heartbeat_period). The bound holds for
+                       every cause: the miss counter trips by then whichever came first.
       garbage, flood, disconnect: no fault expected (observed for OBSERVE_S)
 (2) the reaction class (soft -> hold, hard -> quick stop, drives -> quick stop by consumer
     heartbeat) from the fault entry and the drives' CiA 402 states in the sim, and the state;
@@ -43,7 +50,8 @@ CPUs), the checks are:
     bound for every frame with controlword enable operation, torque offset within the ceiling;
 (4) the ``faults`` history has the entry (code, class, cause, drive/cable) and its post-mortem
     CSV exists, names the fault and covers the fault time;
-(5) ``reset`` (when in FAULT) and a new ``pretension`` bring the joint back to READY.
+(5) ``reset`` (when in FAULT) and a new ``pretension`` bring the joint back to READY (after a
+    snap the sim first replaces the cable: docs/plant.md; the test waits until it is drawn in).
 
 Results: one JSON per scenario in ``out/fault-matrix/results`` (written even when a check
 fails), the whole bus trace as candump ``.log`` in ``out/hil-traces/test_fault_matrix/``.
@@ -397,8 +405,14 @@ EXPECT = {  # fault -> (acceptable first codes, expected class, reaction text)
     "spike": ({"tension_high"}, "hard", "quick stop"),
     "stall": ({"following_error", "drive_fault", "emcy"}, "hard", "quick stop"),
     "tpdo_stop": ({"tpdo_timeout"}, "hard", "quick stop"),
-    "cpu_hog": ({"deadline_misses"}, "soft", "hold"),
+    "cpu_hog": ({"deadline_misses", "stall"}, "soft", "hold"),
 }
+# The CPU hog starves the loop; which of its valid consequences the loop records first is a race
+# that the host's load decides (issue 11): the loop's own miss counter or stall check (soft:
+# hold), or the drives' reaction to the master heartbeat the starved loop did not send (their
+# consumer heartbeat: EMCY 0x8130 and quick stop; or the master's drive heartbeat check, late in
+# a starved loop: hard). Each is judged by its own reaction; none may be anything else.
+CPU_HOG_HARD = {"emcy", "heartbeat_lost"}
 DRIVE = 2  # the drive (node id) faults are injected on
 
 
@@ -482,10 +496,18 @@ def trigger(rig: Rig, fault: str, hogs: list) -> float:
     return t0
 
 
-def clear(rig: Rig, fault: str) -> None:
+def clear(rig: Rig, fault: str) -> dict | None:
+    """Clear the injected fault. A snap: the sim replaces the cable (fitted slack where the
+    platform swung to, drawn in to its commissioned length, docs/plant.md); wait until it is
+    drawn in and the servos settled (SETTLE_S) before the recovery measures tensions."""
     if fault == "tpdo_stop" and not SIM_TPDO_STOP:
         _nmt(0x01, DRIVE)
     rig.sim.command("clear")
+    if fault == "snap":
+        t = time.monotonic()
+        plant_s = rig.sim.wait_repaired(30 * TIME_SCALE, SETTLE_S)
+        return {"plant_s": plant_s, "wall_s": time.monotonic() - t}
+    return None
 
 
 _NMT_SOCK: list = []
@@ -540,7 +562,9 @@ def test_fault(rig: Rig, fault: str, phase: str) -> None:
 
 def _recover(rig: Rig, fault: str, res: Result) -> None:
     """(5): clear the injected fault, reset, pretension -> READY."""
-    clear(rig, fault)
+    repaired = clear(rig, fault)
+    if repaired is not None:
+        res.data["cable_replaced"] = repaired
     t = time.monotonic()
     rig.daemon.call("reset", timeout_s=CMD_TIMEOUT_S)
     wait_for(lambda: rig.daemon.status()["state"] == "DISABLED", 5 * TIME_SCALE, "DISABLED after reset")
@@ -626,6 +650,17 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
         st2 = wait_for(lambda: (s := rig.daemon.status())["cycle"]["count"] > c0 and s, 10 * TIME_SCALE,
                        "fresh cycle statistics")
         res.data["misses_total"] = st2["cycle"]["misses_total"] - misses0
+    if fault == "cpu_hog" and first["code"] in CPU_HOG_HARD:
+        # the drives' consumer heartbeat (or the master's heartbeat check) beat the loop's miss
+        # counter: a hard fault, every drive quick-stopped (by itself or by the controller)
+        cls, codes = "hard", CPU_HOG_HARD
+        res.data["reaction"] = "quick stop (the drives' consumer heartbeat beat the miss counter)"
+        if first["code"] == "emcy":
+            assert "0x8130" in first["cause"], f"cpu_hog: an EMCY that is not the heartbeat's: {first}"
+            lo = DRV.drive_consumer_timeout_s - DRV.master_heartbeat_period_s - T
+        else:
+            lo = DRV.drive_heartbeat_timeout_s - DRV.drive_heartbeat_period_s - T
+        assert det >= lo, f"cpu_hog: {first['code']} after {det:.3f} s, before its timeout allows ({lo:.3f} s)"
     # (1)
     assert first["code"] in codes, f"first fault {first['code']} ({first['cause']}), expected {codes}"
     assert det <= bound, f"detected after {det:.3f} s > bound {bound:.3f} s ({formula})"
@@ -637,7 +672,10 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     assert st["state"] == "FAULT", st["state"]
     if first.get("drive") is not None and fault not in ("cpu_hog",):
         assert first["drive"] == DRIVE, first
-    if cls == "hard":
+    if cls == "hard" and fault == "cpu_hog":
+        assert all(s == "Quick_stop_active" for s in drives.values()), f"not quick-stopped: {drives}"
+        assert res.data["misses_total"] > 0, "cpu_hog: a hard fault without a late cycle (not the hog's)"
+    elif cls == "hard":
         others = {n: s for n, s in drives.items() if n != DRIVE}
         assert all(s == "Quick_stop_active" for s in others.values()), f"not quick-stopped: {drives}"
         assert drives[DRIVE] in FAULTED_DRIVE_STATES[fault], \
@@ -661,7 +699,9 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
         res.data["reaction"] = "hold (drives enabled)" if enabled else \
             "hold, then the drives quick-stopped by consumer heartbeat (loop starved)"
         assert enabled or by_consumer, f"soft fault must hold the drives enabled: {drives}, {res.data['codes']}"
-        assert res.data["misses_total"] >= miss_limit, res.data["misses_total"]
+        # deadline_misses: miss_limit consecutive late cycles; a stall: at least the one late cycle
+        need = miss_limit if first["code"] == "deadline_misses" else 1
+        assert res.data["misses_total"] >= need, (first["code"], res.data["misses_total"])
         wait_for(lambda: not rig.daemon.status()["move"]["active"], 5 * TIME_SCALE, "stopped (hold)")
     # (4)
     res.data["postmortem"] = check_postmortem(first, 10 * TIME_SCALE, rig)
