@@ -124,6 +124,10 @@ interlocks:
   tpdo_timeout_cycles: 3           # consecutive missing TPDOs of a drive -> fault
   fk_residual: 0.1 mm              # forward kinematics residual above this -> fault
   stability_check: true            # planned moves: elastic equilibrium must be stable along the move
+  tension_samples: 3               # a measured tension faults (tension_low/high) only after this many
+                                   # consecutive cycles outside [limits.tension_floor, tension_ceiling]:
+                                   # one noisy sample (friction, torque quantisation) never trips it;
+                                   # detection takes (tension_samples - 1) cycles more (4 ms at 500 Hz)
 
 telemetry:
   ring: 60 s                       # every cycle kept this long in memory

@@ -466,7 +466,8 @@ def _interlocks(sec: _Section) -> InterlocksConfig:
         following_error_m=sec.q("following_error", "length", lo=0.0, hi=0.1),
         tpdo_timeout_cycles=int(sec.number("tpdo_timeout_cycles", lo=1, hi=1000, integer=True)),
         fk_residual_m=sec.q("fk_residual", "length", lo=0.0, hi=0.01),
-        stability_check=_flag(sec, "stability_check"))
+        stability_check=_flag(sec, "stability_check"),
+        tension_samples=int(sec.number("tension_samples", lo=1, hi=100, integer=True)))
     sec.done()
     return c
 

@@ -199,7 +199,8 @@ class TrajectoryConfig:
 class InterlocksConfig:
     """Interlock thresholds (SI): pretension tolerance (N), time limit (s), largest per-cable
     trim (m) and settle time (s); following error (m of cable); TPDO timeout (cycles); FK
-    residual (m); stability check of planned moves on/off."""
+    residual (m); stability check of planned moves on/off; consecutive samples a measured
+    tension must be outside [tension_floor, tension_ceiling] before it faults (cycles)."""
 
     pretension_tolerance_n: float = 1.0
     pretension_timeout_s: float = 10.0
@@ -209,6 +210,7 @@ class InterlocksConfig:
     tpdo_timeout_cycles: int = 3
     fk_residual_m: float = 1e-4
     stability_check: bool = True
+    tension_samples: int = 3
 
 
 @dataclass(frozen=True, slots=True)

@@ -53,7 +53,7 @@ KNOWN_KEYS: dict[str, frozenset[str]] = {k: frozenset(v.split()) for k, v in {
     "trajectory.yaw": "velocity acceleration jerk",
     "trajectory.lift": "velocity acceleration jerk",
     "interlocks": "pretension_tolerance pretension_timeout pretension_max_trim pretension_settle "
-                  "following_error tpdo_timeout_cycles fk_residual stability_check",
+                  "following_error tpdo_timeout_cycles fk_residual stability_check tension_samples",
     "telemetry": "ring postmortem postmortem_dir postmortem_keep",
     "ros": "enabled domain_id namespace mode endpoints connect rate",
     "calibration": "file",

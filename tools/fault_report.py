@@ -41,8 +41,9 @@ WHAT = {
 EXPECTED = {
     "heartbeat_stop": "hard: heartbeat_lost -> quick stop, FAULT",
     "emcy": "hard: emcy/drive_fault -> quick stop, FAULT",
-    "snap": "hard: tension_low -> quick stop, FAULT",
-    "spike": "hard: tension_high -> quick stop, FAULT",
+    "snap": "hard: tension_low (interlocks.tension_samples consecutive samples) -> quick stop, FAULT; "
+            "`clear` replaces the cable (fitted slack, drawn in: docs/plant.md)",
+    "spike": "hard: tension_high (interlocks.tension_samples consecutive samples) -> quick stop, FAULT",
     "stall": "hard: following_error (or the drive's own 0x8611 Fault) -> quick stop, FAULT",
     "tpdo_stop": "hard: tpdo_timeout -> quick stop, FAULT",
     "garbage": "counted (daemon log), never a fault; moves arrive",
@@ -51,9 +52,11 @@ EXPECTED = {
              "would starve SYNC/TPDOs and be caught as tpdo_timeout (hard), tested above",
     "disconnect": "half request ignored, whole request executed, reply dropped; no fault",
     "sigkill": "drives quick-stop by consumer heartbeat (EMCY 0x8130); restart DISABLED, nothing moves",
-    "cpu_hog": "soft: deadline_misses -> hold (drives enabled), FAULT; if the starved loop cannot send "
-               "the master heartbeat for longer than the consumer timeout, the drives quick-stop by "
-               "themselves (EMCY 0x8130, the episode escalates to hard)",
+    "cpu_hog": "a race the host's load decides, each valid first cause judged by its reaction: soft "
+               "deadline_misses/stall -> hold (drives enabled; if the starved loop cannot send the master "
+               "heartbeat for longer than the consumer timeout, the drives then quick-stop by themselves), "
+               "or hard: the drives' consumer-heartbeat EMCY 0x8130 / heartbeat_lost first -> every drive "
+               "quick-stopped; FAULT and a clean bus trace either way",
 }
 
 
@@ -178,10 +181,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--run", action="store_true", help="run the matrix through tools/hil first")
     ap.add_argument("--results", default=str(ROOT / "out" / "fault-matrix" / "results"))
     ap.add_argument("--out", default=str(ROOT / "docs" / "fault-report.md"))
+    ap.add_argument("--wall-s", type=float, default=None,
+                    help="without --run: the measured wall time (s) of the run being rendered")
     ap.add_argument("pytest_args", nargs="*", help="extra pytest args (after --)")
     a = ap.parse_args(argv)
+    if a.wall_s is not None and (a.run or not a.wall_s > 0):
+        ap.error("--wall-s takes a positive number of seconds, and only without --run (--run measures it)")
     results = Path(a.results)
-    wall = None
+    wall = a.wall_s
     rc = None
     if a.run:
         t0 = time.monotonic()

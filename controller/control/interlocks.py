@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from controller.config_types import Config, LimitsConfig
@@ -245,7 +245,9 @@ class MeasuredInput:
     """Per-cycle measurements given to ``check_measured`` (filled in place by the loop).
 
     enabled: drives are expected to follow setpoints and carry tension (tension and following
-    checks apply); taut: the tension floor applies (after pretension)."""
+    checks apply); taut: the tension floor applies (after pretension). ``tension_run``: per
+    cable, the consecutive samples so far below the floor (negative) or above the ceiling
+    (positive), kept by ``check_measured`` (call it once per sample)."""
 
     tensions_n: list
     rest_m: list
@@ -261,6 +263,7 @@ class MeasuredInput:
     enabled: bool = False
     taut: bool = False
     resetting: bool = False         # a fault reset is in progress: drive health judged at its end
+    tension_run: list = field(default_factory=lambda: [0] * 4)
 
 
 def _drive_health(m: MeasuredInput, i: int, tpdo_timeout_cycles: int, names: Sequence[str]) -> list[Violation]:
@@ -288,10 +291,17 @@ def reset_blockers(m: MeasuredInput, tpdo_timeout_cycles: int, names: Sequence[s
             if v.code != "emcy"]
 
 
+def _samples(n: int, needed: int) -> str:
+    return f" for {n} consecutive samples (interlocks.tension_samples {needed})" if needed > 1 else ""
+
+
 def check_measured(m: MeasuredInput, limits: LimitsConfig, *, following_error_m: float,
                    tpdo_timeout_cycles: int, deadline_miss_limit: int, fk_residual_m: float,
-                   names: Sequence[str]) -> list[Violation] | None:
-    """Every measured-state interlock; None when all pass (the cheap common case)."""
+                   names: Sequence[str], tension_samples: int = 1) -> list[Violation] | None:
+    """Every measured-state interlock; None when all pass (the cheap common case). A measured
+    tension outside [floor, ceiling] faults once it has been outside on ``tension_samples``
+    consecutive samples (interlocks.tension_samples; NaN counts as outside), so a single
+    noisy sample never trips it; ``m.tension_run`` carries the count between calls."""
     out: list[Violation] | None = None
 
     def add(v: Violation):
@@ -307,16 +317,28 @@ def check_measured(m: MeasuredInput, limits: LimitsConfig, *, following_error_m:
                                 or m.missed_tpdo[i] >= tpdo_timeout_cycles):
             for v in _drive_health(m, i, tpdo_timeout_cycles, names):
                 add(v)
-        if m.enabled:
+        if not m.enabled:
+            m.tension_run[i] = 0
+        else:
             t = m.tensions_n[i]
+            run = m.tension_run[i]
             if m.taut and not t >= limits.tension_floor_n:
-                add(Violation("tension_low", f"cable {names[i]} measured tension {t:.2f} N below "
-                              f"limits.tension_floor {limits.tension_floor_n:.2f} N",
-                              cable=i, drive=node, value=t, limit=limits.tension_floor_n))
+                run = run - 1 if run < 0 else -1
+                if -run >= tension_samples:
+                    add(Violation("tension_low", f"cable {names[i]} measured tension {t:.2f} N below "
+                                  f"limits.tension_floor {limits.tension_floor_n:.2f} N"
+                                  f"{_samples(-run, tension_samples)}",
+                                  cable=i, drive=node, value=t, limit=limits.tension_floor_n))
             elif not t <= limits.tension_ceiling_n:
-                add(Violation("tension_high", f"cable {names[i]} measured tension {t:.2f} N above "
-                              f"limits.tension_ceiling {limits.tension_ceiling_n:.2f} N",
-                              cable=i, drive=node, value=t, limit=limits.tension_ceiling_n))
+                run = run + 1 if run > 0 else 1
+                if run >= tension_samples:
+                    add(Violation("tension_high", f"cable {names[i]} measured tension {t:.2f} N above "
+                                  f"limits.tension_ceiling {limits.tension_ceiling_n:.2f} N"
+                                  f"{_samples(run, tension_samples)}",
+                                  cable=i, drive=node, value=t, limit=limits.tension_ceiling_n))
+            else:
+                run = 0
+            m.tension_run[i] = run
             fe = m.rest_m[i] - m.commanded_rest_m[i]
             if not abs(fe) <= following_error_m:
                 add(Violation("following_error", f"cable {names[i]} following error {fe * 1e3:.3f} mm "

@@ -318,7 +318,8 @@ class Controller(LoopShell, Operations):
         vs = check_measured(self._meas, self.cfg.limits, following_error_m=ist.following_error_m,
                             tpdo_timeout_cycles=ist.tpdo_timeout_cycles,
                             deadline_miss_limit=self.cfg.control.deadline_miss_limit,
-                            fk_residual_m=ist.fk_residual_m, names=self.names)
+                            fk_residual_m=ist.fk_residual_m, names=self.names,
+                            tension_samples=ist.tension_samples)
         for v in vs or ():
             self._fault_v(v)
 

@@ -20,8 +20,10 @@ CPUs), the checks are:
     against a bound derived from the configuration:
       heartbeat_stop   drive_heartbeat_timeout + T + S    (and >= timeout - heartbeat period)
       emcy             2T + S       (EMCY and the Fault statusword are read in the next cycle)
-      spike            2T + S       (the TPDO of the next SYNC carries the added torque)
-      snap             2T + k t_r + S: the drive reports its motor torque, which after the snap
+      spike            (N + 1)T + S (the TPDO of the next SYNC carries the added torque; a
+                       tension faults on the N-th consecutive sample outside the window,
+                       N = interlocks.tension_samples)
+      snap             (N + 1)T + k t_r + S: the drive reports its motor torque, which after the snap
                        decays through the unloaded drum's velocity loop (J / Kv), the velocity
                        filter and the torque-actual filter; t_r = (J/Kv + 1/(2 pi f_v) +
                        1/(2 pi f_t)) ln(T0 / floor), from the sim's truth (= the configuration),
@@ -420,11 +422,14 @@ def detection_bound(fault: str, extra: float = 0.0) -> tuple[float, str]:
     hb_t = DRV.drive_heartbeat_timeout_s
     if fault == "heartbeat_stop":
         return hb_t + T + S, f"hb_timeout {hb_t:g} + T {T:g} + S {S:g}"
-    if fault in ("emcy", "spike"):
+    n = CFG.interlocks.tension_samples
+    if fault == "emcy":
         return 2 * T + S, f"2T {2 * T:g} + S {S:g}"
+    if fault == "spike":
+        return (n + 1) * T + S, f"(tension_samples {n} + 1) T {(n + 1) * T:g} + S {S:g}"
     if fault == "snap":
         tr = PLANT_TIME_SCALE * snap_response_s(NODE_IDS.index(DRIVE))
-        return 2 * T + tr + S, f"2T {2 * T:g} + k t_r {tr:.3f} + S {S:g}"
+        return (n + 1) * T + tr + S, f"(tension_samples {n} + 1) T {(n + 1) * T:g} + k t_r {tr:.3f} + S {S:g}"
     if fault == "stall":
         return extra + 3 * T + S, f"t_fe {extra:.3f} + 3T {3 * T:g} + S {S:g}"
     if fault == "tpdo_stop":
