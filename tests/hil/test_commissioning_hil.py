@@ -28,13 +28,35 @@ import pytest
 import yaml
 
 from .conftest import IN_GUEST, REPO_ROOT, TIME_SCALE
-from .rig import TRACE_ROOT, BusRecorder, Daemon, SimProcess, tpdo_timeout_cycles, wait_for, write_config
+from .rig import (
+    GUEST_SCHED_ALLOWANCE_S,
+    TRACE_ROOT,
+    BusRecorder,
+    Daemon,
+    SimProcess,
+    tpdo_timeout_cycles,
+    wait_for,
+    write_config,
+)
 
 OUT = REPO_ROOT / "out" / "hil-commissioning"
 MODULE_TRACE = TRACE_ROOT / "test_commissioning_hil"
 RATE_HZ = 25.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slower, 5x more when the
                                            # host is shared): 25 Hz wall = 500 Hz in plant time (rig.PLANT_TIME_SCALE)
 HB_SCALE = 5.0 if IN_GUEST else 1.0
+
+
+def _hb_timeout_extra() -> float:
+    """Factor on the (scaled) drive heartbeat timeout so that it covers one heartbeat period
+    plus the scheduling allowance of both ends in the guest: the sim may send a heartbeat up to
+    S late and the daemon's loop read it up to S late (timeout >= period + 2 S; the configured
+    4 periods, 1 s there, are below 0.25 + 2 x 0.5 s: once declared lost at exactly 1 s)."""
+    if not IN_GUEST:
+        return 1.0
+    from controller.config import load_config
+    d = load_config(REPO_ROOT / "config" / "joint.yaml").drives
+    need = HB_SCALE * d.drive_heartbeat_period_s + 2 * GUEST_SCHED_ALLOWANCE_S
+    return max(1.0, need / (HB_SCALE * d.drive_heartbeat_timeout_s))
 CMD_S = 10.0 * TIME_SCALE
 TOL_DEG = 0.05
 NODE_IDS = (1, 2, 3, 4)
@@ -52,7 +74,7 @@ PROFILES = {
 
 def _config() -> Path:
     return write_config(
-        OUT / "joint-hil-commissioning.yaml", rate_hz=RATE_HZ, hb_scale=HB_SCALE,
+        OUT / "joint-hil-commissioning.yaml", rate_hz=RATE_HZ, hb_scale=HB_SCALE, hb_timeout_extra=_hb_timeout_extra(),
         tpdo_timeout_cycles=tpdo_timeout_cycles(RATE_HZ), miss_limit=250 if IN_GUEST else 10,
         pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
         overrides={"trajectory.check_step": "40 ms", "trajectory.stability_step": "200 ms",
@@ -135,8 +157,6 @@ def bus(can_channel: str):
     (OUT / "results.json").write_text(json.dumps(RESULTS, indent=1, default=str))
 
 
-@pytest.mark.xfail(strict=False, reason="issue 13, open: in the loaded emulated guest the drives' heartbeat was "
-                   "declared lost after exactly its 1 s timeout once (a timing margin, not the mapping)")
 def test_i_fixed_mapping_equal_to_the_wanted_one(bus: BusRecorder) -> None:
     r = _commission_pretension_roll("fixed_equal", bus)
     # read before write: "0 written" is impossible (mode etc. differ), but no PDO object is named

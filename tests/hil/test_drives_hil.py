@@ -50,6 +50,26 @@ COMMAND_TIMEOUT_S = 10.0 * TIME_SCALE
 # the servo's settling after a load step (plant seconds): 20 integral times of its PI velocity loop
 SETTLE_S = 20 * max(d.servo.integral_time_s for d in load_truth(CONFIG_PATH).drives)
 TENSION_RESOLUTION_N = CFG.drives.nodes[0].rated_torque_nm / 1000 / CFG.drives.nodes[0].drum_radius_m
+FRICTION_N = max(d.coulomb_nm * d.gear_ratio / c.drum_radius_m          # the motor's Coulomb friction,
+                 for d, c in zip(load_truth(CONFIG_PATH).drives, CFG.joint.cables))  # as a tension
+
+
+def servo_tension_transient_n(step_m: float) -> float:
+    """Largest deviation (N) of a reported tension from the cable's while the drives follow a
+    stream whose targets move by up to ``step_m`` of rest length per SYNC. A CSP drive ramps
+    to each target over the interpolation period (0x60C2 = PERIOD_S, PERIOD_S / k of plant
+    time in the dilated sim) and its slope is the velocity feed-forward: when a SYNC comes
+    late (the stream's loop behind) the ramp ends and the feed-forward drops to 0, and the next
+    target restarts it, a velocity step of dw = step / (r/gear) / ramp. The velocity loop
+    answers a step with Kv dw of motor torque (the drum's acceleration plus the loop's error),
+    and a stop and a restart in succession, before the drum has caught up, add up to 2 Kv dw;
+    as a tension that is 2 Kv dw / (r/gear). The reported torque is that torque (filtered)."""
+    ramp = PERIOD_S / PLANT_TIME_SCALE
+    worst = 0.0
+    for d, c in zip(load_truth(CONFIG_PATH).drives, CFG.joint.cables):
+        rg = c.drum_radius_m / d.gear_ratio
+        worst = max(worst, 2.0 * d.servo.velocity_gain_nm_s * (step_m / rg / ramp) / rg)
+    return worst
 
 
 @pytest.fixture(scope="module")
@@ -148,9 +168,6 @@ def test_boot_all_four_drives_to_operation_enabled(master: Cia402Master, sim: Si
         assert s["state"] == "Operation_enabled" and s["nmt"] == "operational" and s["mode"] == "8", s
 
 
-@pytest.mark.xfail(strict=False, reason="issue 14, open: on the dynamic plant the tension during the stream is "
-                   "not the equilibrium the 0.81 N bound assumes (5.45 N measured in the guest); the bound "
-                   "must be derived from the dynamics")
 def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: SimProcess,
                                                     hil_trace_dir: Path) -> None:
     loop = enable(master)
@@ -195,7 +212,8 @@ def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: S
         err = max(min(abs(fb_rest[c] - r[c]) for r in recent) for c in range(4))
         worst = max(worst, err)
     # during the motion the reported tensions are those of the elastic equilibrium of the
-    # reported rest lengths (friction 0.3 N and the 0.21 N torque resolution apart)
+    # reported rest lengths, apart from the motor's friction, the torque resolution and the
+    # servo's transient torque (servo_tension_transient_n: the drums are driven, not static)
     guess = MODEL.home
     worst_t = 0.0
     for row in rows[10::10]:
@@ -208,7 +226,8 @@ def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: S
     (hil_trace_dir / "stream_summary.json").write_text(json.dumps({
         "cycles": loop.cycles, "period_s": PERIOD_S, "behind_cycles": loop.behind,
         "max_command_step_m": max_step, "worst_following_error_m": worst,
-        "following_tolerance_m": lag_tol, "worst_tension_error_n": worst_t, "missed_tpdo": missed,
+        "following_tolerance_m": lag_tol, "worst_tension_error_n": worst_t,
+        "servo_tension_transient_n": servo_tension_transient_n(max_step), "missed_tpdo": missed,
         "late_tpdo": [f.late_total for f in master.feedback],
         "end_rest_error_m": [f.rest_length_m - r for f, r in zip(fb_end, home_rest)],
         "end_tension_n": [f.tension_n for f in fb_end]}, indent=1))
@@ -218,7 +237,10 @@ def test_stream_1000_csp_cycles_of_a_smooth_profile(master: Cia402Master, sim: S
                       f"{[e for e in master.events() if e.kind not in ('tpdo_missed', 'info')][:12]}")
     assert not any(f.fault for f in master.feedback)
     assert worst <= lag_tol, f"worst following error {worst * 1e6:.1f} um > {lag_tol * 1e6:.1f} um"
-    assert worst_t <= 0.3 + TENSION_RESOLUTION_N + 0.3, f"tension error {worst_t:.2f} N"
+    dyn_n = servo_tension_transient_n(max_step)
+    t_tol = FRICTION_N + TENSION_RESOLUTION_N + 0.3 + dyn_n
+    assert worst_t <= t_tol, (f"tension error {worst_t:.2f} N > {t_tol:.2f} N (friction {FRICTION_N:.2f}, "
+                              f"resolution {TENSION_RESOLUTION_N:.2f}, model 0.3, servo transient {dyn_n:.2f})")
     for f, r in zip(fb_end, home_rest):
         assert f.rest_length_m == pytest.approx(r, abs=3e-6)
         assert f.tension_n == pytest.approx(23.5, abs=TENSION_RESOLUTION_N + 0.4)
@@ -279,19 +301,51 @@ def test_emcy_reaches_the_master_as_a_named_fault(master: Cia402Master, sim: Sim
     loop.until(lambda fb: fb[2].last_emcy.error_code == 0, 50 * PERIOD_S + TIME_SCALE, "EMCY 0x0000")
 
 
-@pytest.mark.xfail(strict=False, reason="issue 14, open: expects the exact static tension + spike, which a "
-                   "moving platform on the dynamic plant does not give")
+def _settled(loop: Loop, what: str):
+    """Cycle (each target = the drive's reported position: the drums may creep, their
+    integrators hold the torque) until no reported tension has moved by more than the
+    resolution for the servo's settling time SETTLE_S (x the dilation); the feedback."""
+    hold_s = PLANT_TIME_SCALE * SETTLE_S
+    ref, since = None, time.monotonic()
+    deadline = since + 30 * TIME_SCALE
+    while time.monotonic() < deadline:
+        _, fb = loop.cycle()
+        cur = [f.tension_n for f in fb]
+        if ref is None or any(abs(a - b) > TENSION_RESOLUTION_N + 0.05 for a, b in zip(cur, ref)):
+            ref, since = cur, time.monotonic()
+        elif time.monotonic() - since >= hold_s:
+            return fb
+    raise AssertionError(f"{what}: feedback not settled within {30 * TIME_SCALE:.0f} s")
+
+
+def _true_tension(sim: SimProcess, node: int) -> float:
+    return float(sim.states()[node]["tension"].rstrip("N"))
+
+
 def test_snapped_cable_and_tension_spike_show_in_the_feedback(master: Cia402Master, sim: SimProcess) -> None:
+    """Snap cable 1 and add a 60 N spike to drive 4's reading: the platform swings to where the
+    other cables hold it (a dynamic plant: the tensions change), so the oracles are the sim's
+    true drum tension (a spike adds exactly 60 N to the *reading*, the mechanics unchanged) and,
+    after the clear (the cable replaced, docs/plant.md), the controller's elastic equilibrium of
+    the reported rest lengths (the statics, an implementation independent of the plant's)."""
     loop = enable(master)
     sim.command("inject snap 1")
     sim.command("inject spike 4 60")
-    _, fb = loop.until(lambda fb: abs(fb[0].tension_n) < 0.5 and fb[3].tension_n > 70,
-                       50 * PERIOD_S + 2 * TIME_SCALE, "snap and spike in the TPDOs")
-    assert fb[3].tension_n == pytest.approx(23.5 + 60, abs=TENSION_RESOLUTION_N + 0.1)
-    assert sim.states()[1]["tension"] == "0.000N"
+    loop.until(lambda fb: abs(fb[0].tension_n) < 0.5 and fb[3].tension_n > 60,
+               50 * PERIOD_S + 2 * TIME_SCALE, "snap and spike in the TPDOs")
+    fb = _settled(loop, "after the snap")
+    assert abs(fb[0].tension_n) <= FRICTION_N + TENSION_RESOLUTION_N     # the unloaded drum
+    assert _true_tension(sim, 1) == 0.0
+    true4 = _true_tension(sim, 4)
+    assert fb[3].tension_n - true4 == pytest.approx(60.0, abs=FRICTION_N + TENSION_RESOLUTION_N + 0.05)
     sim.command("clear")
-    _, fb = loop.until(lambda fb: all(abs(f.tension_n - 23.5) < 0.5 for f in fb),
-                       50 * PERIOD_S + 2 * TIME_SCALE, "tensions back")
+    fb = _settled(loop, "after the clear")
+    assert sim.plant().get("repairing") == "-", "the replaced cable is still being drawn in"
+    _, tens, _ = elastic_equilibrium(MODEL, [f.rest_length_m for f in fb], MODEL.home)
+    for f, t in zip(fb, tens):
+        assert f.tension_n == pytest.approx(t, abs=FRICTION_N + TENSION_RESOLUTION_N + 0.3), (
+            [f.tension_n for f in fb], list(tens))
+        assert CFG.limits.tension_floor_n < f.tension_n < CFG.limits.tension_ceiling_n
 
 
 MASTER_SCRIPT = r"""
