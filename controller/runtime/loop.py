@@ -316,10 +316,9 @@ class Controller(LoopShell, Operations):
             return
         ist = self.cfg.interlocks
         vs = check_measured(self._meas, self.cfg.limits, following_error_m=ist.following_error_m,
-                            tpdo_timeout_cycles=ist.tpdo_timeout_cycles,
+                            tpdo_timeout_cycles=ist.tpdo_timeout_cycles, tension_samples=ist.tension_samples,
                             deadline_miss_limit=self.cfg.control.deadline_miss_limit,
-                            fk_residual_m=ist.fk_residual_m, names=self.names,
-                            tension_samples=ist.tension_samples)
+                            fk_residual_m=ist.fk_residual_m, names=self.names)
         for v in vs or ():
             self._fault_v(v)
 
