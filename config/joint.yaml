@@ -124,6 +124,8 @@ interlocks:
   tpdo_timeout_cycles: 3           # consecutive missing TPDOs of a drive -> fault
   fk_residual: 0.1 mm              # forward kinematics residual above this -> fault
   stability_check: true            # planned moves: elastic equilibrium must be stable along the move
+  plausibility_warn: 0.5 N         # at rest: measured tension minus the statics of the measured pose -> warning
+  plausibility_fault: 2 N          # ... -> soft fault (the same sign on every cable: a zero or spring error)
   tension_samples: 3               # a measured tension faults (tension_low/high) only after this many
                                    # consecutive cycles outside [limits.tension_floor, tension_ceiling]:
                                    # one noisy sample (friction, torque quantisation) never trips it;

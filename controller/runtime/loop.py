@@ -3,7 +3,7 @@
 Each cycle (period = 1 / control.rate) runs these phases, each a method below:
   read      drives.poll: the drives' feedback
   estimate  measured tensions and rest lengths -> lengths L = L0 (1 + T/EA) -> pose by FK
-  check     the measured-state interlocks (a violation faults; states.reaction says how)
+  check     the measured-state interlocks, torque sign and tension plausibility (runtime.plausible)
   commands  the operator's commands, by a table (states.admit refuses them)
   procedures  written files, power sequencing, fault reset, pretension, a due retarget
   plan/map/send  ruckig step -> IK + statics -> rest lengths + trims, torque feed-forward
@@ -41,8 +41,10 @@ from controller.model.statics import solve_statics
 from controller.runtime.accounting import ACCT_LEN, Accounting
 from controller.runtime.estimate import Estimator
 from controller.runtime.operations import Operations
+from controller.runtime.plausible import PlausibilityChecks
 from controller.runtime.power import Power, PowerFailed, PowerReached
 from controller.runtime.recorder import Recorder
+from controller.runtime.setpoints import SetpointMap
 from controller.runtime.shell import LoopShell
 from controller.runtime.status import CycleStats, Status, drives_status, pose_dict
 from controller.runtime.telemetry import STATE_CODES, Ring
@@ -53,7 +55,6 @@ __all__ = ["Controller", "Status", "CycleStats", "pose_dict", "RETARGET_LEAD_S"]
 log = logging.getLogger(__name__)
 
 TRIM_RATE_M_S = 0.002        # pretension trims are ramped at this rate
-_NAN4 = (math.nan,) * 4
 
 
 class Controller(LoopShell, Operations):
@@ -76,6 +77,7 @@ class Controller(LoopShell, Operations):
         self.ea = self.model.axial_rigidity_n
         self.scales = drive_scales(cfg)
         self.bounds = output_bounds(cfg, self.model, self.period_s)
+        self.plaus = PlausibilityChecks(cfg, self.model, self.names, self.node_ids, self.scales, self.period_s)
         home = self.model.home
         self.planner = Planner(cfg.trajectory, self.period_s, home)
         self.ring = Ring(max(2, int(round(cfg.telemetry.ring_s * cfg.control.rate_hz))))
@@ -94,8 +96,8 @@ class Controller(LoopShell, Operations):
             ist.pretension_timeout_s, ist.pretension_max_trim_m, lim.lift_min_m, lim.lift_max_m,
             rest_length_compliance(self.model, home), tuple(J[i][3] for i in range(4)), self.names)
         self._handlers = {C.Stop: self._cmd_stop, C.Disable: self._cmd_disable, C.Enable: self._cmd_enable,
-                          C.Pretension: self._cmd_pretension, C.Move: self._cmd_move,
-                          C.Reset: self._cmd_reset, C.Record: self._cmd_record}
+                          C.Pretension: self._cmd_pretension, C.Move: self._cmd_move, C.Reset: self._cmd_reset,
+                          C.Record: self._cmd_record}
         # state
         self.state = State.OFF
         self.state_reason = "not started"
@@ -115,11 +117,12 @@ class Controller(LoopShell, Operations):
         self.pose_measured: Pose | None = None
         # outputs
         self.trims = [0.0] * 4
+        self.setpoints = SetpointMap(self.model, self.scales)
         self._cmd_rest = [math.nan] * 4
         self._cmd_tq = [0.0] * 4
         self._last_safe: list | None = None
-        self._lengths_planned: tuple = _NAN4
-        self._tensions_planned: tuple = _NAN4
+        self._lengths_planned = [math.nan] * 4     # copies of the statics' lists (m, N)
+        self._tensions_planned = [math.nan] * 4
         self._follow = False           # drives enabled and following the planned setpoints
         self._hold: list | None = None  # hard fault: the setpoint held
         self._disable_after_stop = False
@@ -184,17 +187,6 @@ class Controller(LoopShell, Operations):
     def alive(self) -> bool:
         """Whether the loop thread runs (False before start and after it ended)."""
         return self._thread is not None and self._thread.is_alive()
-
-    def wait_state(self, states: set, timeout_s: float) -> str:
-        """Block (not the loop) until the state is one of ``states`` or the timeout; returns it."""
-        end = time.monotonic() + timeout_s
-        with self._state_cv:
-            while self.state.value not in states:
-                left = end - time.monotonic()
-                if left <= 0:
-                    break
-                self._state_cv.wait(left)
-            return self.state.value
 
     def shutdown(self, timeout_s: float = 5.0) -> bool:
         """Stop motion, disable the drives, close them and end the loop thread."""
@@ -314,6 +306,10 @@ class Controller(LoopShell, Operations):
     def _check_measured(self) -> None:
         if self.state is State.OFF or self.state is State.CONNECTING:
             return
+        # the torque sign first: a wrong sign shows as every other symptom too (following error ...)
+        v = self.plaus.step(self._now, self._meas, self.pose_measured, self.state is State.READY)
+        if v is not None:
+            self._fault_v(v)
         ist = self.cfg.interlocks
         vs = check_measured(self._meas, self.cfg.limits, following_error_m=ist.following_error_m,
                             tpdo_timeout_cycles=ist.tpdo_timeout_cycles, tension_samples=ist.tension_samples,
@@ -346,17 +342,15 @@ class Controller(LoopShell, Operations):
             self._motion_ended()
         self._ramp_trims()
         pose = self.planner.state.pose
-        res = solve_statics(self.model, pose)
-        L, T = res.lengths_m, res.tensions_n
-        ea, sc, tr = self.ea, self.scales, self.trims
-        cmd = [rest_length_m(L[i], T[i], ea[i]) + tr[i] for i in range(4)]
-        tq = [sc[i].torque_from_tension(T[i]) for i in range(4)]
+        cmd, tq = self.setpoints.compute(pose, self.trims, self._cmd_rest, self._last_safe, self._cmd_tq)
         v = check_output(cmd, self._last_safe, tq, self.bounds, self.names)
         if v is not None:
             self._fault_v(v)
             self._hold_position(now)
             return
-        self._lengths_planned, self._tensions_planned = L, T
+        st = self.setpoints.statics        # its lists are overwritten next cycle: copied
+        self._lengths_planned[:] = st.lengths_m
+        self._tensions_planned[:] = st.tensions_n
         self._cmd_rest, self._cmd_tq = cmd, tq
         self._last_safe = cmd
         self.drives.send(now, cmd, tq)
@@ -594,7 +588,7 @@ class Controller(LoopShell, Operations):
             move=mv, faults=self.history.snapshot(), active_fault=self.history.active,
             drives=drives_status(self.drives), cycle=self._stats, trims_m=tuple(self.trims),
             velocity_planned=tuple(self.planner.state.velocity),
-            rest_lengths_measured_m=tuple(self._meas.rest_m))
+            rest_lengths_measured_m=tuple(self._meas.rest_m), plausibility=self.plaus.status())
 
     def _publish(self) -> None:
         self._status = self._make_status()
