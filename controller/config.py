@@ -467,9 +467,9 @@ def _interlocks(sec: _Section) -> InterlocksConfig:
         pretension_max_trim_m=sec.q("pretension_max_trim", "length", lo=0.0, hi=0.05),
         pretension_settle_s=sec.q("pretension_settle", "time", lo=0.0, lo_open=False, hi=10.0),
         following_error_m=sec.q("following_error", "length", lo=0.0, hi=0.1),
-        tpdo_timeout_cycles=int(sec.number("tpdo_timeout_cycles", lo=1, hi=1000, integer=True)),
-        fk_residual_m=sec.q("fk_residual", "length", lo=0.0, hi=0.01),
-        stability_check=_flag(sec, "stability_check"), plausibility_warn_n=pw, plausibility_fault_n=pf)
+        tpdo_timeout_cycles=int(sec.number("tpdo_timeout_cycles", lo=1, hi=1000, integer=True)), plausibility_warn_n=pw,
+        fk_residual_m=sec.q("fk_residual", "length", lo=0.0, hi=0.01), stability_check=_flag(sec, "stability_check"),
+        plausibility_fault_n=pf, tension_samples=int(sec.number("tension_samples", lo=1, hi=100, integer=True)))
     sec.done()
     return c
 
