@@ -149,3 +149,5 @@ calibration:
   # tension-reading biases), applied by cdpsd on top of this file at start; a file whose drives or
   # geometry differ from this configuration is refused. `cdpsctl calibrate --show` / `--revert`.
   file: default                    # default: <state dir>/calibration.yaml (used if it exists); none; or a .yaml path
+  routing_length: 0 mm             # measured length of each cable from its drum to its base hole (its stretch
+                                   # is part of what the drives read; fitted, it trades off with E*A)

@@ -489,8 +489,10 @@ def _calibration(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> 
     else:
         raise ConfigError(sec.key("file"), v, "'none', 'default' (<state dir>/calibration.yaml) or a "
                                               ".yaml file path (relative to the configuration file)")
+    routing = sec.q("routing_length", "length", lo=0.0, hi=100.0, lo_open=False) if sec.has("routing_length") \
+        else CalibrationConfig.routing_length_m
     sec.done()
-    return CalibrationConfig(file=path)
+    return CalibrationConfig(file=path, routing_length_m=routing)
 
 
 def _ros(sec: _Section) -> RosConfig:

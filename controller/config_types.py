@@ -241,9 +241,12 @@ class RosConfig:
 class CalibrationConfig:
     """Where cdpsd finds the calibration it applies on top of this configuration
     (``cdpsctl calibrate --apply`` writes it); None: no calibration is applied. ``applied``:
-    what was applied (set by controller.calibration_file, reported in info/status)."""
+    what was applied (set by controller.calibration_file, reported in info/status).
+    ``routing_length_m``: the measured length of each cable from its drum to its base hole (m),
+    a known input of the fit (it trades off with E*A when fitted)."""
 
     file: str | None = None
+    routing_length_m: float = 0.0
     applied: dict | None = field(default=None, compare=False)
 
 

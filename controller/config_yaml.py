@@ -56,7 +56,7 @@ KNOWN_KEYS: dict[str, frozenset[str]] = {k: frozenset(v.split()) for k, v in {
                   "following_error tpdo_timeout_cycles fk_residual stability_check",
     "telemetry": "ring postmortem postmortem_dir postmortem_keep",
     "ros": "enabled domain_id namespace mode endpoints connect rate",
-    "calibration": "file",
+    "calibration": "file routing_length",
 }.items()}
 
 

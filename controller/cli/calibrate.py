@@ -195,7 +195,8 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True) -> dict:
     if len(samples) < 4:
         raise RuntimeError(f"only {len(samples)} poses measured ({len(refused)} refused): too few to fit")
     res = fit(model, samples, specs=param_specs(model, per_cable_ea=per_cable_ea),
-              pretension_n=cfg.joint.pretension_n)
+              pretension_n=cfg.joint.pretension_n,
+              known={"routing_length": (cfg.calibration.routing_length_m, "calibration.routing_length")})
     summary = res.summary()
     base = _base_offsets(cfg)
     for p in summary["parameters"]:

@@ -282,6 +282,7 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0):
         return (meas - predict(model, values_of(x), samples, guesses, pretension_n=pretension_n)).ravel()
 
     bound = np.array([specs[k].plausible / specs[k].scale for k in free])
+    x0 = np.clip(x0, -0.999 * bound, 0.999 * bound)
     r = least_squares(fun, x0, method="trf", bounds=(-bound, bound), x_scale=1.0, diff_step=1e-5,
                       xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100 * (len(free) + 1))
     return r, values_of(r.x), scale
@@ -289,19 +290,25 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0):
 
 def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSpec] | None = None,
         hold: dict[str, str] | None = None, correlation_limit: float = CORRELATION_LIMIT,
-        pretension_n: float = 0.0) -> FitResult:
+        pretension_n: float = 0.0, known: dict[str, tuple[float, str]] | None = None) -> FitResult:
     """Fit the parameters of ``specs`` (default: all of :func:`param_specs`) to ``samples``.
-    ``hold``: names held at their prior from the start, with the reason. Parameters the data
+    ``hold``: names held at their prior from the start, with the reason. ``known``: measured
+    inputs, name -> (value SI, where it comes from), held at that value. Parameters the data
     cannot separate are held too (the lower priority of a correlated pair), one at a time."""
     specs = tuple(specs) if specs is not None else param_specs(model)
     prior = prior_values(model, specs)
+    held: dict[str, str] = dict(hold or {})
+    for name, (value, source) in (known or {}).items():
+        if name in prior:
+            prior[name] = float(value)
+            held[name] = f"a measured input ({source})"
     meas = np.array([s.tensions_n for s in samples], dtype=float)
     before = meas - predict(model, prior, samples, pretension_n=pretension_n)
-    held: dict[str, str] = dict(hold or {})
     if not any(s.signs[i] for s in samples for i in range(4)) and "hole_friction" not in held:
         held["hole_friction"] = "no sample was approached from a known side"
     if not any(s.moving for s in samples):
         held.setdefault("drive_friction", "no sample was taken with the drums turning")
+    last: dict[str, float] = {}
     while True:
         free = [k for k, s in enumerate(specs) if s.name not in held]
         n_res = meas.size
@@ -312,7 +319,11 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
             after = meas - predict(model, vals, samples, pretension_n=pretension_n)
             s2 = float(np.mean(after ** 2))
             break
-        r, vals, scale = _solve(model, specs, free, prior, samples, meas, np.zeros(len(free)), pretension_n)
+        # warm start from the previous round's solution (a round only holds one more parameter)
+        x0 = np.array([(last.get(specs[k].name, prior[specs[k].name]) - prior[specs[k].name]) / specs[k].scale
+                       for k in free])
+        r, vals, scale = _solve(model, specs, free, prior, samples, meas, x0, pretension_n)
+        last = vals
         J = r.jac
         dof = max(1, n_res - len(free))
         s2 = float(np.sum(r.fun ** 2) / dof)
