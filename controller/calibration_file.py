@@ -27,7 +27,7 @@ FORMAT = "cdps-calibration/1"
 
 # parameter name -> SI unit printed in the file
 _UNIT = {"spring_free_length": "m", "spring_rate": "N/m", "mass": "kg", "com_along_shaft": "m",
-         "axial_rigidity": "N", "hole_friction": "1"}
+         "axial_rigidity": "N", "hole_friction": "1", "drive_friction": "N", "routing_length": "m"}
 
 
 def _unit(name: str) -> str:
@@ -106,13 +106,15 @@ def _si(name: str, raw: Any) -> float:
 # plausible ranges (SI): a value outside is refused, never applied
 _RANGE = {"spring_free_length": (0.0, 2.0), "spring_rate": (0.0, 1e7), "mass": (0.0, 100.0),
           "com_along_shaft": (-1.0, 1.0), "axial_rigidity": (1.0, 1e9), "zero_offset": (-0.05, 0.05),
-          "tension_bias": (-50.0, 50.0), "hole_friction": (0.0, 2.0)}
+          "tension_bias": (-50.0, 50.0), "hole_friction": (0.0, 2.0), "drive_friction": (-50.0, 50.0),
+          "routing_length": (0.0, 100.0)}
 
 
 def _checked(name: str, v: float) -> float:
     key = next(k for k in _RANGE if name.startswith(k))
     lo, hi = _RANGE[key]
-    if not lo < v <= hi if key not in ("zero_offset", "tension_bias", "com_along_shaft", "hole_friction") \
+    if not lo < v <= hi if key not in ("zero_offset", "tension_bias", "com_along_shaft", "hole_friction",
+                                       "drive_friction", "routing_length") \
             else not lo <= v <= hi:
         raise ConfigError(f"calibration.parameters.{name}", v, f"a value in [{lo:g}, {hi:g}] (SI)")
     return v

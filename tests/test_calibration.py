@@ -95,6 +95,20 @@ def test_calibration_applies_on_top_of_the_configuration():
     assert c.calibration.applied["file"] == "x.yaml"
 
 
+def test_a_full_fit_report_applies(model):
+    # every parameter the fit reports (drive friction and routing length included) has its
+    # unit and range in the file: --apply of a real report must load in cdpsd
+    cfg = load_config()
+    specs = K.param_specs(model)
+    params = [{"name": s.name, "value": K.prior_values(model, specs)[s.name] + (0.3 if s.unit == "N" and
+               s.name != "spring_rate" and not s.name.startswith("axial") else 0.0), "sigma": 0.01, "fixed": False}
+              for s in specs]
+    doc = calibration_document(cfg, {"parameters": params, "residual_before_n": {}, "residual_after_n": {}}, [], {})
+    c = apply_calibration(cfg, doc, "x.yaml")
+    assert c.calibration.applied["parameters"]["drive_friction"] == pytest.approx(0.3)
+    assert c.drives.nodes[3].tension_bias_n == pytest.approx(0.3)
+
+
 def test_calibration_of_other_drives_or_geometry_is_refused_naming_what_differs():
     cfg = load_config()
     doc = _doc(cfg, spring_rate=2200.0)

@@ -55,7 +55,7 @@ def test_the_pretension_lift_fixes_the_free_length_so_auto_lift_returns_there():
     model = model_from_joint(load_config().joint)
     pt = 23.5
     lift = 0.042                     # where pretension found 23.5 N: 8 mm below the belief's home
-    m2 = free_length_from_pretension(model, lift, pt)
+    m2 = free_length_from_pretension(model, lift, [pt + 0.3, pt - 0.3, pt + 0.1, pt - 0.1])  # mean: pt
     # by hand: spring force = 4 T (vertical share of each span at home) + weight along the shaft
     st = cable_vectors(model.geo, Pose(0.0, 0.0, 0.0, lift))
     down = sum(pt * -st.units[i][2] for i in range(4))
@@ -66,3 +66,38 @@ def test_the_pretension_lift_fixes_the_free_length_so_auto_lift_returns_there():
     # auto-lift on the corrected model goes back to where pretension ended (the belief did not)
     assert auto_lift(m2, 0.0, 0.0, 0.0, pt, 0.03, 0.07) == pytest.approx(lift, abs=1e-7)
     assert abs(auto_lift(model, 0.0, 0.0, 0.0, pt, 0.03, 0.07) - lift) > 5e-3
+
+
+def test_pretension_on_a_shorter_spring_corrects_the_free_length_and_auto_lift_keeps_it(tmp_path):
+    # the case: the real spring 10 mm shorter than believed. Oracle: the plant's own
+    # tensions (drivers/sim), and the lift where pretension found them.
+    from sim_rig import sim_controller, wait
+
+    from controller.control import commands as C
+    cfg = load_config()
+    believed = model_from_joint(cfg.joint).free_length_m
+    truth = tmp_path / "short-spring.yaml"
+    truth.write_text(f"joint: {{spring: {{free_length: {(believed - 0.010) * 1e3:.3f} mm}}}}\n")
+    with sim_controller(cfg, truth_file=truth) as (ctl, sim, _m, _c):
+        res = wait(ctl, ctl.submit(C.Pretension()), 400000)
+        assert res.ok, res.error
+        lift_pt = ctl.status().pose_planned[3]
+        assert lift_pt < cfg.joint.home_lift_m - 0.004          # pretension found it lower
+        assert ctl.model.free_length_m == pytest.approx(believed - 0.010, abs=1.5e-3)
+        assert res.data["free_length_m"] == ctl.model.free_length_m
+        for roll in (0.0, math.radians(18.0) * 0.9):          # auto-lift moves: home and a tilt
+            r = wait(ctl, ctl.submit(C.Move(roll_rad=roll, pitch_rad=0.0, yaw_rad=0.0, lift_m=None)))
+            assert r.ok, r.error
+            for _ in range(20000):
+                if not ctl.status().move.get("active"):
+                    break
+                ctl.run_cycles(5)
+            ctl.run_cycles(500)
+            st = ctl.status()
+            if roll == 0.0:
+                # near where pretension ended (its readings: within the 1 N tolerance), not back at 50 mm
+                assert st.pose_planned[3] == pytest.approx(lift_pt, abs=1.5e-3)
+            # the plant's slackest cable carries the pretension the plan promised
+            assert min(sim.plant.span_tensions_n) == pytest.approx(cfg.joint.pretension_n, abs=1.5)
+            for t_plan, t_real in zip(st.tensions_planned_n, sim.plant.span_tensions_n):
+                assert t_real == pytest.approx(t_plan, abs=2.0)

@@ -203,7 +203,7 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True) -> dict:
         if p["name"] in base:
             p["value"] += base[p["name"]]
             p["prior"] += base[p["name"]]
-    summary.update(poses={"count": len(plan), "measured": len({tuple(s.pose) for s in samples}),
+    summary.update(poses={"count": len(plan), "measured": len(plan) - len(refused),
                           "samples": len(samples), "refused": refused},
                    runtime_s={"excitation": t1 - t0, "fit": time.monotonic() - t1})
     summary["samples"] = [s.to_dict() for s in samples]

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 from controller.model.joint import JointModel
 from controller.model.kinematics import Pose
-from controller.model.statics import solve_free_length
+from controller.model.statics import PretensionError, solve_statics
 
 __all__ = ["DriftParams", "DriftTracker", "free_length_from_pretension"]
 
@@ -71,8 +71,18 @@ class DriftTracker:
         return {"mean_n": list(self.mean_n), "bound_n": self.p.bound_n, "recalibrate": over, "reason": reason}
 
 
-def free_length_from_pretension(model: JointModel, lift_m: float, pretension_n: float) -> JointModel:
-    """``model`` with the spring free length at which the home attitude at ``lift_m`` (where the
-    pretension procedure found every cable at ``pretension_n``) is the statics' equilibrium."""
-    l0 = solve_free_length(model, Pose(0.0, 0.0, 0.0, lift_m), pretension_n)
-    return model.with_free_length(l0)
+def free_length_from_pretension(model: JointModel, lift_m: float, tensions_n: Sequence[float]) -> JointModel:
+    """``model`` with the spring free length at which the home attitude at ``lift_m`` carries
+    the mean of ``tensions_n`` (N, what the pretension procedure measured there; the mean, as
+    each drum reading sits anywhere in its friction band). Tensions are affine in the spring
+    force at a fixed pose, so two statics solutions give it."""
+    pose = Pose(0.0, 0.0, 0.0, lift_m)
+    l_here = model.d1_m + lift_m
+    k = model.spring_rate_n_per_m
+    t0 = solve_statics(model.with_free_length(l_here), pose).tensions_n              # spring force 0
+    t1 = solve_statics(model.with_free_length(l_here + 1.0 / k), pose).tensions_n    # spring force 1 N
+    slope = sum(b - a for a, b in zip(t0, t1)) / len(t0)
+    if not slope > 0.0:
+        raise PretensionError("the spring force does not raise the cables' tension at this pose")
+    force = (sum(tensions_n) / len(tensions_n) - sum(t0) / len(t0)) / slope
+    return model.with_free_length(l_here + force / k)

@@ -13,12 +13,19 @@ from controller.control import commands as C
 from controller.control.interlocks import Violation, reset_blockers, workspace_violation
 from controller.control.pretension import Failed, Finished, PlanApproach, PretensionProcedure, Retarget
 from controller.control.reset import FaultReset, ResetDone, ResetFailed, reset_deadline_s
+from controller.control.residuals import free_length_from_pretension
 from controller.control.states import FaultClass, FaultRecord, Reaction, State, admit, fault_class, reaction
+from controller.model.joint import rest_length_m
+from controller.model.statics import PretensionError, solve_statics
 from controller.runtime.validator import MoveJob
 
 __all__ = ["Operations"]
 
 log = logging.getLogger("controller.runtime.loop")
+
+# with a calibrated free length, pretension corrects it only beyond this (m): the friction band
+# of the four readings at home (+-0.6 N) moves the pretension's estimate by up to ~1 mm
+CALIBRATED_FREE_LENGTH_KEEP_M = 1.5e-3
 
 _NAMES = {cls: name for name, cls in C.COMMANDS.items()}
 
@@ -221,6 +228,7 @@ class Operations:
             log.info("pretension: moving to %s (%.2f s)", intent.target, job.result.duration_s)
             self._begin_motion(job.result, 1.0)
         elif isinstance(intent, Finished):
+            self._learn_from_pretension(intent.data)
             self.pretensioned = True
             self._pt = None
             self._event("pretension_done", intent.reason)
@@ -232,6 +240,32 @@ class Operations:
             if not intent.to_disabled and f is not None:
                 why = f"{why}: {f.code} ({f.cause})"
             self._pretension_fail(why, intent.to_disabled)
+
+    def _learn_from_pretension(self, data: dict) -> None:
+        """Online correction: the spring free length with which the home attitude at the lift
+        where pretension ended carries the pretension (control.residuals), so that auto-lift
+        does not undo it; the trims take the model's change, so the command does not step."""
+        pose = self.planner.state.pose
+        try:
+            new = free_length_from_pretension(self.model, pose[3], data["tensions_n"])
+        except PretensionError as e:
+            log.warning("pretension: free length not corrected: %s", e)
+            return
+        change = new.free_length_m - self.model.free_length_m
+        fitted = (self.cfg.calibration.applied or {}).get("parameters", {}).get("spring_free_length") is not None
+        if fitted and abs(change) < CALIBRATED_FREE_LENGTH_KEEP_M:
+            # a calibration's fit (many poses) knows the free length better than one pretension
+            # (each reading sits anywhere in its friction band); a larger change is a changed spring
+            return
+        a, b = solve_statics(self.model, pose), solve_statics(new, pose)
+        for i in range(4):
+            self.trims[i] += (rest_length_m(a.lengths_m[i], a.tensions_n[i], self.ea[i])
+                              - rest_length_m(b.lengths_m[i], b.tensions_n[i], self.ea[i]))
+        log.info("pretension: spring free length %.3f -> %.3f mm (every cable at %.2f N at lift %.2f mm)",
+                 self.model.free_length_m * 1e3, new.free_length_m * 1e3, self.cfg.joint.pretension_n, pose[3] * 1e3)
+        data["free_length_m"] = new.free_length_m
+        self.model = new
+        self.validator.model = new
 
     def _pretension_fail(self, why: str, to_disabled: bool = True) -> None:
         pt = self._pt
