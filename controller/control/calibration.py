@@ -35,6 +35,8 @@ __all__ = ["Sample", "ParamSpec", "FitParameter", "FitResult", "param_specs", "p
 
 CORRELATION_LIMIT = 0.98   # |corr| above this: the two cannot be separated by the poses
 _NO_EQUILIBRIUM_N = 1e3    # predicted tension where the model has no equilibrium (a wall for the fit)
+_TOL = 1e-10              # least_squares x/f/g tolerances (1e-8 gave the same fit to 1e-3 sigma)
+_DIFF_STEP = 1e-5         # forward-difference step of the Jacobian (scaled units)
 
 
 @dataclass(frozen=True, slots=True)
@@ -278,13 +280,46 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0):
         v.update({n: float(b + xi * sc) for n, b, xi, sc in zip(names, base, x, scale)})
         return v
 
+    cache: dict = {}
+
     def fun(x):
-        return (meas - predict(model, values_of(x), samples, guesses, pretension_n=pretension_n)).ravel()
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = (meas - predict(model, values_of(x), samples, guesses, pretension_n=pretension_n)).ravel()
+        return cache[key]
 
     bound = np.array([specs[k].plausible / specs[k].scale for k in free])
+    # tension biases and the drive friction enter the prediction linearly, outside the
+    # equilibrium: their Jacobian columns are exact constants; the others by forward differences
+    n_s = len(samples)
+    lin = np.zeros((n_s * 4, len(free)))
+    moving = np.array([[s.signs[i] if s.moving else 0 for i in range(4)] for s in samples], dtype=float).ravel()
+    structural = []
+    for a, n in enumerate(names):
+        if n.startswith("tension_bias_"):
+            lin[int(n[-1]) - 1::4, a] = -scale[a]
+        elif n == "drive_friction":
+            lin[:, a] = -scale[a] * moving
+        else:
+            structural.append(a)
+
+    def jac(x):
+        f0 = fun(x)
+        J = lin.copy()
+        for a in structural:
+            h = _DIFF_STEP * max(1.0, abs(x[a]))
+            if x[a] + h > bound[a]:
+                h = -h
+            xa = x.copy()
+            xa[a] += h
+            J[:, a] = (meas.ravel() - predict(model, values_of(xa), samples, guesses,
+                                              pretension_n=pretension_n).ravel() - f0) / h
+        return J
+
     x0 = np.clip(x0, -0.999 * bound, 0.999 * bound)
-    r = least_squares(fun, x0, method="trf", bounds=(-bound, bound), x_scale=1.0, diff_step=1e-5,
-                      xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100 * (len(free) + 1))
+    r = least_squares(fun, x0, jac=jac, method="trf", bounds=(-bound, bound), x_scale=1.0,
+                      xtol=_TOL, ftol=_TOL, gtol=_TOL, max_nfev=100 * (len(free) + 1))
     return r, values_of(r.x), scale
 
 
