@@ -42,13 +42,13 @@ def e2e_config(directory: Path) -> Path:
     return path
 
 
-def start_daemon(sock: Path, log: Path, config: Path | None = None) -> subprocess.Popen:
+def start_daemon(sock: Path, log: Path, config: Path | None = None, extra: tuple[str, ...] = ()) -> subprocess.Popen:
     env = dict(os.environ)
     env.pop("CDPS_SOCKET", None)
     config = config or e2e_config(sock.parent)
     f = open(log, "ab")
     p = subprocess.Popen([sys.executable, "-m", "controller.daemon", "--sim", "--socket", str(sock),
-                          "--config", str(config)], stdout=f, stderr=f, cwd=ROOT, env=env)
+                          "--config", str(config), *extra], stdout=f, stderr=f, cwd=ROOT, env=env)
     f.close()
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
