@@ -485,17 +485,13 @@ def _telemetry(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> Te
 
 def _calibration(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> CalibrationConfig:
     v = sec.raw("file")
-    if v in (None, "none"):
-        path = None
-    elif isinstance(v, str) and v.endswith((".yaml", ".yml")) or v == "default":
-        path = _path(sec, "file", base_dir, "calibration.yaml")
-    else:
+    if v not in (None, "none", "default") and not (isinstance(v, str) and v.endswith((".yaml", ".yml"))):
         raise ConfigError(sec.key("file"), v, "'none', 'default' (<state dir>/calibration.yaml) or a "
                                               ".yaml file path (relative to the configuration file)")
-    routing = sec.q("routing_length", "length", lo=0.0, hi=100.0, lo_open=False) if sec.has("routing_length") \
-        else CalibrationConfig.routing_length_m
+    path = None if v in (None, "none") else _path(sec, "file", base_dir, "calibration.yaml")
+    lr = sec.q("routing_length", "length", lo=0.0, hi=100.0, lo_open=False) if sec.has("routing_length") else 0.0
     sec.done()
-    return CalibrationConfig(file=path, routing_length_m=routing)
+    return CalibrationConfig(file=path, routing_length_m=lr)
 
 
 def _ros(sec: _Section) -> RosConfig:

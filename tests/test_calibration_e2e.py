@@ -60,6 +60,9 @@ def rig(tmp_path_factory):
     d = tmp_path_factory.mktemp("cal-e2e")
     base = yaml.safe_load(e2e_config(d).read_text())
     base["calibration"] = {"file": str(d / "calibration.yaml"), "routing_length": "10 mm"}  # measured
+    # the joint under calibration is known to differ from its model (by several N before the fit):
+    # the tension plausibility interlock (2 N fault by default) would stop the excitation
+    base["interlocks"].update(plausibility_warn="5 N", plausibility_fault="20 N")
     cfg = d / "joint-cal.yaml"
     cfg.write_text(yaml.safe_dump(base, sort_keys=False))
     sock, log = d / "cdpsd.sock", d / "cdpsd.log"

@@ -69,13 +69,19 @@ def test_the_pretension_lift_fixes_the_free_length_so_auto_lift_returns_there():
 
 
 def test_pretension_on_a_shorter_spring_corrects_the_free_length_and_auto_lift_keeps_it(tmp_path):
-    # the case: the real spring 10 mm shorter than believed. Oracle: the plant's own
+    # the case: the real spring 10 mm shorter than believed (since the calibration). Oracle: the plant's own
     # tensions (drivers/sim), and the lift where pretension found them.
     from sim_rig import sim_controller, wait
 
+    from controller.calibration_file import apply_calibration, calibration_document
     from controller.control import commands as C
     cfg = load_config()
     believed = model_from_joint(cfg.joint).free_length_m
+    # a calibrated joint (its zeros known): at home only the spring can explain the lift
+    params = [{"name": n, "value": v, "sigma": 1e-4, "fixed": False} for n, v in
+              [("spring_free_length", believed)] + [(f"zero_offset_{i}", 0.0) for i in range(1, 5)]]
+    cfg = apply_calibration(cfg, calibration_document(
+        cfg, {"parameters": params, "residual_before_n": {}, "residual_after_n": {}}, [], {}), "cal.yaml")
     truth = tmp_path / "short-spring.yaml"
     truth.write_text(f"joint: {{spring: {{free_length: {(believed - 0.010) * 1e3:.3f} mm}}}}\n")
     with sim_controller(cfg, truth_file=truth) as (ctl, sim, _m, _c):

@@ -16,7 +16,8 @@ from controller.control.reset import FaultReset, ResetDone, ResetFailed, reset_d
 from controller.control.residuals import free_length_from_pretension
 from controller.control.states import FaultClass, FaultRecord, Reaction, State, admit, fault_class, reaction
 from controller.model.joint import rest_length_m
-from controller.model.statics import PretensionError, solve_statics
+from controller.model.statics import PretensionError, StaticsSolver, solve_statics
+from controller.runtime.setpoints import SetpointMap
 from controller.runtime.validator import MoveJob
 
 __all__ = ["Operations"]
@@ -255,10 +256,14 @@ class Operations:
             log.warning("pretension: free length not corrected: %s", e)
             return
         change = new.free_length_m - self.model.free_length_m
-        fitted = (self.cfg.calibration.applied or {}).get("parameters", {}).get("spring_free_length") is not None
-        if fitted and abs(change) < CALIBRATED_FREE_LENGTH_KEEP_M:
-            # a calibration's fit (many poses) knows the free length better than one pretension
-            # (each reading sits anywhere in its friction band); a larger change is a changed spring
+        fitted = (self.cfg.calibration.applied or {}).get("parameters", {})
+        if "spring_free_length" not in fitted or not any(n.startswith("zero_offset") for n in fitted) \
+                or abs(change) < CALIBRATED_FREE_LENGTH_KEEP_M:
+            # at home a homing (zero) error and a spring error look alike: without calibrated zeros
+            # the mismatch is left to the tension plausibility check to report, not absorbed here;
+            # with them, a calibration's fit (many poses) knows the free length better than one
+            # pretension (each reading sits anywhere in its friction band): only a larger change
+            # (a changed spring) is taken
             return
         a, b = solve_statics(self.model, pose), solve_statics(new, pose)
         for i in range(4):
@@ -267,8 +272,11 @@ class Operations:
         log.info("pretension: spring free length %.3f -> %.3f mm (every cable at %.2f N at lift %.2f mm)",
                  self.model.free_length_m * 1e3, new.free_length_m * 1e3, self.cfg.joint.pretension_n, pose[3] * 1e3)
         data["free_length_m"] = new.free_length_m
+        # every holder of the belief: the setpoints' and the plausibility check's statics solvers
         self.model = new
         self.validator.model = new
+        self.setpoints = SetpointMap(new, self.scales)
+        self.plaus.tensions.solver = StaticsSolver(new)
 
     def _pretension_fail(self, why: str, to_disabled: bool = True) -> None:
         pt = self._pt
