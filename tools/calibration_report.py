@@ -237,6 +237,10 @@ def main(argv=None) -> int:
     elif Path(a.truth) == DEFAULT_TRUTH:
         cfg = replace(cfg, calibration=replace(cfg.calibration, routing_length_m=0.010))
 
+    # the joint under calibration differs from its model by design: the tension plausibility
+    # interlock (a soft fault at 2 N by default) would stop the first session
+    cfg = replace(cfg, interlocks=replace(cfg.interlocks, plausibility_warn_n=5.0, plausibility_fault_n=20.0))
+
     def log(s: str) -> None:
         print(s, file=sys.stderr, flush=True)
 
