@@ -80,7 +80,9 @@ def test_calibrate_recovers_the_simulated_truth_within_3_sigma(rig):
     r = cli(rig["sock"], rig["cfg"], "calibrate", "--json", "--apply", timeout_s=1500)
     wall = time.monotonic() - t0
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    rep = json.loads(r.stdout)
+    out = json.loads(r.stdout)
+    assert out["ok"] is True
+    rep = out["result"]
     sys.stderr.write(f"calibrate wall {wall:.1f} s, runtime {rep['runtime_s']}\n")
     assert rep["poses"]["count"] >= 10 and rep["poses"]["measured"] == rep["poses"]["count"]
     assert rep["runtime_s"]["excitation"] < 100.0       # real time on cdpsd --sim (the fit's CPU varies with load)
@@ -125,6 +127,6 @@ def test_the_restarted_daemon_runs_on_the_calibration_and_show_revert(rig):
     r = cli(rig["sock"], rig["cfg"], "pretension", "--json", timeout_s=120)
     assert r.returncode == 0, r.stdout + r.stderr
     r = cli(rig["sock"], rig["cfg"], "calibrate", "--show", "--json")
-    assert r.returncode == 0 and "spring_free_length" in json.loads(r.stdout)["parameters"]
+    assert r.returncode == 0 and "spring_free_length" in json.loads(r.stdout)["result"]["parameters"]
     r = cli(rig["sock"], rig["cfg"], "calibrate", "--revert", "--json")
     assert r.returncode == 0 and not Path(rig["report"]["applied"]).exists()
