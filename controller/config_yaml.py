@@ -57,7 +57,7 @@ KNOWN_KEYS: dict[str, frozenset[str]] = {k: frozenset(v.split()) for k, v in {
                   "plausibility_fault tension_samples",
     "telemetry": "ring postmortem postmortem_dir postmortem_keep",
     "ros": "enabled domain_id namespace mode endpoints connect rate",
-    "calibration": "file",
+    "calibration": "file routing_length",
 }.items()}
 
 
