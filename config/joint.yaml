@@ -126,6 +126,10 @@ interlocks:
   stability_check: true            # planned moves: elastic equilibrium must be stable along the move
   plausibility_warn: 0.5 N         # at rest: measured tension minus the statics of the measured pose -> warning
   plausibility_fault: 2 N          # ... -> soft fault (the same sign on every cable: a zero or spring error)
+  tension_samples: 3               # a measured tension faults (tension_low/high) only after this many
+                                   # consecutive cycles outside [limits.tension_floor, tension_ceiling]:
+                                   # one noisy sample (friction, torque quantisation) never trips it;
+                                   # detection takes (tension_samples - 1) cycles more (4 ms at 500 Hz)
 
 telemetry:
   ring: 60 s                       # every cycle kept this long in memory
@@ -165,3 +169,5 @@ calibration:
   # tension-reading biases), applied by cdpsd on top of this file at start; a file whose drives or
   # geometry differ from this configuration is refused. `cdpsctl calibrate --show` / `--revert`.
   file: default                    # default: <state dir>/calibration.yaml (used if it exists); none; or a .yaml path
+  routing_length: 0 mm             # measured length of each cable from its drum to its base hole (its stretch
+                                   # is part of what the drives read; fitted, it trades off with E*A)

@@ -466,9 +466,9 @@ def _interlocks(sec: _Section) -> InterlocksConfig:
         pretension_max_trim_m=sec.q("pretension_max_trim", "length", lo=0.0, hi=0.05),
         pretension_settle_s=sec.q("pretension_settle", "time", lo=0.0, lo_open=False, hi=10.0),
         following_error_m=sec.q("following_error", "length", lo=0.0, hi=0.1),
-        tpdo_timeout_cycles=int(sec.number("tpdo_timeout_cycles", lo=1, hi=1000, integer=True)),
-        fk_residual_m=sec.q("fk_residual", "length", lo=0.0, hi=0.01),
-        stability_check=_flag(sec, "stability_check"), plausibility_warn_n=pw, plausibility_fault_n=pf)
+        tpdo_timeout_cycles=int(sec.number("tpdo_timeout_cycles", lo=1, hi=1000, integer=True)), plausibility_warn_n=pw,
+        fk_residual_m=sec.q("fk_residual", "length", lo=0.0, hi=0.01), stability_check=_flag(sec, "stability_check"),
+        plausibility_fault_n=pf, tension_samples=int(sec.number("tension_samples", lo=1, hi=100, integer=True)))
     sec.done()
     return c
 
@@ -484,15 +484,13 @@ def _telemetry(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> Te
 
 def _calibration(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> CalibrationConfig:
     v = sec.raw("file")
-    if v in (None, "none"):
-        path = None
-    elif isinstance(v, str) and v.endswith((".yaml", ".yml")) or v == "default":
-        path = _path(sec, "file", base_dir, "calibration.yaml")
-    else:
+    if v not in (None, "none", "default") and not (isinstance(v, str) and v.endswith((".yaml", ".yml"))):
         raise ConfigError(sec.key("file"), v, "'none', 'default' (<state dir>/calibration.yaml) or a "
                                               ".yaml file path (relative to the configuration file)")
+    path = None if v in (None, "none") else _path(sec, "file", base_dir, "calibration.yaml")
+    lr = sec.q("routing_length", "length", lo=0.0, hi=100.0, lo_open=False) if sec.has("routing_length") else 0.0
     sec.done()
-    return CalibrationConfig(file=path)
+    return CalibrationConfig(file=path, routing_length_m=lr)
 
 
 def _ros(sec: _Section) -> RosConfig:

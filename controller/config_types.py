@@ -200,7 +200,9 @@ class InterlocksConfig:
     """Interlock thresholds (SI): pretension tolerance (N), time limit (s), largest per-cable
     trim (m) and settle time (s); following error (m of cable); TPDO timeout (cycles); FK
     residual (m); stability check of planned moves on/off; at rest, the measured tensions'
-    largest excess over the statics of the measured pose (N) that is a warning / a fault."""
+    largest excess over the statics of the measured pose (N) that is a warning / a fault;
+    consecutive samples a measured tension must be outside [tension_floor, tension_ceiling]
+    before it faults (cycles)."""
 
     pretension_tolerance_n: float = 1.0
     pretension_timeout_s: float = 10.0
@@ -212,6 +214,7 @@ class InterlocksConfig:
     stability_check: bool = True
     plausibility_warn_n: float = 0.5
     plausibility_fault_n: float = 2.0
+    tension_samples: int = 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -244,9 +247,12 @@ class RosConfig:
 class CalibrationConfig:
     """Where cdpsd finds the calibration it applies on top of this configuration
     (``cdpsctl calibrate --apply`` writes it); None: no calibration is applied. ``applied``:
-    what was applied (set by controller.calibration_file, reported in info/status)."""
+    what was applied (set by controller.calibration_file, reported in info/status).
+    ``routing_length_m``: the measured length of each cable from its drum to its base hole (m),
+    a known input of the fit (it trades off with E*A when fitted)."""
 
     file: str | None = None
+    routing_length_m: float = 0.0
     applied: dict | None = field(default=None, compare=False)
 
 

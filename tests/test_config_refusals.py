@@ -134,6 +134,9 @@ CASES = [
     ("pretension-timeout", [("interlocks.pretension_timeout", "700 s")], "interlocks.pretension_timeout", "<= 600"),
     ("pretension-max-trim", [("interlocks.pretension_max_trim", "6 cm")], "interlocks.pretension_max_trim", "<= 0.05"),
     ("tpdo-timeout-cycles", [("interlocks.tpdo_timeout_cycles", 0)], "interlocks.tpdo_timeout_cycles", ">= 1"),
+    ("tension-samples-low", [("interlocks.tension_samples", 0)], "interlocks.tension_samples", ">= 1"),
+    ("tension-samples-high", [("interlocks.tension_samples", 101)], "interlocks.tension_samples", "<= 100"),
+    ("tension-samples-integer", [("interlocks.tension_samples", 2.5)], "interlocks.tension_samples", "integer"),
     ("fk-residual", [("interlocks.fk_residual", "2 cm")], "interlocks.fk_residual", "<= 0.01"),
     ("homing-file", [("homing.file", "homing.txt")], "homing.file", "'none', 'default'"),
     ("homing-trust", [("homing.trust_zero_length", "yes")], "homing.trust_zero_length", "true or false"),
@@ -155,6 +158,7 @@ CASES = [
     ("postmortem-longer-than-ring", [("telemetry.postmortem", "70 s")], "telemetry.postmortem", "<= 60"),
     ("postmortem-dir-form", [("telemetry.postmortem_dir", "")], "telemetry.postmortem_dir", "'default' (the state directory)"),
     ("postmortem-keep", [("telemetry.postmortem_keep", 1.5)], "telemetry.postmortem_keep", "[1, 10000]"),
+    ("routing-length", [("calibration.routing_length", "-5 mm")], "calibration.routing_length", ">= 0"),
 ]
 
 

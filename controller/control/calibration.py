@@ -35,6 +35,8 @@ __all__ = ["Sample", "ParamSpec", "FitParameter", "FitResult", "param_specs", "p
 
 CORRELATION_LIMIT = 0.98   # |corr| above this: the two cannot be separated by the poses
 _NO_EQUILIBRIUM_N = 1e3    # predicted tension where the model has no equilibrium (a wall for the fit)
+_TOL = 1e-10              # least_squares x/f/g tolerances (1e-8 gave the same fit to 1e-3 sigma)
+_DIFF_STEP = 1e-5         # forward-difference step of the Jacobian (scaled units)
 
 
 @dataclass(frozen=True, slots=True)
@@ -278,30 +280,70 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0):
         v.update({n: float(b + xi * sc) for n, b, xi, sc in zip(names, base, x, scale)})
         return v
 
+    cache: dict = {}
+
     def fun(x):
-        return (meas - predict(model, values_of(x), samples, guesses, pretension_n=pretension_n)).ravel()
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            cache[key] = (meas - predict(model, values_of(x), samples, guesses, pretension_n=pretension_n)).ravel()
+        return cache[key]
 
     bound = np.array([specs[k].plausible / specs[k].scale for k in free])
-    r = least_squares(fun, x0, method="trf", bounds=(-bound, bound), x_scale=1.0, diff_step=1e-5,
-                      xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=100 * (len(free) + 1))
+    # tension biases and the drive friction enter the prediction linearly, outside the
+    # equilibrium: their Jacobian columns are exact constants; the others by forward differences
+    n_s = len(samples)
+    lin = np.zeros((n_s * 4, len(free)))
+    moving = np.array([[s.signs[i] if s.moving else 0 for i in range(4)] for s in samples], dtype=float).ravel()
+    structural = []
+    for a, n in enumerate(names):
+        if n.startswith("tension_bias_"):
+            lin[int(n[-1]) - 1::4, a] = -scale[a]
+        elif n == "drive_friction":
+            lin[:, a] = -scale[a] * moving
+        else:
+            structural.append(a)
+
+    def jac(x):
+        f0 = fun(x)
+        J = lin.copy()
+        for a in structural:
+            h = _DIFF_STEP * max(1.0, abs(x[a]))
+            if x[a] + h > bound[a]:
+                h = -h
+            xa = x.copy()
+            xa[a] += h
+            J[:, a] = (meas.ravel() - predict(model, values_of(xa), samples, guesses,
+                                              pretension_n=pretension_n).ravel() - f0) / h
+        return J
+
+    x0 = np.clip(x0, -0.999 * bound, 0.999 * bound)
+    r = least_squares(fun, x0, jac=jac, method="trf", bounds=(-bound, bound), x_scale=1.0,
+                      xtol=_TOL, ftol=_TOL, gtol=_TOL, max_nfev=100 * (len(free) + 1))
     return r, values_of(r.x), scale
 
 
 def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSpec] | None = None,
         hold: dict[str, str] | None = None, correlation_limit: float = CORRELATION_LIMIT,
-        pretension_n: float = 0.0) -> FitResult:
+        pretension_n: float = 0.0, known: dict[str, tuple[float, str]] | None = None) -> FitResult:
     """Fit the parameters of ``specs`` (default: all of :func:`param_specs`) to ``samples``.
-    ``hold``: names held at their prior from the start, with the reason. Parameters the data
+    ``hold``: names held at their prior from the start, with the reason. ``known``: measured
+    inputs, name -> (value SI, where it comes from), held at that value. Parameters the data
     cannot separate are held too (the lower priority of a correlated pair), one at a time."""
     specs = tuple(specs) if specs is not None else param_specs(model)
     prior = prior_values(model, specs)
+    held: dict[str, str] = dict(hold or {})
+    for name, (value, source) in (known or {}).items():
+        if name in prior:
+            prior[name] = float(value)
+            held[name] = f"a measured input ({source})"
     meas = np.array([s.tensions_n for s in samples], dtype=float)
     before = meas - predict(model, prior, samples, pretension_n=pretension_n)
-    held: dict[str, str] = dict(hold or {})
     if not any(s.signs[i] for s in samples for i in range(4)) and "hole_friction" not in held:
         held["hole_friction"] = "no sample was approached from a known side"
     if not any(s.moving for s in samples):
         held.setdefault("drive_friction", "no sample was taken with the drums turning")
+    last: dict[str, float] = {}
     while True:
         free = [k for k, s in enumerate(specs) if s.name not in held]
         n_res = meas.size
@@ -312,7 +354,11 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
             after = meas - predict(model, vals, samples, pretension_n=pretension_n)
             s2 = float(np.mean(after ** 2))
             break
-        r, vals, scale = _solve(model, specs, free, prior, samples, meas, np.zeros(len(free)), pretension_n)
+        # warm start from the previous round's solution (a round only holds one more parameter)
+        x0 = np.array([(last.get(specs[k].name, prior[specs[k].name]) - prior[specs[k].name]) / specs[k].scale
+                       for k in free])
+        r, vals, scale = _solve(model, specs, free, prior, samples, meas, x0, pretension_n)
+        last = vals
         J = r.jac
         dof = max(1, n_res - len(free))
         s2 = float(np.sum(r.fun ** 2) / dof)
