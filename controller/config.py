@@ -18,6 +18,7 @@ from typing import Any
 import yaml
 
 from controller import config_paths
+from controller.config_homing import parse_homing
 from controller.config_types import (
     AxisLimits,
     BusConfig,
@@ -386,8 +387,7 @@ def _daemon(sec: _Section) -> DaemonConfig:
     message = sec.number("max_message", lo=1024, hi=16 * 1024 * 1024, integer=True)
     idle = sec.q("idle_timeout", "time", lo=1.0, lo_open=False, hi=3600.0)
     sec.done()
-    return DaemonConfig(socket_path=None if sock == "default" else sock,
-                        group=None if group == "none" else group,
+    return DaemonConfig(socket_path=None if sock == "default" else sock, group=None if group == "none" else group,
                         max_clients=int(clients), max_message_bytes=int(message), idle_timeout_s=idle)
 
 
@@ -450,8 +450,7 @@ def _trajectory(sec: _Section) -> TrajectoryConfig:
     step = sec.q("check_step", "time", lo=0.0, hi=1.0)
     stab = sec.q("stability_step", "time", lo=0.0, hi=10.0)
     if stab < step:
-        raise ConfigError(sec.key("stability_step"), sec.data["stability_step"],
-                          "a period >= trajectory.check_step")
+        raise ConfigError(sec.key("stability_step"), sec.data["stability_step"], "a period >= trajectory.check_step")
     sec.done()
     return TrajectoryConfig(**axes, auto_lift=auto, check_step_s=step, stability_step_s=stab)
 
@@ -541,12 +540,13 @@ def parse_config(data: Any, *, base_dir: Path | str = DEFAULT_CONFIG_PATH.parent
     interlocks = _interlocks(root.sub("interlocks")) if root.has("interlocks") else InterlocksConfig()
     telemetry = _telemetry(root.sub("telemetry"), Path(base_dir)) if root.has("telemetry") else TelemetryConfig()
     ros = _ros(root.sub("ros")) if root.has("ros") else RosConfig()
+    homing = parse_homing(root, lambda sec: _path(sec, "file", Path(base_dir), "homing.yaml"))
     calibration = _calibration(root.sub("calibration"), Path(base_dir)) if root.has("calibration") \
         else CalibrationConfig()
     root.done()
     return Config(joint=joint, limits=limits, bus=bus, drives=drives, source=source,
                   daemon=daemon, control=control, trajectory=trajectory, interlocks=interlocks,
-                  telemetry=telemetry, ros=ros, calibration=calibration)
+                  telemetry=telemetry, ros=ros, calibration=calibration, homing=homing)
 
 
 def load_config(path: str | os.PathLike | None = None) -> Config:

@@ -106,6 +106,7 @@ class LoopShell:
                     self.drives.send(now, self._hold_or_measured(), (0.0,) * 4)
         except Exception as e:
             log.warning("disabling the drives at shutdown: %s", e)
+        self._homing_stopped()
         try:
             self.drives.close()
         except Exception as e:
@@ -129,6 +130,7 @@ class LoopShell:
             self._fault_now("connect_failed", f"drive start-up failed: {e}", drive=getattr(e, "node_id", None))
             return False
         self._heartbeat_grace_until = self.clock() + self.cfg.drives.drive_heartbeat_timeout_s
+        self._homing_connected()
         self.plaus.reset()
         self._set_state(State.DISABLED, "drives connected")
         self._publish()

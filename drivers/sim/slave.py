@@ -121,8 +121,7 @@ class SimSlave:
     """A simulated CiA 402 drive; see the module docstring for its behaviour."""
 
     def __init__(self, drive, index: int, plant: Plant, send: Callable[[int, bytes], None],
-                 faults: DriveFaults | None = None,
-                 take_emcy: Callable[[], int | None] | None = None,
+                 faults: DriveFaults | None = None, take_emcy: Callable[[], int | None] | None = None,
                  eds_path: str | None = None, profile: prof.DriveProfile | None = None) -> None:
         self.drive = drive                  # drivers.sim.truth.DriveTruth
         self.node_id = drive.node_id
@@ -140,6 +139,7 @@ class SimSlave:
         self.node.add_write_callback(self._on_sdo_write)
         self.node.sdo.network = self  # SdoServer answers through send_message below
         self.od = self.node.object_dictionary
+        self.od[0x1018][4].default = 0x0CD50000 + self.node_id     # serial: one per drive (homing file)
         self.profile = profile if profile is not None else prof.DEFAULT_PROFILE
         prof.shape_dictionary(self.od, self.profile)
         self.encoder_offset_counts = self.profile.encoder_offset_counts
@@ -351,8 +351,7 @@ class SimSlave:
             return
         self.rpdo_count += 1
         vals = dict(zip(self.rpdo_objects, self._rpdo_struct.unpack(data)))
-        rx = (vals.get(0x6040, self.controlword), vals.get(0x607A, self.target_counts),
-              vals.get(0x60B2, 0))
+        rx = (vals.get(0x6040, self.controlword), vals.get(0x607A, self.target_counts), vals.get(0x60B2, 0))
         if self.rpdo_on_receipt:
             self._actuate(now_s, rx)        # transmission type 255: applied on receipt
         else:
@@ -406,6 +405,9 @@ class SimSlave:
         """Periodic duties after the plant was advanced to ``now_s``."""
         if not self.powered:
             return
+        if self.faults.reboot_pending:           # one-shot: a power cycle (fault "reboot")
+            self.faults.reboot_pending = False
+            return self.power_on(now_s)
         if self._boot_at_s is not None:
             if now_s >= self._boot_at_s:
                 self._boot(now_s)
@@ -425,8 +427,7 @@ class SimSlave:
                 self.max_following_error_counts = fe
             if self.following_window != 0xFFFFFFFF and fe > self.following_window:
                 self.following_error_fault = True
-                log.warning("node %d: following error %d counts > window %d", self.node_id, fe,
-                            self.following_window)
+                log.warning("node %d: following error %d counts > window %d", self.node_id, fe, self.following_window)
                 self._fault(EMCY_FOLLOWING)
         if (self.consumer_timeout_s > 0 and self._consumer_last_s is not None
                 and not self._consumer_expired
