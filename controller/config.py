@@ -7,10 +7,8 @@ the key, the value and what was expected. Nothing downstream re-validates.
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
-from collections.abc import Iterable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -19,6 +17,11 @@ import yaml
 
 from controller import config_paths
 from controller.config_homing import parse_homing
+from controller.config_reader import Section as _Section
+from controller.config_reader import count as _count
+from controller.config_reader import flag as _flag
+from controller.config_reader import is_off as _is_off
+from controller.config_reader import path_value as _path
 from controller.config_types import (
     AxisLimits,
     BusConfig,
@@ -38,11 +41,11 @@ from controller.config_types import (
     RosConfig,
     TelemetryConfig,
     TrajectoryConfig,
+    default_of,
 )
 from controller.config_yaml import KeyProblem, check_known_keys, load_yaml
 from controller.model.kinematics import Pose, cable_vectors
 from controller.model_build import complete_joint, model_from_joint, with_payload
-from controller.units import UnitError, accepted_units, parse_quantity
 from drivers.pdo import DriveScale
 from drivers.settings import BusSettings, DriveNode, MasterSettings
 
@@ -59,76 +62,6 @@ DEFAULT_CONFIG_PATH = config_paths.packaged("joint.yaml")
 
 BASE_HOLES = ("P1", "P2")
 PLATFORM_HOLES = ("Q1", "Q2")
-
-
-# --------------------------------------------------------------------------- reader
-class _Section:
-    """Reads one mapping of the YAML tree, remembering which keys were used."""
-
-    def __init__(self, path: str, data: Any):
-        if not isinstance(data, dict):
-            raise ConfigError(path or "<root>", data, "a mapping of keys")
-        self.path, self.data, self.used = path, data, set()
-
-    def key(self, k: str) -> str:
-        return f"{self.path}.{k}" if self.path else k
-
-    def raw(self, k: str) -> Any:
-        if k not in self.data:
-            raise ConfigError(self.key(k), None, "this key to be present (missing)")
-        self.used.add(k)
-        return self.data[k]
-
-    def has(self, k: str) -> bool:
-        return k in self.data
-
-    def sub(self, k: str) -> _Section:
-        return _Section(self.key(k), self.raw(k))
-
-    def q(self, k: str, dim: str, *, lo: float | None = None, hi: float | None = None,
-          lo_open: bool = True, value: Any = ..., key: str | None = None) -> float:
-        """A quantity of dimension ``dim`` in SI, optionally bounded (lo exclusive by default)."""
-        v = self.raw(k) if value is ... else value
-        name = key or self.key(k)
-        try:
-            x = parse_quantity(v, dim)
-        except UnitError as e:
-            raise ConfigError(name, v, f"a {dim} with a unit ({accepted_units(dim)}): {e}") from None
-        _bound(name, v, x, lo, hi, lo_open)
-        return x
-
-    def number(self, k: str, *, lo: float | None = None, hi: float | None = None,
-               integer: bool = False, lo_open: bool = False) -> float:
-        v = self.raw(k)
-        ok = isinstance(v, int) if integer else isinstance(v, (int, float))
-        if isinstance(v, bool) or not ok or not math.isfinite(float(v)):
-            raise ConfigError(self.key(k), v, "an integer" if integer else "a plain number")
-        _bound(self.key(k), v, float(v), lo, hi, lo_open)
-        return int(v) if integer else float(v)
-
-    def string(self, k: str, choices: Iterable[str] | None = None) -> str:
-        v = self.raw(k)
-        if not isinstance(v, str) or not v:
-            raise ConfigError(self.key(k), v, "a non-empty string")
-        if choices is not None and v not in choices:
-            raise ConfigError(self.key(k), v, "one of " + ", ".join(choices))
-        return v
-
-    def done(self) -> None:
-        unknown = sorted(set(self.data) - self.used, key=str)
-        if unknown:
-            known = sorted(self.used)
-            near = difflib.get_close_matches(str(unknown[0]), known, n=1, cutoff=0.6)
-            hint = f"did you mean {near[0]}? " if near else ""
-            raise ConfigError(self.key(str(unknown[0])), self.data[unknown[0]],
-                              f"no such key here (unknown; {hint}known keys: " + ", ".join(known) + ")")
-
-
-def _bound(name: str, raw: Any, x: float, lo: float | None, hi: float | None, lo_open: bool) -> None:
-    if lo is not None and (x <= lo if lo_open else x < lo):
-        raise ConfigError(name, raw, f"a value {'>' if lo_open else '>='} {lo:g} (SI)")
-    if hi is not None and x > hi:
-        raise ConfigError(name, raw, f"a value <= {hi:g} (SI)")
 
 
 # --------------------------------------------------------------------------- sections
@@ -241,28 +174,6 @@ def _limits(sec: _Section) -> LimitsConfig:
     return LimitsConfig(floor, ceiling, max_tilt, yaw_lo, yaw_hi, lift_lo, lift_hi, cond, margin)
 
 
-def _path(sec: _Section, k: str, base_dir: Path, state_sub: str, *, none_ok: bool = False) -> str | None:
-    """A path value, one rule for every path key: absolute, or relative to the configuration
-    file's directory; ``default``: ``state_sub`` in the state directory (config_paths.state_dir);
-    ``none`` (if allowed): None."""
-    v = sec.raw(k)
-    if none_ok and v in (None, "none"):
-        return None
-    if not isinstance(v, str) or not v:
-        raise ConfigError(sec.key(k), v, ("'none', " if none_ok else "")
-                          + "'default' (the state directory) or a directory path (relative to the configuration file)")
-    if v == "default":
-        return str(config_paths.state_dir() / state_sub)
-    return str(Path(v)) if os.path.isabs(v) else str((Path(base_dir) / v).resolve())
-
-
-def _count(sec: _Section, k: str, lo: int, hi: int) -> int:
-    v = sec.raw(k)
-    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-        raise ConfigError(sec.key(k), v, f"a whole number of files in [{lo}, {hi}]")
-    return int(v)
-
-
 def _bus(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> BusConfig:
     interface = sec.string("interface", ("socketcan", "virtual"))
     channel = sec.string("channel")
@@ -270,8 +181,8 @@ def _bus(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> BusConfi
     load = sec.q("load_ceiling", "ratio", lo=0.0, hi=1.0)
     trace_dir = _path(sec, "trace", base_dir, "trace", none_ok=True)
     max_size = sec.q("trace_max_size", "size", lo=10e3, lo_open=False, hi=100e9) if sec.has("trace_max_size") \
-        else float(BusConfig.trace_max_bytes)
-    keep = _count(sec, "trace_keep", 1, 10000) if sec.has("trace_keep") else BusConfig.trace_keep
+        else float(default_of(BusConfig, "trace_max_bytes"))
+    keep = _count(sec, "trace_keep", 1, 10000) if sec.has("trace_keep") else default_of(BusConfig, "trace_keep")
     sec.done()
     return BusConfig(interface, channel, int(round(bitrate)), load, trace_dir, int(max_size), keep)
 
@@ -391,18 +302,6 @@ def _daemon(sec: _Section) -> DaemonConfig:
                         max_clients=int(clients), max_message_bytes=int(message), idle_timeout_s=idle)
 
 
-def _is_off(v: Any) -> bool:
-    """``off`` as the comments write it: YAML 1.1 reads a bare off as false, quoted "off" as text."""
-    return v is False or v == "off"
-
-
-def _flag(sec: _Section, k: str) -> bool:
-    v = sec.raw(k)
-    if not isinstance(v, bool):
-        raise ConfigError(sec.key(k), v, "true or false")
-    return v
-
-
 def _control(sec: _Section) -> ControlConfig:
     rate = sec.q("rate", "frequency", lo=0.0, hi=2000.0)
     misses = sec.number("deadline_miss_limit", lo=1, hi=1000, integer=True)
@@ -468,7 +367,9 @@ def _interlocks(sec: _Section) -> InterlocksConfig:
         following_error_m=sec.q("following_error", "length", lo=0.0, hi=0.1),
         tpdo_timeout_cycles=int(sec.number("tpdo_timeout_cycles", lo=1, hi=1000, integer=True)), plausibility_warn_n=pw,
         fk_residual_m=sec.q("fk_residual", "length", lo=0.0, hi=0.01), stability_check=_flag(sec, "stability_check"),
-        plausibility_fault_n=pf, tension_samples=int(sec.number("tension_samples", lo=1, hi=100, integer=True)))
+        plausibility_fault_n=pf,
+        tension_samples=int(sec.number("tension_samples", lo=1, hi=100, integer=True)) if sec.has("tension_samples")
+        else default_of(InterlocksConfig, "tension_samples"))
     sec.done()
     return c
 
@@ -477,7 +378,8 @@ def _telemetry(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> Te
     ring = sec.q("ring", "time", lo=0.0, hi=3600.0)
     pm = sec.q("postmortem", "time", lo=0.0, hi=ring)
     d = _path(sec, "postmortem_dir", base_dir, "postmortem")
-    keep = _count(sec, "postmortem_keep", 1, 10000) if sec.has("postmortem_keep") else TelemetryConfig.postmortem_keep
+    keep = _count(sec, "postmortem_keep", 1, 10000) if sec.has("postmortem_keep") \
+        else default_of(TelemetryConfig, "postmortem_keep")
     sec.done()
     return TelemetryConfig(ring_s=ring, postmortem_s=pm, postmortem_dir=str(d), postmortem_keep=keep)
 

@@ -17,7 +17,14 @@ __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
     "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
     "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "RosConfig", "CalibrationConfig", "Config",
+    "default_of",
 ]
+
+
+def default_of(cls: type, name: str) -> Any:
+    """The declared default of field ``name`` of dataclass ``cls`` (a slots dataclass has no
+    class attribute holding it: ``cls.name`` is the slot's descriptor)."""
+    return cls.__dataclass_fields__[name].default
 
 
 class ConfigError(ValueError):

@@ -167,3 +167,17 @@ def test_cpu_wakeup_latency(parse, raw_config, cfg):
         raw_config["control"]["realtime"]["cpu_wakeup_latency"] = bad
         e = _err(parse, raw_config)
         assert e.key == "control.realtime.cpu_wakeup_latency" and "or off" in e.expected, (bad, e)
+
+
+def test_keys_added_this_round_are_optional_with_their_declared_defaults(parse, raw_config):
+    """A configuration written before interlocks.tension_samples, bus.trace_keep/trace_max_size and
+    telemetry.postmortem_keep existed loads with the declared defaults (a slots dataclass has no
+    class attribute holding them: before, the loader put the slot's descriptor there)."""
+    for sec, k in (("interlocks", "tension_samples"), ("bus", "trace_keep"), ("bus", "trace_max_size"),
+                   ("telemetry", "postmortem_keep")):
+        raw_config[sec].pop(k, None)
+    c = parse(raw_config)
+    assert c.interlocks.tension_samples == 3 and isinstance(c.interlocks.tension_samples, int)
+    assert isinstance(c.bus.trace_keep, int) and c.bus.trace_keep >= 1
+    assert c.bus.trace_max_bytes > 0
+    assert isinstance(c.telemetry.postmortem_keep, int) and c.telemetry.postmortem_keep >= 1

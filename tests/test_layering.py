@@ -40,12 +40,13 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     "controller.version": (),
     "controller.config_paths": (),
     "controller.config_yaml": (),
+    "controller.config_reader": ("controller.config_paths", "controller.config_types", "controller.units"),
     # The configuration's frozen dataclasses: physical types come from the physics.
     "controller.config_types": ("controller.model", "controller.units"),
     # YAML -> config_types, and the builders from a config to the model and to the drivers' settings.
     "controller.config": ("controller.config_types", "controller.model", "controller.units",
                           "controller.config_paths", "controller.config_yaml", "controller.model_build",
-                          "controller.config_homing",
+                          "controller.config_homing", "controller.config_reader",
                           "drivers.pdo", "drivers.settings",
                           # the ROS bridge owns its naming rules (namespace, endpoints); the loader applies them
                           "controller.service.ros.config", "controller.service.ros.keys"),
