@@ -135,10 +135,10 @@ def homing_setup(cfg: Config, sim_truth=None):
     from controller.runtime.homing_ops import HomingSetup
     path = None if cfg.homing.file is None else Path(cfg.homing.file)
     if sim_truth is None:
-        return HomingSetup(path, "homing.trust_zero_length: absolute encoders, count 0 at drives.units.zero_length"
+        return HomingSetup(path, "homing.trust_zero_length: absolute encoders zeroed at drives.units.zero_length"
                            if cfg.homing.trust_zero_length else None)
     same = all(abs(t.zero_length_m - d.zero_length_m) < 1e-9 for t, d in zip(sim_truth.drives, cfg.drives.nodes))
-    return HomingSetup(None if path is None else sim_path(path), "simulated drives: absolute encoders, count 0 "
+    return HomingSetup(None if path is None else sim_path(path), "simulated drives: absolute encoders zeroed "
                        "at drives.units.zero_length" if same else None)
 
 

@@ -63,6 +63,8 @@ def rig(tmp_path_factory):
     # the joint under calibration is known to differ from its model (by several N before the fit):
     # the tension plausibility interlock (2 N fault by default) would stop the excitation
     base["interlocks"].update(plausibility_warn="5 N", plausibility_fault="20 N")
+    # the truth file moves the drives' zero: cdpsd starts not homed; homed by fixture below
+    base["homing"]["file"] = str(d / "homing.yaml")
     cfg = d / "joint-cal.yaml"
     cfg.write_text(yaml.safe_dump(base, sort_keys=False))
     sock, log = d / "cdpsd.sock", d / "cdpsd.log"
@@ -74,6 +76,9 @@ def rig(tmp_path_factory):
 
 
 def test_calibrate_recovers_the_simulated_truth_within_3_sigma(rig):
+    # the simulated joint starts at the home pose: a fixture homing (the integrator's path)
+    r = cli(rig["sock"], rig["cfg"], "home", "--fixture", "--json", timeout_s=120)
+    assert r.returncode == 0, r.stdout + r.stderr
     r = cli(rig["sock"], rig["cfg"], "pretension", "--json", timeout_s=120)
     assert r.returncode == 0, r.stdout + r.stderr
     t0 = time.monotonic()
@@ -124,6 +129,9 @@ def test_the_restarted_daemon_runs_on_the_calibration_and_show_revert(rig):
         fl = info["calibration"]["parameters"]["spring_free_length"]
         assert fl == pytest.approx({p["name"]: p for p in rig["report"]["parameters"]}["spring_free_length"]["value"])
         assert c.call("status")["calibration"]["file"] == rig["report"]["applied"]
+    # a new simulator starts at home with its counters at the truth's zero again: home by fixture
+    r = cli(rig["sock"], rig["cfg"], "home", "--fixture", "--json", timeout_s=120)
+    assert r.returncode == 0, r.stdout + r.stderr
     r = cli(rig["sock"], rig["cfg"], "pretension", "--json", timeout_s=120)
     assert r.returncode == 0, r.stdout + r.stderr
     r = cli(rig["sock"], rig["cfg"], "calibrate", "--show", "--json")

@@ -537,7 +537,7 @@ def test_cli_answers_every_command_line_and_stops_cleanly() -> None:
     answers = [line for line in out if line.startswith(("OK", "ERROR"))]
     assert answers[0].startswith("OK faults") and len([x for x in out if x.startswith("STATUS node")]) == 4
     assert answers[1:] == ["OK inject snap nodes=2",
-                           "ERROR fault must be one of heartbeat_stop, emcy, snap, spike, stall, tpdo_stop, garbage, "
+                           "ERROR fault must be one of heartbeat_stop, emcy, snap, spike, stall, tpdo_stop, garbage, reboot, "
                            "silent, got 'melt'",
                            "OK inject spike nodes=1,2,3,4 30", "OK cleared all faults", "OK bye"]
     assert out[-1].startswith("STOPPED ")

@@ -72,7 +72,7 @@ def test_the_message_says_how_many_samples():
     v = check_measured(m, LIM, following_error_m=1e-3, tpdo_timeout_cycles=3, deadline_miss_limit=5,
                        fk_residual_m=1e-4, names=NAMES, tension_samples=3)[0]
     assert v.message == ("cable 2 measured tension 3.00 N below limits.tension_floor 5.00 N for 3 "
-                         "consecutive samples (interlocks.tension_samples 3)")
+                         "consecutive samples (interlocks.tension_samples 3 samples)")
     assert v.cable == 1 and v.limit == LIM.tension_floor_n
 
 

@@ -21,7 +21,7 @@ UNITS = ("deg", "rad", "mm", "m", "um", "nm", "N", "N/m", "N*m", "N/mm", "s", "m
          "%", "bytes", "KiB", "MiB", "V", "A", "deg/s", "mm/s", "rad/s", "m/s", "kbit/s", "bit/s")
 # what a bare number may count (the word after it)
 COUNT_NOUNS = ("cycles", "cycle", "samples", "sample", "poses", "pose", "periods", "period", "points", "point",
-               "iterations", "bytes", "deadline", "missed", "undecodable", "in", "measurement", "measurements",
+               "iterations", "bytes", "deadline", "consecutive", "missed", "undecodable", "in", "measurement", "measurements",
                "measurement(s)", "written", "already", "faults", "fault", "drives", "clients", "rows", "lines",
                "frames", "times", "files", "x", "TPDOs", "value", "values", "retries", "attempts", "parameters", "entries")
 # a bare number may be a ratio where the word before says so

@@ -292,7 +292,7 @@ def reset_blockers(m: MeasuredInput, tpdo_timeout_cycles: int, names: Sequence[s
 
 
 def _samples(n: int, needed: int) -> str:
-    return f" for {n} consecutive samples (interlocks.tension_samples {needed})" if needed > 1 else ""
+    return f" for {n} consecutive samples (interlocks.tension_samples {needed} samples)" if needed > 1 else ""
 
 
 def _add(out: list | None, v: Violation) -> list:
