@@ -29,7 +29,7 @@ from typing import Any
 import yaml
 
 from controller.config import Config, load_config
-from controller.service.client import Client
+from controller.service.client import Client, CommandFailed
 
 from .conftest import CHANNEL, DEFAULT_READY_TIMEOUT_S, IN_GUEST, REPO_ROOT, TIME_SCALE, HilProcess
 
@@ -351,9 +351,18 @@ class Daemon:
     def status(self) -> dict:
         return self.call("status")
 
-    def home_fixture(self) -> dict:
-        """``cdpsctl home --fixture``: the simulated drives power on at home under the pretension."""
-        return self.call("home", {"fixture": True})
+    def home_fixture(self, wait_s: float = 10.0 * TIME_SCALE) -> dict:
+        """``cdpsctl home --fixture``: the simulated drives power on at home under the pretension.
+        Homing is refused (and changes nothing) until every drive has sent a position: in the
+        emulated guest the first TPDOs can come after DISABLED; asked again until ``wait_s``."""
+        end = time.monotonic() + wait_s
+        while True:
+            try:
+                return self.call("home", {"fixture": True})
+            except CommandFailed:
+                if time.monotonic() > end:
+                    raise
+                time.sleep(0.5)
 
     def stop(self, grace_s: float = 15.0) -> int | None:
         self.client.close()
