@@ -274,9 +274,6 @@ def test_vi_a_drive_that_reboots_needs_homing_again(bus: BusRecorder) -> None:
         _stop(sim, daemon)
 
 
-@pytest.mark.xfail(strict=False, reason="issue 13, open: not yet seen passing in the emulated guest; its one run "
-                   "(a loaded shared host) commissioned the reversed drives with the override (no torque_polarity "
-                   "fault), then a 1.5 s guest stall during pretension lost the heartbeats (EMCY 0x8130)")
 def test_v_mixed_directions_with_cia402_torque_signs(bus: BusRecorder) -> None:
     r = _commission_pretension_roll("reversed_24", bus, _config_polarity())
     assert all(abs(t - 23.5) <= 1.0 for t in r["pretension_n"]), r["pretension_n"]
