@@ -120,7 +120,7 @@ def test_calibrate_recovers_the_simulated_truth_within_3_sigma(rig):
 
 def test_the_restarted_daemon_runs_on_the_calibration_and_show_revert(rig):
     if "report" not in rig:
-        pytest.skip("needs the calibration of the previous test")
+        pytest.fail("the previous test did not calibrate: nothing to restart on (its failure is the cause)")
     assert stop_daemon(rig["proc"]) == 0
     rig["proc"] = start_daemon(rig["sock"], rig["log"], rig["cfg"], extra=("--truth", str(TRUTH)))
     with Client(rig["sock"], timeout_s=30) as c:
