@@ -38,3 +38,19 @@ class InProcessPort:
 
     def wait(self, seconds: float) -> None:
         self.ctl.run_cycles(max(1, round(seconds / self.period)))
+
+    def _call(self, cmd, max_cycles: int):
+        r = self.ctl.submit(cmd)
+        for _ in range(max_cycles):
+            if r.done():
+                break
+            self.ctl.run_cycles(1)
+        return r.wait(0)
+
+    def session(self, active: bool, timeout_s: float = 900.0) -> None:
+        res = self._call(C.Calibration(active=active, timeout_s=timeout_s), 100)
+        assert res is not None and res.ok, res
+
+    def pretension(self):
+        res = self._call(C.Pretension(), 400000)
+        return None if res is not None and res.ok else (res.error if res is not None else "no reply")

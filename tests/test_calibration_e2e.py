@@ -60,9 +60,10 @@ def rig(tmp_path_factory):
     d = tmp_path_factory.mktemp("cal-e2e")
     base = yaml.safe_load(e2e_config(d).read_text())
     base["calibration"] = {"file": str(d / "calibration.yaml"), "routing_length": "10 mm"}  # measured
-    # the joint under calibration is known to differ from its model (by several N before the fit):
-    # the tension plausibility interlock (2 N fault by default) would stop the excitation
-    base["interlocks"].update(plausibility_warn="5 N", plausibility_fault="20 N")
+    # the default tension plausibility bounds (2 N fault): the joint differs from its model by
+    # several N before the fit, and calibrate runs (its pretension too) in a calibration session
+    for k in ("plausibility_warn", "plausibility_fault"):
+        base["interlocks"].pop(k, None)
     # the truth file moves the drives' zero: cdpsd starts not homed; homed by fixture below
     base["homing"]["file"] = str(d / "homing.yaml")
     cfg = d / "joint-cal.yaml"
@@ -79,8 +80,8 @@ def test_calibrate_recovers_the_simulated_truth_within_3_sigma(rig):
     # the simulated joint starts at the home pose: a fixture homing (the integrator's path)
     r = cli(rig["sock"], rig["cfg"], "home", "--fixture", "--json", timeout_s=120)
     assert r.returncode == 0, r.stdout + r.stderr
-    r = cli(rig["sock"], rig["cfg"], "pretension", "--json", timeout_s=120)
-    assert r.returncode == 0, r.stdout + r.stderr
+    # no separate pretension: on this mis-modelled joint the plausibility fault (2 N) would trip
+    # at rest right after it; calibrate pretensions inside its calibration session
     t0 = time.monotonic()
     r = cli(rig["sock"], rig["cfg"], "calibrate", "--json", "--apply", timeout_s=1500)
     wall = time.monotonic() - t0

@@ -102,6 +102,67 @@ def test_beyond_the_fault_bound_it_is_a_soft_fault(tmp_path):
         assert ctl.status().to_dict()["plausibility"]["state"] == "fault"
 
 
+def test_pure_check_warns_only_in_a_calibration_session(model):
+    chk = TensionPlausibility(model, 0.5, 2.0, window=10, names=("1", "2", "3", "4"))
+    pose = Pose(0.0, math.radians(4.0), 0.0, 0.05)
+    T = solve_statics(model, pose).tensions_n
+    got = []
+    for warn_only in (True, True, False):
+        v = None
+        for _ in range(10):
+            state, v1 = chk.step(pose, [t + 3.0 for t in T], warn_only=warn_only)
+            v = v or v1
+        got.append((state, v))
+    # the fault bound exceeded in a session: a warning that names the fault bound, said once
+    assert got[0][0] == "warning" and "plausibility_fault 2 N" in got[0][1].message
+    assert "calibration session is open" in got[0][1].message
+    assert got[1] == ("warning", None)
+    # the session closed: the same excess is the fault
+    assert got[2][0] == "fault" and "calibration" not in got[2][1].message
+
+
+def test_a_calibration_session_holds_the_fault_back_and_the_drift_recommends(tmp_path):
+    cfg = config(tmp_path, plausibility_warn_n=0.3, plausibility_fault_n=0.6)
+    with sim_controller(cfg, "plaus", prepare=zero_error(cfg, ZERO_ERROR_M)) as (ctl, sim, _, c):
+        r = wait(ctl, ctl.submit(C.Calibration(active=True, timeout_s=60.0)), 100)
+        assert r.ok and r.data["calibrating"] is True
+        p = pretension_and_rest(ctl, 6000)   # past the drift warm-up (10 s at rest)
+        assert ctl.state.value == "READY" and p["state"] == "warning" and p["calibrating"] is True, p
+        # the residuals' slow mean (drift tracker) is in the status, beyond 0.75 x 0.6 N: recalibrate
+        d = p["drift"]
+        assert d["bound_n"] == pytest.approx(0.45) and d["rest_s"] > 10.0, d
+        assert d["recalibrate"] is True and "cdpsctl calibrate" in d["reason"], d
+        assert all(abs(m - x) < 0.2 for m, x in zip(d["mean_n"], p["excess_n"])), d
+        r = wait(ctl, ctl.submit(C.Calibration(active=False)), 100)
+        assert r.ok and r.data["calibrating"] is False
+        ctl.run_cycles(600)
+        af = ctl.history.active
+        assert ctl.state.value == "FAULT" and af is not None and af.code == "implausible_tensions", af
+
+
+def test_a_calibration_session_times_out(tmp_path):
+    cfg = config(tmp_path, plausibility_warn_n=0.3, plausibility_fault_n=0.6)
+    with sim_controller(cfg, "plaus", prepare=zero_error(cfg, ZERO_ERROR_M)) as (ctl, sim, _, c):
+        assert wait(ctl, ctl.submit(C.Calibration(active=True, timeout_s=0.5)), 100).ok
+        pretension_and_rest(ctl)
+        assert ctl.state.value == "FAULT" and ctl.status().to_dict()["plausibility"]["calibrating"] is False
+    assert C.validate(C.Calibration(active=True, timeout_s=0.0)) is not None
+    assert C.validate(C.Calibration(active="yes")) is not None
+
+
+def test_status_text_shows_the_drift():
+    from controller.cli.text import format_status
+    st = {"state": "READY", "plausibility": {"state": "ok", "excess_n": [0.1, 0.2, 0.1, 0.0], "warn_n": 0.5,
+                                             "fault_n": 2.0, "calibrating": True,
+                                             "drift": {"mean_n": [1.6, 0.1, 0.0, 0.0], "bound_n": 1.5,
+                                                       "recalibrate": True, "rest_s": 42.0,
+                                                       "reason": "cable 1: tension residual mean +1.60 N"}}}
+    text = format_status(st)
+    assert "calibration session open: warns only" in text
+    assert "drift        tension residual mean +1.60 +0.10 +0.00 +0.00 N over 42 s at rest (bound 1.5 N)" in text
+    assert "RECALIBRATE: cable 1" in text
+
+
 def test_status_text_shows_the_plausibility():
     from controller.cli.text import format_status
     st = {"state": "READY", "plausibility": {"state": "warning", "excess_n": [0.81, 0.8, 0.82, None],

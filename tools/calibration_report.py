@@ -238,8 +238,10 @@ def main(argv=None) -> int:
         cfg = replace(cfg, calibration=replace(cfg.calibration, routing_length_m=0.010))
 
     # the joint under calibration differs from its model by design: the tension plausibility
-    # interlock (a soft fault at 2 N by default) would stop the first session
-    cfg = replace(cfg, interlocks=replace(cfg.interlocks, plausibility_warn_n=5.0, plausibility_fault_n=20.0))
+    # interlock (a soft fault at 2 N by default) would stop the first session's measurements
+    # (the sweeps and poses on the uncalibrated model; the calibration itself needs no such
+    # change: it runs in a calibration session). The second session runs on the default bounds.
+    cfg_before = replace(cfg, interlocks=replace(cfg.interlocks, plausibility_warn_n=5.0, plausibility_fault_n=20.0))
 
     def log(s: str) -> None:
         print(s, file=sys.stderr, flush=True)
@@ -247,7 +249,7 @@ def main(argv=None) -> int:
     sweeps = sweep_poses(a.sweep_points)
     poses = random_poses(cfg, a.random_poses, a.seed)
     log("before calibration ...")
-    before = session(cfg, a.truth, sweeps, poses, calibrate_poses=a.poses or DEFAULT_POSES, log=log)
+    before = session(cfg_before, a.truth, sweeps, poses, calibrate_poses=a.poses or DEFAULT_POSES, log=log)
     rep = before.pop("calibration")
     if a.save:
         Path(a.save).write_text(json.dumps({"before": before, "calibration": rep}, default=float))

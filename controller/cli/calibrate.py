@@ -7,6 +7,9 @@ daemon like any other; a refused pose is skipped and reported. After each arriva
 settles, then status samples are averaged: measured tensions, and the rest lengths the drives
 hold (the commanded ones: the servo's integrator holds them exactly at rest).
 
+The daemon runs it all inside a calibration session (the pretension too, which calibrate runs
+itself unless the joint is READY): controller.control.commands.CALIBRATION_SESSION_RULE.
+
 ``--apply`` writes the calibration file (controller.calibration_file) that cdpsd applies at
 its next start; ``--show`` prints it; ``--revert`` removes it.
 """
@@ -36,6 +39,8 @@ SWEEP_SPEED = 0.25      # of the lift velocity limit: slow enough to be quasi-st
 WINDOWS = 4             # averaged samples per sweep
 SKIP_M = 1.0e-3         # lift after the cruise begins before sampling
 DEFAULT_POSES = 12
+SESSION_TIMEOUT_S = 900.0   # the daemon closes a forgotten calibration session after this
+PRETENSION_TIMEOUT_S = 120.0
 
 
 class ClientPort:
@@ -73,6 +78,19 @@ class ClientPort:
 
     def wait(self, seconds: float) -> None:
         self.sleep(seconds)
+
+    def session(self, active: bool, timeout_s: float = SESSION_TIMEOUT_S) -> None:
+        """Open or close the daemon's calibration session (CALIBRATION_SESSION_RULE)."""
+        self.c.call("calibration", {"active": active, "timeout_s": timeout_s})
+
+    def pretension(self) -> str | None:
+        """Run the pretension procedure; None when done, else why not."""
+        from controller.service.client import CommandFailed
+        try:
+            self.c.call("pretension", {}, timeout_s=PRETENSION_TIMEOUT_S)
+        except CommandFailed as e:
+            return e.message
+        return None
 
 
 def settle(port, *, rate_n_per_s: float = SETTLE_RATE_N_S, window_s: float = 0.1,
@@ -184,13 +202,25 @@ def _base_offsets(cfg) -> dict[str, float]:
     return {n: v for n, v in a["parameters"].items() if n.startswith(("zero_offset", "tension_bias"))}
 
 
-def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True) -> dict:
+def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True, pretension: bool = False) -> dict:
     """Excitation + fit on the calibrated-or-not ``cfg`` the daemon runs: the JSON report
-    (parameters in absolute terms, relative to the configuration file)."""
+    (parameters in absolute terms, relative to the configuration file). The excitation (and
+    the pretension first, with ``pretension``) runs inside a calibration session of the daemon
+    (CALIBRATION_SESSION_RULE), closed again whatever happens."""
     from controller.config import model_from_joint
     t0 = time.monotonic()
     model = model_from_joint(cfg.joint)
-    samples, refused = run_excitation(port, plan, log=log)
+    port.session(True)
+    try:
+        if pretension:
+            if log:
+                log("pretension (inside the calibration session)")
+            why = port.pretension()
+            if why is not None:
+                raise RuntimeError(f"pretension failed: {why}")
+        samples, refused = run_excitation(port, plan, log=log)
+    finally:
+        port.session(False)
     t1 = time.monotonic()
     if len(samples) < 4:
         raise RuntimeError(f"only {len(samples)} poses measured ({len(refused)} refused): too few to fit")
@@ -267,12 +297,15 @@ def _body(args) -> int:
 
     def body(c, a) -> int:
         st = c.call("status")
-        if st.get("state") != "READY":
-            raise CliError(f"calibrate refused in {st.get('state')}: the joint must be READY; run "
-                           "`cdpsctl pretension` first", code="refused")
+        state = st.get("state")
+        if state not in ("READY", "DISABLED", "HOLDING"):
+            hint = ("`cdpsctl reset`, then `cdpsctl calibrate` (it pretensions the joint itself, inside its "
+                    "calibration session)" if state == "FAULT" else "wait until it is READY or DISABLED")
+            raise CliError(f"calibrate refused in {state}: {hint}", code="refused")
         log = None if a.json else (lambda s: print(s, flush=True))
         try:
-            report = calibrate(ClientPort(c), cfg, plan=plan, log=log, per_cable_ea=not a.common_ea)
+            report = calibrate(ClientPort(c), cfg, plan=plan, log=log, per_cable_ea=not a.common_ea,
+                               pretension=not (state == "READY" and st.get("pretensioned")))
         except RuntimeError as e:
             raise CliError(f"calibrate failed: {e}", code="failed") from None
         if a.apply:

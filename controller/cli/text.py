@@ -108,7 +108,13 @@ def format_status(st: dict) -> str:
         ex = pl.get("excess_n") or []
         lines.append(f"plausibility {pl['state']}: measured - statics of the measured pose "
                      + " ".join("-" if x is None else f"{x:+.2f}" for x in ex) + " N"
-                     + f" (warn {pl.get('warn_n'):g} N, fault {pl.get('fault_n'):g} N)")
+                     + f" (warn {pl.get('warn_n'):g} N, fault {pl.get('fault_n'):g} N)"
+                     + ("; calibration session open: warns only" if pl.get("calibrating") else ""))
+    dr = pl.get("drift") or {}
+    if dr.get("rest_s"):
+        lines.append("drift        tension residual mean " + " ".join(f"{x:+.2f}" for x in dr.get("mean_n") or [])
+                     + f" N over {dr['rest_s']:.0f} s at rest (bound {dr.get('bound_n'):g} N)"
+                     + (f"; RECALIBRATE: {dr.get('reason')}" if dr.get("recalibrate") else ""))
     cy = st.get("cycle") or {}
     if cy:
         lat, comp = cy.get("lateness_p99_s"), cy.get("compute_p99_s")

@@ -26,8 +26,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from controller.model.friction import drum_from_span
+from controller.model.friction import wrap_angles as _wrap_angles
 from controller.model.joint import JointModel
-from controller.model.kinematics import Pose, cable_vectors
+from controller.model.kinematics import Pose
 from controller.model.statics import auto_lift, elastic_equilibrium
 
 __all__ = ["Sample", "ParamSpec", "FitParameter", "FitResult", "param_specs", "prior_values",
@@ -134,9 +136,8 @@ def apply_values(model: JointModel, values: dict[str, float]) -> JointModel:
 
 
 def wrap_angles(model: JointModel, pose: Pose) -> list[float]:
-    """Wrap angle (rad) at each base hole between +Z (the routing) and the span toward Q."""
-    st = cable_vectors(model.geo, pose)
-    return [math.acos(max(-1.0, min(1.0, -st.units[i][2]))) for i in range(4)]
+    """Wrap angle (rad) at each base hole (controller.model.friction.wrap_angles)."""
+    return _wrap_angles(model.geo, pose)
 
 
 def approach_signs(rest_before_m: Sequence[float], rest_after_m: Sequence[float],
@@ -198,7 +199,7 @@ def predict(model: JointModel, values: dict[str, float], samples: Sequence[Sampl
     for j, s in enumerate(samples):
         u = [s.rest_m[i] + off[i] for i in range(4)]
         g = guesses[j] if guesses is not None else Pose(*s.pose)
-        k, T, pose = (1.0,) * 4, (pretension_n,) * 4, g
+        k, T, pose, beta = (1.0,) * 4, (pretension_n,) * 4, g, (0.0,) * 4
         # the routing (drum to base hole) stretches too: its material moves into the span as
         # the drum tension k T rises above the zeroing tension (fixed point; the coupling is
         # the routing's share of the compliance, a few per cent, so three passes converge)
@@ -214,14 +215,14 @@ def predict(model: JointModel, values: dict[str, float], samples: Sequence[Sampl
                     T = None
                     break
             beta = wrap_angles(m, pose) if mu else (0.0,) * 4
-            k = tuple(math.exp(s.signs[i] * mu * beta[i]) for i in range(4))
+            k = tuple(drum_from_span(1.0, s.signs[i], mu, beta[i]) for i in range(4))
         if T is None:
             out[j, :] = _NO_EQUILIBRIUM_N
             continue
         if guesses is not None:
             guesses[j] = pose
         for i in range(4):
-            out[j, i] = T[i] * k[i] + bias[i] + (s.signs[i] * fd if s.moving else 0.0)
+            out[j, i] = drum_from_span(T[i], s.signs[i], mu, beta[i]) + bias[i] + (s.signs[i] * fd if s.moving else 0.0)
     return out
 
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 __all__ = ["Result", "Reply", "Enable", "Disable", "Pretension", "Move", "Stop", "Reset",
-           "Record", "Home",
+           "Record", "Home", "Calibration", "CALIBRATION_SESSION_RULE",
            "Command", "COMMANDS", "CODES", "MOVE_BASE_RULE", "validate", "refused", "busy", "bad_request"]
 
 # machine codes of a failed Result
@@ -159,11 +159,28 @@ class Home:
     unloaded: bool = False
 
 
-Command = Enable | Disable | Pretension | Move | Stop | Reset | Record | Home
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """Open (``active``) or close a calibration session (``cdpsctl calibrate``): while one is open
+    the tension plausibility check warns instead of faulting (CALIBRATION_SESSION_RULE); it
+    closes by itself after ``timeout_s`` (s), so a lost client cannot leave the check disarmed."""
+
+    active: bool
+    timeout_s: float = 900.0
+
+
+# the one rule for the plausibility check during a calibration (cdpsctl calibrate --help, status)
+CALIBRATION_SESSION_RULE = ("while a calibration session is open (cdpsctl calibrate, which pretensions the joint "
+                            "inside it when needed), a tension plausibility excess beyond "
+                            "interlocks.plausibility_fault is a warning, not a fault: the joint under calibration "
+                            "is expected to differ from its model; every other interlock stays armed")
+
+Command = Enable | Disable | Pretension | Move | Stop | Reset | Record | Home | Calibration
 
 # the loop's command set: API name -> command class (fields = the API's arguments)
 COMMANDS: dict[str, type] = {"enable": Enable, "disable": Disable, "pretension": Pretension,
-                             "move": Move, "stop": Stop, "reset": Reset, "record": Record, "home": Home}
+                             "move": Move, "stop": Stop, "reset": Reset, "record": Record, "home": Home,
+                             "calibration": Calibration}
 
 
 def _num(x: Any) -> bool:
@@ -199,6 +216,12 @@ def validate(cmd: Any) -> str | None:
                 return f"home {k} must be true/false, got {getattr(cmd, k)!r}"
         if cmd.unloaded and not cmd.fixture:
             return "home unloaded applies to fixture homing only (give fixture: true)"
+        return None
+    if isinstance(cmd, Calibration):
+        if not isinstance(cmd.active, bool):
+            return f"calibration active must be true/false, got {cmd.active!r}"
+        if not _num(cmd.timeout_s) or not 0.0 < cmd.timeout_s <= 3600.0:
+            return f"calibration timeout_s {cmd.timeout_s!r} outside (0, 3600] s"
         return None
     if isinstance(cmd, (Enable, Disable, Pretension, Stop, Reset)):
         return None

@@ -86,6 +86,7 @@ class TensionPlausibility:
         self.names = tuple(names)
         self.state = "inactive"
         self.excess_n: tuple = (math.nan,) * 4   # the last window's mean excess (N)
+        self._key = ""                           # the bound the last warning or fault named
         self._sum = [0.0] * 4
         self._n = 0
 
@@ -93,6 +94,7 @@ class TensionPlausibility:
         """Not at rest (moving, pretensioning, not taut): the running window is dropped."""
         self._sum = [0.0] * 4
         self._n = 0
+        self._key = ""
         if self.state != "fault":
             self.state = "inactive"
 
@@ -102,8 +104,11 @@ class TensionPlausibility:
         self.state = "inactive"
         self.excess_n = (math.nan,) * 4
 
-    def step(self, pose: Sequence[float], tensions_n: Sequence[float]) -> tuple[str, Violation | None]:
-        """One cycle at rest: (the state after it, a warning or fault Violation when it changes)."""
+    def step(self, pose: Sequence[float], tensions_n: Sequence[float],
+             warn_only: bool = False) -> tuple[str, Violation | None]:
+        """One cycle at rest: (the state after it, a warning or fault Violation when it changes).
+        ``warn_only`` (a calibration session is open): an excess beyond the fault bound is a
+        warning that names that bound, never a fault."""
         s = self.solver
         s.solve(pose)
         for i in range(4):
@@ -118,22 +123,26 @@ class TensionPlausibility:
         worst = max(range(4), key=lambda i: abs(ex[i]) if ex[i] == ex[i] else math.inf)
         mag = abs(ex[worst]) if ex[worst] == ex[worst] else math.inf
         new = "fault" if mag > self.fault_n else ("warning" if mag > self.warn_n else "ok")
+        key, bound = ("plausibility_fault", self.fault_n) if new == "fault" else ("plausibility_warn", self.warn_n)
+        if new == "fault" and warn_only:
+            new = "warning"    # a calibration session: the excess is expected, and reported
         if self.state == "fault":
             return "fault", None
-        changed = new != self.state and new in ("warning", "fault")
-        self.state = new
+        changed = (new != self.state or key != self._key) and new in ("warning", "fault")
+        self.state, self._key = new, key
         if not changed:
             return new, None
-        key, bound = ("plausibility_fault", self.fault_n) if new == "fault" else ("plausibility_warn", self.warn_n)
-        return new, Violation("implausible_tensions", self._message(ex, worst, key, bound),
+        return new, Violation("implausible_tensions", self._message(ex, worst, key, bound, warn_only),
                               cable=worst, value=ex[worst], limit=bound)
 
-    def _message(self, ex: Sequence[float], worst: int, key: str, bound: float) -> str:
+    def _message(self, ex: Sequence[float], worst: int, key: str, bound: float, warn_only: bool = False) -> str:
         each = ", ".join(f"{x:+.2f}" for x in ex)
         if all(x > 0 for x in ex) or all(x < 0 for x in ex):
             why = (f"the same sign on every cable (mean {sum(ex) / 4:+.2f} N): a zero (homing) or spring "
                    f"error? re-home the drives, or check joint.spring")
         else:
             why = f"cable {self.names[worst]} most: its tension reading (bias) or its length?"
+        during = ("; a calibration session is open: a warning, not a fault"
+                  if warn_only and key == "plausibility_fault" else "")
         return (f"measured tensions minus the statics of the measured pose: {each} N, |{ex[worst]:+.2f}| N "
-                f"beyond interlocks.{key} {bound:g} N; {why}")
+                f"beyond interlocks.{key} {bound:g} N; {why}{during}")

@@ -35,6 +35,7 @@ from controller.control.pretension import PretensionParams, PretensionProcedure
 from controller.control.reset import FaultReset
 from controller.control.states import FaultHistory, State, transition
 from controller.control.trajectory import PlanError, Planner
+from controller.model.friction import ApproachSigns, span_from_drum, wrap_angles
 from controller.model.joint import rest_length_m
 from controller.model.kinematics import Pose, jacobian
 from controller.model.statics import solve_statics
@@ -80,6 +81,11 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
         self.scales = drive_scales(cfg)
         self.bounds = output_bounds(cfg, self.model, self.period_s)
         self.plaus = PlausibilityChecks(cfg, self.model, self.names, self.node_ids, self.scales, self.period_s)
+        # hole friction (calibrated; 0 without a calibration): the drum readings -> span tensions
+        # for the pretension and the plausibility (controller.model.friction)
+        self.hole_mu = float(((cfg.calibration.applied or {}).get("parameters") or {}).get("hole_friction", 0.0))
+        self.approach = ApproachSigns()
+        self._span_n = [math.nan] * 4
         home = self.model.home
         self.planner = Planner(cfg.trajectory, self.period_s, home)
         self.ring = Ring(max(2, int(round(cfg.telemetry.ring_s * cfg.control.rate_hz))))
@@ -100,7 +106,8 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
         self._homing_init(homing)
         self._handlers = {C.Stop: self._cmd_stop, C.Disable: self._cmd_disable, C.Enable: self._cmd_enable,
                           C.Pretension: self._cmd_pretension, C.Move: self._cmd_move, C.Reset: self._cmd_reset,
-                          C.Record: self._cmd_record, C.Home: self._cmd_home}
+                          C.Record: self._cmd_record, C.Home: self._cmd_home,
+                          C.Calibration: self._cmd_calibration}
         # state
         self.state = State.OFF
         self.state_reason = "not started"
@@ -305,12 +312,27 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
         for i in range(4):
             c = self._cmd_rest[i]
             m.commanded_rest_m[i] = c if c == c else m.rest_m[i]
+        self.approach.update(m.commanded_rest_m)
+
+    def span_tensions(self, pose) -> list:
+        """The span tensions (N) behind the drum readings at ``pose`` (the hole-friction rule of
+        controller.model.friction, with the last travel direction of each cable); the readings
+        themselves without a calibrated hole friction or a pose."""
+        m = self._meas
+        if not self.hole_mu or pose is None:
+            return m.tensions_n
+        beta = wrap_angles(self.model.geo, pose)
+        for i in range(4):
+            self._span_n[i] = span_from_drum(m.tensions_n[i], self.approach.signs[i], self.hole_mu, beta[i])
+        return self._span_n
 
     def _check_measured(self) -> None:
         if self.state is State.OFF or self.state is State.CONNECTING:
             return
         # the torque sign first: a wrong sign shows as every other symptom too (following error ...)
-        v = self.plaus.step(self._now, self._meas, self.pose_measured, self.state is State.READY)
+        ready = self.state is State.READY
+        v = self.plaus.step(self._now, self._meas, self.pose_measured, ready,
+                            self.span_tensions(self.pose_measured) if ready else None)
         if v is not None:
             self._fault_v(v)
         ist = self.cfg.interlocks

@@ -111,6 +111,16 @@ class Operations:
         if not self._follow:
             self._request_power("enabled")
 
+    def _cmd_calibration(self, cmd: C.Calibration, reply: C.Reply, now: float) -> None:
+        """Open or close a calibration session (C.CALIBRATION_SESSION_RULE); admitted in every state."""
+        was = self.plaus.calibrating(now)
+        self.plaus.calibration_until_s = now + cmd.timeout_s if cmd.active else None
+        if cmd.active != was:
+            log.info("calibration session %s: the tension plausibility check %s", "opened" if cmd.active
+                     else "closed", "warns only" if cmd.active else "faults again beyond its bound")
+        reply.resolve(C.Result(True, "", {"calibrating": cmd.active, "until_s": self.plaus.calibration_until_s,
+                                          "rule": C.CALIBRATION_SESSION_RULE}))
+
     def _cmd_reset(self, cmd: C.Reset, reply: C.Reply, now: float) -> None:
         why = self._refused(cmd) or ("reset already in progress" if self._reset is not None else None)
         if why:
@@ -232,7 +242,7 @@ class Operations:
         pt = self._pt
         self._apply_pretension(pt.step(now, faulted=self.state is State.FAULT, following=self._follow,
                                        planner_idle=self.planner.mode == "idle", trims_m=self.trims,
-                                       tensions_n=self._meas.tensions_n))
+                                       tensions_n=self.span_tensions(self.planner.state.pose)))
 
     def _apply_pretension(self, intent) -> None:
         pt = self._pt

@@ -4,7 +4,12 @@ fault, what it logs as a warning, and its part of the status.
 - the torque-sign check runs from the connection on, in every state but OFF/CONNECTING, on
   the fresh readings of each drive, until every cable is confirmed taut with the right sign;
 - the tension plausibility runs at rest only (READY, no move, pretensioned, after
-  interlocks.pretension_settle without motion), over windows of 0.2 s of cycles.
+  interlocks.pretension_settle without motion), over windows of 0.2 s of cycles; while a
+  calibration session is open (controller.control.commands.CALIBRATION_SESSION_RULE) it warns
+  instead of faulting;
+- each window's mean residual feeds the drift tracker (controller.control.residuals), whose
+  recommendation to recalibrate is in the status and logged once when it is first given; its
+  bound is three quarters of interlocks.plausibility_fault (it speaks before the fault).
 """
 from __future__ import annotations
 
@@ -13,12 +18,14 @@ from collections.abc import Sequence
 
 from controller.control.interlocks import MeasuredInput, Violation
 from controller.control.plausibility import TensionPlausibility, TorqueSignCheck
+from controller.control.residuals import DriftParams, DriftTracker
 
 __all__ = ["PlausibilityChecks", "WINDOW_S"]
 
 log = logging.getLogger("controller.runtime.loop")
 
 WINDOW_S = 0.2     # the plausibility's mean over this many seconds of cycles at rest
+DRIFT_SHARE = 0.75  # the drift bound as a share of interlocks.plausibility_fault: it speaks first
 
 
 class PlausibilityChecks:
@@ -33,6 +40,18 @@ class PlausibilityChecks:
         self.settle_s = ist.pretension_settle_s
         self._rest_since: float | None = None
         self._fresh = [False] * 4
+        self.drift = DriftTracker(DriftParams(bound_n=DRIFT_SHARE * ist.plausibility_fault_n), names)
+        self._window_s = self.tensions.window * period_s
+        self._recommended = False
+        self.calibration_until_s: float | None = None   # an open calibration session ends then (s)
+
+    def calibrating(self, now_s: float) -> bool:
+        """A calibration session is open at ``now_s`` (it closes by itself at its deadline)."""
+        u = self.calibration_until_s
+        if u is not None and now_s >= u:
+            self.calibration_until_s = u = None
+            log.warning("calibration session timed out: the tension plausibility check faults again")
+        return u is not None
 
     def reset(self) -> None:
         """A new connection or a fault reset: both judged afresh."""
@@ -40,8 +59,10 @@ class PlausibilityChecks:
         self.tensions.clear()
         self._rest_since = None
 
-    def step(self, now_s: float, m: MeasuredInput, pose, at_rest: bool) -> Violation | None:
-        """One cycle: the violation to fault on, or None (a warning is logged, not returned)."""
+    def step(self, now_s: float, m: MeasuredInput, pose, at_rest: bool,
+             span_n: Sequence[float] | None = None) -> Violation | None:
+        """One cycle: the violation to fault on, or None (a warning is logged, not returned).
+        ``span_n``: the span tensions behind the readings (N; default the readings)."""
         if not self.sign.done:
             for i in range(4):
                 self._fresh[i] = m.missed_tpdo[i] == 0
@@ -56,7 +77,15 @@ class PlausibilityChecks:
             self._rest_since = now_s
         if now_s - self._rest_since < self.settle_s:
             return None
-        state, v = self.tensions.step(pose, m.tensions_n)
+        t = self.tensions
+        before = t.excess_n
+        state, v = t.step(pose, m.tensions_n if span_n is None else span_n, warn_only=self.calibrating(now_s))
+        if t.excess_n is not before:          # a window was completed: its mean residual
+            self.drift.update(self._window_s, t.excess_n, True)
+            rec = self.drift.verdict()["recalibrate"]
+            if rec and not self._recommended:
+                log.warning("drift: %s", self.drift.verdict()["reason"])
+            self._recommended = rec
         if v is not None and state == "warning":
             log.warning("plausibility warning: %s", v.message)
             return None
@@ -66,5 +95,7 @@ class PlausibilityChecks:
         t = self.tensions
         return {"state": t.state, "excess_n": [None if x != x else float(x) for x in t.excess_n],
                 "warn_n": t.warn_n, "fault_n": t.fault_n,
-                "torque_sign_confirmed": list(self.sign.confirmed)}
+                "torque_sign_confirmed": list(self.sign.confirmed),
+                "calibrating": self.calibration_until_s is not None,
+                "drift": {**self.drift.verdict(), "rest_s": self.drift.rest_s}}
 

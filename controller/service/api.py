@@ -205,6 +205,11 @@ def build_schema(limits: Any = None, *, sim_faults: tuple[str, ...] = (),
                                   doc="with fixture: the cables carry no load (else the home statics' tensions)"),
         }, "find the drives' zero (from DISABLED): fixture, or tension homing (drives enabled, cables wound "
            "in until taut, balanced to the pretension at home)"),
+        "calibration": CommandSpec({
+            "active": FieldSpec("bool", required=True, doc="open (true) or close (false) a calibration session"),
+            "timeout_s": FieldSpec("number", lo=0.0, hi=3600.0, lo_open=True, default=900.0, unit="s",
+                                   doc="the session closes by itself after this"),
+        }, "calibration session (cdpsctl calibrate): " + C.CALIBRATION_SESSION_RULE),
         "faults": CommandSpec({"limit": FieldSpec("integer", lo=1, hi=1000, default=100)},
                               "fault history, newest last"),
         "record": CommandSpec({
