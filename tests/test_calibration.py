@@ -144,3 +144,33 @@ def test_sweep_samples_are_the_cruise_past_the_skip_averaged_with_the_motion_sig
                  r["tensions_measured_n"]) for r in reversed(rows)]
     assert all(s.signs == (1, 1, 1, 1) for s in _windows(down, 2, 1e-3))
     assert _windows(rows[:12], 2, 1e-3) == []          # too short a cruise: nothing, not a guess
+
+
+def test_the_fixture_anchor_ties_the_zero_offsets_to_the_known_pose(model):
+    # a yaw-like pattern of zero offsets (+ - - + on cables 1..4) barely changes any tension (the
+    # platform turns instead): the tensions alone leave it loose; the fixture homing's sample
+    # (the joint pinned at home, its readings and tensions) pins it. Oracle: the known truth.
+    specs = [s for s in K.param_specs(model)
+             if not s.name.startswith("tension_bias") and s.name not in ("drive_friction", "routing_length")]
+    truth = K.prior_values(model, specs)
+    truth.update(spring_free_length=model.free_length_m - 0.004, axial_rigidity_1=4000.0,
+                 axial_rigidity_2=5500.0, axial_rigidity_3=4200.0, axial_rigidity_4=3500.0,
+                 zero_offset_1=4e-4, zero_offset_2=-3e-4, zero_offset_3=-2e-4, zero_offset_4=3e-4,
+                 hole_friction=0.03)
+    plan = K.default_plan(model, 12, pretension_n=23.5, lift_min_m=0.03, lift_max_m=0.07)
+    samples = _samples(model, plan, truth)
+    home = model.home
+    L = solve_statics(model, home).lengths_m
+    t_h = [23.5] * 4
+    ea = [truth[f"axial_rigidity_{i + 1}"] for i in range(4)]
+    anchor = {"pose": list(home), "tensions_n": t_h,
+              "rest_m": [L[i] / (1.0 + t_h[i] / ea[i]) - truth[f"zero_offset_{i + 1}"] for i in range(4)]}
+    assert np.allclose(K.anchor_misfit_m(model, truth, anchor), 0.0, atol=1e-12)
+    res = K.fit(model, samples, specs=specs, anchor=anchor)
+    tied = {p.name: p for p in res.parameters}
+    # the offsets follow E*A through the known pose: the fitted joint meets the anchor exactly
+    assert np.allclose(K.anchor_misfit_m(model, res.values, anchor), 0.0, atol=1e-9)
+    for p in tied.values():
+        assert not p.fixed, p
+        assert abs(p.value - truth[p.name]) <= 3.0 * p.sigma, p
+    assert all(K.ANCHORED == tied[f"zero_offset_{i}"].reason for i in range(1, 5))

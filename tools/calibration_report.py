@@ -111,7 +111,8 @@ def _errors(rows, key: str) -> dict:
             "worst_n": float(np.abs(d).max()), "rms_n": float(np.sqrt((d ** 2).mean()))}
 
 
-def session(cfg, truth: str, sweeps, poses, *, calibrate_poses: int | None = None, log=print) -> dict:
+def session(cfg, truth: str, sweeps, poses, *, calibrate_poses: int | None = None, log=print,
+            fixture: bool = True) -> dict:
     """One controller on the plant ``truth``: pretension, sweeps, random poses, the 5 deg roll
     (and, with ``calibrate_poses``, the calibration at the end)."""
     from calib_rig import InProcessPort
@@ -119,6 +120,13 @@ def session(cfg, truth: str, sweeps, poses, *, calibrate_poses: int | None = Non
     out: dict = {}
     # a loaded host answers SDOs late: a generous boot timeout (the start-up is not under test)
     with sim_controller(cfg, truth_file=truth, boot_timeout_s=15.0) as (ctl, sim, _master, c):
+        if fixture:
+            # the simulated joint starts at the home pose: fixture homing (the integrator's path;
+            # its truth file moves the drives' zero)
+            res = wait(ctl, ctl.submit(C.Home(fixture=True)), 20000)
+            if not res.ok:
+                raise RuntimeError(f"fixture homing failed: {res.error}")
+            out["homed_at_plant_pose"] = list(sim.plant.pose)
         res = wait(ctl, ctl.submit(C.Pretension()), 400000)
         if not res.ok:
             raise RuntimeError(f"pretension failed: {res.error}")
@@ -223,6 +231,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--sweep-points", type=int, default=SWEEP_POINTS)
     ap.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    ap.add_argument("--no-fixture", action="store_true",
+                    help="do not home by fixture first (the drives' zero as configured: the calibration then "
+                         "has no known pose to tie the zero offsets to)")
     ap.add_argument("--plot", metavar="PNG", help="plot the sweeps' relative error before/after")
     ap.add_argument("--save", metavar="JSON", help="write the first session and the calibration report here")
     a = ap.parse_args(argv)
@@ -249,14 +260,15 @@ def main(argv=None) -> int:
     sweeps = sweep_poses(a.sweep_points)
     poses = random_poses(cfg, a.random_poses, a.seed)
     log("before calibration ...")
-    before = session(cfg_before, a.truth, sweeps, poses, calibrate_poses=a.poses or DEFAULT_POSES, log=log)
+    before = session(cfg_before, a.truth, sweeps, poses, calibrate_poses=a.poses or DEFAULT_POSES, log=log,
+                     fixture=not a.no_fixture)
     rep = before.pop("calibration")
     if a.save:
         Path(a.save).write_text(json.dumps({"before": before, "calibration": rep}, default=float))
     doc = calibration_document(cfg, rep, [], {"poses": rep["poses"]["count"]})
     cal_cfg = apply_calibration(cfg, doc, "calibration_report")
     log("after calibration ...")
-    after = session(cal_cfg, a.truth, sweeps, poses, log=log)
+    after = session(cal_cfg, a.truth, sweeps, poses, log=log, fixture=not a.no_fixture)
     res = {"truth": a.truth, "random_poses": a.random_poses, "paper": PAPER,
            "before": {**before, "summary": summary(before)}, "after": {**after, "summary": summary(after)},
            "calibration": {k: v for k, v in rep.items() if k not in ("samples", "residual_per_sample_n")}}

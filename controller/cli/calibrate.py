@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from controller.control.calibration import Sample, approach_signs, default_plan, fit, param_specs
+from controller.control.calibration import Sample, anchor_misfit_m, approach_signs, default_plan, fit, param_specs
 from controller.model.kinematics import Pose
 from controller.service.codes import EXIT_OK
 from controller.units import pose_text
@@ -218,6 +218,8 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True, pretensio
             why = port.pretension()
             if why is not None:
                 raise RuntimeError(f"pretension failed: {why}")
+        # the fixture homing's sample (a known pose) when the joint was homed so in this run
+        anchor = (port.status().get("homing") or {}).get("fixture_sample")
         samples, refused = run_excitation(port, plan, log=log)
     finally:
         port.session(False)
@@ -226,8 +228,13 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True, pretensio
         raise RuntimeError(f"only {len(samples)} poses measured ({len(refused)} refused): too few to fit")
     res = fit(model, samples, specs=param_specs(model, per_cable_ea=per_cable_ea),
               pretension_n=cfg.joint.pretension_n,
-              known={"routing_length": (cfg.calibration.routing_length_m, "calibration.routing_length")})
+              known={"routing_length": (cfg.calibration.routing_length_m, "calibration.routing_length")},
+              anchor=anchor)
     summary = res.summary()
+    if anchor:
+        summary["anchor"] = {"method": anchor.get("method"), "pose": anchor["pose"],
+                             "misfit_after_m": anchor_misfit_m(model, res.values, anchor,
+                                                               cfg.joint.pretension_n).tolist()}
     base = _base_offsets(cfg)
     for p in summary["parameters"]:
         if p["name"] in base:

@@ -29,12 +29,15 @@ import numpy as np
 from controller.model.friction import drum_from_span
 from controller.model.friction import wrap_angles as _wrap_angles
 from controller.model.joint import JointModel
-from controller.model.kinematics import Pose
+from controller.model.kinematics import Pose, cable_vectors
 from controller.model.statics import auto_lift, elastic_equilibrium
 
 __all__ = ["Sample", "ParamSpec", "FitParameter", "FitResult", "param_specs", "prior_values",
-           "default_plan", "predict", "fit", "apply_values", "wrap_angles", "approach_signs"]
+           "default_plan", "predict", "fit", "apply_values", "wrap_angles", "approach_signs",
+           "anchor_misfit_m"]
 
+ANCHORED = ("derived from the fixture homing's sample (the joint pinned at a known pose): the span rest "
+            "length there from the fitted E*A and the measured tension; sigma from E*A's")
 CORRELATION_LIMIT = 0.98   # |corr| above this: the two cannot be separated by the poses
 _NO_EQUILIBRIUM_N = 1e3    # predicted tension where the model has no equilibrium (a wall for the fit)
 _TOL = 1e-10              # least_squares x/f/g tolerances (1e-8 gave the same fit to 1e-3 sigma)
@@ -268,7 +271,42 @@ class FitResult:
                 "residual_std_n": self.rms_n}
 
 
-def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0):
+def anchor_misfit_m(model: JointModel, values: dict[str, float], anchor: dict | None,
+                    pretension_n: float = 0.0) -> np.ndarray:
+    """The fixture homing's sample (``anchor``: {"pose", "rest_m", "tensions_n"}, SI; the
+    joint pinned at that pose): the span rest length the model needs there minus the one the
+    drives held (reading + zero offset, the routing's stretch as in :func:`predict`), m. Empty
+    without an anchor."""
+    if not anchor:
+        return np.zeros(0)
+    m = apply_values(model, values)
+    ea = m.axial_rigidity_n
+    lr = values.get("routing_length", 0.0)
+    L = cable_vectors(m.geo, Pose(*anchor["pose"])).lengths
+    out = np.empty(4)
+    for i in range(4):
+        t = max(float(anchor["tensions_n"][i]), 0.0)
+        need = L[i] / (1.0 + t / ea[i])
+        held = (anchor["rest_m"][i] + values.get(f"zero_offset_{i + 1}", 0.0)
+                + lr * (1.0 / (1.0 + pretension_n / ea[i]) - 1.0 / (1.0 + t / ea[i])))
+        out[i] = need - held
+    return out
+
+
+def anchored_offsets(model: JointModel, values: dict[str, float], anchor: dict,
+                     pretension_n: float = 0.0) -> dict[str, float]:
+    """``values`` with the zero offsets that make :func:`anchor_misfit_m` zero (derived from
+    the fixture sample, the E*A and the routing of ``values``)."""
+    v = dict(values)
+    for i in range(4):
+        v[f"zero_offset_{i + 1}"] = 0.0
+    mis = anchor_misfit_m(model, v, anchor, pretension_n)
+    for i in range(4):
+        v[f"zero_offset_{i + 1}"] = float(mis[i])
+    return v
+
+
+def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0, anchor=None):
     from scipy.optimize import least_squares
 
     names = [specs[k].name for k in free]
@@ -279,29 +317,33 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0):
     def values_of(x):
         v = dict(fixed_vals)
         v.update({n: float(b + xi * sc) for n, b, xi, sc in zip(names, base, x, scale)})
-        return v
+        return anchored_offsets(model, v, anchor, pretension_n) if anchor else v
 
     cache: dict = {}
+
+    def residuals(v, g):
+        return (meas - predict(model, v, samples, g, pretension_n=pretension_n)).ravel()
 
     def fun(x):
         key = x.tobytes()
         if key not in cache:
             cache.clear()
-            cache[key] = (meas - predict(model, values_of(x), samples, guesses, pretension_n=pretension_n)).ravel()
+            cache[key] = residuals(values_of(x), guesses)
         return cache[key]
 
     bound = np.array([specs[k].plausible / specs[k].scale for k in free])
     # tension biases and the drive friction enter the prediction linearly, outside the
     # equilibrium: their Jacobian columns are exact constants; the others by forward differences
     n_s = len(samples)
-    lin = np.zeros((n_s * 4, len(free)))
+    n_a = 0
+    lin = np.zeros((n_s * 4 + n_a, len(free)))
     moving = np.array([[s.signs[i] if s.moving else 0 for i in range(4)] for s in samples], dtype=float).ravel()
     structural = []
     for a, n in enumerate(names):
         if n.startswith("tension_bias_"):
-            lin[int(n[-1]) - 1::4, a] = -scale[a]
+            lin[int(n[-1]) - 1:n_s * 4:4, a] = -scale[a]
         elif n == "drive_friction":
-            lin[:, a] = -scale[a] * moving
+            lin[:n_s * 4, a] = -scale[a] * moving
         else:
             structural.append(a)
 
@@ -314,8 +356,7 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0):
                 h = -h
             xa = x.copy()
             xa[a] += h
-            J[:, a] = (meas.ravel() - predict(model, values_of(xa), samples, guesses,
-                                              pretension_n=pretension_n).ravel() - f0) / h
+            J[:, a] = (residuals(values_of(xa), guesses) - f0) / h
         return J
 
     x0 = np.clip(x0, -0.999 * bound, 0.999 * bound)
@@ -326,11 +367,15 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0):
 
 def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSpec] | None = None,
         hold: dict[str, str] | None = None, correlation_limit: float = CORRELATION_LIMIT,
-        pretension_n: float = 0.0, known: dict[str, tuple[float, str]] | None = None) -> FitResult:
+        pretension_n: float = 0.0, known: dict[str, tuple[float, str]] | None = None,
+        anchor: dict | None = None) -> FitResult:
     """Fit the parameters of ``specs`` (default: all of :func:`param_specs`) to ``samples``.
     ``hold``: names held at their prior from the start, with the reason. ``known``: measured
-    inputs, name -> (value SI, where it comes from), held at that value. Parameters the data
-    cannot separate are held too (the lower priority of a correlated pair), one at a time."""
+    inputs, name -> (value SI, where it comes from), held at that value. ``anchor``: the fixture
+    homing's sample (:func:`anchor_misfit_m`): with it the zero offsets are tied to a known pose
+    (a yaw-like pattern of them barely changes any tension: the platform turns instead).
+    Parameters the data cannot separate are held too (the lower priority of a correlated pair),
+    one at a time."""
     specs = tuple(specs) if specs is not None else param_specs(model)
     prior = prior_values(model, specs)
     held: dict[str, str] = dict(hold or {})
@@ -340,6 +385,10 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
             held[name] = f"a measured input ({source})"
     meas = np.array([s.tensions_n for s in samples], dtype=float)
     before = meas - predict(model, prior, samples, pretension_n=pretension_n)
+    if anchor:
+        for i in range(4):
+            held[f"zero_offset_{i + 1}"] = ANCHORED
+        prior = anchored_offsets(model, prior, anchor, pretension_n)
     if not any(s.signs[i] for s in samples for i in range(4)) and "hole_friction" not in held:
         held["hole_friction"] = "no sample was approached from a known side"
     if not any(s.moving for s in samples):
@@ -358,7 +407,7 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
         # warm start from the previous round's solution (a round only holds one more parameter)
         x0 = np.array([(last.get(specs[k].name, prior[specs[k].name]) - prior[specs[k].name]) / specs[k].scale
                        for k in free])
-        r, vals, scale = _solve(model, specs, free, prior, samples, meas, x0, pretension_n)
+        r, vals, scale = _solve(model, specs, free, prior, samples, meas, x0, pretension_n, anchor)
         last = vals
         J = r.jac
         dof = max(1, n_res - len(free))
@@ -404,9 +453,19 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
             continue
         after = meas - predict(model, vals, samples, pretension_n=pretension_n)
         break
+    if anchor:
+        # d offset / d E*A at the anchor (the offsets follow E*A exactly): sigma propagated
+        for i in range(4):
+            n, e = f"zero_offset_{i + 1}", f"axial_rigidity_{i + 1}"
+            if e in sig:
+                h = 1e-3 * vals[e]
+                d = anchored_offsets(model, {**vals, e: vals[e] + h}, anchor, pretension_n)[n] - vals[n]
+                sig[n] = abs(d / h) * sig[e]
+    derived = {n for n, why in held.items() if why == ANCHORED}
     params = tuple(FitParameter(s.name, float(vals[s.name]), s.unit,
-                                math.nan if s.name in held else sig.get(s.name, math.nan),
-                                s.name in held, float(prior[s.name]), held.get(s.name, ""))
+                                math.nan if s.name in held and s.name not in derived else sig.get(s.name, math.nan),
+                                s.name in held and s.name not in derived, float(prior[s.name]),
+                                held.get(s.name, ""))
                    for s in specs)
     return FitResult(params, {"names": corr_names, "matrix": np.round(corr, 4).tolist()},
                      before, after, math.sqrt(s2), tuple(held.items()))

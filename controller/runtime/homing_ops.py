@@ -155,10 +155,14 @@ class HomingOps:
         d = {"homed": self.homed, "how": self.homed_how, "running": self._homing is not None}
         if self._homing is not None:
             d["progress"] = self._homing.progress(self._now)
+        sample = getattr(self, "_fixture_sample", None)
+        if sample is not None and self.homed:
+            d["fixture_sample"] = dict(sample)
         return d
 
     def _store_homing(self, method: str, zero, counts) -> str:
         """Apply the new zero, keep it in the homing file; '' or why the file was not written."""
+        self._fixture_sample = None
         self._apply_zero(zero)
         fb = self._feedback()
         path = self._homing_setup.path
@@ -195,6 +199,10 @@ class HomingOps:
             zero = fixture_zero(counts, self._counts_per_m, rest)
             method = "fixture-unloaded" if cmd.unloaded else "fixture-loaded"
             err = self._store_homing(method, zero, counts)
+            # a measurement at a known pose (the fixture's): cdpsctl calibrate ties the zero
+            # offsets to it (the one pose information the tensions cannot give)
+            self._fixture_sample = {"pose": list(self.model.home), "rest_m": list(rest),
+                                    "tensions_n": [float(t) for t in self._meas.tensions_n], "method": method}
             self._event("homed", method)
             log.info("homed by fixture (%s): zero lengths %s m", method, [f"{z:.6f}" for z in zero])
             return reply.resolve(C.Result(True, "", {"method": method, "zero_lengths_m": list(zero),

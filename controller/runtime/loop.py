@@ -82,7 +82,7 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
         self.bounds = output_bounds(cfg, self.model, self.period_s)
         self.plaus = PlausibilityChecks(cfg, self.model, self.names, self.node_ids, self.scales, self.period_s)
         # hole friction (calibrated; 0 without a calibration): the drum readings -> span tensions
-        # for the pretension and the plausibility (controller.model.friction)
+        # for the plausibility check (controller.model.friction)
         self.hole_mu = float(((cfg.calibration.applied or {}).get("parameters") or {}).get("hole_friction", 0.0))
         self.approach = ApproachSigns()
         self._span_n = [math.nan] * 4
