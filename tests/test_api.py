@@ -205,7 +205,7 @@ def test_every_field_of_every_command_has_a_checked_type():
             args = {"roll_rad": 0.01} if cmd == "move" else {}
             for k, other in spec.fields.items():  # fill other required fields validly
                 if other.required and k != fname:
-                    args[k] = {"number": 1.0, "integer": 1, "string": "x", "path": "/tmp/x",
+                    args[k] = {"number": 1.0, "integer": 1, "bool": True, "string": "x", "path": "/tmp/x",
                                "token": "record-1-1.csv",
                                "enum": (other.choices or ("a",))[0]}[other.kind]
             args[fname] = wrong

@@ -75,7 +75,8 @@ class ControllerDispatcher:
         reset_s = max(power_s, 4 * cfg.drives.boot_timeout_s + 10.0)
         self._deadline_s = {"enable": power_s, "disable": power_s, "reset": reset_s,
                             "pretension": cfg.interlocks.pretension_timeout_s + power_s + 5.0,
-                            "move": 10.0, "stop": 5.0, "record": 30.0, "home": cfg.homing.timeout_s + power_s + 5.0}
+                            "move": 10.0, "stop": 5.0, "record": 30.0, "home": cfg.homing.timeout_s + power_s + 5.0,
+                            "calibration": 5.0}
         missing = set(C.COMMANDS) ^ set(self._deadline_s)
         if missing:  # pragma: no cover - the command table and this one are kept in step
             raise RuntimeError(f"dispatcher deadlines and commands.COMMANDS differ: {sorted(missing)}")
