@@ -210,6 +210,7 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True, pretensio
     from controller.config import model_from_joint
     t0 = time.monotonic()
     model = model_from_joint(cfg.joint)
+    t_pre = 0.0
     port.session(True)
     try:
         if pretension:
@@ -218,6 +219,7 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True, pretensio
             why = port.pretension()
             if why is not None:
                 raise RuntimeError(f"pretension failed: {why}")
+        t_pre, t0 = time.monotonic() - t0, time.monotonic()   # the excitation's time excludes the pretension
         # the fixture homing's sample (a known pose) when the joint was homed so in this run
         anchor = (port.status().get("homing") or {}).get("fixture_sample")
         samples, refused = run_excitation(port, plan, log=log)
@@ -242,7 +244,7 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True, pretensio
             p["prior"] += base[p["name"]]
     summary.update(poses={"count": len(plan), "measured": len(plan) - len(refused),
                           "samples": len(samples), "refused": refused},
-                   runtime_s={"excitation": t1 - t0, "fit": time.monotonic() - t1})
+                   runtime_s={"pretension": t_pre, "excitation": t1 - t0, "fit": time.monotonic() - t1})
     summary["samples"] = [s.to_dict() for s in samples]
     return summary
 
