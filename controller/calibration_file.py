@@ -168,7 +168,7 @@ def apply_calibration(cfg: Config, doc: dict, source: str = "") -> Config:
     nodes = tuple(replace(d, zero_length_m=d.zero_length_m + vals.get(f"zero_offset_{i + 1}", 0.0),
                           tension_bias_n=vals.get(f"tension_bias_{i + 1}", 0.0))
                   for i, d in enumerate(cfg.drives.nodes))
-    applied = {"file": source, "date": doc.get("date"),
+    applied = {"file": source, "date": doc.get("date"), "home_lift_configured_m": j.home_lift_m,
                "parameters": {n: v for n, v in vals.items()},
                "residual_after_n": doc.get("residual_after_n")}
     return replace(cfg, joint=joint, drives=replace(cfg.drives, nodes=nodes),  # type: ignore[arg-type]

@@ -16,7 +16,7 @@ from controller.calibration_file import apply_calibration, calibration_document,
 from controller.config import ConfigError, load_config, model_from_joint
 from controller.control import calibration as K
 from controller.model.joint import rest_length_m
-from controller.model.kinematics import Pose
+from controller.model.kinematics import Pose, jacobian
 from controller.model.statics import solve_statics
 
 
@@ -168,9 +168,17 @@ def test_the_fixture_anchor_ties_the_zero_offsets_to_the_known_pose(model):
     assert np.allclose(K.anchor_misfit_m(model, truth, anchor), 0.0, atol=1e-12)
     res = K.fit(model, samples, specs=specs, anchor=anchor)
     tied = {p.name: p for p in res.parameters}
-    # the offsets follow E*A through the known pose: the fitted joint meets the anchor exactly
-    assert np.allclose(K.anchor_misfit_m(model, res.values, anchor), 0.0, atol=1e-9)
+    # the yaw-like combination of the offsets meets the known pose exactly (the others are fitted)
+    w = [row[2] for row in jacobian(model.geo, home)]
+    assert abs(sum(a * b for a, b in zip(w, K.anchor_misfit_m(model, res.values, anchor)))) < 1e-10
     for p in tied.values():
         assert not p.fixed, p
         assert abs(p.value - truth[p.name]) <= 3.0 * p.sigma, p
-    assert all(K.ANCHORED == tied[f"zero_offset_{i}"].reason for i in range(1, 5))
+    assert tied["zero_offset_4"].reason == K.ANCHORED
+    # without the anchor that combination is loose: the fitted joint would stand turned at home
+    # (its yaw error there: the misfit along dL/dyaw), by 0.05 deg with this data
+    loose = K.fit(model, samples, specs=specs)
+    ww = sum(a * a for a in w)
+    yaw_err = [abs(sum(a * b for a, b in zip(w, K.anchor_misfit_m(model, r.values, anchor)))) / ww
+               for r in (loose, res)]
+    assert yaw_err[0] > math.radians(0.02) > 1e3 * yaw_err[1], yaw_err

@@ -305,3 +305,18 @@ def test_deadline_miss_limit_zero_counts_without_faulting():
     assert check_measured(meas(consecutive_misses=10**6), LIM, deadline_miss_limit=0, **kw) is None
     out = check_measured(meas(consecutive_misses=1), LIM, deadline_miss_limit=1, **kw)
     assert out is not None and [v.code for v in out] == ["deadline_misses"]
+
+
+def test_pretension_leaves_the_yaw_like_pattern_alone():
+    # drum readings +-1.3 N in the pattern + - - + (hole friction / reading bias at home: the
+    # platform would turn instead of the tensions changing): no trim along it, and done
+    from controller.control.interlocks import pretension_compliance
+    C, P = pretension_compliance(M, HOME)
+    yaw = [23.5 + 1.3 * s for s in (1, -1, -1, 1)]
+    assert pstep(yaw).done is False                               # judged as it is read, it would chase it
+    d = pstep(yaw, compliance_m_per_n=C, correctable=P)
+    assert d.done and max(abs(x) for x in d.trims_m) == 0.0
+    # a tilt-like error is still corrected, as with the full compliance
+    tilt = [25.0, 23.5, 23.5, 22.0]
+    d_full, d_soft = pstep(tilt), pstep(tilt, compliance_m_per_n=C, correctable=P)
+    assert not d_soft.done and d_soft.trims_m == pytest.approx(d_full.trims_m, rel=0.05, abs=2e-6)

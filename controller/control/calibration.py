@@ -29,16 +29,18 @@ import numpy as np
 from controller.model.friction import drum_from_span
 from controller.model.friction import wrap_angles as _wrap_angles
 from controller.model.joint import JointModel
-from controller.model.kinematics import Pose, cable_vectors
+from controller.model.kinematics import Pose, cable_vectors, jacobian
 from controller.model.statics import auto_lift, elastic_equilibrium
 
 __all__ = ["Sample", "ParamSpec", "FitParameter", "FitResult", "param_specs", "prior_values",
            "default_plan", "predict", "fit", "apply_values", "wrap_angles", "approach_signs",
            "anchor_misfit_m"]
 
-ANCHORED = ("derived from the fixture homing's sample (the joint pinned at a known pose): the span rest "
-            "length there from the fitted E*A and the measured tension; sigma from E*A's")
-CORRELATION_LIMIT = 0.98   # |corr| above this: the two cannot be separated by the poses
+ANCHORED = ("derived from the fixture homing's sample (the joint pinned at a known pose): the yaw-like "
+            "combination of the four offsets, which no tension shows (the platform turns), is the one the "
+            "span rest lengths there need (fitted E*A, measured tensions); sigma propagated")
+CORRELATION_LIMIT = 0.99   # |corr| above this: the two cannot be separated by the poses (at 0.98 the centre
+                           # of mass was held at -0.981 with the mass, which then took 8 sigma to make up for it)
 _NO_EQUILIBRIUM_N = 1e3    # predicted tension where the model has no equilibrium (a wall for the fit)
 _TOL = 1e-10              # least_squares x/f/g tolerances (1e-8 gave the same fit to 1e-3 sigma)
 _DIFF_STEP = 1e-5         # forward-difference step of the Jacobian (scaled units)
@@ -295,14 +297,18 @@ def anchor_misfit_m(model: JointModel, values: dict[str, float], anchor: dict | 
 
 def anchored_offsets(model: JointModel, values: dict[str, float], anchor: dict,
                      pretension_n: float = 0.0) -> dict[str, float]:
-    """``values`` with the zero offsets that make :func:`anchor_misfit_m` zero (derived from
-    the fixture sample, the E*A and the routing of ``values``)."""
+    """``values`` with zero_offset_4 such that the yaw-like combination of the offsets,
+    sum_i (dL_i/dyaw) o_i at the anchor's pose, is the one the fixture sample needs (the
+    combination the tensions cannot see: the platform turns instead; the other three are fitted).
+    From the fixture sample, the E*A and the routing of ``values``."""
     v = dict(values)
+    bare = dict(v)
     for i in range(4):
-        v[f"zero_offset_{i + 1}"] = 0.0
-    mis = anchor_misfit_m(model, v, anchor, pretension_n)
-    for i in range(4):
-        v[f"zero_offset_{i + 1}"] = float(mis[i])
+        bare[f"zero_offset_{i + 1}"] = 0.0
+    need = anchor_misfit_m(model, bare, anchor, pretension_n)       # the offsets meeting the anchor
+    w = [row[2] for row in jacobian(model.geo, Pose(*anchor["pose"]))]
+    have = sum(w[i] * v.get(f"zero_offset_{i + 1}", 0.0) for i in range(3))
+    v["zero_offset_4"] = float((sum(w[i] * need[i] for i in range(4)) - have) / w[3])
     return v
 
 
@@ -362,7 +368,7 @@ def _solve(model, specs, free, fixed_vals, samples, meas, x0, pretension_n=0.0, 
     x0 = np.clip(x0, -0.999 * bound, 0.999 * bound)
     r = least_squares(fun, x0, jac=jac, method="trf", bounds=(-bound, bound), x_scale=1.0,
                       xtol=_TOL, ftol=_TOL, gtol=_TOL, max_nfev=100 * (len(free) + 1))
-    return r, values_of(r.x), scale
+    return r, values_of(r.x), scale, values_of
 
 
 def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSpec] | None = None,
@@ -386,8 +392,7 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
     meas = np.array([s.tensions_n for s in samples], dtype=float)
     before = meas - predict(model, prior, samples, pretension_n=pretension_n)
     if anchor:
-        for i in range(4):
-            held[f"zero_offset_{i + 1}"] = ANCHORED
+        held["zero_offset_4"] = ANCHORED
         prior = anchored_offsets(model, prior, anchor, pretension_n)
     if not any(s.signs[i] for s in samples for i in range(4)) and "hole_friction" not in held:
         held["hole_friction"] = "no sample was approached from a known side"
@@ -407,7 +412,7 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
         # warm start from the previous round's solution (a round only holds one more parameter)
         x0 = np.array([(last.get(specs[k].name, prior[specs[k].name]) - prior[specs[k].name]) / specs[k].scale
                        for k in free])
-        r, vals, scale = _solve(model, specs, free, prior, samples, meas, x0, pretension_n, anchor)
+        r, vals, scale, values_of = _solve(model, specs, free, prior, samples, meas, x0, pretension_n, anchor)
         last = vals
         J = r.jac
         dof = max(1, n_res - len(free))
@@ -453,14 +458,16 @@ def fit(model: JointModel, samples: Sequence[Sample], *, specs: Sequence[ParamSp
             continue
         after = meas - predict(model, vals, samples, pretension_n=pretension_n)
         break
-    if anchor:
-        # d offset / d E*A at the anchor (the offsets follow E*A exactly): sigma propagated
-        for i in range(4):
-            n, e = f"zero_offset_{i + 1}", f"axial_rigidity_{i + 1}"
-            if e in sig:
-                h = 1e-3 * vals[e]
-                d = anchored_offsets(model, {**vals, e: vals[e] + h}, anchor, pretension_n)[n] - vals[n]
-                sig[n] = abs(d / h) * sig[e]
+    if anchor and free and "zero_offset_4" in held and sig:
+        # the derived offset's sigma: its gradient in the fitted parameters through the covariance
+        x = r.x
+        f0 = values_of(x)["zero_offset_4"]
+        g = np.zeros(len(free))
+        for a in range(len(free)):
+            xa = x.copy()
+            xa[a] += 1e-4
+            g[a] = (values_of(xa)["zero_offset_4"] - f0) / 1e-4
+        sig["zero_offset_4"] = float(math.sqrt(max(g @ cov @ g, 0.0)))
     derived = {n for n, why in held.items() if why == ANCHORED}
     params = tuple(FitParameter(s.name, float(vals[s.name]), s.unit,
                                 math.nan if s.name in held and s.name not in derived else sig.get(s.name, math.nan),

@@ -36,7 +36,8 @@ from controller.model.statics import (
 
 __all__ = ["Violation", "workspace_violation", "check_sample", "check_move", "check_planned_move", "auto_lift_target",
            "MeasuredInput", "check_measured", "OutputBounds", "output_bounds", "check_output",
-           "PretensionDecision", "pretension_step", "rest_length_compliance", "geometric_lengths", "rest_lengths",
+           "PretensionDecision", "pretension_step", "pretension_compliance", "SOFT_MODE_RATIO",
+           "rest_length_compliance", "geometric_lengths", "rest_lengths",
            "estimate_pose", "stability_violation", "at_move_time"]
 
 _AXES = ("roll", "pitch", "yaw", "lift")
@@ -464,11 +465,31 @@ def rest_length_compliance(model: JointModel, pose: Pose, *, h_m: float = 1e-6):
     return tuple(tuple(float(x) for x in row) for row in np.linalg.inv(S))
 
 
+SOFT_MODE_RATIO = 0.25
+"""A rest-length pattern whose tension stiffness is below this share of the stiffest one is left
+alone by the pretension: at home that is the yaw-like pattern (+ - - + on cables 1..4, ~7x
+softer), which the platform absorbs by turning; a drum-reading difference along it is hole
+friction or reading bias, and "correcting" it turned the platform by most of a degree."""
+
+
+def pretension_compliance(model: JointModel, pose: Pose, soft_ratio: float = SOFT_MODE_RATIO):
+    """(C, P): the rest-length compliance at ``pose`` without its soft modes (m/N, 4x4 rows), and
+    the projector P onto the tension patterns C corrects (the pretension judges P (T - target))."""
+    import numpy as np
+
+    S = np.linalg.inv(np.array(rest_length_compliance(model, pose)))
+    U, sv, Vt = np.linalg.svd(S)
+    keep = sv >= soft_ratio * sv.max()
+    C = (Vt.T[:, keep] / sv[keep]) @ U[:, keep].T
+    P = U[:, keep] @ U[:, keep].T
+    return (tuple(tuple(float(x) for x in row) for row in C), tuple(tuple(float(x) for x in row) for row in P))
+
+
 def pretension_step(tensions_n: Sequence[float], target_n: float, tol_n: float,
                     trims_m: Sequence[float], lift_m: float, *, compliance_m_per_n,
                     dlength_dlift: Sequence[float], max_trim_m: float, lift_min_m: float,
                     lift_max_m: float, elapsed_s: float, timeout_s: float,
-                    names: Sequence[str], gain: float = 0.7) -> PretensionDecision:
+                    names: Sequence[str], gain: float = 0.7, correctable=None) -> PretensionDecision:
     """One iteration of the pretension procedure at home.
 
     The rest lengths are corrected by gain * C (target - T) (C: ``rest_length_compliance``);
@@ -476,6 +497,9 @@ def pretension_step(tensions_n: Sequence[float], target_n: float, tol_n: float,
     per-cable trims. Fails naming the cable when a trim would exceed ``max_trim_m``, the lift
     would leave its range, or the time is up."""
     errs = [tensions_n[i] - target_n for i in range(4)]
+    if correctable is not None:   # the part the trims and the lift can correct (pretension_compliance)
+        Pm = correctable
+        errs = [sum(Pm[i][k] * errs[k] for k in range(4)) for i in range(4)]
     worst = max(range(4), key=lambda i: abs(errs[i]))
     if all(abs(e) <= tol_n for e in errs):
         return PretensionDecision(True, None, tuple(trims_m), lift_m)

@@ -34,6 +34,7 @@ class PretensionParams:
     compliance_m_per_n: tuple
     dlength_dlift: tuple
     names: tuple
+    correctable: tuple | None = None   # projector onto the correctable tension patterns (4x4)
 
 
 class PlanApproach(NamedTuple):
@@ -111,7 +112,8 @@ class PretensionProcedure:
         d = pretension_step(tensions_n, p.target_n, p.tolerance_n, trims_m, self.lift_m,
                             compliance_m_per_n=p.compliance_m_per_n, dlength_dlift=p.dlength_dlift,
                             max_trim_m=p.max_trim_m, lift_min_m=p.lift_min_m, lift_max_m=p.lift_max_m,
-                            elapsed_s=now_s - self.started_s, timeout_s=p.timeout_s, names=p.names)
+                            elapsed_s=now_s - self.started_s, timeout_s=p.timeout_s, names=p.names,
+                            correctable=p.correctable)
         if d.done:
             return Finished(f"pretension within {p.tolerance_n:g} N after {self.iterations} measurement(s)",
                             {"tensions_n": [float(x) for x in tensions_n],

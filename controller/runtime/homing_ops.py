@@ -27,7 +27,7 @@ from controller.homing_file import (
     write_homing,
 )
 from controller.model.joint import rest_length_m
-from controller.model.kinematics import cable_vectors
+from controller.model.kinematics import Pose, cable_vectors
 from controller.model.statics import solve_statics
 
 __all__ = ["HomingSetup", "HomingOps", "NOT_HOMED_HINT"]
@@ -63,6 +63,13 @@ class HomingOps:
         res = solve_statics(m, home)
         self._home_unloaded = tuple(cable_vectors(m.geo, home).lengths)
         self._home_loaded = tuple(rest_length_m(res.lengths_m[i], res.tensions_n[i], self.ea[i]) for i in range(4))
+        # the fixture pins the configured home pose; a calibration moves joint.home_lift (the lift
+        # where its joint carries the pretension), not the fixture
+        lift = ((self.cfg.calibration.applied or {}).get("home_lift_configured_m") or home.lift_m)
+        self._fixture_home = Pose(0.0, 0.0, 0.0, lift)
+        fx = solve_statics(m, self._fixture_home)
+        self._fixture_unloaded = tuple(cable_vectors(m.geo, self._fixture_home).lengths)
+        self._fixture_loaded = tuple(rest_length_m(fx.lengths_m[i], fx.tensions_n[i], self.ea[i]) for i in range(4))
         self._counts_per_m = tuple(s.counts_per_m for s in self.scales)
         h = self.cfg.homing
         self._homing_params = HomingParams(
@@ -195,13 +202,13 @@ class HomingOps:
             return reply.resolve(C.refused(why))
         counts = [f.position_counts for f in self._feedback()]
         if cmd.fixture:
-            rest = self._home_unloaded if cmd.unloaded else self._home_loaded
+            rest = self._fixture_unloaded if cmd.unloaded else self._fixture_loaded
             zero = fixture_zero(counts, self._counts_per_m, rest)
             method = "fixture-unloaded" if cmd.unloaded else "fixture-loaded"
             err = self._store_homing(method, zero, counts)
             # a measurement at a known pose (the fixture's): cdpsctl calibrate ties the zero
             # offsets to it (the one pose information the tensions cannot give)
-            self._fixture_sample = {"pose": list(self.model.home), "rest_m": list(rest),
+            self._fixture_sample = {"pose": list(self._fixture_home), "rest_m": list(rest),
                                     "tensions_n": [float(t) for t in self._meas.tensions_n], "method": method}
             self._event("homed", method)
             log.info("homed by fixture (%s): zero lengths %s m", method, [f"{z:.6f}" for z in zero])

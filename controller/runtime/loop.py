@@ -30,7 +30,7 @@ from typing import Any
 
 from controller.config import Config, drive_scales, model_from_joint
 from controller.control import commands as C
-from controller.control.interlocks import check_measured, check_output, output_bounds, rest_length_compliance
+from controller.control.interlocks import check_measured, check_output, output_bounds, pretension_compliance
 from controller.control.pretension import PretensionParams, PretensionProcedure
 from controller.control.reset import FaultReset
 from controller.control.states import FaultHistory, State, transition
@@ -99,10 +99,11 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
                                  postmortem_keep=cfg.telemetry.postmortem_keep, pause=self._yield_to_loop)
         J = jacobian(self.model.geo, home)
         ist, lim = cfg.interlocks, cfg.limits
+        comp, correctable = pretension_compliance(self.model, home)
         self._pt_params = PretensionParams(
             cfg.joint.pretension_n, ist.pretension_tolerance_n, ist.pretension_settle_s,
             ist.pretension_timeout_s, ist.pretension_max_trim_m, lim.lift_min_m, lim.lift_max_m,
-            rest_length_compliance(self.model, home), tuple(J[i][3] for i in range(4)), self.names)
+            comp, tuple(J[i][3] for i in range(4)), self.names, correctable)
         self._homing_init(homing)
         self._handlers = {C.Stop: self._cmd_stop, C.Disable: self._cmd_disable, C.Enable: self._cmd_enable,
                           C.Pretension: self._cmd_pretension, C.Move: self._cmd_move, C.Reset: self._cmd_reset,
