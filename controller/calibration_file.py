@@ -60,7 +60,10 @@ def calibration_document(cfg: Config, summary: dict, samples: list[dict], plan: 
     return {"format": FORMAT, "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "config": cfg.source, "identity": identity(cfg), "parameters": params,
             "residual_before_n": summary["residual_before_n"], "residual_after_n": summary["residual_after_n"],
-            "plan": plan, "samples": samples}
+            "plan": plan, "samples": samples,
+            **({"fixture": {"pose_si": list(summary["anchor"]["pose"]),
+                            "rest_m": [float(x) for x in summary["anchor"]["fixture_rest_m"]]}}
+               if summary.get("anchor") and summary["anchor"].get("fixture_rest_m") else {})}
 
 
 def write_calibration(path: str | os.PathLike, doc: dict) -> Path:
@@ -168,7 +171,13 @@ def apply_calibration(cfg: Config, doc: dict, source: str = "") -> Config:
     nodes = tuple(replace(d, zero_length_m=d.zero_length_m + vals.get(f"zero_offset_{i + 1}", 0.0),
                           tension_bias_n=vals.get(f"tension_bias_{i + 1}", 0.0))
                   for i, d in enumerate(cfg.drives.nodes))
+    fixture = doc.get("fixture") or {}
+    rest = fixture.get("rest_m")
+    if rest is not None and (not isinstance(rest, list) or len(rest) != 4
+                             or not all(isinstance(x, (int, float)) and 0.0 < x < 100.0 for x in rest)):
+        raise ConfigError("calibration.fixture.rest_m", rest, "4 rest lengths in m, each in (0, 100)")
     applied = {"file": source, "date": doc.get("date"), "home_lift_configured_m": j.home_lift_m,
+               "fixture_rest_m": None if rest is None else [float(x) for x in rest],
                "parameters": {n: v for n, v in vals.items()},
                "residual_after_n": doc.get("residual_after_n")}
     return replace(cfg, joint=joint, drives=replace(cfg.drives, nodes=nodes),  # type: ignore[arg-type]

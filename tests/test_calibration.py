@@ -182,3 +182,20 @@ def test_the_fixture_anchor_ties_the_zero_offsets_to_the_known_pose(model):
     yaw_err = [abs(sum(a * b for a, b in zip(w, K.anchor_misfit_m(model, r.values, anchor)))) / ww
                for r in (loose, res)]
     assert yaw_err[0] > math.radians(0.02) > 1e3 * yaw_err[1], yaw_err
+
+
+def test_the_fixture_rest_lengths_travel_in_the_file_and_are_checked():
+    cfg = load_config()
+    rest = [0.1438, 0.1444, 0.1442, 0.1436]
+    summary = {"parameters": [{"name": "spring_rate", "value": 2200.0, "sigma": 1.0, "fixed": False}],
+               "residual_before_n": {}, "residual_after_n": {},
+               "anchor": {"pose": [0.0, 0.0, 0.0, 0.05], "fixture_rest_m": rest}}
+    doc = calibration_document(cfg, summary, [], {})
+    assert doc["fixture"]["rest_m"] == rest
+    c = apply_calibration(cfg, doc, "x.yaml")
+    assert c.calibration.applied["fixture_rest_m"] == rest
+    assert c.calibration.applied["home_lift_configured_m"] == cfg.joint.home_lift_m
+    assert apply_calibration(cfg, _doc(cfg, spring_rate=2200.0)).calibration.applied["fixture_rest_m"] is None
+    doc["fixture"]["rest_m"] = rest[:3]
+    with pytest.raises(ConfigError, match="calibration.fixture.rest_m"):
+        apply_calibration(cfg, doc, "x.yaml")

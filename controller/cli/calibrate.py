@@ -236,7 +236,12 @@ def calibrate(port, cfg, *, plan, log=None, per_cable_ea: bool = True, pretensio
     if anchor:
         summary["anchor"] = {"method": anchor.get("method"), "pose": anchor["pose"],
                              "misfit_after_m": anchor_misfit_m(model, res.values, anchor,
-                                                               cfg.joint.pretension_n).tolist()}
+                                                               cfg.joint.pretension_n).tolist(),
+                             # the span rest lengths at the fixture as this calibration knows them
+                             # (what the drives read there + the zero offsets): a fixture homing on
+                             # the calibrated joint takes these (controller.runtime.homing_ops)
+                             "fixture_rest_m": [anchor["rest_m"][i] + res.values[f"zero_offset_{i + 1}"]
+                                                for i in range(4)]}
     base = _base_offsets(cfg)
     for p in summary["parameters"]:
         if p["name"] in base:

@@ -70,6 +70,11 @@ class HomingOps:
         fx = solve_statics(m, self._fixture_home)
         self._fixture_unloaded = tuple(cable_vectors(m.geo, self._fixture_home).lengths)
         self._fixture_loaded = tuple(rest_length_m(fx.lengths_m[i], fx.tensions_n[i], self.ea[i]) for i in range(4))
+        # a calibration made after a fixture homing knows the span rest lengths at the fixture
+        # (that homing's readings + the fitted zero offsets): a loaded fixture homing takes them
+        known = (self.cfg.calibration.applied or {}).get("fixture_rest_m")
+        if known is not None:
+            self._fixture_loaded = tuple(float(x) for x in known)
         self._counts_per_m = tuple(s.counts_per_m for s in self.scales)
         h = self.cfg.homing
         self._homing_params = HomingParams(

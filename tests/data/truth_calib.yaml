@@ -1,6 +1,10 @@
 # A joint that differs from config/joint.yaml in everything `cdpsctl calibrate` identifies
 # (tests/test_calibration_sim.py, tools/calibration_report).
 joint:
+  # the pose the simulated joint starts in, where `cdpsctl home --fixture` pins it: the configured
+  # home, given here so that a calibrated configuration (whose home_lift is its pretension lift)
+  # does not move the plant's start
+  home_lift: 50 mm
   spring: {rate: 2.2 N/mm, free_length: 130 mm}   # the belief: 2.0 N/mm, 134.92 mm (solved)
   payload: {mass: 0.25 kg, com_along_shaft: 30 mm}
 cables:
