@@ -1,6 +1,7 @@
 """controller.model.friction: the capstan rule between a drum reading and the span tension, and
 the travel direction that picks its side. Oracle: the capstan equation written out here
-(T_drum = T_span e^(+-mu beta)) and the wrap angle from the hole coordinates of docs/model.md."""
+(T_drum = T_span e^(+-mu beta)) and the wrap angle from the hole coordinates of docs/model.md;
+the plausibility check's band around the statics written out by hand."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import math
 import pytest
 
 from controller.config import load_config, model_from_joint
-from controller.model.friction import ApproachSigns, drum_from_span, span_from_drum, wrap_angles
+from controller.model.friction import drum_from_span, span_from_drum, wrap_angles
 from controller.model.kinematics import Pose
 
 
@@ -30,15 +31,20 @@ def test_wrap_angle_at_home_from_the_hole_coordinates():
     assert wrap_angles(m.geo, Pose(0.0, 0.0, 0.0, d)) == pytest.approx([want] * 4, abs=1e-9)
 
 
-def test_approach_signs_follow_the_travel_beyond_the_step():
-    a = ApproachSigns(step_m=5e-6)
-    a.update([0.1] * 4)
-    assert a.signs == [0, 0, 0, 0]
-    a.update([0.1 - 1e-5, 0.1 + 1e-5, 0.1 + 2e-6, 0.1])   # in, out, inside the step, still
-    assert a.signs == [1, -1, 0, 0]
-    a.update([0.1 - 2e-5, 0.1 + 2e-5, 0.1 + 2e-6, 0.1])   # on the same way: unchanged
-    assert a.signs == [1, -1, 0, 0]
-    a.update([0.1 - 1.7e-5, 0.1 + 1.7e-5, 0.1, 0.1])      # 3 um back: inside the step, kept
-    assert a.signs == [1, -1, 0, 0]
-    a.update([0.1 - 1e-5, 0.1 + 1e-5, 0.1, 0.1])          # 10 um back from the turning point: reversed
-    assert a.signs == [-1, 1, 0, 0]
+def test_the_plausibility_counts_only_what_lies_beyond_the_capstan_band(model):
+    from controller.control.plausibility import TensionPlausibility
+    from controller.model.statics import solve_statics
+    pose = Pose(0.0, 0.0, math.radians(30.0), 0.05)
+    T = solve_statics(model, pose).tensions_n
+    mb = [0.03 * b for b in wrap_angles(model.geo, pose)]
+    chk = TensionPlausibility(model, 0.5, 2.0, window=1, names=("1", "2", "3", "4"))
+    # inside the band (one cable at each edge, two inside): no excess
+    inside = [T[0] * math.exp(mb[0]), T[1] * math.exp(-mb[1]), T[2], T[3] * math.exp(0.5 * mb[3])]
+    chk.step(pose, inside, mu_beta=mb)
+    assert max(abs(x) for x in chk.excess_n) < 1e-9
+    # 1 N beyond the upper edge on cable 1: 1 N; judged without the band it would be more
+    out = [T[0] * math.exp(mb[0]) + 1.0, T[1], T[2], T[3]]
+    chk.step(pose, out, mu_beta=mb)
+    assert chk.excess_n[0] == pytest.approx(1.0, abs=1e-9)
+    chk.step(pose, out)
+    assert chk.excess_n[0] == pytest.approx(T[0] * (math.exp(mb[0]) - 1.0) + 1.0, abs=1e-9)

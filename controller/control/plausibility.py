@@ -20,6 +20,7 @@ import math
 from collections.abc import Sequence
 
 from controller.control.interlocks import Violation
+from controller.model.friction import drum_from_span
 from controller.model.joint import JointModel
 from controller.model.statics import StaticsSolver
 
@@ -105,14 +106,21 @@ class TensionPlausibility:
         self.excess_n = (math.nan,) * 4
 
     def step(self, pose: Sequence[float], tensions_n: Sequence[float],
-             warn_only: bool = False) -> tuple[str, Violation | None]:
+             warn_only: bool = False, mu_beta: Sequence[float] | None = None) -> tuple[str, Violation | None]:
         """One cycle at rest: (the state after it, a warning or fault Violation when it changes).
         ``warn_only`` (a calibration session is open): an excess beyond the fault bound is a
-        warning that names that bound, never a fault."""
+        warning that names that bound, never a fault. ``mu_beta``: hole friction x wrap angle per
+        cable: the excess is what lies beyond the readings' capstan band."""
         s = self.solver
         s.solve(pose)
         for i in range(4):
-            self._sum[i] += tensions_n[i] - s.tensions_n[i]
+            e = tensions_n[i] - s.tensions_n[i]
+            if mu_beta is not None:
+                # at rest a drum reading lies anywhere in the capstan band T e^(+-mu beta) around
+                # the span tension T (controller.model.friction): only what lies beyond it counts
+                e -= min(max(e, drum_from_span(s.tensions_n[i], -1, 1.0, mu_beta[i]) - s.tensions_n[i]),
+                         drum_from_span(s.tensions_n[i], 1, 1.0, mu_beta[i]) - s.tensions_n[i])
+            self._sum[i] += e
         self._n += 1
         if self._n < self.window:
             return self.state, None

@@ -35,7 +35,7 @@ from controller.control.pretension import PretensionParams, PretensionProcedure
 from controller.control.reset import FaultReset
 from controller.control.states import FaultHistory, State, transition
 from controller.control.trajectory import PlanError, Planner
-from controller.model.friction import ApproachSigns, span_from_drum, wrap_angles
+from controller.model.friction import wrap_angles
 from controller.model.joint import rest_length_m
 from controller.model.kinematics import Pose, jacobian
 from controller.model.statics import solve_statics
@@ -81,11 +81,11 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
         self.scales = drive_scales(cfg)
         self.bounds = output_bounds(cfg, self.model, self.period_s)
         self.plaus = PlausibilityChecks(cfg, self.model, self.names, self.node_ids, self.scales, self.period_s)
-        # hole friction (calibrated; 0 without a calibration): the drum readings -> span tensions
-        # for the plausibility check (controller.model.friction)
+        # hole friction (calibrated; 0 without a calibration): at rest a drum reading lies anywhere
+        # in its capstan band around the span tension; the plausibility check judges only what lies
+        # beyond it (controller.model.friction)
         self.hole_mu = float(((cfg.calibration.applied or {}).get("parameters") or {}).get("hole_friction", 0.0))
-        self.approach = ApproachSigns()
-        self._span_n = [math.nan] * 4
+        self._mu_beta = [0.0] * 4
         home = self.model.home
         self.planner = Planner(cfg.trajectory, self.period_s, home)
         self.ring = Ring(max(2, int(round(cfg.telemetry.ring_s * cfg.control.rate_hz))))
@@ -313,19 +313,16 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
         for i in range(4):
             c = self._cmd_rest[i]
             m.commanded_rest_m[i] = c if c == c else m.rest_m[i]
-        self.approach.update(m.commanded_rest_m)
 
-    def span_tensions(self, pose) -> list:
-        """The span tensions (N) behind the drum readings at ``pose`` (the hole-friction rule of
-        controller.model.friction, with the last travel direction of each cable); the readings
-        themselves without a calibrated hole friction or a pose."""
-        m = self._meas
+    def friction_band(self, pose) -> list | None:
+        """mu * beta per cable at ``pose`` (the capstan band of the drum readings around the span
+        tension, controller.model.friction); None without a calibrated hole friction or a pose."""
         if not self.hole_mu or pose is None:
-            return m.tensions_n
+            return None
         beta = wrap_angles(self.model.geo, pose)
         for i in range(4):
-            self._span_n[i] = span_from_drum(m.tensions_n[i], self.approach.signs[i], self.hole_mu, beta[i])
-        return self._span_n
+            self._mu_beta[i] = self.hole_mu * beta[i]
+        return self._mu_beta
 
     def _check_measured(self) -> None:
         if self.state is State.OFF or self.state is State.CONNECTING:
@@ -333,7 +330,7 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
         # the torque sign first: a wrong sign shows as every other symptom too (following error ...)
         ready = self.state is State.READY
         v = self.plaus.step(self._now, self._meas, self.pose_measured, ready,
-                            self.span_tensions(self.pose_measured) if ready else None)
+                            self.friction_band(self.pose_measured) if ready else None)
         if v is not None:
             self._fault_v(v)
         ist = self.cfg.interlocks

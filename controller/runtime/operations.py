@@ -242,10 +242,10 @@ class Operations:
         pt = self._pt
         self._apply_pretension(pt.step(now, faulted=self.state is State.FAULT, following=self._follow,
                                        planner_idle=self.planner.mode == "idle", trims_m=self.trims,
-                                       # the drum readings, not the friction rule's span estimate:
-                                       # its per-cable sign flips with the procedure's own trims, and
-                                       # the yaw-like error pattern that makes (which barely changes any
-                                       # tension: the platform turns) drove the trims to their limit
+                                       # the drum readings: at rest each lies somewhere in its capstan
+                                       # band (controller.model.friction), which the tolerance covers;
+                                       # a span estimate from the last travel direction flipped with the
+                                       # procedure's own trims and drove them along the yaw-like pattern
                                        tensions_n=self._meas.tensions_n))
 
     def _apply_pretension(self, intent) -> None:

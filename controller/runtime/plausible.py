@@ -60,9 +60,9 @@ class PlausibilityChecks:
         self._rest_since = None
 
     def step(self, now_s: float, m: MeasuredInput, pose, at_rest: bool,
-             span_n: Sequence[float] | None = None) -> Violation | None:
+             mu_beta: Sequence[float] | None = None) -> Violation | None:
         """One cycle: the violation to fault on, or None (a warning is logged, not returned).
-        ``span_n``: the span tensions behind the readings (N; default the readings)."""
+        ``mu_beta``: hole friction x wrap angle per cable (the readings' capstan band; none: no band)."""
         if not self.sign.done:
             for i in range(4):
                 self._fresh[i] = m.missed_tpdo[i] == 0
@@ -79,7 +79,7 @@ class PlausibilityChecks:
             return None
         t = self.tensions
         before = t.excess_n
-        state, v = t.step(pose, m.tensions_n if span_n is None else span_n, warn_only=self.calibrating(now_s))
+        state, v = t.step(pose, m.tensions_n, warn_only=self.calibrating(now_s), mu_beta=mu_beta)
         if t.excess_n is not before:          # a window was completed: its mean residual
             self.drift.update(self._window_s, t.excess_n, True)
             rec = self.drift.verdict()["recalibrate"]

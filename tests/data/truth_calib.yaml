@@ -5,6 +5,7 @@ joint:
   # home, given here so that a calibrated configuration (whose home_lift is its pretension lift)
   # does not move the plant's start
   home_lift: 50 mm
+  platform: {mass: 0.5 kg}            # as configured; given so that a calibrated configuration does not change it
   spring: {rate: 2.2 N/mm, free_length: 130 mm}   # the belief: 2.0 N/mm, 134.92 mm (solved)
   payload: {mass: 0.25 kg, com_along_shaft: 30 mm}
 cables:
@@ -17,7 +18,9 @@ drives:
     - {cable: "1", zero_length: 145.048 mm}   # the belief: 144.748 mm (home) on every drive
     - {cable: "2", zero_length: 144.548 mm}
     - {cable: "3", zero_length: 144.898 mm}
+    - {cable: "4", zero_length: 144.748 mm}   # as believed (given, as the others: independent of a calibration)
 plant:
+  platform: {com_along_shaft: 0 mm}   # at o, as configured
   cables:
     - {name: "1", routing_length: 10 mm, hole_friction: 0.03}
     - {name: "2", routing_length: 10 mm, hole_friction: 0.03}
