@@ -33,7 +33,8 @@ from controller.units import pose_text
 __all__ = ["register", "run_excitation", "settle", "ClientPort", "read_plan", "calibrate"]
 
 SETTLE_RATE_N_S = 1.0   # at rest: every tension changes by less than this (the servo settles in ~0.5-1 s)
-SETTLE_TIMEOUT_S = 1.5
+SETTLE_TIMEOUT_S = 0.8  # the sweeps are sampled past SKIP_M into their cruise, where the capstan is on its
+                        # bound whatever the start: a longer wait bought nothing but time (24 waits a run)
 SWEEP_SPEED = 0.25      # of the lift velocity limit: slow enough to be quasi-static, fast enough
                         # that the motors run beyond their friction's linear zone
 WINDOWS = 4             # averaged samples per sweep
