@@ -33,8 +33,18 @@ from .busload import BusLoadError, check_cycle_rate
 from .canlink import LinkMonitor
 from .emcy import decode_emcy
 from .heartbeat import ProducerClock, heartbeat_late
-from .master_startup import _K_EMCY, _K_HB, _K_TPDO, MasterStartup
-from .pdo import NMT, NMT_STATE_NAMES, SetpointError, emcy_cob_id, heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id
+from .master_jobs import MasterJobs
+from .master_startup import _K_EMCY, _K_HB, _K_SDO, _K_TPDO, MasterStartup
+from .pdo import (
+    NMT,
+    NMT_STATE_NAMES,
+    SetpointError,
+    emcy_cob_id,
+    heartbeat_cob_id,
+    rpdo_cob_id,
+    sdo_tx_cob_id,
+    tpdo_cob_id,
+)
 from .pdo_layout import DEFAULT_RPDO, DEFAULT_TPDO, drive_limits, rpdo_packer, tpdo_unpacker
 from .settings import MasterSettings
 from .startup import NodeResult, plans_for
@@ -50,7 +60,7 @@ def _msg(cob_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=cob_id, data=bytearray(data), is_extended_id=False, check=True)
 
 
-class Cia402Master(MasterStartup, DriveSet):
+class Cia402Master(MasterStartup, MasterJobs, DriveSet):
     """The CiA 402 master of docs/drives.md for the drives of `settings` on its bus.
 
     settings: the drives, timing and bus (drivers.settings.MasterSettings; cdpsd builds them
@@ -113,6 +123,7 @@ class Cia402Master(MasterStartup, DriveSet):
             self._dispatch[tpdo_cob_id(d.node_id)] = (_K_TPDO, i)
             self._dispatch[emcy_cob_id(d.node_id)] = (_K_EMCY, i)
             self._dispatch[heartbeat_cob_id(d.node_id)] = (_K_HB, i)
+            self._dispatch[sdo_tx_cob_id(d.node_id)] = (_K_SDO, i)     # cyclic SDO jobs (master_jobs)
         self._events: deque[DriveEvent] = deque(maxlen=event_queue_len)
         self._events_dropped = 0
         self._target = "disabled"
@@ -120,6 +131,7 @@ class Cia402Master(MasterStartup, DriveSet):
         self._closed = False
         self.cycles = 0
         self.frames_rx = self.frames_ignored = 0   # ignored: other devices' (no kernel filter, virtual bus)
+        self._jobs_init()
 
     # ------------------------------------------------------------------ plans
     def _make_plans(self):
@@ -135,6 +147,7 @@ class Cia402Master(MasterStartup, DriveSet):
         if self.started or len(rest_ranges_m) != self._n:
             raise DriveError(f"set_drive_limits(): call before start() with {self._n} (min, max) rest "
                              f"lengths, got {len(rest_ranges_m)}", step="config", code="E_CONFIG")
+        self._rest_ranges_m, self._max_tension_n = tuple(rest_ranges_m), max_tension_n
         for i, (rng, sc) in enumerate(zip(rest_ranges_m, self._scales)):
             try:
                 self._limits_counts[i], self._max_torque_permille[i] = drive_limits(sc, rng, max_tension_n)
@@ -144,8 +157,13 @@ class Cia402Master(MasterStartup, DriveSet):
         self._plans = self._make_plans()
 
     def set_zero_lengths(self, zero_lengths_m: Sequence[float]) -> None:
-        """Homing (the master's own, no 0x607C): count 0 of drive i is now rest length zero_lengths_m[i] (m)."""
+        """Homing (the master's own, no 0x607C): count 0 of drive i is now rest length zero_lengths_m[i] (m).
+        Once started, each drive's software position limits 0x607D follow (re-written, read back;
+        an SDO job per node, drivers.master_jobs)."""
         self._scales = tuple(replace(sc, zero_length_m=float(z)) for sc, z in zip(self._scales, zero_lengths_m))
+        if self.started:
+            for i in range(self._n):
+                self._rewrite_limits(self._clock(), i)
 
     # ------------------------------------------------------------------ helpers
     def _who(self, i: int) -> str:
@@ -251,11 +269,14 @@ class Cia402Master(MasterStartup, DriveSet):
                     self._garbage(now_s, i, f"heartbeat with {len(data)} data bytes, expected 1")
                     continue
                 self._handle_heartbeat(now_s, i, data[0])
+            elif kind == _K_SDO:
+                self._sdo_answer(i, data)
             else:
                 self._handle_emcy(now_s, i, data)
         else:
             self._event(now_s, None, "overflow", f"more than {_MAX_FRAMES_PER_POLL} frames pending "
                         f"in one poll; the rest is read next cycle", logging.WARNING)
+        self._jobs_poll(now_s)
         timeout = self._hb_timeout_s
         for i, fb in enumerate(fbs):
             if fb.heartbeat_ok and heartbeat_late(fb.last_heartbeat_s, now_s, timeout):
@@ -290,6 +311,8 @@ class Cia402Master(MasterStartup, DriveSet):
             self._event(now_s, fb.node_id, "nmt", f"{self._who(i)}: NMT {fb.nmt_state} -> {name}{extra}",
                         level)
             fb.nmt_state = name
+            if extra:
+                self._booted(now_s, i)
 
     def send(self, now_s: float, rest_lengths_m: Sequence[float], torque_ff_nm: Sequence[float]) -> None:
         """SYNC + one RPDO per drive; rest lengths in m, torque feedforward in N*m at the motor."""

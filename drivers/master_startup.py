@@ -25,7 +25,7 @@ from .startup import NodeResult, commission, hold_consumer
 
 __all__ = ["MasterStartup"]
 
-_K_TPDO, _K_EMCY, _K_HB = 1, 2, 3
+_K_TPDO, _K_EMCY, _K_HB, _K_SDO = 1, 2, 3, 4
 
 
 def _msg(cob_id: int, data: bytes) -> can.Message:
@@ -69,13 +69,13 @@ class MasterStartup:
                     net.unsubscribe(emcy_cob_id(node.id))
                 except Exception:
                     pass
-        # Cyclic mode: no more SDO responses needed; narrow the kernel filter if possible.
+        # Cyclic mode: only the cyclic SDO jobs' answers besides PDOs; narrow the kernel filter if possible.
         # (SocketCAN only: software filters on other buses would stall recv(0), see bus.py.)
         raw = self._bus.inner if isinstance(self._bus, TracedBus) else self._bus
         if type(raw).__name__ == "SocketcanBus":
             extra = [{"can_id": c, "can_mask": 0x7FF, "extended": False} for c, (k, i) in
                      self._dispatch.items() if k == _K_TPDO and c != tpdo_cob_id(self._nodes[i].node_id)]
-            raw.set_filters(drive_filters([d.node_id for d in self._nodes], sdo=False) + extra)
+            raw.set_filters(drive_filters([d.node_id for d in self._nodes]) + extra)   # SDO answers: cyclic jobs
         self.started = True
 
     def _apply_layout(self, i: int, r: NodeResult) -> None:
@@ -174,6 +174,7 @@ class MasterStartup:
         for i, r in enumerate(results):
             self._apply_layout(i, r)
             self.feedback[i].identity = read_identity(remotes[i].sdo)
+            self._ods[i] = remotes[i].object_dictionary         # for the cyclic SDO jobs (master_jobs)
             self._event(clock(), r.node_id, "info", f"{self._who(i)}: commissioned ({len(r.written)} "
                         f"written, {len(r.kept)} already held); torque feed-forward "
                         f"{'on' if r.torque_ff else 'OFF (no 0x60B2)'}; cycle from {r.interpolation}; "
