@@ -95,6 +95,8 @@ class DriveFeedback:
     # start-up: a drive that rebooted may have lost its zero (homing required again)
     identity: tuple | None = None
     boots: int = 0
+    # CiA 402 homing mode offered (0x6502 bit 5, 0x6098 and 0x607C readable; drivers.homing_mode)
+    homing_mode: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,6 +142,17 @@ class DriveSet(abc.ABC):
     def events(self) -> Sequence[DriveEvent]:
         """Drain the bounded event queue (oldest first; an empty sequence, possibly a shared
         one, when there is none)."""
+
+    # CiA 402 homing mode (drivers.homing_mode): a drive set without it offers it on no drive
+    drive_homing_busy = False
+
+    def drive_homing_offered(self) -> tuple[bool, ...]:
+        """Per drive: whether it offers CiA 402 homing mode (the drive sets its own counter)."""
+        return ()
+
+    def start_drive_homing(self, position_counts: Sequence[int | None]) -> None:
+        """Drive i's own homing makes its position actual read position_counts[i] where it is."""
+        raise DriveError("this drive set has no CiA 402 homing mode", step="homing", code="E_CONFIG")
 
     def set_zero_lengths(self, zero_lengths_m: Sequence[float]) -> None:
         """Homing: from now on count 0 of drive i is the rest length zero_lengths_m[i] (m)."""

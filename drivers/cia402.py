@@ -33,6 +33,7 @@ from .busload import BusLoadError, check_cycle_rate
 from .canlink import LinkMonitor
 from .emcy import decode_emcy
 from .heartbeat import ProducerClock, heartbeat_late
+from .homing_mode import DriveHomingMode
 from .master_jobs import MasterJobs
 from .master_startup import _K_EMCY, _K_HB, _K_SDO, _K_TPDO, MasterStartup
 from .pdo import (
@@ -60,7 +61,7 @@ def _msg(cob_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=cob_id, data=bytearray(data), is_extended_id=False, check=True)
 
 
-class Cia402Master(MasterStartup, MasterJobs, DriveSet):
+class Cia402Master(MasterStartup, MasterJobs, DriveHomingMode, DriveSet):
     """The CiA 402 master of docs/drives.md for the drives of `settings` on its bus.
 
     settings: the drives, timing and bus (drivers.settings.MasterSettings; cdpsd builds them
@@ -132,6 +133,7 @@ class Cia402Master(MasterStartup, MasterJobs, DriveSet):
         self.cycles = 0
         self.frames_rx = self.frames_ignored = 0   # ignored: other devices' (no kernel filter, virtual bus)
         self._jobs_init()
+        self._homing_mode_init()
 
     # ------------------------------------------------------------------ plans
     def _make_plans(self):
@@ -276,6 +278,7 @@ class Cia402Master(MasterStartup, MasterJobs, DriveSet):
         else:
             self._event(now_s, None, "overflow", f"more than {_MAX_FRAMES_PER_POLL} frames pending "
                         f"in one poll; the rest is read next cycle", logging.WARNING)
+        self._homing_mode_step(now_s)
         self._jobs_poll(now_s)
         timeout = self._hb_timeout_s
         for i, fb in enumerate(fbs):
@@ -336,8 +339,9 @@ class Cia402Master(MasterStartup, MasterJobs, DriveSet):
                     self._event(t, fb.node_id, kind, text,
                                 logging.WARNING if kind in ("refusal", "timeout") else logging.INFO)
                 seq.events.clear()
-            cws[i] = cw
-            if fb.state == pw.OPERATION_ENABLED and cw == pw.CW_ENABLE_OPERATION:
+            hm = self._hm[i] is not None              # a homing mode run: hold, its controlword bit 4
+            cws[i] = cw | self._hm_cw[i] if hm and cw == pw.CW_ENABLE_OPERATION else cw
+            if fb.state == pw.OPERATION_ENABLED and cw == pw.CW_ENABLE_OPERATION and not hm:
                 try:
                     targets[i] = self._scales[i].counts_from_length(rest_lengths_m[i])
                     torques[i] = self._scales[i].permille_from_torque(torque_ff_nm[i])
@@ -390,6 +394,8 @@ class Cia402Master(MasterStartup, MasterJobs, DriveSet):
         self._target = target
         for seq in self._seq:
             seq.request(target)
+        if self.drive_homing_busy:
+            self._hm_interrupt(target)
         self._event(self._clock(), None, "info", f"power target {target} requested")
 
     def fault_reset(self) -> None:

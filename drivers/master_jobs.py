@@ -20,6 +20,7 @@ from collections.abc import Callable, Sequence
 
 from . import pdo
 from .cyclic_sdo import CyclicSdo, SdoJob
+from .homing_mode import probe_homing
 from .identity import read_identity
 from .pdo import sdo_tx_cob_id
 from .pdo_layout import drive_limits
@@ -102,14 +103,14 @@ class MasterJobs:
         def run():
             r = commission(sdo, od, plan, None)
             problems = r.problems or hold_consumer(sdo, od, plan, None)
-            return r, problems, read_identity(sdo)
+            return r, problems, read_identity(sdo), probe_homing(sdo)[0]
 
         self._event(now_s, self._nodes[i].node_id, "recommission",
                     f"{self._who(i)}: re-commissioning after its boot-up (the same plan as at start-up)",
                     logging.WARNING)
         self._submit(i, "re-commissioning", run, lambda t, res: self._recommissioned(t, i, *res))
 
-    def _recommissioned(self, now_s: float, i: int, r, problems, identity) -> None:
+    def _recommissioned(self, now_s: float, i: int, r, problems, identity, homing_mode: bool) -> None:
         node = self._nodes[i].node_id
         for note in r.notes:
             self._event(now_s, node, "info", note, logging.WARNING)
@@ -119,6 +120,7 @@ class MasterJobs:
             return
         self._apply_layout(i, r)
         old, self.feedback[i].identity = self.feedback[i].identity, identity
+        self.feedback[i].homing_mode = homing_mode
         self._force_heartbeat(now_s)               # arms its consumer heartbeat at once
         self._nmt(pdo.NMT_START, node)
         self.recommissions[i] += 1

@@ -18,6 +18,7 @@ from . import pdo
 from .base import DriveError
 from .bus import TracedBus, drive_filters
 from .canlink import check_link, read_link
+from .homing_mode import probe_homing
 from .identity import read_identity
 from .pdo import NMT_STATE_NAMES, emcy_cob_id, heartbeat_cob_id, tpdo_cob_id
 from .pdo_layout import rpdo_packer, tpdo_unpacker
@@ -175,6 +176,8 @@ class MasterStartup:
             self._apply_layout(i, r)
             self.feedback[i].identity = read_identity(remotes[i].sdo)
             self._ods[i] = remotes[i].object_dictionary         # for the cyclic SDO jobs (master_jobs)
+            self.feedback[i].homing_mode, why = probe_homing(remotes[i].sdo)
+            self._event(clock(), r.node_id, "info", f"{self._who(i)}: homing: {why}")
             self._event(clock(), r.node_id, "info", f"{self._who(i)}: commissioned ({len(r.written)} "
                         f"written, {len(r.kept)} already held); torque feed-forward "
                         f"{'on' if r.torque_ff else 'OFF (no 0x60B2)'}; cycle from {r.interpolation}; "

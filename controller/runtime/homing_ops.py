@@ -2,6 +2,11 @@
 ``home`` command, the tension-homing procedure's intents (control.homing), the homed state and
 its file (controller.homing_file).
 
+Where drives offer CiA 402 homing mode (drivers.homing_mode), the zero found (fixture or tension)
+is then moved into those drives' own counters (method 37/35 and home offset 0x607C, from DISABLED,
+the joint where it is): afterwards their configured zero (drives.units.zero_length) is right, and
+the master's zero is taken from the counts they then read; the other drives keep the master's own.
+
 Homed means: the zero of every drive is known for the drives connected now. It is lost when a
 drive sends a boot-up frame while the daemon runs (it may have lost its counter) and is not
 taken from the file for a drive with another identity (0x1018). Motion and pretension are
@@ -29,6 +34,7 @@ from controller.homing_file import (
 from controller.model.joint import rest_length_m
 from controller.model.kinematics import cable_vectors
 from controller.model.statics import solve_statics
+from drivers.base import DriveError
 
 __all__ = ["HomingSetup", "HomingOps", "NOT_HOMED_HINT"]
 
@@ -55,6 +61,8 @@ class HomingOps:
         setup = setup or HomingSetup(trusted="drives.units.zero_length as configured (no homing store given)")
         self._homing_setup = setup
         self._homing: TensionHoming | None = None
+        self._to_drives: tuple | None = None      # (method, rest lengths, reply, data): CiA 402 homing running
+        self._to_drives_after_disable: tuple | None = None   # (method, reply, data): tension homing done
         self._stored: dict | None = None          # the homing file's content, until checked
         self.homed = False
         self.homed_how = "not homed: the drives are not connected"
@@ -119,6 +127,7 @@ class HomingOps:
         """Every cycle: the stored homing checked once every drive reported its position; a
         drive that booted since the zero was found is not homed any more."""
         fb = self._feedback()
+        self._drive_homing_step()
         if self._stored is not None and fb and all(f.tpdo_count > 0 for f in fb):
             self._stored_checked(check_stored(self._stored, self.node_ids, [f.identity for f in fb],
                                               [f.position_counts for f in fb], self._counts_per_m))
@@ -180,7 +189,7 @@ class HomingOps:
         if self.state is not State.DISABLED:
             why = (f"home refused in {self.state.value}: homing starts from DISABLED "
                    f"(`cdpsctl disable` first{'; `cdpsctl reset` in FAULT' if self.state is State.FAULT else ''})")
-        elif self._homing is not None:
+        elif self._homing is not None or self._to_drives is not None:
             why = "homing already running"
         lim = self.cfg.interlocks.tpdo_timeout_cycles
         stale = [f"drive node {f.node_id}" for f in self._feedback()
@@ -195,11 +204,13 @@ class HomingOps:
             zero = fixture_zero(counts, self._counts_per_m, rest)
             method = "fixture-unloaded" if cmd.unloaded else "fixture-loaded"
             err = self._store_homing(method, zero, counts)
-            self._event("homed", method)
             log.info("homed by fixture (%s): zero lengths %s m", method, [f"{z:.6f}" for z in zero])
-            return reply.resolve(C.Result(True, "", {"method": method, "zero_lengths_m": list(zero),
-                                                     "counts": counts, "file_error": err or None,
-                                                     "homing": self._homing_status()}))
+            data = {"method": method, "zero_lengths_m": list(zero), "counts": counts, "file_error": err or None}
+            if self._zero_to_drives(method, reply, data):
+                self._event("homing_start", "fixture zero into the drives (CiA 402 homing mode)")
+                return None
+            self._event("homed", method)
+            return reply.resolve(C.Result(True, "", {**data, "homing": self._homing_status()}))
         self._homing = TensionHoming(self._homing_params, now, reply)
         self.homed, self.homed_how = False, "not homed: tension homing running"
         self._event("homing_start", "tension homing")
@@ -217,11 +228,13 @@ class HomingOps:
             counts = [f.position_counts for f in self._feedback()]
             err = self._store_homing("tension", v.zero_lengths_m, counts)
             self._request_power("disabled")
-            self._event("homed", "tension homing")
             log.info("homed by tension: zero lengths %s m", [f"{z:.6f}" for z in v.zero_lengths_m])
-            h.reply.resolve(C.Result(True, "", {**v.data, "zero_lengths_m": list(v.zero_lengths_m),
-                                                "counts": counts, "file_error": err or None,
-                                                "homing": self._homing_status()}))
+            data = {**v.data, "zero_lengths_m": list(v.zero_lengths_m), "counts": counts, "file_error": err or None}
+            if any(self._drive_homing_offered()):      # once disabled: the zero into those drives
+                self._to_drives_after_disable = ("tension", h.reply, data)
+                return
+            self._event("homed", "tension homing")
+            h.reply.resolve(C.Result(True, "", {**data, "homing": self._homing_status()}))
         elif isinstance(v, HomingFailed):
             self._homing_fail(v.why)
 
@@ -244,3 +257,59 @@ class HomingOps:
         self._cmd_rest, self._cmd_tq = cmd, [0.0] * 4
         self.drives.send(now, cmd, self._cmd_tq)
         return True
+
+    # ------------------------------------------------------------------ CiA 402 homing mode
+    def _drive_homing_offered(self) -> tuple:
+        off = tuple(self.drives.drive_homing_offered())
+        return off if len(off) == 4 else (False,) * 4
+
+    def _zero_to_drives(self, method: str, reply, data: dict) -> bool:
+        """Start the drives' own homing (those that offer it) so that their configured zero is
+        right where they are now; True if started (the reply is answered when it ends)."""
+        offered = self._drive_homing_offered()
+        if not any(offered):
+            return False
+        counts = [f.position_counts for f in self._feedback()]
+        rest = [self._zero_lengths[i] + counts[i] / self._counts_per_m[i] for i in range(4)]
+        want = [round((rest[i] - self.scales[i].zero_length_m) * self._counts_per_m[i]) if offered[i] else None
+                for i in range(4)]
+        try:
+            self.drives.start_drive_homing(want)
+        except DriveError as e:
+            log.warning("the zero stays the master's own: %s", e)
+            data["drive_homing"] = [str(e)]
+            return False
+        self._to_drives = (method, tuple(rest), reply, data)
+        self.homed, self.homed_how = False, "not homed: CiA 402 homing of the drives running"
+        return True
+
+    def _drive_homing_step(self) -> None:
+        """Every cycle: start the pending run once disabled; take the zero when the run ended."""
+        if self._to_drives_after_disable is not None and self.power.target == "disabled" and not self.power.pending:
+            method, reply, data = self._to_drives_after_disable
+            self._to_drives_after_disable = None
+            if not self._zero_to_drives(method, reply, data):
+                self._event("homed", method)
+                reply.resolve(C.Result(True, "", {**data, "homing": self._homing_status()}))
+        if self._to_drives is None or self.drives.drive_homing_busy:
+            return
+        method, rest, reply, data = self._to_drives
+        self._to_drives = None
+        results = list(self.drives.drive_homing_results)
+        fb = self._feedback()
+        counts = [r.counts if r is not None and r.ok else f.position_counts for r, f in zip(results, fb)]
+        zero = fixture_zero(counts, self._counts_per_m, rest)
+        err = self._store_homing(method, zero, counts)
+        used = [f.node_id for r, f in zip(results, fb) if r is not None and r.ok]
+        failed = [r.text for r in results if r is not None and not r.ok]
+        if used:
+            self.homed_how += f"; CiA 402 homing mode on drive node(s) {used}"
+        for text in failed:
+            log.warning("%s: that drive keeps the master's own zero", text)
+        log.info("zero into the drives (CiA 402 homing mode) on nodes %s: zero lengths %s m", used,
+                 [f"{z:.6f}" for z in zero])
+        self._event("homed", method)
+        reply.resolve(C.Result(True, "", {**data, "zero_lengths_m": list(zero), "counts": counts,
+                                          "file_error": err or data.get("file_error"),
+                                          "drive_homing": [r.text for r in results if r is not None],
+                                          "homing": self._homing_status()}))

@@ -17,6 +17,8 @@ A profile file (YAML, every key optional; `cdps-drive-sim --profile FILE`) choos
     torque_reversed: [2]                 # nodes wired the other way round: their 0x6077 and 0x60B2
                                          # are + toward decreasing counts (not CiA 402)
     brake: false                         # true: a brake holds while not Operation enabled (torque actual 0)
+    homing_methods: [37, 35]             # CiA 402 homing mode 6 with these methods (drivers.sim.homing);
+                                         # default: none (no 0x6098 / 0x607C, 0x6502 bit 5 clear)
 
 The simulated drive codes its PDOs after its mapping, so a fixed mapping in another order is a
 real test of the master's codecs. Bad keys are refused with ProfileError naming the key.
@@ -62,6 +64,7 @@ class DriveProfile:
     lose_zero_on_power_cycle: bool = False
     torque_reversed: tuple[int, ...] = ()      # node ids whose torque sign is against CiA 402
     brake: bool = False                        # torque actual 0 while not Operation enabled
+    homing_methods: tuple[int, ...] = ()       # CiA 402 homing mode (6) offered with these 0x6098 methods
 
 
 DEFAULT_PROFILE = DriveProfile()
@@ -114,7 +117,7 @@ def parse_profile(data: Any) -> DriveProfile:
     if not isinstance(data, dict):
         raise ProfileError("profile: expected a mapping of keys")
     known = {"name", "rpdo", "tpdo", "absent", "boot_delay", "encoder_offset", "lose_zero_on_power_cycle",
-             "torque_reversed", "brake"}
+             "torque_reversed", "brake", "homing_methods"}
     unknown = set(data) - known
     if unknown:
         raise ProfileError(f"{sorted(unknown, key=str)[0]}: unknown key; known: {', '.join(sorted(known))}")
@@ -145,7 +148,14 @@ def parse_profile(data: Any) -> DriveProfile:
     brake = data.get("brake", False)
     if not isinstance(brake, bool):
         raise ProfileError(f"brake: expected true or false, got {brake!r}")
-    return DriveProfile(name, rpdo, tpdo, absent, float(delay), int(off), lose, tuple(rev), brake)
+    from .homing import CURRENT_POSITION_METHODS
+
+    hm = data.get("homing_methods", [])
+    if not isinstance(hm, list) or not all(m in CURRENT_POSITION_METHODS and not isinstance(m, bool) for m in hm) \
+            or len(set(hm)) != len(hm):
+        raise ProfileError(f"homing_methods: expected a list of distinct CiA 402 homing methods out of "
+                           f"{list(CURRENT_POSITION_METHODS)} (current position), got {hm!r}")
+    return DriveProfile(name, rpdo, tpdo, absent, float(delay), int(off), lose, tuple(rev), brake, tuple(hm))
 
 
 def load_profile(path: str | Path) -> DriveProfile:

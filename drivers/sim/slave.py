@@ -40,8 +40,10 @@ shared :class:`~drivers.sim.plant.Plant`; ``drive`` is that drive's
   objects, a boot delay, an encoder offset; PDOs are coded after the mapping; RPDO type 255
   acts on receipt; without 0x60C2 the setpoint is interpolated over 0x1006 or the SYNC period.
 
+- A profile with ``homing_methods`` has CiA 402 homing mode 6 (drivers.sim.homing).
+
 Limitations (documented, refused by SDO abort): PDO COB-IDs can only toggle their valid bit
-(bit 31); TPDO transmission type 1 only; only CSP (8).
+(bit 31); TPDO transmission type 1 only; modes CSP (8) and, if offered, homing (6).
 """
 
 from __future__ import annotations
@@ -55,7 +57,9 @@ from canopen.sdo.exceptions import SdoAbortedError
 
 from . import profile as prof
 from .faults import DriveFaults, garbage_frame
+from .homing import HOMING_MODE, SimHoming, add_homing_objects
 from .plant import Plant
+from .sdo_checks import write_abort
 
 __all__ = ["SimSlave", "STATUSWORD", "NOT_READY", "SWITCH_ON_DISABLED", "READY_TO_SWITCH_ON",
            "SWITCHED_ON", "OPERATION_ENABLED", "QUICK_STOP_ACTIVE", "FAULT_REACTION_ACTIVE",
@@ -102,9 +106,7 @@ EMCY_HEARTBEAT = 0x8130
 EMCY_FOLLOWING = 0x8611
 EMCY_RESET = 0x0000
 
-ABORT_VALUE_RANGE = 0x06090030
 ABORT_PARAM_INCOMPATIBLE = 0x06040043
-ABORT_STATE = 0x08000022  # data cannot be transferred because of the present device state
 
 INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
 
@@ -142,11 +144,14 @@ class SimSlave:
         self.od[0x1018][4].default = 0x0CD50000 + self.node_id     # serial: one per drive (homing file)
         self.profile = profile if profile is not None else prof.DEFAULT_PROFILE
         prof.shape_dictionary(self.od, self.profile)
+        add_homing_objects(self.od, self.profile.homing_methods)
+        self.homing = SimHoming(self.profile.homing_methods)
+        self._modes = (0, 8, HOMING_MODE) if self.homing.offered else (0, 8)
         self.encoder_offset_counts = self.profile.encoder_offset_counts
         self.torque_sign = -1 if self.node_id in self.profile.torque_reversed else 1  # 1: CiA 402
         self._boot_at_s: float | None = None
         self._live = {0x6041: self.statusword, 0x6064: self.position_counts, 0x6077: self.torque_permille,
-                      0x6061: lambda: self.mode if self.mode == 8 else 0, 0x603F: lambda: self.error_code,
+                      0x6061: lambda: self.mode if self.mode in self._modes else 0, 0x603F: lambda: self.error_code,
                       0x1001: lambda: self.error_register, 0x6040: lambda: self.controlword,
                       0x607A: lambda: self.target_counts, 0x60B2: lambda: self.torque_offset_permille}
         self._last_sync_s: float | None = None
@@ -208,6 +213,8 @@ class SimSlave:
         sw = STATUSWORD[self.state] | SW_REMOTE
         if self.state == OPERATION_ENABLED and self.mode == 8:
             sw |= SW_CSP_FOLLOWING
+        elif self.state == OPERATION_ENABLED and self.mode == HOMING_MODE:
+            sw |= self.homing.statusword_bits()
         if self.following_error_fault:
             sw |= SW_FOLLOWING_ERROR
         return sw
@@ -236,6 +243,7 @@ class SimSlave:
         self.error_register = 0
         self.following_error_fault = False
         self._pending_rpdo: tuple[int, int, int] | None = None
+        self.homing.reset()
         self._cache_profile()
         self.plant.hold(self.index)
         self.state = SWITCH_ON_DISABLED  # self-test done: automatic transition 1
@@ -259,7 +267,10 @@ class SimSlave:
         self._build_codecs()
 
     def _cache_profile(self) -> None:
-        self.mode = self._od_value(0x6060)
+        mode, self.mode = getattr(self, "mode", None), self._od_value(0x6060)
+        if mode is not None and mode != self.mode and self.state == OPERATION_ENABLED:
+            self.plant.hold(self.index)           # a mode switch: hold here until the new mode commands
+            self.plant.set_torque_offset(self.index, 0.0)
         self.following_window = self._od_value(0x6065)
         self.rated_torque_nm = self._od_value(0x6076) / 1000.0
         self.max_torque_permille = self._od_value(0x6072)
@@ -475,6 +486,8 @@ class SimSlave:
         prev = self.controlword
         self.controlword = cw
         st = self.state
+        if self.mode == HOMING_MODE:
+            self.homing.controlword(self, cw, st == OPERATION_ENABLED and cw & 0x8F == 0x0F)
         if st == FAULT:
             if cw & 0x80 and not prev & 0x80:
                 self.error_code = 0
@@ -539,33 +552,10 @@ class SimSlave:
         """Validate a configuration write (SdoAbortedError refuses it, nothing changes); the
         value is stored by LocalNode after this returns, then applied by _apply_write."""
         value = od.decode_raw(data)
-        if index == 0x6060:
-            if value not in (0, 8):
-                raise SdoAbortedError(ABORT_VALUE_RANGE)  # only CSP (0x6502 = 0x80)
-            if self.state == OPERATION_ENABLED and value != self.mode:
-                raise SdoAbortedError(ABORT_STATE)
-        elif index in (0x1400, 0x1800) and subindex == 1:
-            base = self.cob_rpdo if index == 0x1400 else self.cob_tpdo
-            if value & 0x7FFFFFFF != base:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
-        elif index in (0x1400, 0x1800) and subindex == 2:
-            if value != 1 and not (index == 0x1400 and value == 255):
-                raise SdoAbortedError(ABORT_VALUE_RANGE)  # RPDO: 1 or 255; TPDO: every SYNC only
-        elif index in (0x1600, 0x1A00):
-            code = prof.mapping_write_abort(self._od_value, self.od, self.profile, index, subindex, value,
-                                       self.nmt_state == NMT_OPERATIONAL)
-            if code is not None:
-                raise SdoAbortedError(code)
-        elif index == 0x60C2:
-            if subindex == 2 and not -6 <= value <= 0:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
-        elif index == 0x6076:
-            if value <= 0:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
-        elif index == 0x6072:
-            if value > 3000:
-                raise SdoAbortedError(ABORT_VALUE_RANGE)
-        elif index == 0x1016 and subindex == 1:
+        code = write_abort(self, index, subindex, value)
+        if code is not None:
+            raise SdoAbortedError(code)
+        if index == 0x1016 and subindex == 1:
             self._consumer_last_s = None  # restart monitoring with the next heartbeat
             self._consumer_expired = False
         elif index == 0x1017:

@@ -53,6 +53,20 @@ class SteppedDrives(DriveSet):
     def set_zero_lengths(self, zero_lengths_m: Sequence[float]) -> None:
         self.master.set_zero_lengths(zero_lengths_m)
 
+    def drive_homing_offered(self) -> tuple[bool, ...]:
+        return self.master.drive_homing_offered()
+
+    def start_drive_homing(self, position_counts: Sequence[int | None]) -> None:
+        self.master.start_drive_homing(position_counts)
+
+    @property
+    def drive_homing_busy(self) -> bool:
+        return self.master.drive_homing_busy
+
+    @property
+    def drive_homing_results(self):
+        return self.master.drive_homing_results
+
     def request_power(self, target: str) -> None:
         self.master.request_power(target)
 
