@@ -80,6 +80,19 @@ def test_a_drive_with_only_method_35_and_drives_without_homing_mode_mixed(tmp_pa
         assert max(abs(e) for e in rest_errors_mm(ctl, sim)) < 0.05
 
 
+def test_a_drive_that_takes_the_home_offset_the_other_way_keeps_the_masters_zero(tmp_path):
+    with rig(tmp_path, HOMING) as (ctl, sim, lim):
+        sim.slaves[1].homing.offset_sign = 1      # not CiA 402: position actual = +home offset
+        r = wait(ctl, ctl.submit(C.Home(fixture=True)), 5000)
+        assert r.ok, r
+        bad = [t for t in r.data["drive_homing"] if "failed" in t]
+        assert len(bad) == 1 and "drive node 2" in bad[0] and "other way" in bad[0], r.data["drive_homing"]
+        ctl.run_cycles(3)
+        assert max(abs(e) for e in rest_errors_mm(ctl, sim)) < 0.05     # its zero: the master's, from its counts
+        cerr = counter_errors_mm(sim)
+        assert max(abs(cerr[k]) for k in (0, 2, 3)) < 0.05 and abs(cerr[1]) > 0.5, cerr
+
+
 def test_tension_homing_then_the_zero_into_the_drives(tmp_path):
     with rig(tmp_path, {"encoder_offset": 0, "homing_methods": [37]}) as (ctl, sim, lim):
         for s in sim.slaves:                     # the drives lost their zero (tens of mm)

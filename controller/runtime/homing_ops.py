@@ -297,7 +297,9 @@ class HomingOps:
         self._to_drives = None
         results = list(self.drives.drive_homing_results)
         fb = self._feedback()
-        counts = [r.counts if r is not None and r.ok else f.position_counts for r, f in zip(results, fb)]
+        # a run's own read of 0x6064 after it (also when it failed after changing the counter)
+        counts = [r.counts if r is not None and r.counts is not None else f.position_counts
+                  for r, f in zip(results, fb)]
         zero = fixture_zero(counts, self._counts_per_m, rest)
         err = self._store_homing(method, zero, counts)
         used = [f.node_id for r, f in zip(results, fb) if r is not None and r.ok]

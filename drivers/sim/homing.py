@@ -55,6 +55,7 @@ class SimHoming:
 
     def __init__(self, methods: tuple[int, ...]) -> None:
         self.methods = tuple(methods)
+        self.offset_sign = -1        # CiA 402; +1: a drive that takes the home offset the other way
         self.reset()
 
     def reset(self) -> None:
@@ -83,7 +84,7 @@ class SimHoming:
             self.runs += 1
             method = slave._od_value(0x6098)
             if method in CURRENT_POSITION_METHODS:
-                want = -int(slave._od_value(0x607C))          # zero = home + home offset
+                want = self.offset_sign * int(slave._od_value(0x607C))   # zero = home + home offset
                 if not INT32_MIN <= want <= INT32_MAX:
                     self.error = True
                     return
