@@ -7,14 +7,15 @@ rest lengths are known:
 - **fixture** (:func:`fixture_zero`): the joint is pinned at the home pose; the rest lengths are
   then the home lengths, unloaded (the cables straight but carrying nothing) or loaded (each
   cable at the home statics' tension, the pretension: ``L / (1 + T / EA)``, 0.7 mm shorter).
-- **tension** (:class:`TensionHoming`, the master's own procedure; the drives' CiA 402 homing
-  mode 0x6098 is not used): the drives enabled, each cable is wound in slowly until it takes up
-  tension (``contact_n``), then the four are balanced to the pretension with the rest-length
-  compliance at home (a Newton step, as the pretension procedure). Four equal tensions at the
-  pretension are reached only at the home pose (any tilt or yaw leaves a moment), so there the
-  rest lengths are the loaded home lengths and the counts give the zero. The torque actual
-  0x6077 is an integer per mille of the rated torque (0.21 N of tension a step here) and the
-  compliance is up to 6 mm/N (yaw), so the balance alone leaves up to ~0.6 mm: it is refined by a
+- **tension** (:class:`TensionHoming`, the master's own procedure; where drives offer CiA 402
+  homing mode the zero found is moved into them afterwards, runtime.homing_ops): the drives
+  enabled, each cable is wound in slowly until it takes up tension (``contact_n``), then the
+  four are balanced to the pretension with the rest-length compliance at home (a Newton step, as
+  the pretension procedure). Four equal tensions at the pretension are reached only at the home
+  pose (any tilt or yaw leaves a moment), so there the rest lengths are the loaded home lengths
+  and the counts give the zero. The torque actual 0x6077 is an integer per mille of the rated
+  torque (0.21 N of tension a step here) and the compliance is up to 6 mm/N (yaw), so the
+  balance alone leaves up to ~0.6 mm: it is refined by a
   **sweep** along each eigen-direction of the compliance (out to +A, back through -A to 0, so
   that a lag cancels), a least-squares line of the tension error along that direction against
   the offset, and the offset where the line crosses zero (sub-step, as the sweep crosses many

@@ -91,4 +91,5 @@ def drives_status(drives) -> tuple:
                   "heartbeat_ok": f.heartbeat_ok, "missed_tpdo_total": f.missed_total,
                   "garbage_frames": f.garbage_frames,
                   "torque_ff": getattr(f, "torque_ff", True), "drive_limits": getattr(f, "drive_limits", False),
+                  "nmt_state": getattr(f, "nmt_state", "unknown"), "homing_mode": getattr(f, "homing_mode", False),
                   "emcy": f.last_emcy.text() if f.last_emcy is not None else None} for f in fb)

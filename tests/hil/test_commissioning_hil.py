@@ -10,8 +10,10 @@ against simulated drives started with a drive profile (``python -m drivers.sim -
       round (profile torque_reversed): commissioned with drives.nodes[i].torque_polarity -1 on
       them, refused naming cable 2 ("torque polarity?") without it;
 (vi)  a drive that reboots (its counter restarts, a 28 mm encoder offset): homed by fixture,
-      pretension and the 5 deg roll, then drive 2 reboots: not homed while the daemon runs, and
-      after its restart (the reboot marked the homing file invalid): pretension refused;
+      pretension and the 5 deg roll, then drive 2 reboots: re-commissioned by the running daemon
+      (operational again, its drive limits held), not homed; `reset` brings the daemon back to
+      DISABLED without a restart, pretension still refused (not homed); after a restart (the
+      reboot marked the homing file invalid): pretension refused;
 the daemon runs as with real drives (homing.trust_zero_length false: it starts not homed and is
 homed with ``home --fixture``, the simulated joint powering on at home under the pretension);
 each commissioned case followed by pretension and a 5 deg roll that must land within 0.05 deg
@@ -253,6 +255,18 @@ def test_vi_a_drive_that_reboots_needs_homing_again(bus: BusRecorder) -> None:
         out["after_reboot"] = st["homing"]["how"]
         rep = daemon.request("pretension")
         assert not rep["ok"] and rep["error"]["code"] in ("not_homed", "refused"), rep
+        # the running daemon re-commissions it (the start-up plan again, NMT start) ...
+        st = wait_for(lambda: (s := daemon.status())["drives"][1]["nmt_state"] == "operational"
+                      and s["drives"][1]["drive_limits"] and s, 10 * TIME_SCALE, "drive 2 re-commissioned")
+        # ... and a reset, not a restart, brings the joint back to DISABLED, still not homed
+        if st["state"] == "FAULT":
+            rep = daemon.request("reset", timeout_s=CMD_S)
+            assert rep["ok"], rep
+        st = daemon.wait_serving(("DISABLED",))
+        assert st["homing"]["homed"] is False, st["homing"]
+        rep = daemon.request("pretension")
+        assert not rep["ok"] and rep["error"]["code"] == "not_homed", rep
+        out["after_reset"] = st["state"]
         # a new daemon on the same state directory: the reboot marked the homing file invalid
         daemon.stop()
         sock2 = Path(tempfile.mkdtemp(prefix="cdps-hil-com-vi-")) / "cdpsd.sock"
