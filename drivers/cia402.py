@@ -238,6 +238,9 @@ class Cia402Master(MasterStartup, MasterJobs, DriveHomingMode, DriveSet):
                 continue
             kind, i = kind_i
             data = msg.data
+            if kind == _K_SDO:                # an SDO answer: a cyclic job's, else another master's
+                self._sdo_answer(i, b"" if msg.is_remote_frame else data)
+                continue
             if msg.is_remote_frame or msg.is_error_frame:
                 self._garbage(now_s, i, "remote or error frame")
                 continue
@@ -271,8 +274,6 @@ class Cia402Master(MasterStartup, MasterJobs, DriveHomingMode, DriveSet):
                     self._garbage(now_s, i, f"heartbeat with {len(data)} data bytes, expected 1")
                     continue
                 self._handle_heartbeat(now_s, i, data[0])
-            elif kind == _K_SDO:
-                self._sdo_answer(i, data)
             else:
                 self._handle_emcy(now_s, i, data)
         else:

@@ -160,6 +160,10 @@ class MasterStartup:
         results = tuple(commission(node.sdo, node.object_dictionary, self._plans[i], between)
                         for i, node in enumerate(remotes))
         self.commissioning = results
+        homing = []                 # CiA 402 homing mode offered? (before the consumer heartbeats are armed)
+        for node in remotes:
+            between()
+            homing.append(probe_homing(node.sdo))
         problems = tuple(p for r in results for p in r.problems)
         if not problems:            # the consumer heartbeats last, then at once the master's
             problems = tuple(p for i, nd in enumerate(remotes)
@@ -176,7 +180,7 @@ class MasterStartup:
             self._apply_layout(i, r)
             self.feedback[i].identity = read_identity(remotes[i].sdo)
             self._ods[i] = remotes[i].object_dictionary         # for the cyclic SDO jobs (master_jobs)
-            self.feedback[i].homing_mode, why = probe_homing(remotes[i].sdo)
+            self.feedback[i].homing_mode, why = homing[i]
             self._event(clock(), r.node_id, "info", f"{self._who(i)}: homing: {why}")
             self._event(clock(), r.node_id, "info", f"{self._who(i)}: commissioned ({len(r.written)} "
                         f"written, {len(r.kept)} already held); torque feed-forward "
