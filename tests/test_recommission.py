@@ -98,8 +98,7 @@ def test_a_rebooted_drive_is_recommissioned_then_reset_and_home_without_a_restar
         assert abs(pretension_and_roll(ctl, sim) - 5.0) < 0.05
         assert wait(ctl, ctl.submit(C.Move(roll_rad=0.0)), 3000).ok       # back home: fixture homing later
         ctl.run_cycles(2000)
-        assert wait(ctl, ctl.submit(C.Disable())).ok
-        ctl.run_cycles(100)
+        assert ctl.state.value == "READY"                       # pretensioned, enabled: the drive reboots under load
         s2 = sim.slaves[1]
         master = ctl.drives.master
         sim.faults.inject("reboot", 2)                          # power cycle: every object to its default

@@ -246,6 +246,7 @@ class SimSlave:
         self.homing.reset()
         self._cache_profile()
         self.plant.hold(self.index)
+        self.plant.set_torque_offset(self.index, 0.0)   # a power cycle: no feed-forward survives it
         self.state = SWITCH_ON_DISABLED  # self-test done: automatic transition 1
 
     def _reset_communication(self) -> None:
