@@ -145,6 +145,7 @@ class DriveSet(abc.ABC):
 
     # CiA 402 homing mode (drivers.homing_mode): a drive set without it offers it on no drive
     drive_homing_busy = False
+    drive_homing_results: Sequence = ()          # per drive: the last run's outcome, or None
 
     def drive_homing_offered(self) -> tuple[bool, ...]:
         """Per drive: whether it offers CiA 402 homing mode (the drive sets its own counter)."""

@@ -98,6 +98,9 @@ class MasterJobs:
         od = self._ods[i]
         if od is None:
             return                                 # started without commissioning (tests, benchmarks)
+        run = self._hm[i]
+        if run is not None:                        # a homing mode run on it ends (disabled, CSP), failed
+            self._hm_fail(now_s, i, run, "the drive rebooted during its CiA 402 homing")
         sdo, plan = self._csdo[i], self._plans[i]
 
         def run():

@@ -285,10 +285,14 @@ class HomingOps:
 
     def _drive_homing_step(self) -> None:
         """Every cycle: start the pending run once disabled; take the zero when the run ended."""
-        if self._to_drives_after_disable is not None and self.power.target == "disabled" and not self.power.pending:
-            method, reply, data = self._to_drives_after_disable
+        pend = self._to_drives_after_disable
+        if pend is not None and (self.state is State.FAULT or self.power.target == "disabled"
+                                 and not self.power.pending):
+            method, reply, data = pend
             self._to_drives_after_disable = None
-            if not self._zero_to_drives(method, reply, data):
+            if self.state is State.FAULT:        # the master's zero stands; not into the drives now
+                data["drive_homing"] = ["not done: a fault occurred before the drives were disabled"]
+            if self.state is State.FAULT or not self._zero_to_drives(method, reply, data):
                 self._event("homed", method)
                 reply.resolve(C.Result(True, "", {**data, "homing": self._homing_status()}))
         if self._to_drives is None or self.drives.drive_homing_busy:
