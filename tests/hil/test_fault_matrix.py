@@ -82,6 +82,7 @@ from controller.control.trajectory import MotionState, plan_offline
 from controller.model.kinematics import Pose
 from controller.model.statics import solve_statics
 from controller.runtime.telemetry import read_csv
+from controller.service.client import CommandFailed
 from drivers.sim.faults import FAULT_NAMES
 from drivers.sim.truth import load_truth
 
@@ -107,8 +108,12 @@ RATE_HZ = 25.0 if IN_GUEST else 100.0      # the guest is emulated (15-30x slowe
 T = 1.0 / RATE_HZ
 S = 0.5 if IN_GUEST else 0.1               # scheduling allowance (see the module docstring)
 HB_SCALE = 5.0 if IN_GUEST else 1.0        # heartbeat periods/timeouts stretched in the guest
-HB_TIMEOUT_EXTRA = 1.5 if IN_GUEST else 1.0  # drive heartbeat timeout 6 periods there: the sim
+HB_TIMEOUT_EXTRA = 3.0 if IN_GUEST else 1.0  # drive heartbeat timeout 12 periods there: the sim
                                            # process is slow (emulated) and shares 2 CPUs
+# the drives' consumer timeout of the master heartbeat, in the guest 6 master periods: a guest
+# process is at times descheduled for over a second by the host (a loop stall of 1.17 s gave
+# EMCY 0x8130 at the 3-period timeout in a pretension between scenarios)
+CONSUMER_TIMEOUT_OVERRIDE = {"drives.drive_consumer_timeout": "3000 ms"} if IN_GUEST else {}
 # trajectory limits beyond the sim's time dilation (rig.write_config divides them by
 # PLANT_TIME_SCALE k: real speeds in plant time, 1/k of them in wall time, where the CSP
 # pipeline lags ~3 cycles): none
@@ -148,7 +153,7 @@ def write_config(path: Path, miss_limit: int = MISS_LIMIT) -> Path:
         path, rate_hz=RATE_HZ, hb_scale=HB_SCALE, hb_timeout_extra=HB_TIMEOUT_EXTRA, limits_scale=VEL_SCALE,
         tpdo_timeout_cycles=TPDO_TIMEOUT_CYCLES, miss_limit=miss_limit,
         pretension_timeout_s=10.0 * min(TIME_SCALE, 3.0), postmortem_dir=OUT / "postmortem",
-        overrides={"control.status_rate": f"{min(RATE_HZ, 50.0):g} Hz",
+        overrides={**CONSUMER_TIMEOUT_OVERRIDE, "control.status_rate": f"{min(RATE_HZ, 50.0):g} Hz",
                    "interlocks.following_error": f"{FE_M * 1e3:g} mm",
                    # at 25 Hz the whole move is checked at the cycle (one sample per cycle fits the slack)
                    "trajectory.check_step": f"{max(10.0, 1000.0 / RATE_HZ):g} ms"})
@@ -327,8 +332,42 @@ def rig(can_channel: str):
 wait_for = functools.partial(hil.wait_for, every_s=0.1 if IN_GUEST else 0.05)
 
 
-def ensure_ready(rig: Rig) -> dict:
-    """Back to READY at home: no injected fault left, reset a fault, pretension."""
+# A fault of the set-up between scenarios (its pretension) that only the guest's scheduling can
+# cause: a loop stall, late cycles, a lost heartbeat either way. Such a set-up is retried (at most
+# SETUP_RETRIES times, each recorded in the scenario's result); any other set-up fault fails it.
+SETUP_RETRIES = 2
+STARVATION_CODES = {"stall", "deadline_misses", "heartbeat_lost"}
+
+
+def starvation_fault(rig: Rig, n_before: int) -> dict | None:
+    """The first fault since ``n_before`` if it is one the host's scheduling explains (see
+    STARVATION_CODES; an EMCY only if it is the drives' consumer heartbeat, 0x8130), else None."""
+    got = new_faults(rig, n_before)
+    if not got:
+        return None
+    f = got[0]
+    if f["code"] in STARVATION_CODES or (f["code"] == "emcy" and "0x8130" in f["cause"]):
+        return f
+    return None
+
+
+def ensure_ready(rig: Rig, res: "Result | None" = None) -> dict:
+    """Back to READY at home: no injected fault left, reset a fault, pretension; a set-up that a
+    starved guest faults is retried (``res.data['setup_retries']`` lists each cause)."""
+    for attempt in range(SETUP_RETRIES + 1):
+        n0 = fault_count(rig)
+        try:
+            return _ensure_ready_once(rig)
+        except (CommandFailed, AssertionError):
+            f = starvation_fault(rig, n0)
+            if f is None or attempt == SETUP_RETRIES:
+                raise
+            if res is not None:
+                res.data.setdefault("setup_retries", []).append(f"{f['code']}: {f['cause']}")
+    raise AssertionError("unreachable")
+
+
+def _ensure_ready_once(rig: Rig) -> dict:
     rig.sim.command("clear")
     st = rig.daemon.status()
     if st["state"] == "FAULT":
@@ -364,6 +403,27 @@ def rest_lengths_along(start: MotionState, target: Pose, cable: int, dt: float =
         if t >= plan.duration:
             return out, plan.duration
         t += dt
+
+
+def stall_crossing_s(frames, t_inject: float) -> float | None:
+    """From the bus trace: the time (monotonic, this process's receipt) of the first RPDO to the
+    stalled drive after ``t_inject`` whose target rest length is more than
+    interlocks.following_error from the rest length the drive last reported (its TPDO), both
+    decoded with the drive's scale; None if none. The interlock's promise is to fault within a
+    few cycles of that frame, however late the (starved) loop runs the plan against the wall
+    clock: the loop advances the plan one period per cycle it runs."""
+    i = NODE_IDS.index(DRIVE)
+    sc = SCALES[i]
+    events = sorted([(f.t_s, 1, f.counts) for f in hil.tpdo_feedback(frames, (DRIVE,))]
+                    + [(t, 0, counts) for t, _, _, counts, _ in rpdo_frames(frames, (DRIVE,))])
+    reported = None
+    for t, is_tpdo, counts in events:
+        if is_tpdo:
+            reported = sc.length_from_counts(counts)
+        elif t >= t_inject and reported is not None and \
+                abs(sc.length_from_counts(counts) - reported) > CFG.interlocks.following_error_m:
+            return t
+    return None
 
 
 def t_following_error(samples, t_from: float) -> float:
@@ -573,7 +633,17 @@ def _recover(rig: Rig, fault: str, res: Result) -> None:
     t = time.monotonic()
     rig.daemon.call("reset", timeout_s=CMD_TIMEOUT_S)
     wait_for(lambda: rig.daemon.status()["state"] == "DISABLED", 5 * TIME_SCALE, "DISABLED after reset")
-    rep = rig.daemon.call("pretension", timeout_s=CMD_TIMEOUT_S * 3)
+    n0 = fault_count(rig)
+    try:
+        rep = rig.daemon.call("pretension", timeout_s=CMD_TIMEOUT_S * 3)
+    except CommandFailed:
+        # a pretension that only the guest's scheduling faulted: once more from the reset
+        f = starvation_fault(rig, n0)
+        if f is None:
+            raise
+        res.data.setdefault("setup_retries", []).append(f"recovery: {f['code']}: {f['cause']}")
+        ensure_ready(rig, res)
+        rep = {"tensions_n": rig.daemon.status().get("tensions_measured_n")}
     st = wait_for(lambda: (s := rig.daemon.status())["state"] == "READY" and s, 5 * TIME_SCALE, "READY")
     res.data["recovered"] = {"state": st["state"], "seconds": time.monotonic() - t,
                              "tensions_n": rep.get("tensions_n")}
@@ -582,7 +652,8 @@ def _recover(rig: Rig, fault: str, res: Result) -> None:
 def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     codes, cls, reaction = EXPECT[fault]
     miss_limit = rig.daemon.config.control.deadline_miss_limit   # MISS_LIMIT, MISS_LIMIT_B after a restart
-    st = ensure_ready(rig)
+    st = ensure_ready(rig, res)
+    mark_inject = rig.bus.mark()      # the trace from here holds the injection (stall bound)
     n0 = fault_count(rig)
     misses0 = st["cycle"]["misses_total"]
     t_fe = 0.0
@@ -630,14 +701,24 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     bound, formula = detection_bound(fault, t_fe)
     if fault == "cpu_hog":
         formula = res.data["hog_formula"]
+    # a stall is judged from the trace below (a late loop runs the plan late): wait longer
+    wait_s = bound + 5 * S + 2.0 + (bound if fault == "stall" else 0.0)
     try:
-        got = wait_for(lambda: new_faults(rig, n0), bound + 5 * S + 2.0, f"{fault} detection")
+        got = wait_for(lambda: new_faults(rig, n0), wait_s, f"{fault} detection")
     finally:
         for h in hogs:
             h.stop()
         res.data["hog"] = [ln for h in hogs for ln in h.lines() if ln.startswith("HOG RUNNING")]
     first = got[0]
     det = first["time_s"] - t0
+    if fault == "stall":
+        # the bound from the bus: the first setpoint beyond the following-error window of the
+        # stalled drive's reported position (the plan's own estimate t_fe is kept in the result)
+        res.data["t_fe_plan_s"] = t_fe
+        t_x = stall_crossing_s(rig.bus.since(mark_inject), t0)
+        assert t_x is not None, "stall: no setpoint beyond the following-error window in the trace"
+        bound, formula = detection_bound(fault, t_x - t0)
+        formula = "t_fe from the trace (first RPDO beyond the window) " + formula
     res.data.update(detection_s=det, bound_s=bound, bound_formula=formula, first_code=first["code"],
                     fault_class=first["class"], cause=first["cause"], move=move,
                     state_at_fault=first.get("state"))
@@ -717,7 +798,7 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
 
 def _no_fault(rig: Rig, fault: str, phase: str, res: Result) -> None:
     """garbage / flood / disconnect: counted or survived, never a fault; the move arrives."""
-    st = ensure_ready(rig)
+    st = ensure_ready(rig, res)
     n0 = fault_count(rig)
     log_mark = len(rig.daemon.proc.lines())
     move = None
@@ -808,7 +889,7 @@ def _disconnect(rig: Rig, phase: str, res: Result) -> None:
 def _sigkill(rig: Rig, phase: str, res: Result) -> None:
     """SIGKILL: the drives quick-stop by their consumer heartbeat (EMCY 0x8130 from every drive,
     from the trace); the restarted daemon comes up DISABLED and never moves by itself."""
-    st = ensure_ready(rig)
+    st = ensure_ready(rig, res)
     if phase == "moving":
         move, _, _, _ = start_move(rig, st)
         time.sleep(min(0.3 * move["duration_s"], 1.0))
@@ -899,3 +980,29 @@ def test_setpoint_checker_flags_out_of_limit_frames() -> None:
     assert check_setpoints([rpdo(0x0F, ok_rest, -d * (too_much - 3))])["violation_count"] == 0
     # frames of other lengths on the RPDO id (garbage) are not setpoints
     assert check_setpoints([(0.0, 0x200 + NODE_IDS[0], b"\x0f\x00")])["rpdo_frames"] == 0
+
+
+def test_stall_bound_reads_the_crossing_from_the_trace() -> None:
+    """The stall bound's t_fe from the trace can fail: synthetic frames of the stalled drive
+    (its TPDO stuck at c0, its RPDO targets walking away one step per cycle)."""
+    sc = SCALES[NODE_IDS.index(DRIVE)]
+    step = 0.4 * CFG.interlocks.following_error_m            # m per cycle
+    c0 = 1000
+
+    def counts(rest_off_m):   # counts whose rest length is rest_off_m from c0's
+        return c0 + round(rest_off_m * sc.counts_per_m) * (1 if sc.length_from_counts(c0 + 1) > sc.length_from_counts(c0) else -1)
+    frames = []
+    for k in range(8):
+        t = 10.0 + k * T
+        frames.append((t, 0x180 + DRIVE, struct.pack("<Hih", 0x1237, c0, 0)))
+        frames.append((t + T / 2, 0x200 + DRIVE, struct.pack("<Hih", 0x0F, counts(k * step), 0)))
+    # k * 0.4 fe > fe first at k = 3
+    assert stall_crossing_s(frames, 0.0) == pytest.approx(10.0 + 3 * T + T / 2)
+    # before the injection the crossing does not count; a drive that follows never crosses
+    assert stall_crossing_s(frames, 10.0 + 5 * T) == pytest.approx(10.0 + 5 * T + T / 2)
+    follow = []          # a drive that follows, one cycle behind: never beyond the window
+    for k in range(8):
+        t = 10.0 + k * T
+        follow.append((t, 0x180 + DRIVE, struct.pack("<Hih", 0x1237, counts(max(0, k - 1) * step), 0)))
+        follow.append((t + T / 2, 0x200 + DRIVE, struct.pack("<Hih", 0x0F, counts(k * step), 0)))
+    assert stall_crossing_s(follow, 0.0) is None
