@@ -294,7 +294,8 @@ def run(argv: list[str] | None = None) -> int:
         # 3. the loop, then the API
         ctl = Controller(cfg, drives, homing=homing_setup(cfg, truth if args.sim else None))
         server.dispatcher = ControllerDispatcher(ctl, cfg, sim=sim.network.faults if sim is not None else None,
-                                                 sim_faults=sim_faults, spool_dir=_spool_dir(sock_path))
+                                                 sim_faults=sim_faults, spool_dir=_spool_dir(sock_path),
+                                                 sim_truth=sim.network.truth_status if sim is not None else None)
         ctl.start()
         server.start()
         if args.ros or cfg.ros.enabled:

@@ -33,11 +33,13 @@ def free_port() -> int:
 
 def write_config(directory: Path, ros: dict | None = None) -> Path:
     """config/joint.yaml with absolute paths, post-mortems in ``directory``, a tolerant
-    deadline-miss limit (a loaded CI host must not fault the API tests) and ``ros`` merged."""
+    deadline-miss limit and stall bound (a loaded CI host's 20-30 ms hiccups must not fault the
+    bridge tests: they exercise the bridge, not the loop's timing) and ``ros`` merged."""
     data = yaml.safe_load((ROOT / "config" / "joint.yaml").read_text())
     data["drives"]["units"]["eds"] = str(ROOT / "config" / data["drives"]["units"]["eds"])
     data["telemetry"]["postmortem_dir"] = str(directory / "postmortem")
     data["control"]["deadline_miss_limit"] = 50
+    data["control"]["max_stall"] = "150 ms"
     data["ros"].update(ros or {})
     path = directory / "joint-ros.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -36,8 +37,9 @@ def rig(tmp_path_factory):
     sock, log = d / "cdpsd.sock", d / "cdpsd.log"
     p = start_daemon(sock, log, write_config(d), "--ros")
     peer = Peer(7447)
-    peer.subscribe("0/cdps/**")
-    peer.subscribe("0/diagnostics/**")
+    # the issue's own subscription for joint_states; the other topics beside it
+    for key in ("0/cdps/joint_states/**", "0/cdps/cable_states/**", "0/cdps/events/**", "0/diagnostics/**"):
+        peer.subscribe(key)
     try:
         peer.wait_for("0/cdps/joint_states/", 5, timeout_s=20)
         yield {"sock": sock, "log": log, "proc": p, "peer": peer}
@@ -91,10 +93,26 @@ def test_joint_states_names_key_attachment_stamps_and_rate(rig):
     seqs = [s for s, _, _ in atts]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     assert len({g for _, _, g in atts}) == 1
-    # the configured 50 Hz: the median period (robust to a loaded host's stalls) within 20 %
+    # the configured 50 Hz: the median period (robust to a loaded host's stalls) within 20 %,
+    # and the mean rate over the stamps' span within 10 % (the loop re-anchors, never bursts)
     med = statistics.median(b - a for a, b in zip(stamps, stamps[1:]))
+    mean_hz = (len(stamps) - 1) / (stamps[-1] - stamps[0])
     assert 0.016 <= med <= 0.024, f"median period {med * 1e3:.1f} ms; expected 20 ms (50 Hz)"
+    assert 45.0 <= mean_hz <= 55.0, f"{mean_hz:.1f} Hz over the stamps; expected 50 Hz"
     assert len(msgs) >= 0.6 * 3.0 * 50
+
+
+def test_the_bridge_is_its_own_process(rig):
+    """cdpsd --ros runs the bridge as a child process (its own interpreter: it cannot take the
+    loop's GIL or timing), a client of the socket API like cdpsctl."""
+    m = re.search(r"ROS 2 bridge started \(pid (\d+)\)", rig["log"].read_text())
+    assert m, rig["log"].read_text()[-2000:]
+    pid = int(m.group(1))
+    assert pid != rig["proc"].pid
+    cmdline = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+    assert b"controller.service.ros.bridge" in cmdline and b"--socket" in cmdline
+    stat = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+    assert int(stat[1]) == rig["proc"].pid  # its parent: cdpsd
 
 
 def test_positions_equal_cdpsctl_status(rig):
@@ -132,12 +150,77 @@ def test_trajectory_one_point_roll_5deg_moves_the_joint_there(rig):
     vroll = [decode("sensor_msgs/msg/JointState", p).velocity[0] for _, _, p, _ in peer.taken("0/cdps/joint_states/")]
     assert max(vroll) > math.radians(1.0) and max(vroll) <= math.radians(30.0) * 1.001 and min(vroll) > -1e-6
     time.sleep(0.3)
-    st = Client(sock).call("status")
+    # the simulated plant's own pose (its truth, not the controller's estimate) and cdpsctl's
+    truth = Client(sock).call("sim_status")["pose"]
+    st = cdpsctl_status(sock)
+    assert abs(truth["roll_rad"] - math.radians(5.0)) < TOL_RAD, truth
+    assert abs(truth["pitch_rad"]) < TOL_RAD and abs(truth["yaw_rad"]) < TOL_RAD, truth
     assert abs(st["pose_measured"]["roll_rad"] - math.radians(5.0)) < TOL_RAD
     js = latest_joint_state(peer)
     assert abs(js.position[0] - math.radians(5.0)) < TOL_RAD
+    # cable_states: position = the planned cable length, effort = the measured tension
+    cs = decode("sensor_msgs/msg/JointState", peer.taken("0/cdps/cable_states/")[-1][2])
+    assert all(abs(a - b) < 1e-9 for a, b in zip(cs.position, st["lengths_planned_m"])), (list(cs.position), st)
+    assert all(abs(a - b) < 0.5 for a, b in zip(cs.effort, st["tensions_measured_n"]))  # two reads, READY
     ev = events(peer, "0/cdps/events/")
     assert any(e["event"] == "move" and e["targets"] == {"roll_rad": pytest.approx(math.radians(5.0))} for e in ev)
+
+
+def test_a_trajectory_of_two_points_visits_both_in_order(rig):
+    sock, peer = rig["sock"], rig["peer"]
+    p0, p1 = (math.radians(2.0), math.radians(3.0)), (math.radians(-2.0), 0.0)
+    peer.clear()
+    peer.put(JT_KEY, trajectory(["roll", "pitch"], [(list(p0), 1), (list(p1), 2)]))
+    end = time.monotonic() + 20
+    while time.monotonic() < end and sum(e["event"] == "move" for e in events(peer, "0/cdps/events/")) < 2:
+        time.sleep(0.05)
+    moves = [e for e in events(peer, "0/cdps/events/") if e["event"] == "move"]
+    assert [e["point"] for e in moves] == [0, 1], events(peer, "0/cdps/events/")
+    st = wait_state(sock, {"READY"}, 20)
+    time.sleep(0.3)
+    truth = Client(sock).call("sim_status")["pose"]
+    assert abs(truth["roll_rad"] - p1[0]) < TOL_RAD and abs(truth["pitch_rad"] - p1[1]) < TOL_RAD, truth
+    # the joint stopped at point 0 before going on: some joint_states sample sits on it
+    js = [decode("sensor_msgs/msg/JointState", p).position for _, _, p, _ in peer.taken("0/cdps/joint_states/")]
+    assert min(math.hypot(q[0] - p0[0], q[1] - p0[1]) for q in js) < TOL_RAD
+    assert st["state"] == "READY"
+
+
+def test_a_trajectory_while_another_clients_move_is_in_flight_is_refused(rig):
+    """The ownership rule of `cdpsctl move`: another client's move in flight is not replaced."""
+    sock, peer = rig["sock"], rig["peer"]
+    target = math.radians(-6.0)
+    with Client(sock) as c:
+        c.call("move", {"roll_rad": target, "pitch_rad": 0.0, "speed": 0.2})
+        peer.clear()
+        peer.put(JT_KEY, trajectory(["roll"], [([math.radians(6.0)], 1)]))
+        end = time.monotonic() + 10
+        while time.monotonic() < end and not events(peer, "0/cdps/events/"):
+            time.sleep(0.02)
+        ev = events(peer, "0/cdps/events/")
+        assert ev and ev[0]["event"] == "refused" and "in flight" in ev[0]["message"], ev
+    wait_state(sock, {"READY"}, 30)
+    time.sleep(0.3)
+    assert abs(Client(sock).call("sim_status")["pose"]["roll_rad"] - target) < TOL_RAD
+
+
+def test_diagnostics_carry_state_drives_and_cycle_statistics(rig):
+    st = Client(rig["sock"]).call("status")
+    arr = decode("diagnostic_msgs/msg/DiagnosticArray", rig["peer"].wait_for("0/diagnostics/", 1, 5)[-1][2])
+    by_name = {s.name: s for s in arr.status}
+    ctl = by_name["cdps: controller"]
+    vals = {kv.key: kv.value for kv in ctl.values}
+    assert ctl.level == 0 and ctl.hardware_id == "cdps_wrist" and vals["state"] == st["state"] == "READY"
+    assert {f"cycle.{k}" for k in ("rate_hz", "misses_total", "lateness_p99_s", "compute_p99_s")} <= set(vals)
+    assert float(vals["cycle.rate_hz"]) == st["cycle"]["rate_hz"]
+    assert vals["faults_recorded"] == str(len(st["faults"]))
+    for d in st["drives"]:
+        s = by_name[f"cdps: drive {d['node_id']}"]
+        dv = {kv.key: kv.value for kv in s.values}
+        assert s.hardware_id == f"cia402_node_{d['node_id']}" and dv["cia402_state"] == d["cia402_state"]
+        assert s.level == 0 and s.message == d["cia402_state"]
+    assert len([n for n in by_name if n.startswith("cdps: drive ")]) == 4
+    assert by_name["cdps: ros bridge"].hardware_id == "cdps_ros_bridge"
 
 
 def _diag_warnings(peer: Peer) -> list[str]:
@@ -165,17 +248,25 @@ def test_infeasible_trajectory_is_refused_and_reported(rig):
     assert abs(after["pose_planned"]["roll_rad"] - before["pose_planned"]["roll_rad"]) < 1e-9
 
 
-@pytest.mark.parametrize("payload", [b"", b"\x00\x01\x00\x00garbage", os.urandom(64), b"\xff" * 200])
-def test_garbage_on_the_command_key_is_rejected_nothing_moves(rig, payload):
+@pytest.mark.parametrize("key,payload", [(JT_KEY, b""), (JT_KEY, b"\x00\x01\x00\x00garbage"), (JT_KEY, os.urandom(64)),
+                                         (JT_KEY, b"\xff" * 200), (STOP_KEY, b"\x00\x01\x00\x00garbage")],
+                         ids=["empty", "cdr-header-then-text", "random", "ff", "stop-key"])
+def test_garbage_on_the_command_key_is_rejected_nothing_moves(rig, key, payload):
     sock, peer = rig["sock"], rig["peer"]
     before = Client(sock).call("status")
     peer.clear()
-    peer.put(JT_KEY, payload)
+    peer.put(key, payload)
     end = time.monotonic() + 5
     while time.monotonic() < end and not events(peer, "0/cdps/events/"):
         time.sleep(0.02)
     ev = events(peer, "0/cdps/events/")
     assert ev and ev[0]["event"] == "refused" and ev[0]["field"] in ("payload", "joint_names", "points"), ev
+    assert ev[0]["source"] == ("stop" if key == STOP_KEY else "joint_trajectory")
+    # and a diagnostic: the bridge's status on /diagnostics turns WARN naming the refusal
+    end = time.monotonic() + 3
+    while time.monotonic() < end and not _diag_warnings(peer):
+        time.sleep(0.02)
+    assert any("refused" in w and ev[0]["message"][:40] in w for w in _diag_warnings(peer)), _diag_warnings(peer)
     time.sleep(0.3)
     after = Client(sock).call("status")
     assert after["state"] == "READY" and after["move"].get("id") == before["move"].get("id")
@@ -203,12 +294,19 @@ def test_unknown_joint_name_is_refused_naming_it(rig):
 
 def test_stop_ends_a_move_early(rig):
     sock, peer = rig["sock"], rig["peer"]
-    peer.put(JT_KEY, trajectory(["roll"], [([math.radians(-12.0)], 3)]))
+    start = Client(sock).call("status")["pose_measured"]["roll_rad"]
+    target = math.radians(12.0) if start < 0 else math.radians(-12.0)  # a move of 12 deg or more
+    peer.clear()
+    peer.put(JT_KEY, trajectory(["roll"], [([target], 3)]))
     wait_state(sock, {"MOVING"}, 10)
     time.sleep(0.2)
     peer.put(STOP_KEY, bytes(TS.serialize_cdr(TS.types["std_msgs/msg/Empty"](), "std_msgs/msg/Empty")))
-    st = wait_state(sock, {"READY"}, 20)
-    assert st["pose_measured"]["roll_rad"] > math.radians(-11.0), "the stop must end the move before its target"
+    wait_state(sock, {"READY"}, 20)
+    time.sleep(0.3)
+    roll = Client(sock).call("sim_status")["pose"]["roll_rad"]
+    assert abs(roll - target) > math.radians(1.0), "the stop must end the move before its target"
+    assert abs(roll - start) > math.radians(0.1), "the move had started"
+    assert any(e["event"] == "stopped" for e in events(peer, "0/cdps/events/"))
 
 
 def test_a_subscriber_vanishing_does_not_stop_the_bridge(rig):

@@ -141,13 +141,13 @@ def test_sim_inject_bad_input_is_refused_with_the_field(rig):
 def test_real_mode_refuses_sim_commands_and_changes_nothing(rig):
     cfg, ctl, sim = rig
     disp = ControllerDispatcher(ctl, cfg)
-    for cmd, args in (("sim_inject", {"fault": "snap", "drive": 2}), ("sim_clear", {})):
+    for cmd, args in (("sim_inject", {"fault": "snap", "drive": 2}), ("sim_clear", {}), ("sim_status", {})):
         rep = dispatch(disp, ctl, cmd, args)
         assert not rep["ok"] and rep["error"]["code"] == "unavailable", rep
         assert "cdpsd --sim" in rep["error"]["message"]
     assert not switches(sim, 2)["snap"]
     # and the controller has no simulator commands: the simulator is not its business
-    assert not {"sim_inject", "sim_clear"} & set(C.COMMANDS)
+    assert not {"sim_inject", "sim_clear", "sim_status"} & set(C.COMMANDS)
     nosim = replace(cfg, bus=replace(cfg.bus, channel="nosim"))
     ctl2 = Controller(cfg, Cia402Master(master_settings(nosim), 1 / cfg.control.rate_hz),
                       realtime=False)
@@ -193,3 +193,20 @@ def test_garbage_frames_are_counted_in_the_status(rig):
     assert after[3] > 0 and after[1] == after[2] == after[4] == 0, after
     text = format_status(ctl.status().to_dict())
     assert "undecodable frames" in text and f"{after[3]} undecodable frames" in text, text
+
+
+def test_sim_status_reports_the_plants_own_pose_and_tensions(rig):
+    """The simulator's truth (cdpsd --sim's sim_status): at power-on the plant rests at the
+    configuration's home pose; a snapped cable's drum tension is 0 N (the plant's, not an estimate)."""
+    cfg, ctl, sim = rig
+    disp = ControllerDispatcher(ctl, cfg, sim=sim.faults, sim_faults=FAULT_NAMES, sim_truth=sim.truth_status)
+    rep = dispatch(disp, ctl, "sim_status", {})
+    assert rep["ok"], rep
+    t = rep["result"]
+    assert t["pose"] == pytest.approx({"roll_rad": 0.0, "pitch_rad": 0.0, "yaw_rad": 0.0,
+                                       "lift_m": cfg.joint.home_lift_m}, abs=1e-9)
+    assert len(t["tensions_n"]) == 4 and t["pose_status"] == "ok"
+    assert dispatch(disp, ctl, "sim_inject", {"fault": "snap", "drive": 3})["ok"]
+    ctl.run_cycles(5)
+    assert dispatch(disp, ctl, "sim_status", {})["result"]["tensions_n"][2] == 0.0
+    assert not dispatch(disp, ctl, "sim_status", {"pose": 1})["ok"]  # no arguments taken

@@ -35,6 +35,7 @@ record      seconds (0, telemetry.ring]                        {token, rows, byt
 fetch       token [offset 0] [length <= FETCH_MAX_BYTES]       {data, next_offset, eof}
 sim_inject  fault (simulator name) [drive node id] [value]     (cdpsd --sim only)
 sim_clear   [fault] [drive]                                    (cdpsd --sim only)
+sim_status  -                                                  the plant's own pose, tensions (--sim)
 =========== ================================================== =========================
 
 Error codes: see ``ERROR_CODES``; ``refused`` carries the loop's reason (limit, value, time).
@@ -231,6 +232,8 @@ def build_schema(limits: Any = None, *, sim_faults: tuple[str, ...] = (),
                       else FieldSpec("string", max_length=64)),
             "drive": FieldSpec("integer", lo=1, hi=127, doc="node id; none: every drive"),
         }, "clear injected simulator faults (none given: every fault)", sim_only=True),
+        "sim_status": CommandSpec({}, "the simulated plant's own state, its truth (not the controller's "
+                                  "estimate): pose (rad, m), drum tensions (N), plant time (s)", sim_only=True),
     }
     missing = set(C.COMMANDS) - set(schema)
     if missing:  # pragma: no cover - the loop's command table and the schema are kept in step

@@ -57,8 +57,9 @@ class ControllerDispatcher:
     SPOOL_MAX_AGE_S = 600.0   # an unfetched recording is removed after this long
 
     def __init__(self, ctl: Any, cfg: Config, *, sim: Any = None, sim_faults: tuple[str, ...] = (),
-                 spool_dir: str | os.PathLike | None = None, clock=time.monotonic):
+                 sim_truth: Any = None, spool_dir: str | os.PathLike | None = None, clock=time.monotonic):
         self.ctl, self.cfg, self.sim = ctl, cfg, sim
+        self._sim_truth = sim_truth  # a callable: the plant's own state (cdpsd --sim)
         self.sim_mode = sim is not None
         self._sim_faults = tuple(sim_faults)
         self.schema = api.build_schema(cfg.limits, sim_faults=sim_faults,
@@ -137,7 +138,7 @@ class ControllerDispatcher:
             return self._fetch(r)
         if self.shutting_down:
             return api.error_reply(r.id, "shutting_down", "cdpsd is shutting down (SIGTERM); no new commands")
-        if cmd in ("sim_inject", "sim_clear"):
+        if cmd in ("sim_inject", "sim_clear", "sim_status"):
             return self._sim(r)
         cls = C.COMMANDS.get(cmd)
         if cls is None:
@@ -155,11 +156,16 @@ class ControllerDispatcher:
         return LoopPending(self.ctl.submit(cls(**a)), r.id, deadline, cmd)
 
     def _sim(self, r: api.Request) -> dict:
-        """sim_inject / sim_clear on the simulator's fault switches (thread-safe; answered now)."""
+        """sim_inject / sim_clear on the simulator's fault switches, sim_status its truth (thread-safe;
+        answered now)."""
         if self.sim is None:
             return api.error_reply(r.id, "unavailable",
                                    "sim commands need cdpsd --sim; this daemon drives real hardware")
         a = r.args
+        if r.cmd == "sim_status":
+            if self._sim_truth is None:
+                return api.error_reply(r.id, "unavailable", "sim_status: this simulator does not report its truth")
+            return api.ok_reply(r.id, self._sim_truth())
         try:
             if r.cmd == "sim_inject":
                 text = self.sim.inject(a["fault"], a.get("drive"), a.get("value"))

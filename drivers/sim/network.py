@@ -255,6 +255,17 @@ class SimNetwork:
             self._thread = None
 
     # ------------------------------------------------------------------ reporting
+    def truth_status(self) -> dict:
+        """The plant's own state (its truth, not what a controller estimates from the drives):
+        pose (rad, m, docs/model.md's chart), drum tensions (N), plant time (s)."""
+        with self._lock:
+            p = self.plant
+            pose = p.pose
+            return {"pose": {"roll_rad": pose.roll_rad, "pitch_rad": pose.pitch_rad, "yaw_rad": pose.yaw_rad,
+                             "lift_m": pose.lift_m},
+                    "pose_status": p.pose_status, "tensions_n": [float(t) for t in p.tensions_n],
+                    "plant_time_s": p.time_s}
+
     def status_lines(self) -> list[str]:
         """One line per drive plus the plant and counters (for the CLI's ``status``)."""
         with self._lock:
