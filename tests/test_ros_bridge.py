@@ -4,11 +4,13 @@ the daemon restarting, reports the outage on /diagnostics, and the ros2dds key l
 
 from __future__ import annotations
 
+import os
 import socket
 import threading
 import time
 
 import pytest
+from ros_known import KNOWN_HASHES
 from ros_rig import Peer, decode, events, free_port, start_daemon, stop_process, write_config
 
 from controller.config import RosConfig
@@ -72,19 +74,30 @@ def test_ros2dds_layout_keys_tokens_and_refusal(tmp_path):
     sock, log, cfgp = tmp_path / "cdpsd.sock", tmp_path / "cdpsd.log", write_config(tmp_path)
     port = free_port()
     p = start_daemon(sock, log, cfgp)
-    b, close = run_bridge(RosConfig(mode="ros2dds", endpoints=(f"tcp/127.0.0.1:{port}",)), sock)
+    # a rate other than the default: ros.rate is what sets the publishing period
+    b, close = run_bridge(RosConfig(mode="ros2dds", endpoints=(f"tcp/127.0.0.1:{port}",), rate_hz=20.0), sock)
     peer = Peer(port)
     try:
         peer.subscribe("cdps/**")
-        got = peer.wait_for("cdps/joint_states", 5, timeout_s=20)
+        peer.wait_for("cdps/joint_states", 2, timeout_s=20)
+        peer.clear()
+        got = peer.wait_for("cdps/joint_states", 31, timeout_s=20)
+        stamps = [(lambda t: t.sec + t.nanosec * 1e-9)(decode("sensor_msgs/msg/JointState", p).header.stamp)
+                  for _, k, p, _ in got if k == "cdps/joint_states"]
+        hz = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+        assert 18.0 <= hz <= 22.0, f"{hz:.1f} Hz over the stamps; ros.rate is 20 Hz"
         assert {k for _, k, _, _ in got} == {"cdps/joint_states"}   # no type, no hash in the key
         assert all(a is None for _, _, _, a in got)                  # no rmw attachment
         assert list(decode("sensor_msgs/msg/JointState", got[-1][2]).name) == ["roll", "pitch", "yaw", "lift"]
-        toks = peer.tokens("@ros2_lv/**")
+        toks = peer.tokens("@/*/@ros2_lv/**")   # what a zenoh-bridge-ros2dds 1.x subscribes to
         zid = b.transport.zid
-        assert f"@ros2_lv/{zid}/MP/cdps\u00a7joint_states/sensor_msgs\u00a7msg\u00a7JointState/:1:0:0,10" in toks
-        assert f"@ros2_lv/{zid}/MS/cdps\u00a7joint_trajectory/trajectory_msgs\u00a7msg\u00a7JointTrajectory/:1:0:0,10" in toks
+        hjs, hjt = KNOWN_HASHES["sensor_msgs/msg/JointState"], KNOWN_HASHES["trajectory_msgs/msg/JointTrajectory"]
+        assert (f"@/{zid}/@ros2_lv/MP/cdps\u00a7joint_states/sensor_msgs\u00a7msg\u00a7JointState/"
+                f":1:0:0,10:typehash={hjs};") in toks, toks
+        assert (f"@/{zid}/@ros2_lv/MS/cdps\u00a7joint_trajectory/trajectory_msgs\u00a7msg\u00a7JointTrajectory/"
+                f":1:0:0,10:typehash={hjt};") in toks, toks
         assert not any("/NN/" in t for t in toks)
+        assert not peer.tokens("@ros2_lv/**")  # nothing in rmw_zenoh's space in this mode
         peer.put("cdps/joint_trajectory", b"\x00\x01\x00\x00\x05")
         end = time.monotonic() + 5
         while time.monotonic() < end and not events(peer, "cdps/events"):
@@ -97,6 +110,28 @@ def test_ros2dds_layout_keys_tokens_and_refusal(tmp_path):
         stop_process(p)
 
 
+def inet_sockets(pid: int) -> list[str]:
+    """The TCP/UDP (IPv4/IPv6) sockets held by process ``pid`` and its children, as
+    '<proto> <local address> <state>' lines of /proc/net (none: no network endpoint at all)."""
+    pids = [pid] + [int(c) for c in open(f"/proc/{pid}/task/{pid}/children").read().split()]
+    inodes = set()
+    for q in pids:
+        for fd in os.listdir(f"/proc/{q}/fd"):
+            try:
+                link = os.readlink(f"/proc/{q}/fd/{fd}")
+            except OSError:
+                continue
+            if link.startswith("socket:["):
+                inodes.add(link[8:-1])
+    out = []
+    for proto in ("tcp", "tcp6", "udp", "udp6"):
+        for line in open(f"/proc/net/{proto}").read().splitlines()[1:]:
+            f = line.split()
+            if f[9] in inodes:
+                out.append(f"{proto} {f[1]} {f[3]}")
+    return out
+
+
 def test_no_network_listener_unless_enabled(tmp_path):
     port = free_port()
     sock, log = tmp_path / "cdpsd.sock", tmp_path / "cdpsd.log"
@@ -107,6 +142,7 @@ def test_no_network_listener_unless_enabled(tmp_path):
         with socket.socket() as s, pytest.raises(ConnectionRefusedError):
             s.connect(("127.0.0.1", port))
         assert "ROS 2 bridge" not in log.read_text()
+        assert inet_sockets(p.pid) == []  # no TCP or UDP socket at all, on any port
     finally:
         stop_process(p)
     # ros.enabled: true in the file starts the bridge without --ros
@@ -122,5 +158,8 @@ def test_no_network_listener_unless_enabled(tmp_path):
                 time.sleep(0.1)
         else:
             raise AssertionError("ros.enabled: true did not start the bridge:\n" + log.read_text()[-2000:])
+        # the oracle of the check above sees the bridge's listener (state 0A = LISTEN), on loopback only
+        listening = [x for x in inet_sockets(p.pid) if x.startswith("tcp") and x.endswith(" 0A")]
+        assert listening == [f"tcp 0100007F:{port:04X} 0A"], inet_sockets(p.pid)
     finally:
         assert stop_process(p) == 0

@@ -18,6 +18,7 @@ import sys
 import time
 
 import pytest
+from ros_known import KNOWN_HASHES
 from ros_rig import ROOT, TS, Peer, decode, events, pretension, start_daemon, stop_process, wait_state, write_config
 
 from controller.service.client import Client
@@ -25,7 +26,7 @@ from controller.service.ros.transport import ATTACHMENT_BYTES, decode_attachment
 
 TOL_RAD = math.radians(0.05)
 JT = "trajectory_msgs/msg/JointTrajectory"
-HASH = {t: TS.hash_rihs01(t) for t in ("sensor_msgs/msg/JointState", JT, "std_msgs/msg/Empty")}
+HASH = KNOWN_HASHES  # published literals (tests/ros_known.py), not rosbags' computation
 JS_KEY = "0/cdps/joint_states/sensor_msgs::msg::dds_::JointState_/" + HASH["sensor_msgs/msg/JointState"]
 JT_KEY = "0/cdps/joint_trajectory/trajectory_msgs::msg::dds_::JointTrajectory_/" + HASH[JT]
 STOP_KEY = "0/cdps/stop/std_msgs::msg::dds_::Empty_/" + HASH["std_msgs/msg/Empty"]

@@ -1,28 +1,22 @@
-"""Known-answer tests: key expressions, liveliness tokens, QoS strings and RIHS01 type hashes
-against values published by rmw_zenoh, zenoh-plugin-ros2dds and real ROS 2 graphs."""
+"""Known-answer tests: key expressions, liveliness tokens, QoS strings, the sample attachment and
+RIHS01 type hashes against values published by rmw_zenoh (docs/design.md and
+rmw_zenoh_cpp/src/detail/liveliness_utils.cpp, qos.cpp, attachment_helpers.cpp of its rolling
+branch, the Jazzy layout), zenoh-plugin-ros2dds 1.x (ros2_utils.rs, liveliness_mgt.rs) and real
+ROS 2 graphs (tests/ros_known.py)."""
 
 from __future__ import annotations
 
+import struct
+
 import pytest
+from ros_known import KNOWN_HASHES
 
 from controller.service.ros import keys as K
 from controller.service.ros.messages import TYPES, Messages
+from controller.service.ros.transport import ATTACHMENT_BYTES, decode_attachment, encode_attachment
 
 MSG = Messages()
 
-# RIHS01 hashes (REP 2011) published elsewhere, never computed by the code under test:
-KNOWN_HASHES = {
-    # rmw_zenoh docs/design.md, "Topic and Service name mapping": the chatter example key
-    "std_msgs/msg/String": "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18",
-    # a capture of a real rmw_zenoh (Jazzy) graph: key 0/joint_states/sensor_msgs::msg::dds_::JointState_/...
-    "sensor_msgs/msg/JointState": "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
-    # `ros2 topic info -v` of a Jazzy arm controller's subscription ("Topic type hash:")
-    "trajectory_msgs/msg/JointTrajectory": "RIHS01_179b33eba59d676f6d967ac71fe35e7ca2f64b2f3928f4a018cec115e213796e",
-    # captured from a Jazzy graph (several independent client libraries list the same value)
-    "diagnostic_msgs/msg/DiagnosticArray": "RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e",
-    # the type description in rosidl's own tests / client libraries' known-hash tables
-    "std_msgs/msg/Empty": "RIHS01_20b625256f32d5dbc0d04fee44f43c41e51c70d3502f84b4a08e7a9c26a96312",
-}
 
 
 @pytest.mark.parametrize("ros_type", sorted(KNOWN_HASHES))
@@ -82,14 +76,41 @@ def test_namespaced_tokens_mangle_slashes():
 
 
 def test_ros2dds_layout():
-    # zenoh-plugin-ros2dds: the topic is its name without the leading '/', no type in the key
+    # ros2_utils.rs ros2_name_to_key_expr: the name without its leading '/', after the bridge's
+    # namespace when it has one; no type, no hash in the key
     assert K.ros2dds_topic_key("/cdps/joint_states") == "cdps/joint_states"
     assert K.ros2dds_topic_key("/chatter", "/bot1") == "bot1/chatter"
-    # liveliness_mgt.rs: '@ros2_lv/<zid>/MP/<ke>/<type>/<qos>', '/' escaped as '§'; its test
-    # vectors give ':::' for default QoS and ':1::' for reliable
+    # liveliness_mgt.rs qos_to_key_expr: "<keyless>:<rel>:<dur>:<hist>,<depth>[:<user data>]" in
+    # cyclonedds' enum values (dds_public_qosdefs.h: BEST_EFFORT 0, RELIABLE 1; VOLATILE 0,
+    # TRANSIENT_LOCAL 1; KEEP_LAST 0, KEEP_ALL 1), 'K' first for a keyed topic; its own test
+    # vectors: ':1::' reliable, '::1:' transient local, ':::0,3' keep last 3
     assert K.ros2dds_qos(K.Qos(reliability=1, durability=2, history=1, depth=10)) == ":1:0:0,10"
-    assert K.ros2dds_entity_token("z", "MP", "cdps/joint_states", "sensor_msgs/msg/JointState", K.Qos()) == \
-        "@ros2_lv/z/MP/cdps\u00a7joint_states/sensor_msgs\u00a7msg\u00a7JointState/:1:0:0,10"
+    assert K.ros2dds_qos(K.Qos(reliability=2, durability=1, history=1, depth=3)) == ":0:1:0,3"
+    assert K.ros2dds_qos(K.Qos(history=2, depth=1), keyless=False) == "K:1:0:1,1"
+    # ros2_utils.rs insert_type_hash: USER_DATA "typehash=<hash>;" (Iron and later)
+    assert K.ros2dds_qos(K.Qos(), type_hash="RIHS01_ab") == ":1:0:0,10:typehash=RIHS01_ab;"
+    # liveliness_mgt.rs ke_liveliness_pub / _sub: "@/${zenoh_id}/@ros2_lv/MP|MS/${ke}/${typ}/${qos_ke}",
+    # '/' escaped as '§' in the key and the type
+    h = KNOWN_HASHES["sensor_msgs/msg/JointState"]
+    assert K.ros2dds_entity_token("z", "MP", "cdps/joint_states", "sensor_msgs/msg/JointState", K.Qos(), h) == \
+        f"@/z/@ros2_lv/MP/cdps\u00a7joint_states/sensor_msgs\u00a7msg\u00a7JointState/:1:0:0,10:typehash={h};"
+    assert K.ros2dds_entity_token("z", "MS", "chatter", "std_msgs/msg/String", K.Qos()) == \
+        "@/z/@ros2_lv/MS/chatter/std_msgs\u00a7msg\u00a7String/:1:0:0,10"
+    with pytest.raises(K.KeyError_):
+        K.ros2dds_entity_token("z", "SS", "x", "std_msgs/msg/String", K.Qos())
+
+
+def test_rmw_attachment_layout_of_the_design_doc():
+    """docs/design.md, Publishers: 8 bytes sequence number (int64 LE), 8 bytes source timestamp
+    (ns since the UNIX epoch, int64 LE), 1 byte GID length (16), the 16 GID bytes. Oracle: those
+    bytes packed by struct from the design doc's text, not by Zenoh's serializer."""
+    gid = bytes(range(0xA0, 0xB0))
+    want = struct.pack("<qqB16s", 7, 1_766_000_000_123_456_789, 16, gid)
+    assert len(want) == ATTACHMENT_BYTES == 33
+    assert encode_attachment(7, 1_766_000_000_123_456_789, gid) == want
+    assert decode_attachment(want) == (7, 1_766_000_000_123_456_789, gid)
+    big = struct.pack("<qqB16s", 2**40 + 3, -1, 16, b"\x00" * 16)
+    assert encode_attachment(2**40 + 3, -1, b"\x00" * 16) == big
 
 
 @pytest.mark.parametrize("bad", ["cdps", "/cdps/", "/1cdps", "/cd ps", "/a//b"])

@@ -15,11 +15,14 @@ liveliness_utils.cpp):
   deadline/lifespan/lease, automatic liveliness): a field equal to the default is left empty,
   so reliable + volatile + keep-last depth 10 is ``::,10:,:,:,,``.
 
-``ros2dds`` (``zenoh-plugin-ros2dds`` / ``zenoh-bridge-ros2dds``; its liveliness_mgt.rs and
-README): the data key is the ROS name without the leading '/' (the bridge's own namespace
-prepended when it has one), with no type in the key; a remote bridge is told about a route by
-``@ros2_lv/<zid>/MP|MS/<key with '/' -> '§'>/<ROS type with '/' -> '§'>/<qos>`` with QoS
-``[K]:<reliability>:<durability>:<history>,<depth>`` (empty = DDS default).
+``ros2dds`` (``zenoh-plugin-ros2dds`` / ``zenoh-bridge-ros2dds`` 1.x, the series built on Zenoh
+1.x; its ros2_utils.rs and liveliness_mgt.rs): the data key is the ROS name without the leading
+'/' (the bridge's own namespace prepended when it has one), with no type in the key; a remote
+bridge is told about a route by ``@/<zid>/@ros2_lv/MP|MS/<key with '/' -> '§'>/<ROS type with
+'/' -> '§'>/<qos>`` with QoS ``[K]:<reliability>:<durability>:<history>,<depth>[:<user data>]``
+(cyclonedds enum values; empty = DDS default) where the user data of a ROS 2 Iron-or-later
+endpoint is ``typehash=<RIHS01 hash>;``. (The 0.x plugin had no ``@/<zid>/`` prefix and no user
+data; that layout is not produced.)
 """
 
 from __future__ import annotations
@@ -155,20 +158,23 @@ def ros2dds_topic_key(fq_name: str, bridge_namespace: str = "/") -> str:
     return prefix + fq_name.strip("/")
 
 
-def ros2dds_qos(q: Qos, keyless: bool = True) -> str:
-    """The bridge's QoS string: '[K]:<reliability>:<durability>:<history>,<depth>' in DDS
+def ros2dds_qos(q: Qos, keyless: bool = True, type_hash: str | None = None) -> str:
+    """The bridge's QoS string: '[K]:<reliability>:<durability>:<history>,<depth>' in cyclonedds
     enum values (reliability 0 best effort / 1 reliable, durability 0 volatile / 1 transient
-    local, history 0 keep last / 1 keep all)."""
+    local, history 0 keep last / 1 keep all), then ':typehash=<hash>;' (the USER_DATA a ROS 2
+    Iron-or-later endpoint carries, which the remote bridge gives its DDS reader or writer)."""
     rel = {1: 1, 2: 0}[q.reliability]
     dur = {2: 0, 1: 1}[q.durability]
     hist = {1: 0, 2: 1}[q.history]
-    return f"{'' if keyless else 'K'}:{rel}:{dur}:{hist},{q.depth}"
+    user = "" if type_hash is None else f":typehash={type_hash};"
+    return f"{'' if keyless else 'K'}:{rel}:{dur}:{hist},{q.depth}{user}"
 
 
-def ros2dds_entity_token(zid: str, kind: str, zenoh_key: str, ros_type: str, qos: Qos) -> str:
+def ros2dds_entity_token(zid: str, kind: str, zenoh_key: str, ros_type: str, qos: Qos,
+                         type_hash: str | None = None) -> str:
     """The liveliness token announcing a route (MP: data published on ``zenoh_key``; MS: data
-    wanted from it) the way one zenoh-bridge-ros2dds announces it to the others."""
+    wanted from it) the way one zenoh-bridge-ros2dds 1.x announces it to the others."""
     if kind not in ("MP", "MS"):
         raise KeyError_(f"entity kind {kind!r}: expected MP or MS")
-    return "/".join([ADMIN_SPACE, zid, kind, zenoh_key.replace("/", _SLASH_ROS2DDS),
-                     ros_type.replace("/", _SLASH_ROS2DDS), ros2dds_qos(qos)])
+    return "/".join(["@", zid, ADMIN_SPACE, kind, zenoh_key.replace("/", _SLASH_ROS2DDS),
+                     ros_type.replace("/", _SLASH_ROS2DDS), ros2dds_qos(qos, type_hash=type_hash)])

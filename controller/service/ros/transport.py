@@ -101,7 +101,7 @@ class ZenohTransport:
             self._next_entity += 1
             return K.rmw_entity_token(self.domain_id, self.zid, 0, eid, kind, self.namespace, NODE_NAME,
                                       ep.fq_name, ep.ros_type, ep.type_hash, ep.qos)
-        return K.ros2dds_entity_token(self.zid, kind, self.data_key(ep), ep.ros_type, ep.qos)
+        return K.ros2dds_entity_token(self.zid, kind, self.data_key(ep), ep.ros_type, ep.qos, ep.type_hash)
 
     def _token(self, key: str) -> None:
         self._tokens.append(self.session.liveliness().declare_token(key))
