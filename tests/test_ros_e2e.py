@@ -340,3 +340,35 @@ def test_record_format_mcap_reads_back_and_plots(rig, tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert png.stat().st_size > 10_000
+
+
+def test_a_postmortem_converts_to_mcap_that_reads_back(rig, tmp_path):
+    """Last (it faults the daemon): a snapped cable's post-mortem, converted by `cdpsctl mcap`,
+    reads back with mcap-ros2-support's decoder; its last joint state is the fault's pose."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    pm_dir = rig["log"].parent / "postmortem"
+    before = set(pm_dir.glob("postmortem-*.csv")) if pm_dir.exists() else set()
+    if Client(rig["sock"]).call("status")["state"] != "READY":
+        pretension(rig["sock"])  # run alone (-k): the cable must carry tension to snap
+    with Client(rig["sock"]) as c:
+        assert c.call("sim_inject", {"fault": "snap", "drive": 2})
+    wait_state(rig["sock"], {"FAULT"}, 10)
+    end = time.monotonic() + 15
+    while time.monotonic() < end and not set(pm_dir.glob("postmortem-*.csv")) - before:
+        time.sleep(0.1)
+    (pm,) = set(pm_dir.glob("postmortem-*.csv")) - before
+    time.sleep(0.5)  # the writer renames into place when complete; give a slow host its moment
+    out = tmp_path / "pm.mcap"
+    r = subprocess.run([sys.executable, "-m", "controller.cli.offline", "mcap", str(pm), "--out", str(out), "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)["result"]["rows"]
+    with open(out, "rb") as f:
+        msgs = [(c.topic, m) for _, c, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
+    js = [m for t, m in msgs if t == "/cdps/joint_states"]
+    cs = [m for t, m in msgs if t == "/cdps/cable_states"]
+    assert len(js) == len(cs) == rows > 100 and list(js[-1].name) == ["roll", "pitch", "yaw", "lift"]
+    assert min(m.effort[1] for m in cs[-50:]) < 1.0  # cable 2's measured tension fell: the snap
+    with Client(rig["sock"]) as c:
+        c.call("sim_clear", {})
