@@ -72,6 +72,12 @@ def cdpsctl_status(sock) -> dict:
     return json.loads(out.stdout)
 
 
+def ready(sock) -> dict:
+    """The joint pretensioned (READY): what the earlier tests leave; run alone (-k), done here."""
+    st = Client(sock).call("status")
+    return st if st["state"] == "READY" else pretension(sock)
+
+
 def latest_joint_state(peer: Peer):
     return decode("sensor_msgs/msg/JointState", peer.taken("0/cdps/joint_states/")[-1][2])
 
@@ -168,6 +174,7 @@ def test_trajectory_one_point_roll_5deg_moves_the_joint_there(rig):
 
 
 def test_a_trajectory_of_two_points_visits_both_in_order(rig):
+    ready(rig["sock"])
     sock, peer = rig["sock"], rig["peer"]
     p0, p1 = (math.radians(2.0), math.radians(3.0)), (math.radians(-2.0), 0.0)
     peer.clear()
@@ -189,6 +196,7 @@ def test_a_trajectory_of_two_points_visits_both_in_order(rig):
 
 def test_a_trajectory_while_another_clients_move_is_in_flight_is_refused(rig):
     """The ownership rule of `cdpsctl move`: another client's move in flight is not replaced."""
+    ready(rig["sock"])
     sock, peer = rig["sock"], rig["peer"]
     target = math.radians(-6.0)
     with Client(sock) as c:
@@ -206,7 +214,9 @@ def test_a_trajectory_while_another_clients_move_is_in_flight_is_refused(rig):
 
 
 def test_diagnostics_carry_state_drives_and_cycle_statistics(rig):
+    ready(rig["sock"])
     st = Client(rig["sock"]).call("status")
+    rig["peer"].clear()  # a message published after READY (1 Hz, and on every state change)
     arr = decode("diagnostic_msgs/msg/DiagnosticArray", rig["peer"].wait_for("0/diagnostics/", 1, 5)[-1][2])
     by_name = {s.name: s for s in arr.status}
     ctl = by_name["cdps: controller"]
@@ -234,6 +244,7 @@ def _diag_warnings(peer: Peer) -> list[str]:
 
 
 def test_infeasible_trajectory_is_refused_and_reported(rig):
+    ready(rig["sock"])
     sock, peer = rig["sock"], rig["peer"]
     before = Client(sock).call("status")
     peer.clear()
@@ -270,7 +281,7 @@ def test_garbage_on_the_command_key_is_rejected_nothing_moves(rig, key, payload)
     assert any("refused" in w and ev[0]["message"][:40] in w for w in _diag_warnings(peer)), _diag_warnings(peer)
     time.sleep(0.3)
     after = Client(sock).call("status")
-    assert after["state"] == "READY" and after["move"].get("id") == before["move"].get("id")
+    assert after["state"] == before["state"] and after["move"].get("id") == before["move"].get("id")
     assert after["pose_planned"] == before["pose_planned"]
 
 
@@ -294,6 +305,7 @@ def test_unknown_joint_name_is_refused_naming_it(rig):
 
 
 def test_stop_ends_a_move_early(rig):
+    ready(rig["sock"])
     sock, peer = rig["sock"], rig["peer"]
     start = Client(sock).call("status")["pose_measured"]["roll_rad"]
     target = math.radians(12.0) if start < 0 else math.radians(-12.0)  # a move of 12 deg or more
@@ -349,8 +361,7 @@ def test_a_postmortem_converts_to_mcap_that_reads_back(rig, tmp_path):
     from mcap_ros2.decoder import DecoderFactory
     pm_dir = rig["log"].parent / "postmortem"
     before = set(pm_dir.glob("postmortem-*.csv")) if pm_dir.exists() else set()
-    if Client(rig["sock"]).call("status")["state"] != "READY":
-        pretension(rig["sock"])  # run alone (-k): the cable must carry tension to snap
+    ready(rig["sock"])  # the cable must carry tension to snap
     with Client(rig["sock"]) as c:
         assert c.call("sim_inject", {"fault": "snap", "drive": 2})
     wait_state(rig["sock"], {"FAULT"}, 10)
