@@ -21,7 +21,7 @@ import pytest
 from ros_known import KNOWN_HASHES
 from ros_rig import ROOT, TS, Peer, decode, events, pretension, start_daemon, stop_process, wait_state, write_config
 
-from controller.service.client import Client
+from controller.service.client import Client, CommandFailed
 from controller.service.ros.transport import ATTACHMENT_BYTES, decode_attachment
 
 TOL_RAD = math.radians(0.05)
@@ -107,6 +107,8 @@ def test_joint_states_names_key_attachment_stamps_and_rate(rig):
     assert 0.016 <= med <= 0.024, f"median period {med * 1e3:.1f} ms; expected 20 ms (50 Hz)"
     assert 45.0 <= mean_hz <= 55.0, f"{mean_hz:.1f} Hz over the stamps; expected 50 Hz"
     assert len(msgs) >= 0.6 * 3.0 * 50
+    # /diagnostics at its own 1 Hz (ROS' convention for it), not at ros.rate: 2..5 in these 3 s
+    assert 2 <= len(peer.taken("0/diagnostics/")) <= 5, len(peer.taken("0/diagnostics/"))
 
 
 def test_the_bridge_is_its_own_process(rig):
@@ -254,10 +256,17 @@ def test_infeasible_trajectory_is_refused_and_reported(rig):
         time.sleep(0.05)
     refused = [e for e in events(peer, "0/cdps/events/") if e["event"] == "refused"]
     assert refused and "limits.max_tilt" in refused[0]["message"], refused
-    assert any("limits.max_tilt" in w for w in _diag_warnings(peer))
+    end = time.monotonic() + 3  # published right after the event: it may still be on its way
+    while time.monotonic() < end and not any("limits.max_tilt" in w for w in _diag_warnings(peer)):
+        time.sleep(0.02)
+    assert any("limits.max_tilt" in w for w in _diag_warnings(peer)), _diag_warnings(peer)
     after = Client(sock).call("status")
     assert after["state"] == "READY" and after["move"].get("id") == before["move"].get("id")
     assert abs(after["pose_planned"]["roll_rad"] - before["pose_planned"]["roll_rad"]) < 1e-9
+    # the same refusal `cdpsctl move` gets for the same target (one rule, not a copy of it)
+    with pytest.raises(CommandFailed) as e:
+        Client(sock).call("move", {"roll_rad": math.radians(40.0), "pitch_rad": 0.0})
+    assert refused[0]["code"] == e.value.code and refused[0]["message"] == f"points[0]: {e.value.message}"
 
 
 @pytest.mark.parametrize("key,payload", [(JT_KEY, b""), (JT_KEY, b"\x00\x01\x00\x00garbage"), (JT_KEY, os.urandom(64)),
