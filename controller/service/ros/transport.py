@@ -4,7 +4,9 @@ tokens in the rmw_zenoh or the zenoh-bridge-ros2dds layout (keys from ``keys``).
 rmw_zenoh mode puts on every sample the attachment rmw_zenoh_cpp puts (docs/design.md,
 attachment_helpers.cpp): int64 sequence number (from 1, per publisher), int64 source timestamp
 (ns since the UNIX epoch), the 16-byte publisher GID — in Zenoh's serialization format
-(little-endian integers, the GID as a length-prefixed sequence), i.e. 33 bytes.
+(little-endian integers, the GID as a length-prefixed sequence), i.e. 33 bytes. It is not
+optional: rmw_zenoh_cpp's subscription drops a sample without one (rmw_subscription_data.cpp,
+"Unable to obtain attachment").
 """
 
 from __future__ import annotations
