@@ -19,6 +19,7 @@ from ros_rig import ROOT
 from controller.cli.plots import plot_recording
 from controller.runtime.telemetry import COLUMNS, Snapshot, write_csv
 from controller.service.ros.mcap_io import McapError, csv_to_mcap, field_name, read_mcap
+from controller.service.ros.messages import JOINT_NAMES
 from controller.service.ros.urdf import urdf_xml
 
 
@@ -36,6 +37,7 @@ def robot(tmp_path_factory, cfg):
 def test_urdf_joints_and_limits_equal_the_configuration(robot, cfg):
     lim, tr = cfg.limits, cfg.trajectory
     assert robot.actuated_joint_names == ["roll", "pitch", "lift", "yaw"]
+    assert set(robot.actuated_joint_names) == set(JOINT_NAMES)  # those of joint_states: RViz moves them
     j = robot.joint_map
     assert (j["roll"].type, j["pitch"].type, j["yaw"].type, j["lift"].type) == \
         ("revolute", "revolute", "revolute", "prismatic")
