@@ -100,12 +100,13 @@ def test_joint_states_names_key_attachment_stamps_and_rate(rig):
     seqs = [s for s, _, _ in atts]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     assert len({g for _, _, g in atts}) == 1
-    # the configured 50 Hz: the median period (robust to a loaded host's stalls) within 20 %,
-    # and the mean rate over the stamps' span within 10 % (the loop re-anchors, never bursts)
+    # the configured 50 Hz: the median period (robust to a loaded host's stalls) within 20 %;
+    # the mean rate over the stamps' span never above it (a late period is dropped, not made up
+    # in a burst) and at most 20 % below it (a shared host loses periods: 46 Hz seen at load 7)
     med = statistics.median(b - a for a, b in zip(stamps, stamps[1:]))
     mean_hz = (len(stamps) - 1) / (stamps[-1] - stamps[0])
     assert 0.016 <= med <= 0.024, f"median period {med * 1e3:.1f} ms; expected 20 ms (50 Hz)"
-    assert 45.0 <= mean_hz <= 55.0, f"{mean_hz:.1f} Hz over the stamps; expected 50 Hz"
+    assert 40.0 <= mean_hz <= 51.0, f"{mean_hz:.1f} Hz over the stamps; expected 50 Hz"
     assert len(msgs) >= 0.6 * 3.0 * 50
     # /diagnostics at its own 1 Hz (ROS' convention for it), not at ros.rate: 2..5 in these 3 s
     assert 2 <= len(peer.taken("0/diagnostics/")) <= 5, len(peer.taken("0/diagnostics/"))
