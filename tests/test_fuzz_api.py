@@ -54,6 +54,7 @@ def fuzz_config(d: Path) -> Path:
     # the API is under test, not the host's scheduling: a burst of late cycles on a loaded CI
     # host must not become a (correct, here irrelevant) soft fault
     data["control"]["deadline_miss_limit"] = 50
+    data["control"]["max_stall"] = "150 ms"   # likewise a loaded host's 20-100 ms stall (seen at load 11)
     p = d / "joint-fuzz.yaml"
     p.write_text(yaml.safe_dump(data, sort_keys=False))
     return p
