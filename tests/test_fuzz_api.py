@@ -95,13 +95,18 @@ class Daemon:
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory):
     d = Daemon(tmp_path_factory.mktemp("fuzzapi"))
-    with Client(d.sock, timeout_s=60) as c:
-        c.call("pretension")
-        assert c.call("status")["state"] == "READY"
-    yield d
-    if d.alive():
-        d.proc.send_signal(signal.SIGTERM)
-        d.proc.wait(20)
+    try:
+        with Client(d.sock, timeout_s=60) as c:
+            c.call("pretension")
+            assert c.call("status")["state"] == "READY"
+        yield d
+    finally:  # a failed set-up must not leave the daemon running (it loads the host for the rest)
+        if d.alive():
+            d.proc.send_signal(signal.SIGTERM)
+            try:
+                d.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                d.proc.kill()
 
 
 class Conn:
