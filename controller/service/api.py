@@ -35,7 +35,7 @@ record      seconds (0, telemetry.ring]                        {token, rows, byt
 fetch       token [offset 0] [length <= FETCH_MAX_BYTES]       {data, next_offset, eof}
 sim_inject  fault (simulator name) [drive node id] [value]     (cdpsd --sim only)
 sim_clear   [fault] [drive]                                    (cdpsd --sim only)
-sim_status  -                                                  the plant's own pose, tensions (--sim)
+sim_status  -                                                  plant truth (--sim only)
 =========== ================================================== =========================
 
 Error codes: see ``ERROR_CODES``; ``refused`` carries the loop's reason (limit, value, time).
