@@ -138,6 +138,8 @@ telemetry:
                                    # root, ~/.local/state/cdps for a user); or a directory (relative to
                                    # this file, or absolute)
   postmortem_keep: 50              # post-mortem files kept in the directory (the oldest removed)
+  postmortem_format: csv           # csv, or mcap: ROS 2 schemas as `cdpsctl record --format mcap` (Foxglove,
+                                   # PlotJuggler, ros2 bag); the HIL fault matrix reads csv
 
 ros:
   # The ROS 2 bridge over Zenoh (controller/service/ros; README "Use from ROS 2"). Off unless

@@ -23,6 +23,7 @@ from controller.config_reader import flag as _flag
 from controller.config_reader import is_off as _is_off
 from controller.config_reader import path_value as _path
 from controller.config_types import (
+    POSTMORTEM_FORMATS,
     AxisLimits,
     BusConfig,
     CableConfig,
@@ -380,8 +381,11 @@ def _telemetry(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> Te
     d = _path(sec, "postmortem_dir", base_dir, "postmortem")
     keep = _count(sec, "postmortem_keep", 1, 10000) if sec.has("postmortem_keep") \
         else default_of(TelemetryConfig, "postmortem_keep")
+    fmt = sec.string("postmortem_format", POSTMORTEM_FORMATS) if sec.has("postmortem_format") \
+        else default_of(TelemetryConfig, "postmortem_format")
     sec.done()
-    return TelemetryConfig(ring_s=ring, postmortem_s=pm, postmortem_dir=str(d), postmortem_keep=keep)
+    return TelemetryConfig(ring_s=ring, postmortem_s=pm, postmortem_dir=str(d), postmortem_keep=keep,
+                           postmortem_format=fmt)
 
 
 def _calibration(sec: _Section, base_dir: Path = DEFAULT_CONFIG_PATH.parent) -> CalibrationConfig:

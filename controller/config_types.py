@@ -16,7 +16,8 @@ from controller.model.joint import Payload
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
     "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
-    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "RosConfig", "CalibrationConfig", "Config",
+    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "POSTMORTEM_FORMATS", "RosConfig", "CalibrationConfig",
+    "Config",
     "default_of",
 ]
 
@@ -224,15 +225,19 @@ class InterlocksConfig:
     tension_samples: int = 3
 
 
+POSTMORTEM_FORMATS = ("csv", "mcap")   # telemetry.postmortem_format
+
+
 @dataclass(frozen=True, slots=True)
 class TelemetryConfig:
-    """Telemetry ring length (s of cycles), post-mortem length (s), directory and how many
-    post-mortem files are kept there (the oldest are removed)."""
+    """Telemetry ring length (s of cycles), post-mortem length (s), directory, how many
+    post-mortem files are kept there (the oldest are removed) and their format (csv | mcap)."""
 
     ring_s: float = 60.0
     postmortem_s: float = 10.0
     postmortem_dir: str = "out/postmortem"
     postmortem_keep: int = 50
+    postmortem_format: str = "csv"
 
 
 @dataclass(frozen=True, slots=True)

@@ -55,7 +55,7 @@ KNOWN_KEYS: dict[str, frozenset[str]] = {k: frozenset(v.split()) for k, v in {
     "interlocks": "pretension_tolerance pretension_timeout pretension_max_trim pretension_settle "
                   "following_error tpdo_timeout_cycles fk_residual stability_check plausibility_warn "
                   "plausibility_fault tension_samples",
-    "telemetry": "ring postmortem postmortem_dir postmortem_keep",
+    "telemetry": "ring postmortem postmortem_dir postmortem_keep postmortem_format",
     "ros": "enabled domain_id namespace mode endpoints connect rate",
     "calibration": "file routing_length",
     "homing": "file trust_zero_length speed contact_tension tolerance sweep_tension sweep_speed settle "

@@ -28,7 +28,7 @@ from controller.service.dispatcher import ControllerDispatcher
 from controller.service.server import ApiServer, ServerError
 from controller.version import add_version_option
 
-__all__ = ["main", "run", "build_parser", "build_sim", "sim_config", "homing_setup"]
+__all__ = ["main", "run", "build_parser", "build_sim", "sim_config", "homing_setup", "telemetry_writers"]
 
 log = logging.getLogger("cdpsd")
 
@@ -292,7 +292,8 @@ def run(argv: list[str] | None = None) -> int:
             from drivers.sim.stepped import SteppedDrives
             drives = SteppedDrives(drives, sim.network)
         # 3. the loop, then the API
-        ctl = Controller(cfg, drives, homing=homing_setup(cfg, truth if args.sim else None))
+        ctl = Controller(cfg, drives, homing=homing_setup(cfg, truth if args.sim else None),
+                         writers=telemetry_writers(cfg))
         server.dispatcher = ControllerDispatcher(ctl, cfg, sim=sim.network.faults if sim is not None else None,
                                                  sim_faults=sim_faults, spool_dir=_spool_dir(sock_path),
                                                  sim_truth=sim.network.truth_status if sim is not None else None)
@@ -383,6 +384,16 @@ def _calibrated(cfg: Config) -> Config:
     if a is not None:
         log.info("calibration %s (%s) applied", a["file"], a.get("date"))
     return out
+
+
+def telemetry_writers(cfg: Config) -> dict:
+    """The post-mortem writers the loop gets beyond CSV: telemetry.postmortem_format mcap writes
+    ROS 2 schemas with the writer of `cdpsctl record --format mcap` (the runtime may not import
+    the service layer, so the composition root hands it over; imported only when configured)."""
+    if cfg.telemetry.postmortem_format == "mcap":
+        from controller.service.ros.mcap_io import write_snapshot
+        return {"mcap": write_snapshot}
+    return {}
 
 
 def _stop_ros(p) -> None:

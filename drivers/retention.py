@@ -12,15 +12,18 @@ __all__ = ["prune_oldest"]
 log = logging.getLogger(__name__)
 
 
-def prune_oldest(directory: str, pattern: str, keep: int, *, exclude: Iterable[str] = ()) -> list[str]:
+def prune_oldest(directory: str, pattern: str | tuple[str, ...], keep: int, *,
+                 exclude: Iterable[str] = ()) -> list[str]:
     """Remove the oldest files (by modification time, then name) of ``directory`` matching
-    the glob ``pattern`` so that at most ``keep`` remain; files in ``exclude`` (e.g. the one
-    being written) always stay and count. Returns the removed paths; errors are logged."""
+    the glob ``pattern`` (or any of a tuple of them) so that at most ``keep`` remain; files in
+    ``exclude`` (e.g. the one being written) always stay and count. Returns the removed paths; errors are logged."""
     if keep < 1:
         raise ValueError(f"keep must be >= 1, got {keep!r}")
     excl = {os.path.abspath(p) for p in exclude}
     found = []
-    for p in glob.glob(os.path.join(glob.escape(directory), pattern)):
+    paths = {p for pat in ((pattern,) if isinstance(pattern, str) else pattern)
+             for p in glob.glob(os.path.join(glob.escape(directory), pat))}
+    for p in paths:
         try:
             found.append((os.stat(p).st_mtime, os.path.basename(p), os.path.abspath(p)))
         except OSError:

@@ -17,11 +17,11 @@ _chan = itertools.count()
 
 @contextmanager
 def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0, truth_file=None, profile=None,
-                   prepare=None, prepare_master=None):
+                   prepare=None, prepare_master=None, writers=None):
     """Yield (ctl, sim, master, cfg) connected and DISABLED, on a fresh virtual channel; the
     simulated joint is ``cfg``'s, overlaid by ``truth_file`` if given; the drives' ``profile``
     (drivers.sim.profile.DriveProfile); ``prepare(sim)`` and ``prepare_master(master)`` run before
-    the connection."""
+    the connection; ``writers``: the Controller's post-mortem writers (controller.daemon.telemetry_writers)."""
     from controller.sim_truth import truth_from_config
     from drivers.cia402 import Cia402Master
     from drivers.sim.network import SimNetwork
@@ -35,7 +35,7 @@ def sim_controller(cfg, prefix: str = "rig", boot_timeout_s: float = 2.0, truth_
     master = Cia402Master(master_settings(c), 1.0 / c.control.rate_hz)
     if prepare_master is not None:
         prepare_master(master)
-    ctl = Controller(c, SteppedDrives(master, sim), realtime=False)
+    ctl = Controller(c, SteppedDrives(master, sim), realtime=False, writers=writers)
     try:
         assert ctl.connect(), ctl.history.active
         ctl.run_cycles(5)

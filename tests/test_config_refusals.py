@@ -164,6 +164,7 @@ CASES = [
     ("postmortem-longer-than-ring", [("telemetry.postmortem", "70 s")], "telemetry.postmortem", "<= 60"),
     ("postmortem-dir-form", [("telemetry.postmortem_dir", "")], "telemetry.postmortem_dir", "'default' (the state directory)"),
     ("postmortem-keep", [("telemetry.postmortem_keep", 1.5)], "telemetry.postmortem_keep", "[1, 10000]"),
+    ("postmortem-format", [("telemetry.postmortem_format", "bag")], "telemetry.postmortem_format", "one of csv, mcap"),
     ("routing-length", [("calibration.routing_length", "-5 mm")], "calibration.routing_length", ">= 0"),
 ]
 

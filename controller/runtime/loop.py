@@ -25,7 +25,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from controller.config import Config, drive_scales, model_from_joint
@@ -45,7 +45,7 @@ from controller.runtime.moves import Moves, move_view
 from controller.runtime.operations import Operations
 from controller.runtime.plausible import PlausibilityChecks
 from controller.runtime.power import Power, PowerFailed, PowerReached
-from controller.runtime.recorder import Recorder
+from controller.runtime.recorder import Recorder, SnapshotWriter
 from controller.runtime.setpoints import SetpointMap
 from controller.runtime.shell import LoopShell
 from controller.runtime.status import CycleStats, Status, drives_status, pose_dict
@@ -66,7 +66,8 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
 
     def __init__(self, cfg: Config, drives, *, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, realtime: bool = True,
-                 acct_cycles: int = ACCT_LEN, homing: HomingSetup | None = None):
+                 acct_cycles: int = ACCT_LEN, homing: HomingSetup | None = None,
+                 writers: Mapping[str, SnapshotWriter] | None = None):
         self.cfg = cfg
         self.drives = drives
         self.clock = clock
@@ -90,7 +91,8 @@ class Controller(LoopShell, Operations, Moves, HomingOps):
         self.recorder = Recorder(self.ring, rate_hz=cfg.control.rate_hz, config_source=cfg.source,
                                  postmortem_dir=cfg.telemetry.postmortem_dir,
                                  postmortem_s=cfg.telemetry.postmortem_s,
-                                 postmortem_keep=cfg.telemetry.postmortem_keep, pause=self._yield_to_loop)
+                                 postmortem_keep=cfg.telemetry.postmortem_keep, pause=self._yield_to_loop,
+                                 postmortem_format=cfg.telemetry.postmortem_format, writers=writers)
         J = jacobian(self.model.geo, home)
         ist, lim = cfg.interlocks, cfg.limits
         self._pt_params = PretensionParams(

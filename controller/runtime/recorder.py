@@ -2,7 +2,9 @@
 
 The loop hands snapshot jobs to the "cdps-writer" thread (bounded queue; never blocks the
 cycle) and collects the results once per cycle (``finished``). A post-mortem is written
-POSTMORTEM_DELAY_S after its fault so that it shows the reaction too.
+POSTMORTEM_DELAY_S after its fault so that it shows the reaction too, as CSV (write_csv) or in
+a format whose writer the composition root injects (telemetry.postmortem_format mcap: cdpsd
+passes controller.service.ros.mcap_io.write_snapshot; the runtime does not import the service).
 """
 
 from __future__ import annotations
@@ -12,13 +14,16 @@ import queue
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
 from controller.control.states import FaultRecord
-from controller.runtime.telemetry import Ring, postmortem_path, prune_postmortems, unique_path, write_csv
+from controller.runtime.telemetry import Ring, Snapshot, postmortem_path, prune_postmortems, unique_path, write_csv
 
-__all__ = ["Recorder", "Written", "POSTMORTEM_DELAY_S"]
+__all__ = ["Recorder", "Written", "POSTMORTEM_DELAY_S", "SnapshotWriter"]
+
+# (path, snapshot, metadata, pause) -> rows written; ``pause`` is called now and then (yield to the loop)
+SnapshotWriter = Callable[[str, Snapshot, dict, Callable[[], None]], int]
 
 log = logging.getLogger(__name__)
 
@@ -50,8 +55,14 @@ class Recorder:
     """The writer thread and the post-mortem schedule of one loop."""
 
     def __init__(self, ring: Ring, *, rate_hz: float, config_source: str, postmortem_dir: str,
-                 postmortem_s: float, postmortem_keep: int = 50, pause: Callable[[], None] = lambda: None):
+                 postmortem_s: float, postmortem_keep: int = 50, pause: Callable[[], None] = lambda: None,
+                 postmortem_format: str = "csv", writers: Mapping[str, SnapshotWriter] | None = None):
         self.ring = ring
+        if postmortem_format != "csv" and postmortem_format not in (writers or {}):
+            raise ValueError(f"telemetry.postmortem_format {postmortem_format!r}: no writer given for it "
+                             "(cdpsd injects the MCAP writer; an embedding passes writers={'mcap': ...})")
+        self.postmortem_format = postmortem_format
+        self._pm_writer = (writers or {}).get(postmortem_format)
         self.rate_hz = rate_hz
         self.config_source = config_source
         self.postmortem_dir = postmortem_dir
@@ -99,7 +110,8 @@ class Recorder:
             if now_s >= due or stopping:
                 cur = next((e for e in entries if e.time_s == rec.time_s and e.code == rec.code
                             and e.drive == rec.drive), rec)
-                path = postmortem_path(self.postmortem_dir, rec.code, rec.wall_time, drive=rec.drive)
+                path = postmortem_path(self.postmortem_dir, rec.code, rec.wall_time, drive=rec.drive,
+                                       ext=self.postmortem_format)
                 rows = min(int(self.postmortem_s * self.rate_hz), self.ring.max_rows())
                 self._submit(_Job("postmortem", path, rows, self.ring.count, None, cur))
             else:
@@ -137,7 +149,10 @@ class Recorder:
                     meta.update({"fault": rec.code, "class": rec.cls.value, "cause": rec.cause,
                                  "fault_time_s": rec.time_s})
                 path = unique_path(job.path) if job.kind == "postmortem" else job.path
-                n = write_csv(path, snap, title=job.kind, meta=meta, pause=self._pause)
+                if job.kind == "postmortem" and self._pm_writer is not None:
+                    n = self._pm_writer(path, snap, meta, self._pause)
+                else:
+                    n = write_csv(path, snap, title=job.kind, meta=meta, pause=self._pause)
                 if job.kind == "postmortem":  # bounded disk use: telemetry.postmortem_keep files
                     prune_postmortems(path, self.postmortem_keep)
                 self._done.append(Written(job.kind, path, n, job.token, rec, None))

@@ -18,9 +18,10 @@ from array import array
 from collections.abc import Sequence
 
 __all__ = ["COLUMNS", "Ring", "Snapshot", "write_csv", "read_csv", "postmortem_path", "unique_path",
-           "prune_postmortems", "POSTMORTEM_PATTERN"]
+           "prune_postmortems", "POSTMORTEM_PATTERN", "POSTMORTEM_PATTERNS"]
 
 POSTMORTEM_PATTERN = "postmortem-*.csv"
+POSTMORTEM_PATTERNS = (POSTMORTEM_PATTERN, "postmortem-*.mcap")  # telemetry.postmortem_format csv | mcap
 
 _POSE = (("roll", "rad"), ("pitch", "rad"), ("yaw", "rad"), ("lift", "m"))
 
@@ -181,14 +182,14 @@ def read_csv(path: str) -> tuple[dict[str, str], dict[str, list[float]]]:
 
 
 def postmortem_path(directory: str, code: str, wall_time: float | None = None, *,
-                    drive: int | None = None) -> str:
-    """The post-mortem file name in ``directory`` for fault ``code`` (of drive node ``drive``):
-    faults of one cycle differ by code or drive; ``unique_path`` settles any remaining tie."""
+                    drive: int | None = None, ext: str = "csv") -> str:
+    """The post-mortem file name (extension ``ext``) in ``directory`` for fault ``code`` (of drive
+    node ``drive``): faults of one cycle differ by code or drive; ``unique_path`` settles any remaining tie."""
     t = time.time() if wall_time is None else wall_time
     stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(t)) + f".{int((t % 1) * 1000):03d}"
     safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in code)
     node = f"-node{int(drive)}" if drive is not None else ""
-    return os.path.join(directory, f"postmortem-{stamp}-{safe}{node}.csv")
+    return os.path.join(directory, f"postmortem-{stamp}-{safe}{node}.{ext}")
 
 
 def unique_path(path: str) -> str:
@@ -204,6 +205,7 @@ def unique_path(path: str) -> str:
 
 def prune_postmortems(written: str, keep: int) -> list[str]:
     """After writing the post-mortem ``written``: keep it and the newest others of its directory,
-    ``keep`` files in all (telemetry.postmortem_keep). Returns the removed paths."""
+    ``keep`` files in all (telemetry.postmortem_keep; CSV and MCAP ones counted together, so that
+    a change of telemetry.postmortem_format keeps the bound). Returns the removed paths."""
     from drivers.retention import prune_oldest
-    return prune_oldest(os.path.dirname(os.path.abspath(written)), POSTMORTEM_PATTERN, keep, exclude=(written,))
+    return prune_oldest(os.path.dirname(os.path.abspath(written)), POSTMORTEM_PATTERNS, keep, exclude=(written,))

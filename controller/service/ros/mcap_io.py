@@ -1,5 +1,6 @@
-"""MCAP recordings with ROS 2 schemas (``cdpsctl record --format mcap``, ``cdpsctl mcap``),
-readable by Foxglove, PlotJuggler and ``ros2 bag`` (MCAP storage), and back (``cdpsctl plot``).
+"""MCAP recordings with ROS 2 schemas (``cdpsctl record --format mcap``, ``cdpsctl mcap``, and the
+post-mortems with telemetry.postmortem_format mcap: cdpsd injects ``write_snapshot`` into the loop's
+writer thread), readable by Foxglove, PlotJuggler and ``ros2 bag`` (MCAP storage), and back (``cdpsctl plot``).
 
 Channels (ros2msg schemas, CDR messages, one message per control cycle):
 
@@ -30,7 +31,8 @@ from controller.runtime.telemetry import COLUMNS, read_csv
 
 from .messages import CABLE_NAMES, JOINT_NAMES, Messages
 
-__all__ = ["TELEMETRY_TYPE", "is_mcap", "csv_to_mcap", "write_mcap", "read_mcap", "field_name", "McapError"]
+__all__ = ["TELEMETRY_TYPE", "is_mcap", "csv_to_mcap", "write_mcap", "write_snapshot", "read_mcap", "field_name",
+           "McapError"]
 
 TELEMETRY_TYPE = "cdps_msgs/msg/Telemetry"
 MAGIC = b"\x89MCAP0\r\n"
@@ -81,8 +83,19 @@ def csv_to_mcap(csv_path: str, out_path: str) -> int:
     return write_mcap(out_path, cols, _anchor(meta, csv_path), meta)
 
 
+def write_snapshot(path: str, snap, meta: dict | None = None, pause=None) -> int:
+    """Write a telemetry snapshot (controller.runtime.telemetry.Snapshot, its last row taken now)
+    as MCAP: the post-mortem writer of telemetry.postmortem_format mcap. Returns the rows."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    now = time.time()
+    info = {"written": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(now)), **(meta or {})}
+    return write_mcap(path, dict(zip(snap.columns, snap.data)), now, info, pause=pause)
+
+
 def write_mcap(out_path: str, cols: dict[str, list[float]], wall_at_end_s: float,
-               meta: dict[str, str] | None = None) -> int:
+               meta: dict[str, str] | None = None, pause=None) -> int:
+    """Write telemetry columns as MCAP (log times anchored: the last row at ``wall_at_end_s``, UNIX s).
+    ``pause`` (if given) is called every 100 rows (the loop's writer thread yields to the loop)."""
     m = _messages()
     t = cols["t_s"]
     n = len(t)
@@ -104,6 +117,8 @@ def write_mcap(out_path: str, cols: dict[str, list[float]], wall_at_end_s: float
         fields = [field_name(c) for c in names]
         end_ns = int(round(wall_at_end_s * 1e9))
         for i in range(n):
+            if pause is not None and i % 100 == 0:
+                pause()
             ns = end_ns - int(round((t_end - t[i]) * 1e9))  # integer ns: no float rounding at 1e18
             wall = ns * 1e-9
             hdr = m.header(wall)
