@@ -13,11 +13,13 @@ import math
 import os
 import re
 import statistics
+import struct
 import subprocess
 import sys
 import time
 
 import pytest
+import xxhash
 from ros_known import KNOWN_HASHES
 from ros_rig import ROOT, TS, Peer, decode, events, pretension, start_daemon, stop_process, wait_state, write_config
 
@@ -100,6 +102,13 @@ def test_joint_states_names_key_attachment_stamps_and_rate(rig):
     seqs = [s for s, _, _ in atts]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     assert len({g for _, _, g in atts}) == 1
+    # the GID rmw_zenoh_cpp derives from the publisher's liveliness token as seen on the network
+    # (liveliness_utils.cpp: XXH3-128 of the token, low 64 bits then high, little-endian)
+    toks = [str(r.ok.key_expr) for r in peer.session.liveliness().get("@ros2_lv/0/**", timeout=5.0) if r.ok]
+    mp = [t for t in toks if "/MP/" in t and "/%cdps%joint_states/" in t]
+    assert len(mp) == 1, toks
+    h = xxhash.xxh3_128(mp[0].encode()).intdigest()
+    assert atts[0][2] == struct.pack("<QQ", h & (2**64 - 1), h >> 64)
     # the configured 50 Hz: the median period (robust to a loaded host's stalls) within 20 %;
     # the mean rate over the stamps' span never above it (a late period is dropped, not made up
     # in a burst) and at most 20 % below it (a shared host loses periods: 46 Hz seen at load 7)

@@ -123,3 +123,20 @@ def test_dds_type_name():
     assert K.dds_type_name("trajectory_msgs/msg/JointTrajectory") == "trajectory_msgs::msg::dds_::JointTrajectory_"
     with pytest.raises(K.KeyError_):
         K.dds_type_name("JointState")
+
+
+def test_rmw_gid_is_xxh3_128_of_the_token_low_half_first():
+    """liveliness_utils.cpp: gid = simplified_XXH3_128bits(liveliness token), memcpy low64 then
+    high64 (little-endian host). Oracles: published XXH3-128 values, not the xxhash package:
+    xxHash's own sanity table (cli/xsum_sanity_check.c, XSUM_XXH128_testdata: empty input, seed 0:
+    low 0x6001C324468D497F, high 0x99AA06D3014798D8) and PHP's hash('xxh128', ...) (canonical
+    form: high 64 bits first) of 'Symfony' and 'framework_17'."""
+    assert K.rmw_gid("") == struct.pack("<QQ", 0x6001C324468D497F, 0x99AA06D3014798D8)
+    for text, canonical in (("Symfony", "c0e5d7ae7e54d739641100ec43e5d6e6"),
+                            ("framework_17", "3eae1805172d81287885e7c2c240684f")):
+        hi, lo = int(canonical[:16], 16), int(canonical[16:], 16)
+        assert K.rmw_gid(text) == struct.pack("<QQ", lo, hi), text
+    a = K.rmw_entity_token(0, "ab12", 0, 10, "MP", "/cdps", "cdps_joint", "/cdps/joint_states",
+                           "sensor_msgs/msg/JointState", "RIHS01_" + "0" * 64, K.Qos())
+    assert len(K.rmw_gid(a)) == 16 and K.rmw_gid(a) != K.rmw_gid(a.replace("/10/", "/11/"))
+

@@ -13,7 +13,12 @@ liveliness_utils.cpp):
   ('/' -> '%', an empty one is a lone '%');
 - QoS in the token relative to rmw_zenoh's defaults (reliable, volatile, keep last 42, infinite
   deadline/lifespan/lease, automatic liveliness): a field equal to the default is left empty,
-  so reliable + volatile + keep-last depth 10 is ``::,10:,:,:,,``.
+  so reliable + volatile + keep-last depth 10 is ``::,10:,:,:,,``;
+- an entity's GID (the attachment's ``source_gid``, what ``rmw_get_gid_for_publisher`` returns):
+  XXH3-128 (seed 0, default secret) of its whole liveliness token, the 64-bit low half then the
+  high half, each in host (little-endian) byte order (liveliness_utils.cpp, ``Entity::Entity``:
+  ``simplified_XXH3_128bits`` of ``liveliness_keyexpr_``, then two memcpy; simplified_xxhash3.cpp
+  is xxHash's portable XXH3-128 code).
 
 ``ros2dds`` (``zenoh-plugin-ros2dds`` / ``zenoh-bridge-ros2dds`` 1.x, the series built on Zenoh
 1.x; its ros2_utils.rs and liveliness_mgt.rs): the data key is the ROS name without the leading
@@ -30,9 +35,11 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+import xxhash
+
 __all__ = [
     "ADMIN_SPACE", "MODES", "ENTITY_KINDS", "Qos", "mangle", "demangle", "dds_type_name",
-    "fully_qualified", "rmw_topic_key", "rmw_node_token", "rmw_entity_token", "rmw_qos",
+    "fully_qualified", "rmw_topic_key", "rmw_node_token", "rmw_entity_token", "rmw_qos", "rmw_gid",
     "ros2dds_topic_key", "ros2dds_entity_token", "ros2dds_qos", "validate_namespace",
     "KeyError_",
 ]
@@ -137,6 +144,11 @@ def rmw_entity_token(domain_id: int, zid: str, node_id: int, entity_id: int, kin
     return "/".join([ADMIN_SPACE, str(int(domain_id)), zid, str(node_id), str(entity_id), kind,
                      mangle(_enclave(enclave)), mangle(_ns(namespace)), node, mangle(fq_topic),
                      dds_type_name(ros_type), type_hash, rmw_qos(qos)])
+
+
+def rmw_gid(liveliness_token: str) -> bytes:
+    """The 16-byte GID rmw_zenoh_cpp gives the entity of ``liveliness_token`` (module docstring)."""
+    return xxhash.xxh3_128(liveliness_token.encode()).intdigest().to_bytes(16, "little")
 
 
 def _ns(namespace: str) -> str:

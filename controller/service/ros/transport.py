@@ -11,7 +11,6 @@ optional: rmw_zenoh_cpp's subscription drops a sample without one (rmw_subscript
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import threading
@@ -115,9 +114,7 @@ class ZenohTransport:
         key = self.data_key(ep)
         token = self.entity_token(ep, "MP")
         pub = self.session.declare_publisher(key)
-        # a GID unique to this publisher (rmw_zenoh derives its own from the token; any 16
-        # stable bytes identify the publisher to a subscriber)
-        gid = hashlib.sha256(token.encode()).digest()[:16]
+        gid = K.rmw_gid(token)  # what rmw_zenoh_cpp derives from the same token (keys.rmw_gid)
         self._pubs[ep.role] = (pub, gid, [0])
         self._token(token)
         return key
