@@ -150,7 +150,9 @@ ros:
   mode: rmw_zenoh                  # rmw_zenoh: keys and liveliness of rmw_zenoh_cpp; ros2dds: zenoh-bridge-ros2dds layout
   endpoints: [tcp/127.0.0.1:7447]  # Zenoh listen endpoints; loopback only unless you list another address
   connect: []                      # endpoints to dial, e.g. [tcp/127.0.0.1:7447] of the arm's rmw_zenohd (then listen elsewhere)
-  rate: 50 Hz                      # joint_states and cable_states (0 < rate <= 500 Hz); /diagnostics at 1 Hz and on changes
+  rate: 50 Hz                      # joint_states and cable_states (0 < rate <= 500 Hz)
+  diagnostics_rate: 1 Hz           # /diagnostics (0 < it <= rate), and at once on every change; 1 Hz is ROS'
+                                   # diagnostic_updater period (a status board, not a control signal)
 
 homing:
   # `cdpsctl home` (docs/commissioning.md, "Zero and homing"). With real drives cdpsd starts not

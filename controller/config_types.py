@@ -244,7 +244,8 @@ class TelemetryConfig:
 class RosConfig:
     """The ROS 2 bridge over Zenoh (controller/service/ros): off unless enabled. ``endpoints``
     are Zenoh listen endpoints (loopback by default), ``connect`` endpoints to dial (e.g. the
-    arm computer's rmw_zenohd router); ``rate_hz`` of joint_states/cable_states."""
+    arm computer's rmw_zenohd router); ``rate_hz`` of joint_states/cable_states, ``diagnostics_rate_hz``
+    of /diagnostics (<= rate_hz; 1 Hz by default, as ROS' diagnostic_updater publishes)."""
 
     enabled: bool = False
     domain_id: int = 0
@@ -253,6 +254,7 @@ class RosConfig:
     endpoints: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     connect: tuple[str, ...] = ()
     rate_hz: float = 50.0
+    diagnostics_rate_hz: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)

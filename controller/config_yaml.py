@@ -56,7 +56,7 @@ KNOWN_KEYS: dict[str, frozenset[str]] = {k: frozenset(v.split()) for k, v in {
                   "following_error tpdo_timeout_cycles fk_residual stability_check plausibility_warn "
                   "plausibility_fault tension_samples",
     "telemetry": "ring postmortem postmortem_dir postmortem_keep postmortem_format",
-    "ros": "enabled domain_id namespace mode endpoints connect rate",
+    "ros": "enabled domain_id namespace mode endpoints connect rate diagnostics_rate",
     "calibration": "file routing_length",
     "homing": "file trust_zero_length speed contact_tension tolerance sweep_tension sweep_speed settle "
               "max_travel timeout",

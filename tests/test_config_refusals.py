@@ -118,6 +118,7 @@ CASES = [
     ("rate-range", [("control.rate", "5 kHz")], "control.rate", "<= 2000"),
     ("deadline-miss-limit", [("control.deadline_miss_limit", 0)], "control.deadline_miss_limit", ">= 1"),
     ("ros-rate-range", [("ros.rate", "600 Hz")], "ros.rate", "<= 500"),
+    ("ros-diagnostics-rate", [("ros.diagnostics_rate", "60 Hz")], "ros.diagnostics_rate", "<= ros.rate (50 Hz)"),
     ("ros-domain-range", [("ros.domain_id", 233)], "ros.domain_id", "<= 232"),
     ("ros-mode", [("ros.mode", "dds")], "ros.mode", "rmw_zenoh, ros2dds"),
     ("ros-namespace", [("ros.namespace", "cdps")], "ros.namespace", "a ROS namespace"),

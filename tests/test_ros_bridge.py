@@ -74,11 +74,13 @@ def test_ros2dds_layout_keys_tokens_and_refusal(tmp_path):
     sock, log, cfgp = tmp_path / "cdpsd.sock", tmp_path / "cdpsd.log", write_config(tmp_path)
     port = free_port()
     p = start_daemon(sock, log, cfgp)
-    # a rate other than the default: ros.rate is what sets the publishing period
-    b, close = run_bridge(RosConfig(mode="ros2dds", endpoints=(f"tcp/127.0.0.1:{port}",), rate_hz=20.0), sock)
+    # rates other than the defaults: ros.rate sets the joint_states period, ros.diagnostics_rate /diagnostics'
+    b, close = run_bridge(RosConfig(mode="ros2dds", endpoints=(f"tcp/127.0.0.1:{port}",), rate_hz=20.0,
+                                    diagnostics_rate_hz=5.0), sock)
     peer = Peer(port)
     try:
         peer.subscribe("cdps/**")
+        peer.subscribe("diagnostics")
         peer.wait_for("cdps/joint_states", 2, timeout_s=20)
         peer.clear()
         got = peer.wait_for("cdps/joint_states", 31, timeout_s=20)
@@ -86,6 +88,12 @@ def test_ros2dds_layout_keys_tokens_and_refusal(tmp_path):
                   for _, k, p, _ in got if k == "cdps/joint_states"]
         hz = (len(stamps) - 1) / (stamps[-1] - stamps[0])
         assert 16.0 <= hz <= 20.5, f"{hz:.1f} Hz over the stamps; ros.rate is 20 Hz"
+        diag = [(lambda t: t.sec + t.nanosec * 1e-9)(decode("diagnostic_msgs/msg/DiagnosticArray", p).header.stamp)
+                for _, k, p, _ in peer.taken("diagnostics")]
+        diag = [t for t in diag if stamps[0] <= t <= stamps[-1]]   # the same 1.5 s window, state unchanged
+        assert len(diag) >= 5, f"{len(diag)} /diagnostics in 1.5 s; ros.diagnostics_rate is 5 Hz"
+        dhz = (len(diag) - 1) / (diag[-1] - diag[0])
+        assert 4.0 <= dhz <= 5.5, f"/diagnostics at {dhz:.1f} Hz ({len(diag)} in the window); ros.diagnostics_rate is 5 Hz"
         assert {k for _, k, _, _ in got} == {"cdps/joint_states"}   # no type, no hash in the key
         assert all(a is None for _, _, _, a in got)                  # no rmw attachment
         assert list(decode("sensor_msgs/msg/JointState", got[-1][2]).name) == ["roll", "pitch", "yaw", "lift"]

@@ -28,7 +28,8 @@ def test_a_missing_ros_section_is_the_defaults(raw_config, parse):
     ("namespace", "/cdps/", "ros.namespace"), ("endpoints", [], "at least one"),
     ("endpoints", ["tcp/127.0.0.1:0"], "port 1..65535"), ("endpoints", ["http/x:80"], "ros.endpoints[0]"),
     ("connect", ["tcp/127.0.0.1"], "ros.connect[0]"), ("enabled", "yes", "true or false"),
-    ("listen", [], "unknown"),
+    ("listen", [], "unknown"), ("diagnostics_rate", "0 Hz", "ros.diagnostics_rate"),
+    ("diagnostics_rate", "60 Hz", "<= ros.rate (50 Hz)"), ("diagnostics_rate", 5, "ros.diagnostics_rate"),
 ])
 def test_bad_values_name_the_key(raw_config, parse, key, value, needle):
     raw_config["ros"][key] = value
@@ -43,6 +44,11 @@ def test_units_parse(raw_config, parse):
     r = parse(raw_config).ros
     assert (r.rate_hz, r.domain_id, r.mode, r.namespace, r.endpoints, r.connect) == \
         (100.0, 7, "ros2dds", "/arm/wrist", ("tcp/[::1]:7448",), ("tcp/127.0.0.1:7447",))
+    assert r.diagnostics_rate_hz == 1.0                  # ROS' diagnostic_updater period by default
+    raw_config["ros"].update(rate="0.5 Hz", diagnostics_rate="0.5 Hz")
+    assert parse(raw_config).ros.diagnostics_rate_hz == 0.5  # = ros.rate: allowed
+    del raw_config["ros"]["diagnostics_rate"]
+    assert parse(raw_config).ros.diagnostics_rate_hz == 0.5  # the default never above ros.rate
 
 
 M = Messages()

@@ -117,7 +117,7 @@ def test_joint_states_names_key_attachment_stamps_and_rate(rig):
     assert 0.016 <= med <= 0.024, f"median period {med * 1e3:.1f} ms; expected 20 ms (50 Hz)"
     assert 40.0 <= mean_hz <= 51.0, f"{mean_hz:.1f} Hz over the stamps; expected 50 Hz"
     assert len(msgs) >= 0.6 * 3.0 * 50
-    # /diagnostics at its own 1 Hz (ROS' convention for it), not at ros.rate: 2..5 in these 3 s
+    # /diagnostics at ros.diagnostics_rate, default 1 Hz (ROS' diagnostic_updater period), not at ros.rate: 2..5 in 3 s
     assert 2 <= len(peer.taken("0/diagnostics/")) <= 5, len(peer.taken("0/diagnostics/"))
 
 

@@ -7,10 +7,11 @@ refusals and ownership rules.
 
 Publishes (``ns`` = ros.namespace): ``<ns>/joint_states`` and ``<ns>/cable_states``
 (sensor_msgs/msg/JointState) at ros.rate, ``/diagnostics`` (diagnostic_msgs/msg/DiagnosticArray)
-at 1 Hz and on every state change or refusal, ``<ns>/events`` (std_msgs/msg/String, one JSON
-object per event). Subscribes ``<ns>/joint_trajectory`` (trajectory_msgs/msg/JointTrajectory:
-each point becomes a ``move`` to its absolute targets, the next point once the joint has
-stopped; a new trajectory or a stop preempts the rest) and ``<ns>/stop`` (std_msgs/msg/Empty).
+at ros.diagnostics_rate (1 Hz by default) and at once on every state change or refusal,
+``<ns>/events`` (std_msgs/msg/String, one JSON object per event). Subscribes
+``<ns>/joint_trajectory`` (trajectory_msgs/msg/JointTrajectory: each point becomes a ``move`` to
+its absolute targets, the next point once the joint has stopped; a new trajectory or a stop
+preempts the rest) and ``<ns>/stop`` (std_msgs/msg/Empty).
 
 Threads: the publisher loop (main), the command executor, and Zenoh's own callback threads
 (decode and validate only; they never block on the daemon).
@@ -37,11 +38,10 @@ from .keys import fully_qualified
 from .messages import TYPES, CommandError, Messages, TrajectoryPoint
 from .transport import Endpoint, ZenohTransport
 
-__all__ = ["RosBridge", "main", "build_parser", "DIAGNOSTICS_PERIOD_S"]
+__all__ = ["RosBridge", "main", "build_parser"]
 
 log = logging.getLogger("cdps.ros")
 
-DIAGNOSTICS_PERIOD_S = 1.0
 RECONNECT_S = 0.5
 _API_FIELD = {"roll": "roll_rad", "pitch": "pitch_rad", "yaw": "yaw_rad", "lift": "lift_m"}
 _MOVE_WAIT_EXTRA_S = 5.0
@@ -108,6 +108,7 @@ class RosBridge:
     def run(self, stop: threading.Event, parent_pid: int | None = None) -> None:
         """Publish at ros.rate until ``stop`` is set (or the parent process is gone)."""
         period = 1.0 / self.ros.rate_hz
+        diag_period = 1.0 / self.ros.diagnostics_rate_hz
         client = Client(self.socket_path, timeout_s=2.0)
         next_t = self._clock()
         next_diag = next_t
@@ -133,7 +134,8 @@ class RosBridge:
             if now >= next_diag or self._diag_due.is_set():
                 self._diag_due.clear()
                 self._publish_diagnostics(st, wall)
-                next_diag = now + DIAGNOSTICS_PERIOD_S
+                if now >= next_diag:  # on schedule (a change in between does not shift it); no bursts
+                    next_diag = next_diag + diag_period if next_diag + diag_period > now else now + diag_period
             next_t += period
             delay = next_t - self._clock()
             if delay < -period:  # fell behind (daemon slow or gone): do not burst to catch up

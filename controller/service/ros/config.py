@@ -10,11 +10,14 @@ from typing import Any
 from .keys import MODES, KeyError_, validate_namespace
 
 __all__ = ["parse_ros", "check_endpoint", "is_loopback_endpoint", "ENDPOINT_PROTOCOLS",
-           "DOMAIN_ID_MAX", "RATE_MAX_HZ"]
+           "DOMAIN_ID_MAX", "RATE_MAX_HZ", "DIAGNOSTICS_RATE_HZ"]
 
 ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic")
 DOMAIN_ID_MAX = 232     # ROS 2's largest domain id (REP 2005 / the DDS port mapping)
 RATE_MAX_HZ = 500.0     # at most the loop's own rate; the status snapshot is what is published
+# /diagnostics by default at 1 Hz, ROS' diagnostic_updater's period: it is a status board read by
+# people and monitors (rqt_robot_monitor, the aggregator), not a control signal; changes go out at once
+DIAGNOSTICS_RATE_HZ = 1.0
 _ENDPOINT_RE = re.compile(r"^(?P<proto>[a-z]+)/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})$")
 
 
@@ -61,6 +64,11 @@ def parse_ros(sec, cls, error, flag) -> Any:
         else ("tcp/127.0.0.1:7447",)
     connect = _endpoints(sec, "connect", error, allow_empty=True) if sec.has("connect") else ()
     rate = sec.q("rate", "frequency", lo=0.0, hi=RATE_MAX_HZ) if sec.has("rate") else 50.0
+    diag = sec.q("diagnostics_rate", "frequency", lo=0.0) if sec.has("diagnostics_rate") \
+        else min(DIAGNOSTICS_RATE_HZ, rate)
+    if diag > rate:  # /diagnostics is sent from the joint_states loop: at most once per period
+        raise error(sec.key("diagnostics_rate"), sec.raw("diagnostics_rate"),
+                    f"a frequency <= ros.rate ({rate:g} Hz)")
     sec.done()
     return cls(enabled=enabled, domain_id=dom, namespace=ns, mode=mode, endpoints=endpoints,
-               connect=connect, rate_hz=rate)
+               connect=connect, rate_hz=rate, diagnostics_rate_hz=diag)
