@@ -391,8 +391,8 @@ def telemetry_writers(cfg: Config) -> dict:
     ROS 2 schemas with the writer of `cdpsctl record --format mcap` (the runtime may not import
     the service layer, so the composition root hands it over; imported only when configured)."""
     if cfg.telemetry.postmortem_format == "mcap":
-        from controller.service.ros.mcap_io import write_snapshot
-        return {"mcap": write_snapshot}
+        from controller.service.ros.mcap_io import SnapshotWriter
+        return {"mcap": SnapshotWriter()}
     return {}
 
 

@@ -4,7 +4,7 @@ The loop hands snapshot jobs to the "cdps-writer" thread (bounded queue; never b
 cycle) and collects the results once per cycle (``finished``). A post-mortem is written
 POSTMORTEM_DELAY_S after its fault so that it shows the reaction too, as CSV (write_csv) or in
 a format whose writer the composition root injects (telemetry.postmortem_format mcap: cdpsd
-passes controller.service.ros.mcap_io.write_snapshot; the runtime does not import the service).
+passes a controller.service.ros.mcap_io.SnapshotWriter; the runtime does not import the service).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """MCAP recordings with ROS 2 schemas (``cdpsctl record --format mcap``, ``cdpsctl mcap``, and the
-post-mortems with telemetry.postmortem_format mcap: cdpsd injects ``write_snapshot`` into the loop's
+post-mortems with telemetry.postmortem_format mcap: cdpsd injects a ``SnapshotWriter`` into the loop's
 writer thread), readable by Foxglove, PlotJuggler and ``ros2 bag`` (MCAP storage), and back (``cdpsctl plot``).
 
 Channels (ros2msg schemas, CDR messages, one message per control cycle):
@@ -20,6 +20,7 @@ from __future__ import annotations
 import calendar
 import os
 import re
+import tempfile
 import time
 
 import numpy as np
@@ -31,7 +32,7 @@ from controller.runtime.telemetry import COLUMNS, read_csv
 
 from .messages import CABLE_NAMES, JOINT_NAMES, Messages
 
-__all__ = ["TELEMETRY_TYPE", "is_mcap", "csv_to_mcap", "write_mcap", "write_snapshot", "read_mcap", "field_name",
+__all__ = ["TELEMETRY_TYPE", "is_mcap", "csv_to_mcap", "write_mcap", "SnapshotWriter", "read_mcap", "field_name",
            "McapError"]
 
 TELEMETRY_TYPE = "cdps_msgs/msg/Telemetry"
@@ -83,20 +84,32 @@ def csv_to_mcap(csv_path: str, out_path: str) -> int:
     return write_mcap(out_path, cols, _anchor(meta, csv_path), meta)
 
 
-def write_snapshot(path: str, snap, meta: dict | None = None, pause=None) -> int:
-    """Write a telemetry snapshot (controller.runtime.telemetry.Snapshot, its last row taken now)
-    as MCAP: the post-mortem writer of telemetry.postmortem_format mcap. Returns the rows."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    now = time.time()
-    info = {"written": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(now)), **(meta or {})}
-    return write_mcap(path, dict(zip(snap.columns, snap.data)), now, info, pause=pause)
+class SnapshotWriter:
+    """The post-mortem writer of telemetry.postmortem_format mcap (cdpsd injects one into the loop's
+    writer thread): writes a telemetry snapshot (controller.runtime.telemetry.Snapshot, its last
+    row taken now) as MCAP. The type store is built and its CDR serializers generated here, at
+    start-up (~0.5 s of Python), not in the writer thread after a fault, where that would compete
+    with the loop for the GIL in one long piece."""
+
+    def __init__(self) -> None:
+        self._m = _messages()
+        with tempfile.TemporaryDirectory(prefix="cdps-mcap-") as d:  # first use generates the serializers
+            write_mcap(os.path.join(d, "warm.mcap"), {c: [0.0] for c, _ in COLUMNS}, 0.0, messages=self._m)
+
+    def __call__(self, path: str, snap, meta: dict | None = None, pause=None) -> int:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        now = time.time()
+        info = {"written": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(now)), **(meta or {})}
+        return write_mcap(path, dict(zip(snap.columns, snap.data)), now, info, pause=pause, messages=self._m)
 
 
 def write_mcap(out_path: str, cols: dict[str, list[float]], wall_at_end_s: float,
-               meta: dict[str, str] | None = None, pause=None) -> int:
+               meta: dict[str, str] | None = None, pause=None, messages: Messages | None = None) -> int:
     """Write telemetry columns as MCAP (log times anchored: the last row at ``wall_at_end_s``, UNIX s).
-    ``pause`` (if given) is called every 100 rows (the loop's writer thread yields to the loop)."""
-    m = _messages()
+    ``pause`` (if given) is called every 10 rows (the loop's writer thread yields to the loop): a row
+    costs ~0.4 ms here (three CDR messages), ten times a CSV row, so pieces stay as short as write_csv's.
+    ``messages``: a prepared type store (SnapshotWriter), else one is built."""
+    m = messages if messages is not None else _messages()
     t = cols["t_s"]
     n = len(t)
     t_end = t[-1] if n else 0.0
@@ -117,7 +130,7 @@ def write_mcap(out_path: str, cols: dict[str, list[float]], wall_at_end_s: float
         fields = [field_name(c) for c in names]
         end_ns = int(round(wall_at_end_s * 1e9))
         for i in range(n):
-            if pause is not None and i % 100 == 0:
+            if pause is not None and i % 10 == 0:
                 pause()
             ns = end_ns - int(round((t_end - t[i]) * 1e9))  # integer ns: no float rounding at 1e18
             wall = ns * 1e-9
