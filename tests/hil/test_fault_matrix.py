@@ -351,7 +351,7 @@ def starvation_fault(rig: Rig, n_before: int) -> dict | None:
     return None
 
 
-def ensure_ready(rig: Rig, res: "Result | None" = None) -> dict:
+def ensure_ready(rig: Rig, res: Result | None = None) -> dict:
     """Back to READY at home: no injected fault left, reset a fault, pretension; a set-up that a
     starved guest faults is retried (``res.data['setup_retries']`` lists each cause)."""
     for attempt in range(SETUP_RETRIES + 1):
