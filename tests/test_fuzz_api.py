@@ -54,6 +54,7 @@ def fuzz_config(d: Path) -> Path:
     # the API is under test, not the host's scheduling: a burst of late cycles on a loaded CI
     # host must not become a (correct, here irrelevant) soft fault
     data["control"]["deadline_miss_limit"] = 50
+    data["control"]["max_stall"] = "150 ms"   # likewise a loaded host's 20-100 ms stall (seen at load 11)
     p = d / "joint-fuzz.yaml"
     p.write_text(yaml.safe_dump(data, sort_keys=False))
     return p
@@ -94,13 +95,18 @@ class Daemon:
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory):
     d = Daemon(tmp_path_factory.mktemp("fuzzapi"))
-    with Client(d.sock, timeout_s=60) as c:
-        c.call("pretension")
-        assert c.call("status")["state"] == "READY"
-    yield d
-    if d.alive():
-        d.proc.send_signal(signal.SIGTERM)
-        d.proc.wait(20)
+    try:
+        with Client(d.sock, timeout_s=60) as c:
+            c.call("pretension")
+            assert c.call("status")["state"] == "READY"
+        yield d
+    finally:  # a failed set-up must not leave the daemon running (it loads the host for the rest)
+        if d.alive():
+            d.proc.send_signal(signal.SIGTERM)
+            try:
+                d.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                d.proc.kill()
 
 
 class Conn:
