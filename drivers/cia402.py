@@ -5,8 +5,9 @@ dictionary, fed by a python-can Notifier thread; the notifier is stopped before 
 so during cyclic operation the loop thread is the only reader of the bus (`poll()`).
 
 Cyclic path (loop thread): `poll(now_s)` drains the bus without blocking; `send(now_s, ...)`
-sends SYNC and one RPDO per drive packed with precompiled structs into preallocated messages;
-times are seconds on `clock` (default time.monotonic). Homing: `set_zero_lengths` (the master's own).
+sends SYNC and one RPDO per drive packed with precompiled structs into preallocated frames, both
+by the bus's cheapest frame path (drivers.frames); times are seconds on `clock` (default
+time.monotonic). Homing: `set_zero_lengths` (the master's own).
 
 Safety rules of this master:
 - A drive that is not in Operation enabled gets its own position actual as target (and zero
@@ -33,6 +34,8 @@ from .bus import TracedBus, drive_filters, open_bus
 from .busload import BusLoadError, check_cycle_rate
 from .canlink import LinkMonitor, check_link, read_link
 from .emcy import decode_emcy
+from .frames import EFF, ERR, RTR, frame_path
+from .frames import message as _msg
 from .heartbeat import ProducerClock, heartbeat_late
 from .identity import read_identity
 from .pdo import NMT, NMT_STATE_NAMES, SetpointError, emcy_cob_id, heartbeat_cob_id, rpdo_cob_id, tpdo_cob_id
@@ -46,10 +49,6 @@ log = logging.getLogger(__name__)
 
 _K_TPDO, _K_EMCY, _K_HB = 1, 2, 3
 _MAX_FRAMES_PER_POLL, _GARBAGE_EVENT_INTERVAL_S = 2000, 1.0
-
-
-def _msg(cob_id: int, data: bytes) -> can.Message:
-    return can.Message(arbitration_id=cob_id, data=bytearray(data), is_extended_id=False, check=True)
 
 
 class Cia402Master(DriveSet):
@@ -97,9 +96,10 @@ class Cia402Master(DriveSet):
         self.feedback: tuple[DriveFeedback, ...] = tuple(
             DriveFeedback(node_id=d.node_id, cable=d.cable) for d in self._nodes)
         self._seq = tuple(pw.PowerSequencer(d.node_id, settings.state_timeout_s) for d in self._nodes)
-        self._sync = _msg(0x080, b"")
-        self._rpdo = tuple(_msg(rpdo_cob_id(d.node_id), bytes(8)) for d in self._nodes)
-        self._rpdo_pack = [rpdo_packer(DEFAULT_RPDO)] * self._n
+        self._path = frame_path(self._bus)      # the cyclic frames' cheapest path (drivers.frames)
+        self._sync = self._path.frame(0x080, 0)[0]
+        self._rpdo = tuple(self._path.frame(rpdo_cob_id(d.node_id), 8) for d in self._nodes)
+        self._rpdo_pack = [rpdo_packer(DEFAULT_RPDO, self._rpdo[0][2])] * self._n
         self._tpdo_unpack = [tpdo_unpacker(DEFAULT_TPDO)] * self._n
         self._tpdo_len = [8] * self._n
         self._master_hb = _msg(heartbeat_cob_id(settings.master_node_id), bytes([0x05]))
@@ -220,8 +220,8 @@ class Cia402Master(DriveSet):
         """Cyclic codecs, COB-IDs and capabilities of node i as commissioned."""
         del self._dispatch[next(c for c, v in self._dispatch.items() if v == (_K_TPDO, i))]
         self._dispatch[r.tpdo.cob_id] = (_K_TPDO, i)
-        self._rpdo = self._rpdo[:i] + (_msg(r.rpdo.cob_id, bytes(r.rpdo.size)),) + self._rpdo[i + 1:]
-        self._rpdo_pack[i] = rpdo_packer(r.rpdo)
+        self._rpdo = self._rpdo[:i] + (self._path.frame(r.rpdo.cob_id, r.rpdo.size),) + self._rpdo[i + 1:]
+        self._rpdo_pack[i] = rpdo_packer(r.rpdo, self._rpdo[i][2])
         self._tpdo_unpack[i] = tpdo_unpacker(r.tpdo)
         self._tpdo_len[i] = r.tpdo.size
         fb = self.feedback[i]
@@ -371,30 +371,33 @@ class Cia402Master(DriveSet):
         this reads nothing and returns the feedback as it is."""
         if not self.started:
             return self.feedback
-        recv = self._bus.recv
+        recv = self._path.recv
         dispatch = self._dispatch
         fbs = self.feedback
         unpacks = self._tpdo_unpack
         lens = self._tpdo_len
         for _ in range(_MAX_FRAMES_PER_POLL):
-            msg = recv(0.0)
-            if msg is None:
+            frame = recv()
+            if frame is None:
                 break
             self.frames_rx += 1
-            if msg.is_error_frame:            # before dispatch: its class bits may look like a COB-ID
-                said = self.link.error_frame(now_s, msg.arbitration_id, msg.data)
-                if said is not None:
-                    self._event(now_s, None, "can_error", said[0], logging.ERROR if said[1] else logging.WARNING)
-                continue
-            kind_i = dispatch.get(msg.arbitration_id)
-            if kind_i is None or msg.is_extended_id:
+            cid, data = frame
+            if cid > 0x7FF:                   # flag bits (drivers.frames) or a 29-bit id
+                if cid & ERR:                 # before dispatch: its class bits may look like a COB-ID
+                    said = self.link.error_frame(now_s, cid & 0x1FFFFFFF, data)
+                    if said is not None:
+                        self._event(now_s, None, "can_error", said[0], logging.ERROR if said[1] else logging.WARNING)
+                    continue
+                kind_i = None if cid & EFF else dispatch.get(cid & 0x1FFFFFFF)
+                if kind_i is not None and cid & RTR:   # a remote frame of a drive's COB-ID
+                    self._garbage(now_s, kind_i[1], "remote or error frame")
+                    continue
+            else:
+                kind_i = dispatch.get(cid)
+            if kind_i is None:
                 self.frames_ignored += 1      # another device's frame (no kernel filter here)
                 continue
             kind, i = kind_i
-            data = msg.data
-            if msg.is_remote_frame or msg.is_error_frame:
-                self._garbage(now_s, i, "remote or error frame")
-                continue
             if kind == _K_TPDO:
                 if len(data) != lens[i]:
                     self._garbage(now_s, i, f"TPDO with {len(data)} data bytes, expected {lens[i]}")
@@ -461,8 +464,7 @@ class Cia402Master(DriveSet):
             level = logging.INFO if name == "operational" else logging.ERROR
             extra = " (the drive rebooted)" if state == 0x00 and self.started else ""
             fb.boots += bool(extra)
-            self._event(now_s, fb.node_id, "nmt", f"{self._who(i)}: NMT {fb.nmt_state} -> {name}{extra}",
-                        level)
+            self._event(now_s, fb.node_id, "nmt", f"{self._who(i)}: NMT {fb.nmt_state} -> {name}{extra}", level)
             fb.nmt_state = name
 
     def send(self, now_s: float, rest_lengths_m: Sequence[float], torque_ff_nm: Sequence[float]) -> None:
@@ -493,8 +495,7 @@ class Cia402Master(DriveSet):
                     targets[i] = self._scales[i].counts_from_length(rest_lengths_m[i])
                     torques[i] = self._scales[i].permille_from_torque(torque_ff_nm[i])
                 except SetpointError as e:
-                    raise DriveError(f"send(): {e}; no frame of this cycle was sent",
-                                     fb.node_id, "send") from None
+                    raise DriveError(f"send(): {e}; no frame of this cycle was sent", fb.node_id, "send") from None
             else:
                 targets[i] = fb.position_counts      # hold: never jump when enabling
                 torques[i] = 0
@@ -510,21 +511,21 @@ class Cia402Master(DriveSet):
                         self._event(now_s, fb.node_id, "tpdo_missed",
                                     f"{self._who(i)}: no TPDO for the last SYNC", logging.WARNING)
                 got[i] = False
-        send = self._bus.send
+        send = self._path.send
         packs = self._rpdo_pack
-        what = "SYNC"
+        k = -1                                   # what is being sent: SYNC, RPDO k, n: heartbeat
         try:
             send(self._sync)
-            for i in range(n):
-                if fbs[i].tpdo_count == 0:
+            for k in range(n):
+                if fbs[k].tpdo_count == 0:
                     continue  # actual position not known yet: never command a target we cannot hold
-                msg = self._rpdo[i]
-                packs[i](msg.data, cws[i], targets[i], torques[i])
-                what = f"the RPDO of {self._who(i)}"
-                send(msg)
-            what = "the master heartbeat"
+                frame, buf, _ = self._rpdo[k]
+                packs[k](buf, cws[k], targets[k], torques[k])
+                send(frame)
+            k = n
             self._send_heartbeat_if_due(now_s)
         except (can.CanError, OSError) as e:
+            what = "SYNC" if k < 0 else "the master heartbeat" if k == n else f"the RPDO of {self._who(k)}"
             self._tx_fault(now_s, self.link.tx_failed(now_s, e, what))
         self._sync_outstanding = True
         self.cycles += 1
@@ -536,8 +537,7 @@ class Cia402Master(DriveSet):
     # ------------------------------------------------------------------ power
     def request_power(self, target: str) -> None:
         if target not in POWER_TARGETS:
-            raise DriveError(f"request_power: target must be one of {POWER_TARGETS}, got {target!r}",
-                             step="power")
+            raise DriveError(f"request_power: target must be one of {POWER_TARGETS}, got {target!r}", step="power")
         self._target = target
         for seq in self._seq:
             seq.request(target)
@@ -557,8 +557,7 @@ class Cia402Master(DriveSet):
         # A drive whose own target fell back to quick_stop (it left Operation enabled by itself)
         # has not reached an 'enabled' request.
         reached = all(s.reached and s.target == self._target for s in self._seq)
-        return PowerStatus(target=self._target, reached=reached,
-                           states=tuple(fb.state for fb in self.feedback),
+        return PowerStatus(target=self._target, reached=reached, states=tuple(fb.state for fb in self.feedback),
                            error=errors[0] if errors else None)
 
     # ------------------------------------------------------------------ misc
@@ -586,10 +585,10 @@ class Cia402Master(DriveSet):
         try:
             if self.started:
                 for _ in range(2):
-                    for i, msg in enumerate(self._rpdo):
-                        self._rpdo_pack[i](msg.data, pw.CW_DISABLE_VOLTAGE, self.feedback[i].position_counts, 0)
-                        self._bus.send(msg)
-                    self._bus.send(self._sync)
+                    for i, (frame, buf, _) in enumerate(self._rpdo):
+                        self._rpdo_pack[i](buf, pw.CW_DISABLE_VOLTAGE, self.feedback[i].position_counts, 0)
+                        self._path.send(frame)
+                    self._path.send(self._sync)
                 for d in self._nodes:
                     self._nmt(pdo.NMT_PRE_OPERATIONAL, d.node_id)
         except Exception:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 __all__ = [
     "RPDO", "TPDO", "EMCY", "HEARTBEAT", "NMT", "SYNC_COB_ID", "NMT_COB_ID",
@@ -98,11 +98,19 @@ class DriveScale:
     zero_length_m: float
     rated_torque_nm: float
     torque_polarity: int = 1
+    # derived once (the cyclic path converts 4 drives x 5 values each cycle): the same expressions
+    _counts_per_m: float = field(init=False, repr=False, compare=False)
+    _wire_sign: int = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_counts_per_m", self.direction * self.gear_ratio * self.counts_per_rev
+                           / (2.0 * math.pi * self.drum_radius_m))
+        object.__setattr__(self, "_wire_sign", -self.direction * self.torque_polarity)
 
     @property
     def counts_per_m(self) -> float:
         """Signed counts per metre of rest length."""
-        return self.direction * self.gear_ratio * self.counts_per_rev / (2.0 * math.pi * self.drum_radius_m)
+        return self._counts_per_m
 
     @property
     def rated_torque_mnm(self) -> int:
@@ -115,7 +123,7 @@ class DriveScale:
 
     def counts_from_length(self, rest_length_m: float) -> int:
         """Target position (counts) for a rest length (m); SetpointError if not encodable."""
-        c = (rest_length_m - self.zero_length_m) * self.counts_per_m
+        c = (rest_length_m - self.zero_length_m) * self._counts_per_m
         if not INT32_MIN <= c <= INT32_MAX:   # also False for NaN
             raise SetpointError(f"drive node {self.node_id}: rest length {rest_length_m!r} m gives "
                                 f"{c!r} counts, outside the INT32 range of 0x607A")
@@ -123,19 +131,19 @@ class DriveScale:
 
     def length_from_counts(self, counts: int) -> float:
         """Rest length (m) for a position (counts)."""
-        return self.zero_length_m + counts / self.counts_per_m
+        return self.zero_length_m + counts / self._counts_per_m
 
     @property
     def wire_sign(self) -> int:
         """Sign from a holding torque (+ pulls the cable in) to the motor torque on the wire:
         -direction for a CiA 402 drive (+ toward increasing counts, and paying out is +direction
         counts), times torque_polarity for a drive wired the other way round."""
-        return -self.direction * self.torque_polarity
+        return self._wire_sign
 
     def permille_from_torque(self, torque_nm: float) -> int:
         """Torque offset 0x60B2 (per mille of rated torque, CiA 402 sign) for a holding torque
         (N*m at the motor, + pulling the cable in); SetpointError if not INT16."""
-        p = self.wire_sign * torque_nm * 1000.0 / self.rated_torque_nm
+        p = self._wire_sign * torque_nm * 1000.0 / self.rated_torque_nm
         if not INT16_MIN <= p <= INT16_MAX:
             raise SetpointError(f"drive node {self.node_id}: torque {torque_nm!r} N*m is {p!r} per mille "
                                 f"of {self.rated_torque_nm} N*m, outside the INT16 range of 0x60B2")
@@ -144,7 +152,7 @@ class DriveScale:
     def torque_from_permille(self, permille: int) -> float:
         """Holding torque (N*m at the motor, + pulling the cable in) of a torque actual 0x6077
         (per mille of rated torque, CiA 402 sign)."""
-        return self.wire_sign * permille * self.rated_torque_nm / 1000.0
+        return self._wire_sign * permille * self.rated_torque_nm / 1000.0
 
     def tension_from_permille(self, permille: int) -> float:
         """Cable tension (N) of a torque actual 0x6077 (per mille): T = holding torque * gear / r."""

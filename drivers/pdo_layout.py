@@ -22,18 +22,19 @@ _RPDO_ARG = {0x6040: 0, 0x607A: 1, 0x60B2: 2}
 _TPDO_OUT = {0x6041: 0, 0x6064: 1, 0x6077: 2}
 
 
-def rpdo_packer(layout: PdoLayout) -> Callable[[bytearray, int, int, int], None]:
-    """pack(buf, controlword, target_counts, torque_permille) for the commissioned RPDO
-    (objects the RPDO does not carry are dropped); precompiled, no allocation for the usual orders."""
+def rpdo_packer(layout: PdoLayout, offset: int = 0) -> Callable[[bytearray, int, int, int], None]:
+    """pack(buf, controlword, target_counts, torque_permille) for the commissioned RPDO, its data
+    at buf[offset:] (objects the RPDO does not carry are dropped); precompiled, no allocation for
+    the usual orders."""
     st = struct.Struct(layout.fmt)
     idx = tuple(_RPDO_ARG[o] for o in layout.objects)
     p = st.pack_into
     if idx == (0, 1, 2):
-        return lambda buf, c, t, q: p(buf, 0, c, t, q)
+        return lambda buf, c, t, q: p(buf, offset, c, t, q)
     if idx == (0, 1):
-        return lambda buf, c, t, q: p(buf, 0, c, t)
+        return lambda buf, c, t, q: p(buf, offset, c, t)
     get = operator.itemgetter(*idx)
-    return lambda buf, c, t, q: p(buf, 0, *get((c, t, q)))
+    return lambda buf, c, t, q: p(buf, offset, *get((c, t, q)))
 
 
 def tpdo_unpacker(layout: PdoLayout) -> Callable[[bytes], tuple[int, int, int]]:
