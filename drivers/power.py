@@ -61,6 +61,16 @@ _REACHED = {
 }
 
 
+# the controlword toward 'enabled' from each state next_controlword does not handle first
+_TOWARD_ENABLED = {
+    SWITCH_ON_DISABLED: CW_SHUTDOWN,          # transition 2
+    READY_TO_SWITCH_ON: CW_SWITCH_ON,         # transition 3
+    SWITCHED_ON: CW_ENABLE_OPERATION,         # transition 4
+    OPERATION_ENABLED: CW_ENABLE_OPERATION,   # hold
+    QUICK_STOP_ACTIVE: CW_DISABLE_VOLTAGE,    # transition 12, then 2-3-4
+}
+
+
 def decode_state(statusword: int) -> str:
     """CiA 402 state name of a statusword (UNKNOWN for a bit pattern of no state)."""
     for mask, value, name in _DECODE:
@@ -93,13 +103,7 @@ def next_controlword(state: str, target: str) -> tuple[int, str | None]:
         return (CW_QUICK_STOP if target == "quick_stop" else CW_DISABLE_VOLTAGE,
                 "statusword matches no CiA 402 state")
     if target == "enabled":
-        return {
-            SWITCH_ON_DISABLED: CW_SHUTDOWN,          # transition 2
-            READY_TO_SWITCH_ON: CW_SWITCH_ON,         # transition 3
-            SWITCHED_ON: CW_ENABLE_OPERATION,         # transition 4
-            OPERATION_ENABLED: CW_ENABLE_OPERATION,   # hold
-            QUICK_STOP_ACTIVE: CW_DISABLE_VOLTAGE,    # transition 12, then 2-3-4
-        }[state], None
+        return _TOWARD_ENABLED[state], None
     if target == "disabled":
         return CW_DISABLE_VOLTAGE, None               # transitions 7, 9, 10, 12 / hold
     # quick_stop
