@@ -108,3 +108,23 @@ def test_bench_cycle_profiles_every_phase(capsys):
     assert figs["alloc_cycles"] == 100 and figs["alloc_cycle_peak_max_no_status_bytes"] < 8192
     assert bench_cycle.main(["--cycles", "5"]) == 2
     assert "--cycles and --alloc-cycles must be >= 10" in capsys.readouterr().err
+
+
+def test_bench_cycle_profiles_the_real_time_loop(capsys):
+    """tools/bench_cycle --loop-seconds: the same phases timed in the loop as bench_loop runs it
+    (drives in their own process): every phase present, the frame I/O phases non-zero, the
+    parts within the whole cycle; bad values refused."""
+    import json
+
+    import bench_cycle
+    assert bench_cycle.main(["--cycles", "20", "--alloc-cycles", "10", "--loop-seconds", "1.5",
+                             "--loop-rate", "250", "--loop-cpu", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert "real-time loop at 250 Hz" in out and "thread CPU" in out
+    figs = json.loads(out.strip().splitlines()[-1])
+    for ph in ("read", "fk", "map", "send", "record", "cycle"):
+        assert figs[f"loop_{ph}_p99_us"] >= figs[f"loop_{ph}_median_us"] > 0, ph
+    parts = sum(figs[f"loop_{ph}_median_us"] for ph in ("read", "fk", "map", "send"))
+    assert parts < figs["loop_cycle_median_us"] * 1.5
+    assert bench_cycle.main(["--loop-seconds", "-1"]) == 2
+    assert "--loop-seconds must be >= 0" in capsys.readouterr().err

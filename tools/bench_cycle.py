@@ -1,5 +1,5 @@
 """Where the control cycle's time goes, phase by phase, and what it allocates (run:
-tools/bench_cycle [--cycles N] [--json]).
+tools/bench_cycle [--cycles N] [--loop-seconds S [--loop-rate HZ]] [--json]).
 
 The Controller runs on the CiA 402 master + simulated drives on a virtual bus, on the simulated
 clock (Controller.run_cycles: the same cycle code as the real-time loop, no sleeping, no RT),
@@ -12,6 +12,10 @@ torques), check (check_output), send (drives.send: the master's encoding and fra
 clock held still, each validation finishing in one cycle, so its cost shows in fewer cycles).
 Medians and p99 in microseconds, beside the bare plain-float reference of tools/bench_model
 measured in the same run (the host may be shared: compare ratios).
+
+With --loop-seconds, the same phases of the real-time loop as tools/bench_loop runs it (the
+drives in their own process on a socket-pair bus: one system call per frame, as SocketCAN),
+keys ``loop_<phase>_median_us`` / ``loop_<phase>_p99_us``.
 
 Then tracemalloc, holding READY (the steady state): bytes allocated within each cycle above its
 start (peak) and the growth over the cycles, on a drive set that allocates nothing itself (the
@@ -67,13 +71,14 @@ def reference_us(n=5000):
 class _Timer:
     """Accumulates the time of wrapped calls per phase for the current cycle."""
 
-    def __init__(self):
+    def __init__(self, clock=None):
+        self.clock = clock or time.perf_counter_ns     # ns; time.thread_time_ns: this thread's CPU
         self.cur = dict.fromkeys(PHASES, 0)
         self.rows = {k: [] for k in PHASES}
 
     def wrap(self, phase, fn):
         cur = self.cur
-        clock = time.perf_counter_ns
+        clock = self.clock
 
         def timed(*a, **k):
             t0 = clock()
@@ -193,6 +198,51 @@ def _instrument(ctl, timer, fk_done: bool):
     ctl._cycle = w("cycle", ctl._cycle)
 
 
+def loop_profile(rate_hz: float, seconds: float, cpu: bool = False) -> dict:
+    """Per-phase medians and p99 (us) of the REAL-TIME loop as tools/bench_loop runs it (the
+    drives in their own process on a socket-pair bus, SCHED_FIFO when permitted), over the
+    cycles READY or MOVING: the same wrappers as ``profile`` on the Controller bench_loop
+    starts. The master's frame I/O here is that of a bus with one system call per frame.
+    ``cpu``: each phase's CPU time of the loop thread (time.thread_time_ns) instead of wall
+    time: what a shared host's preemptions do not inflate (its cache and memory contention do)."""
+    import bench_loop
+
+    import controller.runtime.loop as loop_mod
+    timer = _Timer(time.thread_time_ns if cpu else None)
+    start0 = loop_mod.Controller.start
+
+    def start(ctl):
+        est = ctl.estimator
+        inner_fk = est.fk
+
+        class _FK:
+            solve = staticmethod(timer.wrap("fk", inner_fk.solve))
+            residual_m = property(lambda s: inner_fk.residual_m)
+            pose = property(lambda s: inner_fk.pose)
+        est.fk = _FK()
+        _instrument(ctl, timer, fk_done=True)
+        timed = ctl._cycle
+
+        def cycle(now, late):
+            timed(now, late)
+            timer.end_cycle(ctl._rt_mode and ctl.state.value in ("READY", "MOVING"))
+        ctl._cycle = cycle
+        start0(ctl)
+    loop_mod.Controller.start = start
+    try:
+        r = bench_loop.bench_rate(rate_hz, seconds, hold_s=0.0)
+    finally:
+        loop_mod.Controller.start = start0
+    rows = timer.rows
+    if "error" in r or not rows["cycle"]:
+        raise RuntimeError(f"the loop did not run: {r.get('error') or r.get('rate_refused')}")
+    rows["map"] = [m - p - c - s for m, p, c, s in zip(rows["map"], rows["plan"], rows["check"], rows["send"])]
+    rows["estimate"] = [e - f for e, f in zip(rows["estimate"], rows["fk"])]
+    out = {k: (statistics.median(rows[k]) / 1e3, _pct(rows[k], 0.99) / 1e3) for k in PHASES}
+    out["cycles"] = len(rows["cycle"])
+    return out
+
+
 def allocations(cycles: int) -> dict:
     """tracemalloc holding READY on frozen feedback: per-cycle peak above the cycle's start
     (B; median, max, and over the cycles that publish no status) and the growth (B)."""
@@ -252,8 +302,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cycles", type=int, default=3000, help="cycles profiled (default 3000)")
     ap.add_argument("--alloc-cycles", type=int, default=500)
+    ap.add_argument("--loop-seconds", type=float, default=0.0,
+                    help="also profile the real-time loop for this long (drives in their own process, as "
+                         "tools/bench_loop; default 0: not run)")
+    ap.add_argument("--loop-rate", type=float, default=500.0, help="rate of that loop (Hz, default 500)")
+    ap.add_argument("--loop-cpu", action="store_true",
+                    help="time that loop's phases in the loop thread's CPU time, not wall time (a shared host)")
     ap.add_argument("--json", action="store_true", help="also print the figures as one JSON line")
     a = ap.parse_args(argv)
+    if not (a.loop_seconds >= 0 and a.loop_rate > 0):
+        print(f"bench_cycle: --loop-seconds must be >= 0 and --loop-rate > 0, got {a.loop_seconds} and "
+              f"{a.loop_rate}", file=sys.stderr)
+        return 2
     if a.cycles < 10 or a.alloc_cycles < 10:
         print(f"bench_cycle: --cycles and --alloc-cycles must be >= 10, got {a.cycles} and {a.alloc_cycles}",
               file=sys.stderr)
@@ -286,6 +346,17 @@ def main(argv=None) -> int:
               f"max {al['alloc_cycle_peak_max_bytes']} B, max in cycles without a status "
               f"{al['alloc_cycle_peak_max_no_status_bytes']} B; growth {al['alloc_growth_bytes']} B")
         figs.update(al)
+    if a.loop_seconds:
+        sys.path.insert(0, str(ROOT / "tools"))
+        lp = loop_profile(a.loop_rate, a.loop_seconds, a.loop_cpu)
+        print(f"real-time loop at {a.loop_rate:g} Hz, drives in their own process (socket-pair bus), "
+              f"{lp['cycles']} cycles READY or MOVING (us of {'thread CPU' if a.loop_cpu else 'wall'} time):")
+        print(f"  {'phase':<22}{'median us':>10}{'p99 us':>10}")
+        for k in PHASES:
+            med, p99 = lp[k]
+            print(f"  {k:<22}{med:10.1f}{p99:10.1f}")
+            figs[f"loop_{k.replace('+', '_')}_median_us"] = round(med, 2)
+            figs[f"loop_{k.replace('+', '_')}_p99_us"] = round(p99, 2)
     if a.json:
         print(json.dumps(figs, sort_keys=True))
     return 0
