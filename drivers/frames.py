@@ -92,8 +92,14 @@ class SocketcanPath:
         return ident | (cid & (EFF | RTR | ERR)), pkt[8:8 + pkt[4]]
 
     def send(self, buf) -> None:
-        # MSG_DONTWAIT: a full socket buffer raises (as python-can's send without timeout), never blocks
-        self._sock_send(buf, _DONTWAIT)
+        # MSG_DONTWAIT: a full socket buffer raises (as python-can's send without timeout), never
+        # blocks; a full TX queue is ENOBUFS from the kernel itself (an OSError, as named by
+        # drivers.canlink.tx_failure_text)
+        try:
+            self._sock_send(buf, _DONTWAIT)
+        except BlockingIOError:
+            raise can.CanOperationError("SocketCAN: transmit buffer full (socket send buffer)",
+                                        errno.ENOBUFS) from None
 
     @staticmethod
     def frame(cob_id: int, size: int):

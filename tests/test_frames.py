@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import errno
 import socket
+import struct
 
 import can
 import pytest
@@ -116,6 +117,10 @@ def test_socketcan_path_decodes_python_cans_frames():
         got = [path.recv() for _ in MSGS]
         assert [(c, bytes(d)) for c, d in got] == [_expect(m, socketcan=True) for m in MSGS]
         assert path.recv() is None
+        # a standard-format frame's id is its low 11 bits (python-can's capture_message masks
+        # can_id with 0x7FF unless EFF is set): stray bits above never reach the dispatch
+        fake.peer.send(struct.pack("=IBxxB8s", F.ERR | 0x940, 8, 8, bytes(8)))
+        assert path.recv()[0] == F.ERR | 0x140
     finally:
         fake.socket.close()
         fake.peer.close()
@@ -133,6 +138,20 @@ def test_socketcan_path_sends_python_cans_bytes():
         path.send(path.frame(0x080, 0)[0])
         assert fake.peer.recv(72) == build_can_frame(can.Message(arbitration_id=0x080, data=b"",
                                                                  is_extended_id=False))
+    finally:
+        fake.socket.close()
+        fake.peer.close()
+
+
+def test_socketcan_path_full_send_buffer_is_a_can_error_naming_it():
+    fake = _FakeSocketcan()
+    try:
+        path = F.SocketcanPath(fake.socket)
+        frame = path.frame(0x201, 8)[0]
+        with pytest.raises(can.CanOperationError) as ei:
+            for _ in range(100000):                     # the peer never reads: the buffer fills
+                path.send(frame)
+        assert ei.value.error_code == errno.ENOBUFS and "transmit buffer full" in str(ei.value)
     finally:
         fake.socket.close()
         fake.peer.close()
