@@ -16,7 +16,8 @@ from controller.model.joint import Payload
 __all__ = [
     "ConfigError", "Payload", "CableConfig", "JointConfig", "LimitsConfig", "BusConfig",
     "DriveConfig", "DrivesConfig", "DaemonConfig", "RealtimeConfig", "ControlConfig", "AxisLimits",
-    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "RosConfig", "CalibrationConfig", "Config",
+    "TrajectoryConfig", "InterlocksConfig", "TelemetryConfig", "POSTMORTEM_FORMATS", "RosConfig", "CalibrationConfig",
+    "Config",
     "default_of",
 ]
 
@@ -224,22 +225,27 @@ class InterlocksConfig:
     tension_samples: int = 3
 
 
+POSTMORTEM_FORMATS = ("csv", "mcap")   # telemetry.postmortem_format
+
+
 @dataclass(frozen=True, slots=True)
 class TelemetryConfig:
-    """Telemetry ring length (s of cycles), post-mortem length (s), directory and how many
-    post-mortem files are kept there (the oldest are removed)."""
+    """Telemetry ring length (s of cycles), post-mortem length (s), directory, how many
+    post-mortem files are kept there (the oldest are removed) and their format (csv | mcap)."""
 
     ring_s: float = 60.0
     postmortem_s: float = 10.0
     postmortem_dir: str = "out/postmortem"
     postmortem_keep: int = 50
+    postmortem_format: str = "csv"
 
 
 @dataclass(frozen=True, slots=True)
 class RosConfig:
     """The ROS 2 bridge over Zenoh (controller/service/ros): off unless enabled. ``endpoints``
     are Zenoh listen endpoints (loopback by default), ``connect`` endpoints to dial (e.g. the
-    arm computer's rmw_zenohd router); ``rate_hz`` of joint_states/cable_states."""
+    arm computer's rmw_zenohd router); ``rate_hz`` of joint_states/cable_states, ``diagnostics_rate_hz``
+    of /diagnostics (<= rate_hz; 1 Hz by default, as ROS' diagnostic_updater publishes)."""
 
     enabled: bool = False
     domain_id: int = 0
@@ -248,6 +254,7 @@ class RosConfig:
     endpoints: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     connect: tuple[str, ...] = ()
     rate_hz: float = 50.0
+    diagnostics_rate_hz: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -117,6 +117,13 @@ CASES = [
     ("socket-empty", [("daemon.socket", "")], "daemon.socket", "a non-empty string"),
     ("rate-range", [("control.rate", "5 kHz")], "control.rate", "<= 2000"),
     ("deadline-miss-limit", [("control.deadline_miss_limit", 0)], "control.deadline_miss_limit", ">= 1"),
+    ("ros-rate-range", [("ros.rate", "600 Hz")], "ros.rate", "<= 500"),
+    ("ros-diagnostics-rate", [("ros.diagnostics_rate", "60 Hz")], "ros.diagnostics_rate", "<= ros.rate (50 Hz)"),
+    ("ros-domain-range", [("ros.domain_id", 233)], "ros.domain_id", "<= 232"),
+    ("ros-mode", [("ros.mode", "dds")], "ros.mode", "rmw_zenoh, ros2dds"),
+    ("ros-namespace", [("ros.namespace", "cdps")], "ros.namespace", "a ROS namespace"),
+    ("ros-endpoint", [("ros.endpoints", ["tcp/127.0.0.1:70000"])], "ros.endpoints[0]", "port 1..65535"),
+    ("ros-enabled", [("ros.enabled", "maybe")], "ros.enabled", "true or false"),
     ("max-stall-range", [("control.max_stall", "2 s")], "control.max_stall", "<= 1"),
     ("max-stall-two-periods", [("control.max_stall", "1 ms")], "control.max_stall", "at least two cycle periods (4 ms)"),
     ("command-queue", [("control.command_queue", 2000)], "control.command_queue", "<= 1024"),
@@ -158,6 +165,7 @@ CASES = [
     ("postmortem-longer-than-ring", [("telemetry.postmortem", "70 s")], "telemetry.postmortem", "<= 60"),
     ("postmortem-dir-form", [("telemetry.postmortem_dir", "")], "telemetry.postmortem_dir", "'default' (the state directory)"),
     ("postmortem-keep", [("telemetry.postmortem_keep", 1.5)], "telemetry.postmortem_keep", "[1, 10000]"),
+    ("postmortem-format", [("telemetry.postmortem_format", "bag")], "telemetry.postmortem_format", "one of csv, mcap"),
     ("routing-length", [("calibration.routing_length", "-5 mm")], "calibration.routing_length", ">= 0"),
 ]
 
