@@ -161,7 +161,7 @@ def test_no_60b2_means_no_torque_feed_forward_on_that_drive(rig_factory):
     cfg, sim, m = rig_factory({"absent": [0x60B2]})
     m.start()
     assert [fb.torque_ff for fb in m.feedback] == [False] * 4
-    assert all(len(msg.data) == 6 for msg in m._rpdo)            # controlword + target only
+    assert all(len(frame.data) == 6 for frame, _, _ in m._rpdo)  # controlword + target only (virtual bus)
     assert all(s.rpdo_objects == (0x6040, 0x607A) for s in sim.slaves)
     res = enable_and_step(m, sim)
     assert followed(res), res
