@@ -128,3 +128,19 @@ def test_bench_cycle_profiles_the_real_time_loop(capsys):
     assert parts < figs["loop_cycle_median_us"] * 1.5
     assert bench_cycle.main(["--loop-seconds", "-1"]) == 2
     assert "--loop-seconds must be >= 0" in capsys.readouterr().err
+
+
+def test_bench_loop_run_without_cycles_is_reported_not_a_traceback(monkeypatch, capsys):
+    """A rate whose run faulted before its moves (no cycle measured): said, exit 1, no host
+    floor or reference computed from an empty list."""
+    def no_cycles(rate_hz, seconds, **kw):
+        return {"rate_hz": rate_hz, "cycles": 0, "late": [], "comp": [], "work": [], "sim": [],
+                "misses": 0, "miss_detail": [], "witness": None, "missing_tpdo": 0, "moves": 0, "refused": 0,
+                "state": "FAULT", "faults": ["tpdo_timeout: drive 1 (cable 1) missed 25 consecutive TPDOs"],
+                "realtime": "off", "busy_wait_s": 200e-6, "cpu_percent_holding": None,
+                "cpu_percent_moving": 1.0, "tpdo_timeout_cycles": 25}
+    monkeypatch.setattr(bench_loop, "bench_rate", no_cycles)
+    assert bench_loop.main(["--seconds", "1", "--rates", "250", "--no-rt", "--json"]) == 1
+    out = capsys.readouterr().out
+    assert "no cycle measured" in out and "tpdo_timeout" in out
+    assert '"error": "no cycle measured: tpdo_timeout' in out

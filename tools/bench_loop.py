@@ -502,6 +502,11 @@ def main(argv: list[str] | None = None) -> int:
                   + ("  [host: witness stalled]" if hst else ""))
         if r["faults"]:
             print("  faults:", "; ".join(r["faults"]))
+        if not r["comp"]:     # faulted before the moves (e.g. the drives' process starved): no figures
+            print("  no cycle measured (the run faulted before its moves): no host floor or reference for it")
+            fig["error"] = "no cycle measured: " + ("; ".join(r["faults"]) or r["state"])
+            ok = False
+            continue
         if floor_s:
             med = sorted(r["comp"])[len(r["comp"]) // 2]
             f = host_floor(rate, floor_s, med, r["rt_config"], r["busy_wait_s"], realtime=not a.no_rt)
