@@ -5,8 +5,9 @@ dictionary, fed by a python-can Notifier thread; the notifier is stopped before 
 so during cyclic operation the loop thread is the only reader of the bus (`poll()`).
 
 Cyclic path (loop thread): `poll(now_s)` drains the bus without blocking; `send(now_s, ...)`
-sends SYNC and one RPDO per drive packed with precompiled structs into preallocated messages;
-times are seconds on `clock` (default time.monotonic). Homing: `set_zero_lengths` (the master's own).
+sends SYNC and one RPDO per drive packed with precompiled structs into preallocated frames, both
+by the bus's cheapest frame path (drivers.frames); times are seconds on `clock` (default
+time.monotonic). Homing: `set_zero_lengths` (the master's own).
 
 Safety rules of this master:
 - A drive that is not in Operation enabled gets its own position actual as target (and zero
@@ -32,6 +33,7 @@ from .bus import open_bus
 from .busload import BusLoadError, check_cycle_rate
 from .canlink import LinkMonitor
 from .emcy import decode_emcy
+from .frames import EFF, ERR, RTR, frame_path
 from .heartbeat import ProducerClock, heartbeat_late
 from .homing_mode import DriveHomingMode
 from .master_jobs import MasterJobs
@@ -106,9 +108,10 @@ class Cia402Master(MasterStartup, MasterJobs, DriveHomingMode, DriveSet):
         self.feedback: tuple[DriveFeedback, ...] = tuple(
             DriveFeedback(node_id=d.node_id, cable=d.cable) for d in self._nodes)
         self._seq = tuple(pw.PowerSequencer(d.node_id, settings.state_timeout_s) for d in self._nodes)
-        self._sync = _msg(0x080, b"")
-        self._rpdo = tuple(_msg(rpdo_cob_id(d.node_id), bytes(8)) for d in self._nodes)
-        self._rpdo_pack = [rpdo_packer(DEFAULT_RPDO)] * self._n
+        self._path = frame_path(self._bus)      # the cyclic frames' cheapest path (drivers.frames)
+        self._sync = self._path.frame(0x080, 0)[0]
+        self._rpdo = tuple(self._path.frame(rpdo_cob_id(d.node_id), 8) for d in self._nodes)
+        self._rpdo_pack = [rpdo_packer(DEFAULT_RPDO, self._rpdo[0][2])] * self._n
         self._tpdo_unpack = [tpdo_unpacker(DEFAULT_TPDO)] * self._n
         self._tpdo_len = [8] * self._n
         self._master_hb = _msg(heartbeat_cob_id(settings.master_node_id), bytes([0x05]))
@@ -217,32 +220,38 @@ class Cia402Master(MasterStartup, MasterJobs, DriveHomingMode, DriveSet):
         this reads nothing and returns the feedback as it is."""
         if not self.started:
             return self.feedback
-        recv = self._bus.recv
+        recv = self._path.recv
         dispatch = self._dispatch
         fbs = self.feedback
         unpacks = self._tpdo_unpack
         lens = self._tpdo_len
         for _ in range(_MAX_FRAMES_PER_POLL):
-            msg = recv(0.0)
-            if msg is None:
+            frame = recv()
+            if frame is None:
                 break
             self.frames_rx += 1
-            if msg.is_error_frame:            # before dispatch: its class bits may look like a COB-ID
-                said = self.link.error_frame(now_s, msg.arbitration_id, msg.data)
-                if said is not None:
-                    self._event(now_s, None, "can_error", said[0], logging.ERROR if said[1] else logging.WARNING)
-                continue
-            kind_i = dispatch.get(msg.arbitration_id)
-            if kind_i is None or msg.is_extended_id:
+            cid, data = frame
+            if cid > 0x7FF:                   # flag bits (drivers.frames) or a 29-bit id
+                if cid & ERR:                 # before dispatch: its class bits may look like a COB-ID
+                    said = self.link.error_frame(now_s, cid & 0x1FFFFFFF, data)
+                    if said is not None:
+                        self._event(now_s, None, "can_error", said[0], logging.ERROR if said[1] else logging.WARNING)
+                    continue
+                kind_i = None if cid & EFF else dispatch.get(cid & 0x1FFFFFFF)
+                if kind_i is not None and cid & RTR:   # a remote frame of a drive's COB-ID
+                    if kind_i[0] == _K_SDO:           # an SDO answer: a cyclic job's, else another master's
+                        self._sdo_answer(kind_i[1], b"")
+                    else:
+                        self._garbage(now_s, kind_i[1], "remote or error frame")
+                    continue
+            else:
+                kind_i = dispatch.get(cid)
+            if kind_i is None:
                 self.frames_ignored += 1      # another device's frame (no kernel filter here)
                 continue
             kind, i = kind_i
-            data = msg.data
             if kind == _K_SDO:                # an SDO answer: a cyclic job's, else another master's
-                self._sdo_answer(i, b"" if msg.is_remote_frame else data)
-                continue
-            if msg.is_remote_frame or msg.is_error_frame:
-                self._garbage(now_s, i, "remote or error frame")
+                self._sdo_answer(i, data)
                 continue
             if kind == _K_TPDO:
                 if len(data) != lens[i]:
@@ -364,21 +373,21 @@ class Cia402Master(MasterStartup, MasterJobs, DriveHomingMode, DriveSet):
                         self._event(now_s, fb.node_id, "tpdo_missed",
                                     f"{self._who(i)}: no TPDO for the last SYNC", logging.WARNING)
                 got[i] = False
-        send = self._bus.send
+        send = self._path.send
         packs = self._rpdo_pack
-        what = "SYNC"
+        k = -1                                   # what is being sent: SYNC, RPDO k, n: heartbeat
         try:
             send(self._sync)
-            for i in range(n):
-                if fbs[i].tpdo_count == 0:
+            for k in range(n):
+                if fbs[k].tpdo_count == 0:
                     continue  # actual position not known yet: never command a target we cannot hold
-                msg = self._rpdo[i]
-                packs[i](msg.data, cws[i], targets[i], torques[i])
-                what = f"the RPDO of {self._who(i)}"
-                send(msg)
-            what = "the master heartbeat"
+                frame, buf, _ = self._rpdo[k]
+                packs[k](buf, cws[k], targets[k], torques[k])
+                send(frame)
+            k = n
             self._send_heartbeat_if_due(now_s)
         except (can.CanError, OSError) as e:
+            what = "SYNC" if k < 0 else "the master heartbeat" if k == n else f"the RPDO of {self._who(k)}"
             self._tx_fault(now_s, self.link.tx_failed(now_s, e, what))
         self._sync_outstanding = True
         self.cycles += 1
@@ -442,10 +451,10 @@ class Cia402Master(MasterStartup, MasterJobs, DriveHomingMode, DriveSet):
         try:
             if self.started:
                 for _ in range(2):
-                    for i, msg in enumerate(self._rpdo):
-                        self._rpdo_pack[i](msg.data, pw.CW_DISABLE_VOLTAGE, self.feedback[i].position_counts, 0)
-                        self._bus.send(msg)
-                    self._bus.send(self._sync)
+                    for i, (frame, buf, _) in enumerate(self._rpdo):
+                        self._rpdo_pack[i](buf, pw.CW_DISABLE_VOLTAGE, self.feedback[i].position_counts, 0)
+                        self._path.send(frame)
+                    self._path.send(self._sync)
                 for d in self._nodes:
                     self._nmt(pdo.NMT_PRE_OPERATIONAL, d.node_id)
         except Exception:

@@ -29,10 +29,6 @@ __all__ = ["MasterStartup"]
 _K_TPDO, _K_EMCY, _K_HB, _K_SDO = 1, 2, 3, 4
 
 
-def _msg(cob_id: int, data: bytes) -> can.Message:
-    return can.Message(arbitration_id=cob_id, data=bytearray(data), is_extended_id=False, check=True)
-
-
 class MasterStartup:
     """The blocking start-up of Cia402Master (mixin: uses the master's state)."""
     def start(self) -> None:
@@ -83,8 +79,8 @@ class MasterStartup:
         """Cyclic codecs, COB-IDs and capabilities of node i as commissioned."""
         del self._dispatch[next(c for c, v in self._dispatch.items() if v == (_K_TPDO, i))]
         self._dispatch[r.tpdo.cob_id] = (_K_TPDO, i)
-        self._rpdo = self._rpdo[:i] + (_msg(r.rpdo.cob_id, bytes(r.rpdo.size)),) + self._rpdo[i + 1:]
-        self._rpdo_pack[i] = rpdo_packer(r.rpdo)
+        self._rpdo = self._rpdo[:i] + (self._path.frame(r.rpdo.cob_id, r.rpdo.size),) + self._rpdo[i + 1:]
+        self._rpdo_pack[i] = rpdo_packer(r.rpdo, self._rpdo[i][2])     # (frame, buffer, data offset)
         self._tpdo_unpack[i] = tpdo_unpacker(r.tpdo)
         self._tpdo_len[i] = r.tpdo.size
         fb = self.feedback[i]

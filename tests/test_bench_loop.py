@@ -108,3 +108,39 @@ def test_bench_cycle_profiles_every_phase(capsys):
     assert figs["alloc_cycles"] == 100 and figs["alloc_cycle_peak_max_no_status_bytes"] < 8192
     assert bench_cycle.main(["--cycles", "5"]) == 2
     assert "--cycles and --alloc-cycles must be >= 10" in capsys.readouterr().err
+
+
+def test_bench_cycle_profiles_the_real_time_loop(capsys):
+    """tools/bench_cycle --loop-seconds: the same phases timed in the loop as bench_loop runs it
+    (drives in their own process): every phase present, the frame I/O phases non-zero, the
+    parts within the whole cycle; bad values refused."""
+    import json
+
+    import bench_cycle
+    assert bench_cycle.main(["--cycles", "20", "--alloc-cycles", "10", "--loop-seconds", "1.5",
+                             "--loop-rate", "250", "--loop-cpu", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert "real-time loop at 250 Hz" in out and "thread CPU" in out
+    figs = json.loads(out.strip().splitlines()[-1])
+    for ph in ("read", "fk", "map", "send", "record", "cycle"):
+        assert figs[f"loop_{ph}_p99_us"] >= figs[f"loop_{ph}_median_us"] > 0, ph
+    parts = sum(figs[f"loop_{ph}_median_us"] for ph in ("read", "fk", "map", "send"))
+    assert parts < figs["loop_cycle_median_us"] * 1.5
+    assert bench_cycle.main(["--loop-seconds", "-1"]) == 2
+    assert "--loop-seconds must be >= 0" in capsys.readouterr().err
+
+
+def test_bench_loop_run_without_cycles_is_reported_not_a_traceback(monkeypatch, capsys):
+    """A rate whose run faulted before its moves (no cycle measured): said, exit 1, no host
+    floor or reference computed from an empty list."""
+    def no_cycles(rate_hz, seconds, **kw):
+        return {"rate_hz": rate_hz, "cycles": 0, "late": [], "comp": [], "work": [], "sim": [],
+                "misses": 0, "miss_detail": [], "witness": None, "missing_tpdo": 0, "moves": 0, "refused": 0,
+                "state": "FAULT", "faults": ["tpdo_timeout: drive 1 (cable 1) missed 25 consecutive TPDOs"],
+                "realtime": "off", "busy_wait_s": 200e-6, "cpu_percent_holding": None,
+                "cpu_percent_moving": 1.0, "tpdo_timeout_cycles": 25}
+    monkeypatch.setattr(bench_loop, "bench_rate", no_cycles)
+    assert bench_loop.main(["--seconds", "1", "--rates", "250", "--no-rt", "--json"]) == 1
+    out = capsys.readouterr().out
+    assert "no cycle measured" in out and "tpdo_timeout" in out
+    assert '"error": "no cycle measured: tpdo_timeout' in out
