@@ -156,7 +156,15 @@ def test_pretension_trims_an_offset_cable_and_fails_naming_it(cfg):
     ctl2, _ = make(replace(cfg, interlocks=replace(cfg.interlocks, pretension_max_trim_m=1e-4)),
                    zero_offset_m=(0.0, 0.0, 0.0, -0.004))
     r = wait(ctl2, ctl2.submit(C.Pretension()))
-    assert not r.ok and "cable 4" in r.error and ctl2.state.value == "DISABLED"
+    assert not r.ok and ctl2.state.value == "DISABLED", r
+    assert "needs a trim of" in r.error and "interlocks.pretension_max_trim 0.10 mm" in r.error, r.error
+    # one cable's zero error is, as tensions see it, a twist of the platform (+ - - + on cables
+    # 1..4, which pretension leaves alone: 7x softer, friction noise) plus a correctable part; the
+    # failure names the cable of the largest correctable error: the one whose measured tension is
+    # furthest from the target (here cable 1, the diagonal of the offset cable 4)
+    measured = ctl2.status().tensions_measured_n
+    far = max(range(4), key=lambda i: abs(measured[i] - 23.5))
+    assert f"cable {ctl2.names[far]} needs a trim" in r.error, (r.error, measured)
 
 
 def test_pretension_lift_correction_is_validated_and_its_refusal_named(cfg):

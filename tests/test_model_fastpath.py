@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import random
+import threading
 import tracemalloc
 from dataclasses import replace
 
@@ -245,7 +246,13 @@ def test_cycle_paths_allocate_nothing_per_call(model):
         # an object kept per call would grow 1000 blocks a window, one made and dropped per call
         # would lift the peak as the generic call's does; what is left is CPython's float free
         # list settling (a few floats, depending on the poses; more in the first window)
-        w = _traced(fn, args, n)
-        assert all(cur <= 64 for cur, _ in w), (w, floor)
-        assert all(peak <= floor + 96 for _, peak in w[1:]), (w, floor)
+        # tracemalloc counts every thread: a background thread another test left behind (a
+        # writer, a bridge) can allocate inside a window; such a window is measured again (at
+        # most 3 times), an allocating solver fails every time
+        for _attempt in range(3):
+            w = _traced(fn, args, n)
+            if all(cur <= 64 for cur, _ in w) and all(peak <= floor + 96 for _, peak in w[1:]):
+                break
+        assert all(cur <= 64 for cur, _ in w), (w, floor, [t.name for t in threading.enumerate()])
+        assert all(peak <= floor + 96 for _, peak in w[1:]), (w, floor, [t.name for t in threading.enumerate()])
     assert fk.fallbacks == 0

@@ -41,7 +41,7 @@ _SKIP = [
     r"\b\d{4}-\d\d-\d\d\b",                              # dates
     r"\b0x[0-9A-Fa-f]+\b",                               # hex codes
     r"\b\d+\.\d+\.\d+(?:[.\w+-]*)\b",                    # versions
-    r"(?:~|\.{0,2})/[^\s,;)'\"]*",                       # paths
+    r"(?<![\w*])(?:~|\.{0,2})/[^\s,;)'\"]*",             # paths (not the / of a unit: N/mm, deg/s)
     r"\b[a-z_]+(?:\.[a-z_0-9]+)+\b",                     # configuration keys, module names
     r"\b[A-Za-z_]+\d[\w]*\b",                            # words with digits (p99, d2, can0, axial_rigidity_1)
     r"\b\d+x\d+\b",                                      # grid sizes (5x5)

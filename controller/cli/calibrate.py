@@ -353,8 +353,9 @@ def _show_text(path, doc) -> str:
     return "\n".join(lines)
 
 
-# SI unit of a fitted parameter -> (the unit it is printed in, factor); "1": a ratio, no unit
-_SHOWN = {"m": ("mm", 1e3), "N/m": ("N/mm", 1e-3), "1": ("", 1.0)}
+# SI unit of a fitted parameter -> (the unit it is printed in, factor); "1": dimensionless (the
+# hole friction coefficient), printed in % so that it carries a unit like every other number
+_SHOWN = {"m": ("mm", 1e3), "N/m": ("N/mm", 1e-3), "1": ("%", 100.0)}
 
 
 def _report_text(r: dict) -> str:
