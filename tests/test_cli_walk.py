@@ -245,11 +245,14 @@ def test_online_walk(daemon):
     time.sleep(0.5)
     p, _ = step(env, 0, "status", json_too=False)
     assert "FAULT" in p.stdout
+    # in FAULT: refused, nothing moves (from DISABLED or READY calibrate runs, pretensioning the
+    # joint itself inside its calibration session: tests/test_calibration_e2e.py)
+    p, objs = step(env, 1, "calibrate", "--poses", "4")
+    assert "refused in FAULT" in p.stderr and "cdpsctl reset" in p.stderr, p.stderr
+    assert objs[-1]["error"]["code"] == "refused"
     step(env, 0, "sim", "clear")
     p, _ = step(env, 0, "reset", json_too=False)
     assert "reset:" in p.stdout
-    p, objs = step(env, 1, "calibrate", "--poses", "4")          # not READY: refused, nothing moves
-    assert "pretension" in p.stderr and objs[-1]["error"]["code"] == "refused"
     for cmd in ("enable", "stop", "disable"):
         step(env, 0, cmd)
     # socket errors

@@ -29,7 +29,8 @@ RATIO_WORDS = ("condition", "fraction", "ratio", "factor")
 # what a bare number may identify (the word before it)
 ID_WORDS = ("#", "move", "moves", "node", "nodes", "drive", "drives", "cable", "cables", "pid", "protocol",
             "SCHED_FIFO", "priority", "fd", "pose", "version", "v", "id", "ids", "line", "lines", "cpus", "cpu",
-            "format", "python", "Python", "client", "index", "step", "nodeid", "COB-ID", "emcy", "EMCY", "sub")
+            "format", "python", "Python", "client", "index", "step", "nodeid", "COB-ID", "emcy", "EMCY", "sub",
+            "bit", "bits")
 
 _UNIT_RE = "|".join(re.escape(u) for u in sorted(UNITS, key=len, reverse=True))
 _NUM = r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?"
@@ -41,7 +42,8 @@ _SKIP = [
     r"\b\d{4}-\d\d-\d\d\b",                              # dates
     r"\b0x[0-9A-Fa-f]+\b",                               # hex codes
     r"\b\d+\.\d+\.\d+(?:[.\w+-]*)\b",                    # versions
-    r"(?<![\w*])(?:~|\.{0,2})/[^\s,;)'\"]*",             # paths (not the / of a unit: N/mm, deg/s)
+    # paths (not the / of a unit: N/mm, deg/s, kbit/s)
+    r"(?<!\bN)(?<!\bdeg)(?<!\bmm)(?<!\brad)(?<!\bm)(?<!\bbit)(?<!\bkbit)(?:~|\.{0,2})/[^\s,;)'\"]*",
     r"\b[a-z_]+(?:\.[a-z_0-9]+)+\b",                     # configuration keys, module names
     r"\b[A-Za-z_]+\d[\w]*\b",                            # words with digits (p99, d2, can0, axial_rigidity_1)
     r"\b\d+x\d+\b",                                      # grid sizes (5x5)
