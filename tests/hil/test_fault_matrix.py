@@ -36,7 +36,8 @@ CPUs), the checks are:
                        EMCY 0x8130 in the bus trace; the daemon cannot record anything)
       cpu_hog          (deadline_miss_limit + 1) * ceil(C99 / idle) * hog period + S from the
                        hogs' start (the loop runs only in the hogs' idle windows; C99 = the
-                       cycle's compute p99 from the status before the hog). The first cause is
+                       cycle's compute p99 in the phase the hogs hit: from the status before
+                       them at rest, from one during the move when moving). The first cause is
                        a race the host's load decides, and each valid one is accepted with its
                        own reaction: deadline_misses or stall (soft: hold; the drives may then
                        quick-stop by their consumer heartbeat), or the drives' consumer
@@ -649,6 +650,19 @@ def _recover(rig: Rig, fault: str, res: Result) -> None:
                              "tensions_n": rep.get("tensions_n")}
 
 
+def hog_bound(res: Result, st: dict, miss_limit: int, on: float, off: float, when: str,
+              before: dict | None = None) -> float:
+    """The cpu_hog detection bound (s from the hogs' start): the loop (pinned to one CPU) runs
+    only in the hogs' idle windows of ``off`` s every ``on + off`` s, so one cycle of compute C
+    needs ceil(C / off) windows, and each of the miss_limit + 1 accounted cycles that many hog
+    periods. C = the compute p99 of the status ``st`` (the larger with ``before``'s)."""
+    compute_s = max(s["cycle"]["compute_p99_s"] or 0.0 for s in (st, before or st)) or T / 2
+    k = max(1, math.ceil(compute_s / off))
+    res.data["hog_formula"] = (f"(miss_limit {miss_limit} + 1) x ceil(C99 {when} {compute_s * 1e3:.1f} ms"
+                               f" / idle {off * 1e3:g} ms) = {k} x hog period {(on + off) * 1e3:g} ms + S {S:g}")
+    return (miss_limit + 1) * k * (on + off) + S
+
+
 def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     codes, cls, reaction = EXPECT[fault]
     miss_limit = rig.daemon.config.control.deadline_miss_limit   # MISS_LIMIT, MISS_LIMIT_B after a restart
@@ -660,20 +674,12 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     move = None
     hogs: list = []
     on, off = 0.065, 0.010
-    hog_period = on + off
     if fault == "cpu_hog":
         # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), busy 65 ms of every 75 ms;
         # armed first (python start-up is slow), started together by a line on their stdin
         hogs = [rig.helper(HELPER_HOG, [cpu, 90, on, off, 10.0 if IN_GUEST else 3.0], f"hog{cpu}-{phase}",
                            r"^HOG ARMED", stdin=subprocess.PIPE) for cpu in sorted(os.sched_getaffinity(0))[:2]]
-        compute_s = st["cycle"]["compute_p99_s"] or T / 2
-        # the loop (pinned to one CPU) runs only in the hog's idle windows: one cycle of compute C
-        # needs ceil(C / off) windows; each of the miss_limit + 1 accounted cycles then takes
-        # that many hog periods
-        k = max(1, math.ceil(compute_s / off))
-        t_fe = (miss_limit + 1) * k * hog_period + S
-        res.data["hog_formula"] = (f"(miss_limit {miss_limit} + 1) x ceil(C99 {compute_s * 1e3:.1f} ms"
-                                   f" / idle {off * 1e3:g} ms) = {k} x hog period {hog_period * 1e3:g} ms + S {S:g}")
+        t_fe = hog_bound(res, st, miss_limit, on, off, "at rest")
     if fault == "stall" and phase == "holding":
         t0 = inject(rig, fault)
         # holding: a stalled motor that is not asked to move shows nothing (correct: no fault)
@@ -695,6 +701,10 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
             t0 = inject(rig, fault)
             t_fe = t_following_error(samples, time.monotonic() - t_move)
         else:
+            if fault == "cpu_hog":
+                # a moving cycle computes more than a resting one: C99 from the status taken
+                # during this move (its window of the last cycles holds the move's first ones)
+                t_fe = hog_bound(res, rig.daemon.status(), miss_limit, on, off, "moving", st)
             t0 = trigger(rig, fault, hogs)
     else:
         t0 = trigger(rig, fault, hogs)
