@@ -6,10 +6,10 @@ from array import array
 
 from controller.runtime.status import CycleStats
 
-__all__ = ["Accounting", "ACCT_LEN"]
+__all__ = ["Accounting", "ACCT_LEN", "STATS_WINDOW"]
 
 ACCT_LEN = 4096              # cycles of lateness/compute kept for the status statistics
-_STATS_WINDOW = 1000         # cycles the percentiles of the status are taken over
+STATS_WINDOW = 1000          # cycles the percentiles of the status are taken over
 
 
 class Accounting:
@@ -48,7 +48,7 @@ class Accounting:
 
     def stats(self, realtime_text: str) -> CycleStats:
         """p99 of lateness and compute, max compute over the last cycles."""
-        n = min(self.count, _STATS_WINDOW)
+        n = min(self.count, STATS_WINDOW)
         idx = [(self.count - 1 - k) % self.length for k in range(n)]
         lat = sorted(self.late[i] for i in idx)
         comp = sorted(self.comp[i] for i in idx)

@@ -82,6 +82,7 @@ from controller.control.interlocks import output_bounds
 from controller.control.trajectory import MotionState, plan_offline
 from controller.model.kinematics import Pose
 from controller.model.statics import solve_statics
+from controller.runtime.accounting import STATS_WINDOW
 from controller.runtime.telemetry import read_csv
 from controller.service.client import CommandFailed
 from drivers.sim.faults import FAULT_NAMES
@@ -286,10 +287,12 @@ class Rig:
     log_dir: Path
     restarts: int = 0
     helpers: list = field(default_factory=list)
+    hog_end_cycle: int | None = None   # the daemon's cycle count when the last CPU hog stopped
 
     def restart_daemon(self) -> None:
         self.restarts += 1
         self.daemon = start_daemon(self.sock, self.log_dir, f"cdpsd-{self.restarts}", CONFIG_B)
+        self.hog_end_cycle = None      # a new daemon's statistics hold none of the old one's cycles
 
     def helper(self, script: str, args, name: str, ready: str | None, stdin=subprocess.DEVNULL) -> HilProcess:
         """An import-free helper process (python -S: stdlib only, fast start in the guest)."""
@@ -650,12 +653,28 @@ def _recover(rig: Rig, fault: str, res: Result) -> None:
                              "tensions_n": rep.get("tensions_n")}
 
 
+def clean_statistics(rig: Rig) -> dict:
+    """A status whose cycle statistics (over the last STATS_WINDOW cycles) hold no cycle of the
+    previous CPU hog: a starved cycle's compute includes the hog's busy windows (wall clock),
+    and the next hog's bound would take that for the loop's own compute."""
+    st = rig.daemon.status()
+    if rig.hog_end_cycle is None:
+        return st
+    # the statistics are refreshed every 50 publishes: a margin of that many cycles
+    want = rig.hog_end_cycle + STATS_WINDOW + 50
+    rate = rig.daemon.config.control.rate_hz
+    return wait_for(lambda: (s := rig.daemon.status())["cycle"]["count"] >= want and s,
+                    3.0 * (want - st["cycle"]["count"]) / rate + 10 * TIME_SCALE,
+                    "cycle statistics without the last hog's cycles")
+
+
 def hog_bound(res: Result, st: dict, miss_limit: int, on: float, off: float, when: str,
               before: dict | None = None) -> float:
     """The cpu_hog detection bound (s from the hogs' start): the loop (pinned to one CPU) runs
     only in the hogs' idle windows of ``off`` s every ``on + off`` s, so one cycle of compute C
     needs ceil(C / off) windows, and each of the miss_limit + 1 accounted cycles that many hog
-    periods. C = the compute p99 of the status ``st`` (the larger with ``before``'s)."""
+    periods. C = the compute p99 of the status ``st`` (the larger with ``before``'s), whose
+    window must hold no cycle of an earlier hog (see clean_statistics)."""
     compute_s = max(s["cycle"]["compute_p99_s"] or 0.0 for s in (st, before or st)) or T / 2
     k = max(1, math.ceil(compute_s / off))
     res.data["hog_formula"] = (f"(miss_limit {miss_limit} + 1) x ceil(C99 {when} {compute_s * 1e3:.1f} ms"
@@ -677,6 +696,7 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     if fault == "cpu_hog":
         # one hog per CPU at SCHED_FIFO 90 (above the loop's 80), busy 65 ms of every 75 ms;
         # armed first (python start-up is slow), started together by a line on their stdin
+        st = clean_statistics(rig)
         hogs = [rig.helper(HELPER_HOG, [cpu, 90, on, off, 10.0 if IN_GUEST else 3.0], f"hog{cpu}-{phase}",
                            r"^HOG ARMED", stdin=subprocess.PIPE) for cpu in sorted(os.sched_getaffinity(0))[:2]]
         t_fe = hog_bound(res, st, miss_limit, on, off, "at rest")
@@ -718,6 +738,8 @@ def _hard_or_soft(rig: Rig, fault: str, phase: str, res: Result) -> None:
     finally:
         for h in hogs:
             h.stop()
+        if hogs:
+            rig.hog_end_cycle = rig.daemon.status()["cycle"]["count"]
         res.data["hog"] = [ln for h in hogs for ln in h.lines() if ln.startswith("HOG RUNNING")]
     first = got[0]
     det = first["time_s"] - t0
