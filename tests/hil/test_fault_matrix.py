@@ -34,8 +34,9 @@ CPUs), the checks are:
       tpdo_stop        (tpdo_timeout_cycles + 2) T + S
       sigkill          drive_consumer_timeout + master_heartbeat_period + S (the drives'
                        EMCY 0x8130 in the bus trace; the daemon cannot record anything)
-      cpu_hog          (deadline_miss_limit + 1) * ceil(C99 / idle) * hog period + S from the
-                       hogs' start (the loop runs only in the hogs' idle windows; C99 = the
+      cpu_hog          (deadline_miss_limit + 1) * (ceil(C99 / idle) + 1) * hog period + S from
+                       the hogs' start (the loop runs only in the hogs' idle windows, and a
+                       cycle that begins part-way into one needs one window more; C99 = the
                        cycle's compute p99 in the phase the hogs hit: from the status before
                        them at rest, from one during the move when moving). The first cause is
                        a race the host's load decides, and each valid one is accepted with its
@@ -503,7 +504,7 @@ def detection_bound(fault: str, extra: float = 0.0) -> tuple[float, str]:
         c, m = DRV.drive_consumer_timeout_s, DRV.master_heartbeat_period_s
         return c + m + S, f"consumer_timeout {c:g} + master_hb {m:g} + S {S:g}"
     if fault == "cpu_hog":
-        return extra, "(deadline_miss_limit + 1) x ceil(compute p99 / hog idle) x hog period + S"
+        return extra, "(deadline_miss_limit + 1) x (ceil(compute p99 / hog idle) + 1) x hog period + S"
     raise KeyError(fault)
 
 
@@ -672,13 +673,14 @@ def hog_bound(res: Result, st: dict, miss_limit: int, on: float, off: float, whe
               before: dict | None = None) -> float:
     """The cpu_hog detection bound (s from the hogs' start): the loop (pinned to one CPU) runs
     only in the hogs' idle windows of ``off`` s every ``on + off`` s, so one cycle of compute C
-    needs ceil(C / off) windows, and each of the miss_limit + 1 accounted cycles that many hog
-    periods. C = the compute p99 of the status ``st`` (the larger with ``before``'s), whose
+    that begins at a window's start needs ceil(C / off) windows, and one that begins part-way
+    into a window (a late cycle runs right after the one before it) one more: each of the
+    miss_limit + 1 accounted cycles takes at most ceil(C / off) + 1 hog periods. C = the compute p99 of the status ``st`` (the larger with ``before``'s), whose
     window must hold no cycle of an earlier hog (see clean_statistics)."""
     compute_s = max(s["cycle"]["compute_p99_s"] or 0.0 for s in (st, before or st)) or T / 2
-    k = max(1, math.ceil(compute_s / off))
-    res.data["hog_formula"] = (f"(miss_limit {miss_limit} + 1) x ceil(C99 {when} {compute_s * 1e3:.1f} ms"
-                               f" / idle {off * 1e3:g} ms) = {k} x hog period {(on + off) * 1e3:g} ms + S {S:g}")
+    k = max(1, math.ceil(compute_s / off)) + 1
+    res.data["hog_formula"] = (f"(miss_limit {miss_limit} + 1) x (ceil(C99 {when} {compute_s * 1e3:.1f} ms"
+                               f" / idle {off * 1e3:g} ms) + 1) = {k} x hog period {(on + off) * 1e3:g} ms + S {S:g}")
     return (miss_limit + 1) * k * (on + off) + S
 
 
